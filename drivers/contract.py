@@ -1,0 +1,189 @@
+"""The bus contract: hybrid_hil.dbc loaded with cantools, and fast codecs derived from it.
+
+The DBC is the single source of truth for IDs, layouts, scaling, units and
+ranges.  cantools parses it (and is the reference codec in the tests); for the
+control cycle we derive one compiled pack/unpack pair per message from the
+same signal definitions, because cantools' general encoder costs tens of
+microseconds a frame and the cycle has five frames to spare them on.
+
+Layering follows cantools: ``Contract`` (the database) holds ``MessageCodec``s
+(messages), which hold the DBC's signals.  Nothing here does I/O beyond
+reading the DBC once.
+
+Every message starts with the E2E header (byte 0: ``CRC``, bits 8-11:
+``Counter``, see drivers/e2e.py).  ``pack`` takes the counter and the
+*payload* signals (every signal after CRC and Counter, in DBC order), and
+fills in the CRC.  ``unpack`` returns the payload signals in the same order,
+in physical units; it does not check the CRC (the E2E receiver does).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from importlib import resources
+from typing import Callable
+
+import cantools
+
+from drivers import e2e
+
+DBC_FILE = "hybrid_hil.dbc"
+HEADER_SIGNALS = ("CRC", "Counter")
+
+
+class EncodeError(ValueError):
+    """A value that the contract cannot carry (out of range, NaN, wrong count)."""
+
+
+@dataclass(frozen=True)
+class SignalSpec:
+    name: str
+    start: int
+    length: int
+    signed: bool
+    scale: float
+    offset: float
+    minimum: float
+    maximum: float
+    unit: str
+    choices: dict[int, str]
+
+
+class MessageCodec:
+    """One DBC message: its identity and a compiled pack/unpack for its payload."""
+
+    def __init__(self, message: "cantools.database.can.Message") -> None:
+        self.name: str = message.name
+        self.frame_id: int = message.frame_id
+        self.length: int = message.length
+        self.cycle_time_ms: int | None = message.cycle_time
+        attrs = message.dbc.attributes if message.dbc else {}
+        if "E2EDataID" not in attrs:
+            raise ValueError(f"DBC message {self.name}: no E2EDataID attribute")
+        self.data_id: int = int(attrs["E2EDataID"].value)
+        specs = []
+        for sig in message.signals:
+            if sig.byte_order != "little_endian":
+                raise ValueError(f"DBC signal {self.name}.{sig.name}: only Intel byte order is supported")
+            if sig.is_multiplexer or sig.multiplexer_ids:
+                raise ValueError(f"DBC signal {self.name}.{sig.name}: multiplexing is not supported")
+            specs.append(SignalSpec(
+                name=sig.name, start=sig.start, length=sig.length, signed=sig.is_signed,
+                scale=float(sig.scale), offset=float(sig.offset),
+                minimum=float(sig.minimum) if sig.minimum is not None else -math.inf,
+                maximum=float(sig.maximum) if sig.maximum is not None else math.inf,
+                unit=sig.unit or "",
+                choices={int(k): str(v) for k, v in (sig.choices or {}).items()}))
+        names = tuple(s.name for s in specs)
+        if names[:2] != HEADER_SIGNALS or specs[0].start != 0 or specs[0].length != 8 \
+                or specs[1].start != 8 or specs[1].length != 4:
+            raise ValueError(f"DBC message {self.name}: must start with CRC 0|8 and Counter 8|4")
+        self.signals: tuple[SignalSpec, ...] = tuple(specs)
+        self.payload: tuple[SignalSpec, ...] = tuple(specs[2:])
+        self.payload_names: tuple[str, ...] = names[2:]
+        self._crc_table_prefix = e2e.crc8_prefix(self.data_id)
+        self.pack: Callable[..., bytes] = self._compile_pack()
+        self.unpack: Callable[[bytes], tuple] = self._compile_unpack()
+
+    # The two compiled functions are built from the DBC's signals as source
+    # text (as namedtuple and dataclasses do): one expression per signal, no
+    # per-call loops, so a frame packs or unpacks in a couple of microseconds.
+    def _compile_pack(self) -> Callable[..., bytes]:
+        args = [f"v{i}" for i in range(len(self.payload))]
+        lines = [f"def pack(counter, {', '.join(args)}):", "    w = (counter & 15) << 8"]
+        env: dict = {"_isfinite": math.isfinite, "_round": round, "_crc": e2e.crc8_continue,
+                     "_prefix": self._crc_table_prefix, "EncodeError": EncodeError}
+        for i, s in enumerate(self.payload):
+            v = args[i]
+            # bounds on the raw integer, so a value that rounds onto the DBC's limit is accepted
+            env[f"lo{i}"] = math.ceil(round((s.minimum - s.offset) / s.scale, 6))
+            env[f"hi{i}"] = math.floor(round((s.maximum - s.offset) / s.scale, 6))
+            if s.scale == 1.0 and s.offset == 0.0:
+                lines.append(f"    r = {v} if {v}.__class__ is int else _round({v})")
+            else:
+                lines.append(f"    if not _isfinite({v}):")
+                lines.append(f"        raise EncodeError(f'{self.name}.{s.name}: {{{v}!r}} is not finite')")
+                lines.append(f"    r = _round(({v} - {s.offset!r}) / {s.scale!r})")
+            lines.append(f"    if not (lo{i} <= r <= hi{i}):")
+            lines.append(f"        raise EncodeError(f'{self.name}.{s.name}: {{{v}!r}} outside "
+                         f"[{s.minimum!r}, {s.maximum!r}] {s.unit}')")
+            lines.append(f"    w |= (r & {(1 << s.length) - 1}) << {s.start}")
+        lines.append(f"    b = w.to_bytes({self.length}, 'little')")
+        lines.append("    return bytes((_crc(_prefix, b, 1),)) + b[1:]")
+        ns: dict = {}
+        exec("\n".join(lines), env, ns)  # noqa: S102 - source built from the DBC above
+        return ns["pack"]
+
+    def _compile_unpack(self) -> Callable[[bytes], tuple]:
+        lines = ["def unpack(data):", "    w = int.from_bytes(data, 'little')"]
+        exprs = []
+        for i, s in enumerate(self.payload):
+            mask = (1 << s.length) - 1
+            lines.append(f"    r{i} = (w >> {s.start}) & {mask}")
+            if s.signed:
+                lines.append(f"    if r{i} >= {1 << (s.length - 1)}: r{i} -= {1 << s.length}")
+            if s.scale == 1.0 and s.offset == 0.0:
+                exprs.append(f"r{i}")
+            else:
+                # multiply by the scale and add the offset, as cantools does, so both agree bit for bit
+                exprs.append(f"r{i} * {s.scale!r} + {s.offset!r}")
+        lines.append(f"    return ({', '.join(exprs)},)")
+        ns: dict = {}
+        exec("\n".join(lines), {}, ns)  # noqa: S102
+        return ns["unpack"]
+
+    def header(self, data: bytes) -> tuple[int, int]:
+        """(crc, counter) of a frame of this message."""
+        return data[0], data[1] & 15
+
+    def crc_ok(self, data: bytes) -> bool:
+        return e2e.crc8_continue(self._crc_table_prefix, data, 1) == data[0]
+
+    def bits_worst_case(self) -> int:
+        """Bits on the wire for one classic CAN frame of this message, worst-case stuffing."""
+        return frame_bits_worst_case(self.length)
+
+
+def frame_bits_worst_case(dlc: int) -> int:
+    """Classic CAN, 11-bit ID: 47 + 8n bits, plus a stuff bit every 4 bits after the first
+    of the 34 + 8n stuffable bits (SOF .. CRC), the usual worst case."""
+    return 47 + 8 * dlc + (34 + 8 * dlc - 1) // 4
+
+
+class Contract:
+    """The whole bus contract: the cantools database and one codec per message."""
+
+    def __init__(self, database: "cantools.database.can.Database") -> None:
+        self.database = database
+        self.messages: dict[str, MessageCodec] = {m.name: MessageCodec(m) for m in database.messages}
+        self.by_id: dict[int, MessageCodec] = {c.frame_id: c for c in self.messages.values()}
+
+    def __getitem__(self, name: str) -> MessageCodec:
+        return self.messages[name]
+
+    # Frames of one control cycle: SYNC, the encoders, both gauge frames, the command.
+    CYCLE = ("Sync", "JointEncoders", "GaugesA", "GaugesB", "ActuatorCommand")
+
+    def bits_per_cycle(self) -> int:
+        return sum(self.messages[n].bits_worst_case() for n in self.CYCLE)
+
+    def background_bits_per_second(self) -> float:
+        """Bus use of the frames with their own cycle time (the device heartbeat)."""
+        return sum(c.bits_worst_case() * 1000.0 / c.cycle_time_ms
+                   for c in self.messages.values() if c.cycle_time_ms)
+
+    def max_rate_hz(self, bitrate: float = 1_000_000, load: float = 0.70) -> float:
+        """Highest control rate whose worst-case bus load stays at `load`."""
+        return (bitrate * load - self.background_bits_per_second()) / self.bits_per_cycle()
+
+
+@lru_cache(maxsize=1)
+def load_contract() -> Contract:
+    """The contract shipped with the package (parsed once per process)."""
+    text = resources.files("drivers").joinpath(DBC_FILE).read_text()
+    return Contract(cantools.database.load_string(text, database_format="dbc"))
+
+
+def dbc_path() -> str:
+    return str(resources.files("drivers").joinpath(DBC_FILE))

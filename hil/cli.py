@@ -1,0 +1,127 @@
+"""The ``hil`` command: run, sim, calibrate, replay.
+
+Each subcommand's work lives in its own module and is imported only when
+that subcommand runs, so ``hil --help`` stays instant.  Every anticipated
+failure (a bad config, a bus that will not open, a corrupt file) ends as one
+``hil: error: ...`` line and exit status 2; never a traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from hil import __version__
+
+
+class UsageError(Exception):
+    """A problem the user can fix; printed as one line."""
+
+
+def _known_errors() -> tuple[type[BaseException], ...]:
+    from drivers.bus import BusOpenError
+    from hil.config import ConfigError
+    errors: list[type[BaseException]] = [UsageError, ConfigError, BusOpenError, FileNotFoundError,
+                                         IsADirectoryError, PermissionError]
+    try:
+        from drivers.calibration import CalibrationError
+        errors.append(CalibrationError)
+    except ImportError:  # pragma: no cover - calibration module always ships
+        pass
+    return tuple(errors)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from drivers.bus import add_bus_arguments
+
+    parser = argparse.ArgumentParser(
+        prog="hil", description="Hybrid position/force control (Raibert & Craig 1981) over CAN, hardware in the loop.")
+    parser.add_argument("--version", action="version", version=f"hybrid-hil {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    run = sub.add_parser("run", help="run an experiment: the controller against a bus, or the embedded simulated rig")
+    run.add_argument("experiment", nargs="?", default=None, help="a shipped experiment name (see --list) or a YAML file")
+    run.add_argument("--list", action="store_true", help="list the shipped experiments and exit")
+    run.add_argument("--preset", choices=("paper", "default"), help="controller preset")
+    run.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE", help="override a config key (repeatable)")
+    run.add_argument("--rate", type=float, help="control rate, Hz (same as --set rate_hz=...)")
+    run.add_argument("--duration", type=float, help="run length, s")
+    run.add_argument("--clock", choices=("lockstep", "wall"), help="embedded rig's clock")
+    run.add_argument("--out", help="MCAP recording path (default: runs/<experiment>-<time>.mcap)")
+    run.add_argument("--no-record", action="store_true", help="do not record an MCAP file")
+    run.add_argument("--calibration", help="wrist calibration YAML (from hil calibrate)")
+    run.add_argument("--tare", action="store_true", help="re-measure the gauge bias with no load before starting")
+    run.add_argument("--realtime", action="store_true", help="SCHED_FIFO, frozen gc, locked memory where permitted")
+    run.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
+    run.add_argument("--quiet", action="store_true", help="no live status line")
+    add_bus_arguments(run)
+
+    sim = sub.add_parser("sim", help="run the simulated device node as a peer on a bus")
+    sim.add_argument("--config", help="experiment or simulator YAML (its sim section is used)")
+    sim.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE")
+    sim.add_argument("--clock", choices=("lockstep", "wall"), default=None)
+    sim.add_argument("--rate", type=float, help="control rate the lockstep clock advances by, Hz")
+    sim.add_argument("--duration", type=float, help="stop after this many seconds of wall time")
+    sim.add_argument("--out", help="MCAP recording of the node's traffic and ground truth")
+    sim.add_argument("--quiet", action="store_true")
+    add_bus_arguments(sim)
+
+    cal = sub.add_parser("calibrate", help="fit the wrist calibration (8 gauge pairs -> 6-axis wrench)")
+    cal.add_argument("--sim", action="store_true", help="against the in-process simulated node (default with no bus)")
+    cal.add_argument("--interactive", action="store_true", help="real rig: prompt for each load of --load-set")
+    cal.add_argument("--load-set", help="load-set YAML (weights at orientations, or wrenches)")
+    cal.add_argument("--from-log", metavar="LOG.mcap", help="fit offline from a recording with gauge frames and references")
+    cal.add_argument("--tare", action="store_true", help="only re-measure the bias of --calibration with no load")
+    cal.add_argument("--calibration", help="existing calibration (for --tare)")
+    cal.add_argument("--out", default="calibration.yaml", help="calibration file to write")
+    cal.add_argument("--force", action="store_true", help="write even when validation error exceeds the threshold")
+    cal.add_argument("--threshold", type=float, default=1.0, help="validation error limit, %% of full scale (default 1)")
+    cal.add_argument("--samples", type=int, default=20, help="samples averaged per load")
+    cal.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE")
+    cal.add_argument("--json", action="store_true")
+    cal.add_argument("--record", metavar="LOG.mcap", help="MCAP recording of the session")
+    add_bus_arguments(cal)
+
+    rep = sub.add_parser("replay", help="summarise, export or re-drive a recorded MCAP log")
+    rep.add_argument("log", help="the .mcap file")
+    rep.add_argument("--json", action="store_true", help="summary and metrics as one JSON object")
+    rep.add_argument("--plot", metavar="DIR", help="write PNG plots")
+    rep.add_argument("--csv", metavar="DIR", help="write one CSV per topic")
+    rep.add_argument("--export", metavar="FILE", help="write the CAN frames as .asc, .blf or .log")
+    rep.add_argument("--rerun", action="store_true", help="feed the recorded sensor frames through the controller offline")
+    rep.add_argument("--bus", action="store_true", help="replay the recorded frames onto the bus given by -i/-c/-b")
+    add_bus_arguments(rep)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 0
+    try:
+        if args.command == "run":
+            from hil.run import main as run_main
+            return run_main(args)
+        if args.command == "sim":
+            from sim_node.cli import main as sim_main
+            return sim_main(args)
+        if args.command == "calibrate":
+            from hil.calibrate import main as cal_main
+            return cal_main(args)
+        if args.command == "replay":
+            from logs.replay_cli import main as replay_main
+            return replay_main(args)
+    except KeyboardInterrupt:
+        print("hil: interrupted", file=sys.stderr)
+        return 130
+    except _known_errors() as exc:
+        text = str(exc).strip().splitlines()
+        print(f"hil: error: {text[0] if text else type(exc).__name__}", file=sys.stderr)
+        return 2
+    parser.error(f"unknown command {args.command}")
+    return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,719 @@
+"""ROS 2 message definitions and precompiled CDR codecs for the recorded topics.
+
+Every recorded message is a ROS 2 message serialised as XCDR1 little-endian
+CDR (what rmw/Fast-DDS puts on the wire and rosbag2 stores): a 4-byte
+encapsulation header ``00 01 00 00``, then the fields in order, each primitive
+aligned to its own size *relative to the end of that header*; strings are a
+uint32 length (including the NUL) + bytes + NUL; sequences are a uint32 count
++ elements; fixed arrays are the elements only.
+
+mcap-ros2-support's dynamic writer walks the parsed definition per message
+(~15-25 us); here each topic's layout is turned once into a ``struct.Struct``
+(cached per sequence-length shape, which is constant in a run), so encoding a
+message is one ``pack`` call (~1 us).  Decoders are the mirror image and
+return the same plain tuples the runtime hands in (see logs/topics.py).
+
+``definition(type)`` gives the ``ros2msg`` schema text the ROS 2 way: the
+type's own definition, then for each dependency a line of 80 '=' and
+``MSG: pkg/Type`` and its definition, so Foxglove, PlotJuggler and
+``ros2 bag`` can decode our own ``hil_msgs`` types without installing them.
+"""
+from __future__ import annotations
+
+import struct
+from functools import lru_cache
+from typing import Any, Callable, Sequence
+
+CDR_LE_HEADER = b"\x00\x01\x00\x00"
+_NS = 1_000_000_000
+
+# --------------------------------------------------------------------------
+# Message definitions (.msg text).  Standard types are copied verbatim from
+# their ROS 2 packages (comments trimmed); hil_msgs are this project's own.
+# --------------------------------------------------------------------------
+
+MSG_DEFS: dict[str, str] = {
+    "builtin_interfaces/msg/Time": """\
+int32 sec
+uint32 nanosec
+""",
+    "std_msgs/msg/Header": """\
+builtin_interfaces/Time stamp
+string frame_id
+""",
+    "can_msgs/msg/Frame": """\
+std_msgs/Header header
+uint32 id
+bool is_rtr
+bool is_extended
+bool is_error
+uint8 dlc
+uint8[8] data
+""",
+    "sensor_msgs/msg/JointState": """\
+std_msgs/Header header
+string[] name
+float64[] position
+float64[] velocity
+float64[] effort
+""",
+    "geometry_msgs/msg/Vector3": """\
+float64 x
+float64 y
+float64 z
+""",
+    "geometry_msgs/msg/Wrench": """\
+Vector3 force
+Vector3 torque
+""",
+    "geometry_msgs/msg/WrenchStamped": """\
+std_msgs/Header header
+Wrench wrench
+""",
+    "rcl_interfaces/msg/Log": """\
+byte DEBUG=10
+byte INFO=20
+byte WARN=30
+byte ERROR=40
+byte FATAL=50
+builtin_interfaces/Time stamp
+uint8 level
+string name
+string msg
+string file
+string function
+uint32 line
+""",
+    "diagnostic_msgs/msg/KeyValue": """\
+string key
+string value
+""",
+    "diagnostic_msgs/msg/DiagnosticStatus": """\
+byte OK=0
+byte WARN=1
+byte ERROR=2
+byte STALE=3
+byte level
+string name
+string message
+string hardware_id
+KeyValue[] values
+""",
+    "diagnostic_msgs/msg/DiagnosticArray": """\
+std_msgs/Header header
+DiagnosticStatus[] status
+""",
+    "hil_msgs/msg/GaugeCounts": """\
+# Raw strain-gauge readings of the wrist sensor, one per voltage-divider pair
+# (the paper's wrist has 8), in ADC counts, before calibration.
+std_msgs/Header header
+int32[] counts
+""",
+    "hil_msgs/msg/ControllerState": """\
+# State of the hybrid controller (Raibert & Craig 1981, eqs 15-16) at one cycle.
+# Task-space arrays have N entries in the constraint frame {C}; joint arrays one per joint.
+std_msgs/Header header
+uint64 tick
+float64[] selection   # diagonal of S: 1 = force controlled, 0 = position controlled
+float64[] x_d         # position setpoint in {C}, m
+float64[] f_d         # force setpoint in {C}, N
+float64[] x           # measured position in {C}, m
+float64[] f           # measured force in {C}, N
+float64[] x_e         # position error (I - S)(x_d - x) in {C}, m
+float64[] f_e         # force error S (f_d - f) in {C}, N
+float64[] tau_p       # position-loop joint torques, N*m or N
+float64[] tau_f       # force-loop joint torques (incl. feed-forward J^T F_d), N*m or N
+float64[] tau         # total commanded joint torques, N*m or N
+""",
+    "hil_msgs/msg/LoopTiming": """\
+# Timing of one control cycle, nanoseconds.
+std_msgs/Header header
+uint64 tick
+int64 period_ns        # start of this cycle minus start of the previous one
+int64 lateness_ns      # actual minus scheduled start of this cycle
+int64 compute_ns       # sensor frames in -> command computed
+int64 sync_to_cmd_ns   # SYNC sent -> actuator command sent
+uint32 missed_frames   # expected frames that did not arrive this cycle
+uint32 late_frames     # frames that arrived after this cycle's deadline
+""",
+    "hil_msgs/msg/SimTruth": """\
+# Ground truth of the simulated node at one plant step.
+std_msgs/Header header
+geometry_msgs/Wrench wrench   # true wrench at the wrist, sensor frame {H}, N and N*m
+float64[] position            # true joint positions, rad / m
+float64[] velocity            # true joint velocities, rad/s / m/s
+float64[] effort              # joint torques applied to the plant, N*m / N
+float64 surface_position      # base-frame X of the reaction surface plane, m
+bool contact                  # hand touching the surface
+""",
+    "hil_msgs/msg/WrenchReference": """\
+# A known load applied during calibration, sensor frame {H}.
+std_msgs/Header header
+string label
+geometry_msgs/Wrench wrench
+""",
+}
+
+_PRIMITIVES = {
+    "bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16",
+    "int32", "uint32", "int64", "uint64", "string", "wstring",
+}
+
+
+def _dependencies(type_name: str) -> list[str]:
+    """Direct non-primitive field types of ``pkg/msg/Type``, as ``pkg/msg/Type``."""
+    pkg = type_name.split("/")[0]
+    deps: list[str] = []
+    for line in MSG_DEFS[type_name].splitlines():
+        line = line.split("#", 1)[0].strip()
+        if not line or "=" in line:
+            continue
+        ftype = line.split()[0].split("[", 1)[0].split("<", 1)[0]
+        if ftype in _PRIMITIVES:
+            continue
+        if "/" in ftype:
+            dpkg, dname = ftype.split("/")[0], ftype.split("/")[-1]
+        else:
+            dpkg, dname = (("std_msgs", ftype) if ftype == "Header" else (pkg, ftype))
+        full = f"{dpkg}/msg/{dname}"
+        if full not in deps:
+            deps.append(full)
+    return deps
+
+
+@lru_cache(maxsize=None)
+def definition(type_name: str) -> str:
+    """Full ``ros2msg`` schema text of ``type_name`` with its dependencies (ROS 2 convention)."""
+    if type_name not in MSG_DEFS:
+        raise ValueError(f"type_name: no definition for {type_name!r}")
+    order: list[str] = []
+    todo = _dependencies(type_name)
+    while todo:
+        dep = todo.pop(0)
+        if dep not in order:
+            order.append(dep)
+            todo.extend(_dependencies(dep))
+    parts = [MSG_DEFS[type_name].rstrip("\n")]
+    for dep in order:
+        pkg, _, name = dep.split("/")
+        parts.append("=" * 80 + f"\nMSG: {pkg}/{name}\n" + MSG_DEFS[dep].rstrip("\n"))
+    return "\n".join(parts) + "\n"
+
+
+# --------------------------------------------------------------------------
+# Layout compiler: builds a little-endian struct format with CDR padding.
+# --------------------------------------------------------------------------
+
+class _Layout:
+    """Accumulates a ``struct`` format; ``off`` is the CDR offset (after the 4-byte header)."""
+
+    __slots__ = ("parts", "off")
+
+    def __init__(self) -> None:
+        self.parts = ["<4s"]
+        self.off = 0
+
+    def align(self, size: int) -> None:
+        pad = -self.off % size
+        if pad:
+            self.parts.append(f"{pad}x")
+            self.off += pad
+
+    def prim(self, code: str, size: int, count: int = 1) -> None:
+        if count == 0:
+            return
+        if size > 1:
+            self.align(size)
+        self.parts.append(code if count == 1 else f"{count}{code}")
+        self.off += size * count
+
+    def blob(self, nbytes: int) -> None:
+        """Raw bytes (uint8[N], or a precomputed aligned block)."""
+        self.parts.append(f"{nbytes}s")
+        self.off += nbytes
+
+    def string(self, nbytes: int) -> None:
+        """A CDR string of ``nbytes`` UTF-8 bytes: uint32 length, bytes, NUL (``s`` pads it)."""
+        self.prim("I", 4)
+        self.blob(nbytes + 1)
+
+    def seq(self, code: str, size: int, n: int) -> None:
+        self.prim("I", 4)
+        self.prim(code, size, n)
+
+    def header(self, frame_id_len: int) -> None:
+        self.prim("i", 4)
+        self.prim("I", 4)
+        self.string(frame_id_len)
+
+    def compile(self) -> struct.Struct:
+        return struct.Struct("".join(self.parts))
+
+
+def _string_seq_block(names: Sequence[str], off: int) -> tuple[bytes, int]:
+    """Encode a ``string[]`` starting at CDR offset ``off`` (4-aligned): (bytes, new offset)."""
+    out = bytearray(struct.pack("<I", len(names)))
+    pos = off + 4
+    for s in names:
+        b = s.encode()
+        pad = -pos % 4
+        out += b"\x00" * pad
+        out += struct.pack("<I", len(b) + 1) + b + b"\x00"
+        pos += pad + 4 + len(b) + 1
+    return bytes(out), pos
+
+
+class _Buf:
+    """General CDR writer for the rare, variable-shaped messages (events, diagnostics)."""
+
+    __slots__ = ("b",)
+
+    def __init__(self) -> None:
+        self.b = bytearray(CDR_LE_HEADER)
+
+    def _align(self, size: int) -> None:
+        pad = -(len(self.b) - 4) % size
+        if pad:
+            self.b += b"\x00" * pad
+
+    def u8(self, v: int) -> None:
+        self.b.append(v & 0xFF)
+
+    def pack(self, code: str, size: int, v: Any) -> None:
+        self._align(size)
+        self.b += struct.pack("<" + code, v)
+
+    def string(self, s: str) -> None:
+        enc = s.encode()
+        self.pack("I", 4, len(enc) + 1)
+        self.b += enc + b"\x00"
+
+    def header(self, t_ns: int, frame_id: str) -> None:
+        sec, nsec = divmod(t_ns, _NS)
+        self.pack("i", 4, sec)
+        self.pack("I", 4, nsec)
+        self.string(frame_id)
+
+    def f64s(self, values: Sequence[float]) -> None:
+        self._align(8)
+        self.b += struct.pack(f"<{len(values)}d", *values)
+
+
+# --------------------------------------------------------------------------
+# Encoders.  Each is ``make_encoder(frame_id)`` -> ``encode(t_ns, payload) -> bytes``;
+# the payload layouts are documented in logs/topics.py.
+# --------------------------------------------------------------------------
+
+Encoder = Callable[[int, tuple], bytes]
+Decoder = Callable[[bytes], tuple]
+
+
+def _frame_id(frame_id: str) -> tuple[int, bytes]:
+    b = frame_id.encode()
+    return len(b) + 1, b
+
+
+def enc_frame(frame_id: str) -> Encoder:
+    """can_msgs/msg/Frame from (id, is_rtr, is_extended, is_error, dlc, data)."""
+    flen, fid = _frame_id(frame_id)
+    lay = _Layout()
+    lay.header(flen - 1)
+    lay.prim("I", 4)
+    lay.prim("?", 1, 1)
+    lay.prim("?", 1, 1)
+    lay.prim("?", 1, 1)
+    lay.prim("B", 1)
+    lay.blob(8)
+    pack = lay.compile().pack
+    H = CDR_LE_HEADER
+
+    def encode(t_ns: int, p: tuple) -> bytes:
+        if len(p[5]) > 8:
+            raise ValueError(f"data: {len(p[5])} bytes, can_msgs/Frame holds at most 8")
+        return pack(H, t_ns // _NS, t_ns % _NS, flen, fid, p[0], p[1], p[2], p[3], p[4], p[5])
+
+    return encode
+
+
+def enc_joint_state(frame_id: str) -> Encoder:
+    """sensor_msgs/msg/JointState from (names, position, velocity, effort)."""
+    flen, fid = _frame_id(frame_id)
+    cache: dict[tuple, tuple[Callable[..., bytes], bytes]] = {}
+    H = CDR_LE_HEADER
+
+    def build(names: tuple, n1: int, n2: int, n3: int) -> tuple[Callable[..., bytes], bytes]:
+        lay = _Layout()
+        lay.header(flen - 1)
+        lay.align(4)
+        block, _ = _string_seq_block(names, lay.off)
+        lay.blob(len(block))
+        for n in (n1, n2, n3):
+            lay.seq("d", 8, n)
+        return lay.compile().pack, block
+
+    def encode(t_ns: int, p: tuple) -> bytes:
+        names, pos, vel, eff = p
+        key = (tuple(names), len(pos), len(vel), len(eff))
+        entry = cache.get(key)
+        if entry is None:
+            entry = cache[key] = build(*key)
+        pack, block = entry
+        return pack(H, t_ns // _NS, t_ns % _NS, flen, fid, block,
+                    key[1], *pos, key[2], *vel, key[3], *eff)
+
+    return encode
+
+
+def enc_wrench_stamped(frame_id: str) -> Encoder:
+    """geometry_msgs/msg/WrenchStamped from (fx, fy, fz, mx, my, mz)."""
+    flen, fid = _frame_id(frame_id)
+    lay = _Layout()
+    lay.header(flen - 1)
+    lay.prim("d", 8, 6)
+    pack = lay.compile().pack
+    H = CDR_LE_HEADER
+
+    def encode(t_ns: int, p: tuple) -> bytes:
+        return pack(H, t_ns // _NS, t_ns % _NS, flen, fid, *p)
+
+    return encode
+
+
+def enc_gauge_counts(frame_id: str) -> Encoder:
+    """hil_msgs/msg/GaugeCounts from (count_1, ..., count_n)."""
+    flen, fid = _frame_id(frame_id)
+    cache: dict[int, Callable[..., bytes]] = {}
+    H = CDR_LE_HEADER
+
+    def encode(t_ns: int, p: tuple) -> bytes:
+        n = len(p)
+        pack = cache.get(n)
+        if pack is None:
+            lay = _Layout()
+            lay.header(flen - 1)
+            lay.seq("i", 4, n)
+            pack = cache[n] = lay.compile().pack
+        return pack(H, t_ns // _NS, t_ns % _NS, flen, fid, n, *p)
+
+    return encode
+
+
+def enc_controller_state(frame_id: str) -> Encoder:
+    """hil_msgs/msg/ControllerState from (tick, S, x_d, f_d, x, f, x_e, f_e, tau_p, tau_f, tau)."""
+    flen, fid = _frame_id(frame_id)
+    cache: dict[tuple, Callable[..., bytes]] = {}
+    H = CDR_LE_HEADER
+
+    def encode(t_ns: int, p: tuple) -> bytes:
+        tick, a0, a1, a2, a3, a4, a5, a6, a7, a8, a9 = p
+        key = (len(a0), len(a1), len(a2), len(a3), len(a4), len(a5), len(a6), len(a7), len(a8), len(a9))
+        pack = cache.get(key)
+        if pack is None:
+            lay = _Layout()
+            lay.header(flen - 1)
+            lay.prim("Q", 8)
+            for n in key:
+                lay.seq("d", 8, n)
+            pack = cache[key] = lay.compile().pack
+        return pack(H, t_ns // _NS, t_ns % _NS, flen, fid, tick,
+                    key[0], *a0, key[1], *a1, key[2], *a2, key[3], *a3, key[4], *a4,
+                    key[5], *a5, key[6], *a6, key[7], *a7, key[8], *a8, key[9], *a9)
+
+    return encode
+
+
+def enc_loop_timing(frame_id: str) -> Encoder:
+    """hil_msgs/msg/LoopTiming from (tick, period_ns, lateness_ns, compute_ns, sync_to_cmd_ns, missed, late)."""
+    flen, fid = _frame_id(frame_id)
+    lay = _Layout()
+    lay.header(flen - 1)
+    lay.prim("Q", 8)
+    lay.prim("q", 8, 4)
+    lay.prim("I", 4, 2)
+    pack = lay.compile().pack
+    H = CDR_LE_HEADER
+
+    def encode(t_ns: int, p: tuple) -> bytes:
+        return pack(H, t_ns // _NS, t_ns % _NS, flen, fid, *p)
+
+    return encode
+
+
+def enc_sim_truth(frame_id: str) -> Encoder:
+    """hil_msgs/msg/SimTruth from ((fx, fy, fz, mx, my, mz), position, velocity, effort, surface_position, contact)."""
+    flen, fid = _frame_id(frame_id)
+    cache: dict[tuple, Callable[..., bytes]] = {}
+    H = CDR_LE_HEADER
+
+    def encode(t_ns: int, p: tuple) -> bytes:
+        w, pos, vel, eff, surface, contact = p
+        key = (len(pos), len(vel), len(eff))
+        pack = cache.get(key)
+        if pack is None:
+            lay = _Layout()
+            lay.header(flen - 1)
+            lay.prim("d", 8, 6)
+            for n in key:
+                lay.seq("d", 8, n)
+            lay.prim("d", 8)
+            lay.prim("?", 1)
+            pack = cache[key] = lay.compile().pack
+        return pack(H, t_ns // _NS, t_ns % _NS, flen, fid, *w,
+                    key[0], *pos, key[1], *vel, key[2], *eff, surface, contact)
+
+    return encode
+
+
+def enc_wrench_reference(frame_id: str) -> Encoder:
+    """hil_msgs/msg/WrenchReference from (label, (fx, fy, fz, mx, my, mz))."""
+
+    def encode(t_ns: int, p: tuple) -> bytes:
+        label, w = p
+        b = _Buf()
+        b.header(t_ns, frame_id)
+        b.string(label)
+        b.f64s(tuple(w))
+        return bytes(b.b)
+
+    return encode
+
+
+def enc_log(frame_id: str) -> Encoder:
+    """rcl_interfaces/msg/Log from (level, name, msg); file/function/line left empty (no header, so frame_id unused)."""
+
+    def encode(t_ns: int, p: tuple) -> bytes:
+        level, name, msg = p
+        b = _Buf()
+        sec, nsec = divmod(t_ns, _NS)
+        b.pack("i", 4, sec)
+        b.pack("I", 4, nsec)
+        b.u8(int(level))
+        b.string(name)
+        b.string(msg)
+        b.string("")
+        b.string("")
+        b.pack("I", 4, 0)
+        return bytes(b.b)
+
+    return encode
+
+
+def enc_diagnostic_array(frame_id: str) -> Encoder:
+    """diagnostic_msgs/msg/DiagnosticArray from ((level, name, message, hardware_id, ((key, value), ...)), ...)."""
+
+    def encode(t_ns: int, p: tuple) -> bytes:
+        b = _Buf()
+        b.header(t_ns, frame_id)
+        b.pack("I", 4, len(p))
+        for level, name, message, hardware_id, values in p:
+            b.u8(int(level))
+            b.string(name)
+            b.string(message)
+            b.string(hardware_id)
+            b.pack("I", 4, len(values))
+            for k, v in values:
+                b.string(str(k))
+                b.string(str(v))
+        return bytes(b.b)
+
+    return encode
+
+
+# --------------------------------------------------------------------------
+# Decoders: bytes -> the same payload tuple (the header stamp is the log time,
+# so it is not repeated in the tuple).
+# --------------------------------------------------------------------------
+
+class DecodeError(ValueError):
+    """A message whose bytes do not fit its schema."""
+
+
+_U32 = struct.Struct("<I").unpack_from
+
+
+@lru_cache(maxsize=256)
+def _arr(code: str, n: int) -> Callable:
+    return struct.Struct(f"<{n}{code}").unpack_from
+
+
+class _Rd:
+    """Sequential CDR reader (offsets relative to after the 4-byte header)."""
+
+    __slots__ = ("d", "p")
+
+    def __init__(self, data: bytes) -> None:
+        if len(data) < 4 or data[1] != 1:
+            raise DecodeError("not little-endian CDR (encapsulation header)")
+        self.d = data
+        self.p = 4
+
+    def _al(self, size: int) -> None:
+        self.p += -(self.p - 4) % size
+
+    def prim(self, code: str, size: int, n: int = 1) -> tuple:
+        if size > 1:
+            self._al(size)
+        v = _arr(code, n)(self.d, self.p)
+        self.p += size * n
+        return v
+
+    def u32(self) -> int:
+        self._al(4)
+        v = _U32(self.d, self.p)[0]
+        self.p += 4
+        return v
+
+    def string(self) -> str:
+        n = self.u32()
+        s = bytes(self.d[self.p:self.p + n])
+        if len(s) != n:
+            raise DecodeError("string runs past the end of the message")
+        self.p += n
+        return s[:-1].decode() if n else ""
+
+    def seq(self, code: str, size: int) -> tuple:
+        n = self.u32()
+        if n == 0:
+            return ()
+        if n * size > len(self.d) - self.p:  # a count beyond the data: corrupt
+            raise DecodeError("sequence runs past the end of the message")
+        return self.prim(code, size, n)
+
+    def header(self) -> None:
+        self.p += 8  # stamp (== log time)
+        self.string()
+
+
+def _safe(fn: Callable[[bytes], tuple]) -> Decoder:
+    def decode(data: bytes) -> tuple:
+        try:
+            return fn(data)
+        except DecodeError:
+            raise
+        except (struct.error, UnicodeDecodeError, IndexError, ValueError) as exc:
+            raise DecodeError(f"{fn.__name__}: {exc}") from None
+
+    decode.__name__ = fn.__name__
+    return decode
+
+
+@lru_cache(maxsize=64)
+def _frame_unpack(flen: int) -> Callable:
+    lay = _Layout()
+    lay.header(flen - 1)
+    lay.prim("I", 4)
+    lay.prim("?", 1, 1)
+    lay.prim("?", 1, 1)
+    lay.prim("?", 1, 1)
+    lay.prim("B", 1)
+    lay.blob(8)
+    s = lay.compile()
+    return s.unpack_from
+
+
+def dec_frame(data: bytes) -> tuple:
+    flen = _U32(data, 12)[0]
+    v = _frame_unpack(flen)(data)
+    dlc = v[9]
+    return (v[5], v[6], v[7], v[8], dlc, b"" if v[6] else v[10][:dlc])
+
+
+def dec_joint_state(data: bytes) -> tuple:
+    r = _Rd(data)
+    r.header()
+    names = tuple(r.string() for _ in range(r.u32()))
+    return (names, r.seq("d", 8), r.seq("d", 8), r.seq("d", 8))
+
+
+def dec_wrench_stamped(data: bytes) -> tuple:
+    r = _Rd(data)
+    r.header()
+    return r.prim("d", 8, 6)
+
+
+def dec_gauge_counts(data: bytes) -> tuple:
+    r = _Rd(data)
+    r.header()
+    return r.seq("i", 4)
+
+
+def dec_controller_state(data: bytes) -> tuple:
+    r = _Rd(data)
+    r.header()
+    tick = r.prim("Q", 8)[0]
+    return (tick,) + tuple(r.seq("d", 8) for _ in range(10))
+
+
+def dec_loop_timing(data: bytes) -> tuple:
+    r = _Rd(data)
+    r.header()
+    return r.prim("Q", 8) + r.prim("q", 8, 4) + r.prim("I", 4, 2)
+
+
+def dec_sim_truth(data: bytes) -> tuple:
+    r = _Rd(data)
+    r.header()
+    w = r.prim("d", 8, 6)
+    pos, vel, eff = r.seq("d", 8), r.seq("d", 8), r.seq("d", 8)
+    surface = r.prim("d", 8)[0]
+    contact = r.prim("?", 1)[0]
+    return (w, pos, vel, eff, surface, contact)
+
+
+def dec_wrench_reference(data: bytes) -> tuple:
+    r = _Rd(data)
+    r.header()
+    label = r.string()
+    return (label, r.prim("d", 8, 6))
+
+
+def dec_log(data: bytes) -> tuple:
+    r = _Rd(data)
+    r.p += 8
+    level = r.prim("B", 1)[0]
+    return (level, r.string(), r.string())
+
+
+def dec_diagnostic_array(data: bytes) -> tuple:
+    r = _Rd(data)
+    r.header()
+    out = []
+    for _ in range(r.u32()):
+        level = r.prim("B", 1)[0]
+        name, message, hw = r.string(), r.string(), r.string()
+        values = tuple((r.string(), r.string()) for _ in range(r.u32()))
+        out.append((level, name, message, hw, values))
+    return tuple(out)
+
+
+ENCODERS: dict[str, Callable[[str], Encoder]] = {
+    "can_msgs/msg/Frame": enc_frame,
+    "sensor_msgs/msg/JointState": enc_joint_state,
+    "geometry_msgs/msg/WrenchStamped": enc_wrench_stamped,
+    "hil_msgs/msg/GaugeCounts": enc_gauge_counts,
+    "hil_msgs/msg/ControllerState": enc_controller_state,
+    "hil_msgs/msg/LoopTiming": enc_loop_timing,
+    "hil_msgs/msg/SimTruth": enc_sim_truth,
+    "hil_msgs/msg/WrenchReference": enc_wrench_reference,
+    "rcl_interfaces/msg/Log": enc_log,
+    "diagnostic_msgs/msg/DiagnosticArray": enc_diagnostic_array,
+}
+"""ROS 2 type -> encoder factory (takes the header's frame_id)."""
+
+DECODERS: dict[str, Decoder] = {
+    "can_msgs/msg/Frame": _safe(dec_frame),
+    "sensor_msgs/msg/JointState": _safe(dec_joint_state),
+    "geometry_msgs/msg/WrenchStamped": _safe(dec_wrench_stamped),
+    "hil_msgs/msg/GaugeCounts": _safe(dec_gauge_counts),
+    "hil_msgs/msg/ControllerState": _safe(dec_controller_state),
+    "hil_msgs/msg/LoopTiming": _safe(dec_loop_timing),
+    "hil_msgs/msg/SimTruth": _safe(dec_sim_truth),
+    "hil_msgs/msg/WrenchReference": _safe(dec_wrench_reference),
+    "rcl_interfaces/msg/Log": _safe(dec_log),
+    "diagnostic_msgs/msg/DiagnosticArray": _safe(dec_diagnostic_array),
+}
+"""ROS 2 type -> decoder (bytes -> payload tuple); raises DecodeError on bad bytes."""
+
+# Log levels of rcl_interfaces/msg/Log.
+DEBUG, INFO, WARN, ERROR, FATAL = 10, 20, 30, 40, 50
+LEVEL_NAMES = {DEBUG: "DEBUG", INFO: "INFO", WARN: "WARN", ERROR: "ERROR", FATAL: "FATAL"}

@@ -1,0 +1,441 @@
+r"""The simulated 2-DOF arm, wrist, hand and reaction surface: eqs (5)-(11) (a pure model).
+
+No I/O and no clock: ``ArmPlant.advance(tau, duration)`` integrates the model
+over ``duration`` simulated seconds with the joint forces held (zero-order hold).
+
+Model and derivation
+--------------------
+Coordinates: arm joints q = (q1 rad, q2 m), and the hand position p in the base
+frame {B} (inertial coordinates, so the hand's kinetic energy has no q terms).
+The hand is the point mass M3, tied to the arm tip Lambda(q) (drivers/arm.py,
+eq 10) by the isotropic wrist spring Kw; its deflection in {H} is
+w = R(q1)^T (p - Lambda(q)).  One Lagrangian
+
+    L = 1/2 I1(q2) q1d^2 + 1/2 M2 q2d^2 + 1/2 M3 |pd|^2
+        - 1/2 Kw |p - Lambda(q)|^2 - 1/2 Kr max(delta, 0)^2,
+
+with delta = p . d - x_r(t) the penetration into the surface (sim_node/surface.py,
+eq 9), gives, with the friction B_i of eq (11) and actuator forces tau_i:
+
+    I1 q1dd = tau1 + B1 + J1(q) . Kw (p - Lambda) - I1'(q2) q1d q2d            (5)
+    M2 q2dd = tau2 + B2 + J2(q) . Kw (p - Lambda) + 1/2 I1'(q2) q1d^2          (6)
+    M3 pdd  = -Kw (p - Lambda) - Kr max(delta, 0) d                          (7)-(8)
+
+J1, J2 are the columns of J = dLambda/dq.  Because p - Lambda = R w,
+J1 . R w = q2 w2 + l w1 and J2 . R w = w1: the coupling terms are exactly
+q2 Kw w2 + l Kw w1 of eq (5) and Kw w1 of eq (6).  The I1' terms are the
+Coriolis/centrifugal terms of the configuration-dependent inertia, which the
+paper leaves out.  With the arm still (R, Lambda constant), M3 wdd = R^T M3 pdd
+gives M3 w1dd = -Kw w1 - f_x cos q1 and M3 w2dd = -Kw w2 + f_x sin q1 for the
+default surface (d = +X, f_x = Kr delta): eqs (7)-(8).  With the joints held
+and the hand in contact the hand oscillates at sqrt((Kr + Kw)/M3)/2pi: eq (18).
+
+Reading of the paper's parameters: I1(q2) = 3.98 - 5.25 q2 + 6.47 q2^2 is the
+arm WITHOUT the hand, and M2 is the prismatic inertia of the arm alone; the
+hand's M3 is carried by its own coordinates p, so with a rigid wrist the radial
+inertia becomes M2 + M3 as in eq (6).  M1 (14.7 kg) enters no equation and is
+not a parameter here.
+
+Sensed force (common.md): the force the wrist applies to the hand, in {H}:
+^H F = -Kw w = Kw R^T (Lambda - p).  In static contact it equals the push of the
+hand on the surface.
+
+Friction, eq (11), exact stick-slip (Karnopp): for each joint, with the net
+generalized force F_i = tau_i + J_i . Kw (p - Lambda) + (inertial I1' term):
+a stuck joint (velocity exactly 0) stays stuck while |F_i| <= tau_s,i; beyond
+that it breaks away and slides with Coulomb friction tau_c,i opposing F_i.  A
+sliding joint feels -sgn(qd_i) tau_c,i - b_i qd_i; if its velocity would cross
+zero within a step it stops (goes stuck) instead, and inside the band
+|hand speed| < stick_band (q1: stick_band / sqrt(q2^2 + l^2) rad/s, q2:
+stick_band m/s) it sticks as soon as |F_i| <= tau_s,i.  A joint with
+tau_s = tau_c = 0 is frictionless (viscous only).
+
+Integration: fixed-step semi-implicit (symplectic) Euler at ``step_hz``
+(48 kHz: a whole number of steps in 1/60, 1/80, 1/120 and 1/1000 s).  Forces
+at step k use positions and velocities at k; velocities are updated first and
+positions with the new velocities, so the undamped 272.5 Hz mode of eq (18)
+(omega h = 0.036) keeps its amplitude (no numerical damping; frequency error
+~(omega h)^2/24).  Within one kernel call the surface moves linearly; advance()
+cuts calls at the scenario's velocity jumps and into chords for sinusoids.
+The kernel is compiled by numba on its first call (cached on disk), and is the
+same code in pure Python under NUMBA_DISABLE_JIT=1.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from drivers.arm import ArmGeometry, hand_position, inverse_kinematics, jacobian
+from sim_node.surface import SurfaceScenario
+
+
+# ---------------------------------------------------------------------------------- params
+@dataclass(frozen=True)
+class FrictionParams:
+    """Joint friction of eq (11), per joint (q1 N*m, q2 N); Appendix A defaults."""
+
+    tau_c: tuple[float, ...] = (5.00, 3.5)
+    """Coulomb (sliding) friction."""
+    tau_s: tuple[float, ...] = (5.75, 4.6)
+    """Static (breakaway) friction, >= tau_c."""
+    viscous: tuple[float, ...] = (0.0, 0.0)
+    """Viscous coefficient (N*m*s/rad, N*s/m), not in the paper."""
+    stick_band: float = 1e-3
+    """Hand speed below which a joint counts as at rest, m/s (q1: divided by the radius)."""
+
+    def __post_init__(self) -> None:
+        for name in ("tau_c", "tau_s", "viscous"):
+            v = getattr(self, name)
+            if len(v) != 2:
+                raise ValueError(f"{name}: needs 2 values (q1, q2), got {len(v)}")
+            if not all(math.isfinite(x) and x >= 0.0 for x in v):
+                raise ValueError(f"{name}: values must be finite and >= 0, got {v!r}")
+        if any(s < c for s, c in zip(self.tau_s, self.tau_c)):
+            raise ValueError(f"tau_s: must be >= tau_c {self.tau_c!r}, got {self.tau_s!r}")
+        if not (math.isfinite(self.stick_band) and self.stick_band >= 0.0):
+            raise ValueError(f"stick_band: must be finite and >= 0, got {self.stick_band!r}")
+
+
+NO_FRICTION = FrictionParams(tau_c=(0.0, 0.0), tau_s=(0.0, 0.0))
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Arm, wrist, hand and surface constants (Appendix A defaults)."""
+
+    geometry: ArmGeometry = field(default_factory=ArmGeometry)
+    """Link offset l (0.153 m): the simulator's truth."""
+    I1_coeffs: tuple[float, ...] = (3.98, -5.25, 6.47)
+    """I1(q2) = c0 + c1 q2 + c2 q2^2, kg*m^2: joint-1 inertia of the arm without the hand."""
+    M2: float = 6.68
+    """Prismatic inertia of the arm without the hand, kg."""
+    M3: float = 0.58
+    """Hand mass, kg."""
+    Kw: float = 8e5
+    """Wrist (force sensor) stiffness, N/m, isotropic in the plane."""
+    Kr: float = 9e5
+    """Reaction-surface stiffness, N/m (eq 9)."""
+    friction: FrictionParams = field(default_factory=FrictionParams)
+    step_hz: int = 48000
+    """Integration rate, Hz."""
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.geometry.link_offset) and self.geometry.link_offset >= 0.0):
+            raise ValueError(f"geometry: link_offset must be finite and >= 0, got {self.geometry.link_offset!r}")
+        if len(self.I1_coeffs) != 3 or not all(math.isfinite(c) for c in self.I1_coeffs):
+            raise ValueError(f"I1_coeffs: needs 3 finite values (c0, c1, c2), got {self.I1_coeffs!r}")
+        c0, c1, c2 = self.I1_coeffs
+        # I1 must stay > 0 for every extension q2 >= 0.
+        if c2 < 0.0 or (c2 == 0.0 and c1 < 0.0):
+            raise ValueError(f"I1_coeffs: I1(q2) turns negative for large q2, got {self.I1_coeffs!r}")
+        q2min = -c1 / (2.0 * c2) if c2 > 0.0 and c1 < 0.0 else 0.0
+        if c0 + c1 * q2min + c2 * q2min * q2min <= 0.0:
+            raise ValueError(f"I1_coeffs: I1(q2) must be > 0 for q2 >= 0, got {self.I1_coeffs!r}")
+        for name in ("M2", "M3", "Kw"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"{name}: must be finite and > 0, got {v!r}")
+        if not (math.isfinite(self.Kr) and self.Kr >= 0.0):
+            raise ValueError(f"Kr: must be finite and >= 0, got {self.Kr!r}")
+        if isinstance(self.step_hz, bool) or not isinstance(self.step_hz, int) or self.step_hz <= 0:
+            raise ValueError(f"step_hz: must be a positive int, got {self.step_hz!r}")
+
+    def I1(self, q2: float) -> float:
+        c0, c1, c2 = self.I1_coeffs
+        return c0 + q2 * (c1 + c2 * q2)
+
+
+# ---------------------------------------------------------------------------------- outputs
+class PlantState(NamedTuple):
+    q1: float
+    q2: float
+    q1d: float
+    q2d: float
+    hand_x: float
+    hand_y: float
+    hand_vx: float
+    hand_vy: float
+    stuck1: bool
+    stuck2: bool
+
+
+class PlantOutputs(NamedTuple):
+    t: float
+    q1: float
+    q2: float
+    q1d: float
+    q2d: float
+    hand_x: float
+    hand_y: float
+    wrist_force_Hx: float
+    """Sensed force ^H F = -Kw w, x (common.md), N."""
+    wrist_force_Hy: float
+    contact_force: float
+    """Surface push on the hand along its outward normal, >= 0, N."""
+    in_contact: bool
+    surface_x: float
+    """Surface placement along the push direction (base X of the plane by default), m."""
+    stuck1: bool
+    stuck2: bool
+
+
+# ---------------------------------------------------------------------------------- kernel
+# Layout of the parameter vector handed to the kernel.
+_P_C0, _P_C1, _P_C2, _P_M2, _P_M3, _P_KW, _P_KR, _P_L, _P_TC1, _P_TC2, _P_TS1, _P_TS2, \
+    _P_B1, _P_B2, _P_BAND = range(15)
+
+
+@njit(cache=True)
+def _joint_velocity(v, stuck, f, m, h, tc, ts, b, band):
+    """One joint's velocity update under eq (11) stick-slip; returns (v_new, stuck_new)."""
+    if ts <= 0.0 and tc <= 0.0:
+        return v + h * (f - b * v) / m, False
+    if stuck or abs(v) < band:
+        if abs(f) <= ts:
+            return 0.0, True          # static friction holds the joint
+        if v == 0.0:                  # break away: Coulomb opposes the net force
+            fr = tc if f > 0.0 else -tc
+            return h * (f - fr) / m, False
+    fr = (tc if v > 0.0 else -tc) + b * v
+    vn = v + h * (f - fr) / m
+    if vn * v <= 0.0:                 # would cross zero within the step: stop
+        return 0.0, True
+    return vn, False
+
+
+@njit(cache=True)
+def _integrate(n, h, x, stuck, tau1, tau2, p, s0, sv, dx, dy):
+    """n symplectic-Euler steps of eqs (5)-(9), (11); x (8 floats), stuck (2 ints) in place."""
+    q1 = x[0]; q2 = x[1]; q1d = x[2]; q2d = x[3]
+    hx = x[4]; hy = x[5]; vx = x[6]; vy = x[7]
+    st1 = stuck[0] != 0
+    st2 = stuck[1] != 0
+    c0 = p[_P_C0]; c1 = p[_P_C1]; c2 = p[_P_C2]
+    m2 = p[_P_M2]; m3 = p[_P_M3]; kw = p[_P_KW]; kr = p[_P_KR]; l = p[_P_L]
+    tc1 = p[_P_TC1]; tc2 = p[_P_TC2]; ts1 = p[_P_TS1]; ts2 = p[_P_TS2]
+    b1 = p[_P_B1]; b2 = p[_P_B2]; band = p[_P_BAND]
+    hm3 = h / m3
+    for k in range(n):
+        c = math.cos(q1)
+        s = math.sin(q1)
+        # Wrist spring force on the arm tip: Kw (p - Lambda(q)), eq (10) for Lambda.
+        fx = kw * (hx - (q2 * c + l * s))
+        fy = kw * (hy - (q2 * s - l * c))
+        i1 = c0 + q2 * (c1 + c2 * q2)
+        di1 = c1 + 2.0 * c2 * q2
+        # Net generalized forces without friction: actuator + J^T (wrist) + inertial, eqs (5)-(6).
+        f1 = tau1 + (l * c - q2 * s) * fx + (q2 * c + l * s) * fy - di1 * q1d * q2d
+        f2 = tau2 + c * fx + s * fy + 0.5 * di1 * q1d * q1d
+        q1d, st1 = _joint_velocity(q1d, st1, f1, i1, h, tc1, ts1, b1, band / math.sqrt(q2 * q2 + l * l))
+        q2d, st2 = _joint_velocity(q2d, st2, f2, m2, h, tc2, ts2, b2, band)
+        # Hand, eqs (7)-(9): wrist reaction and the unilateral contact spring.
+        ax = -fx
+        ay = -fy
+        pen = hx * dx + hy * dy - (s0 + sv * (k * h))
+        if pen > 0.0:
+            ax -= kr * pen * dx
+            ay -= kr * pen * dy
+        vx += hm3 * ax
+        vy += hm3 * ay
+        q1 += h * q1d
+        q2 += h * q2d
+        hx += h * vx
+        hy += h * vy
+    x[0] = q1; x[1] = q2; x[2] = q1d; x[3] = q2d
+    x[4] = hx; x[5] = hy; x[6] = vx; x[7] = vy
+    stuck[0] = 1 if st1 else 0
+    stuck[1] = 1 if st2 else 0
+
+
+# ---------------------------------------------------------------------------------- plant
+def _pair(name: str, v) -> tuple[float, float]:
+    try:
+        a, b = v
+        a, b = float(a), float(b)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: needs 2 numbers, got {v!r}") from None
+    if not (math.isfinite(a) and math.isfinite(b)):
+        raise ValueError(f"{name}: must be finite, got {v!r}")
+    return a, b
+
+
+class ArmPlant:
+    """The simulated arm (module docstring).  Starts at q = (0, 0.7) at rest, t = 0."""
+
+    def __init__(self, params: PlantParams = PlantParams(), surface: SurfaceScenario = SurfaceScenario()):
+        if not isinstance(params, PlantParams):
+            raise ValueError(f"params: must be PlantParams, got {type(params).__name__}")
+        self._params = params
+        self._h = 1.0 / params.step_hz
+        fr = params.friction
+        self._p = np.array([*params.I1_coeffs, params.M2, params.M3, params.Kw, params.Kr,
+                            params.geometry.link_offset, fr.tau_c[0], fr.tau_c[1],
+                            fr.tau_s[0], fr.tau_s[1], fr.viscous[0], fr.viscous[1],
+                            fr.stick_band], dtype=np.float64)
+        self._has_friction = (fr.tau_s[0] > 0.0, fr.tau_s[1] > 0.0)
+        self._x = np.zeros(8, dtype=np.float64)
+        self._stuck = np.zeros(2, dtype=np.int64)
+        self._k = 0
+        self.set_surface(surface)
+        self.reset((0.0, 0.7))
+
+    # -- configuration -------------------------------------------------------------------
+    @property
+    def params(self) -> PlantParams:
+        return self._params
+
+    @property
+    def surface(self) -> SurfaceScenario:
+        return self._surface
+
+    def set_surface(self, surface: SurfaceScenario) -> None:
+        """Replace the surface scenario (its time is the plant's time)."""
+        if not isinstance(surface, SurfaceScenario):
+            raise ValueError(f"surface: must be SurfaceScenario, got {type(surface).__name__}")
+        self._surface = surface
+        self._dir = surface.direction()
+        hz = self._params.step_hz
+        self._bp_steps = tuple(sorted({round(t * hz) for t in surface.breakpoints() if t > 0.0}))
+        span = surface.max_linear_span()
+        self._span_steps = max(1, int(span * hz)) if math.isfinite(span) else 0
+
+    def reset(self, q, qd=(0.0, 0.0), hand_offset_H=(0.0, 0.0)) -> None:
+        """Start at joints q, rates qd, hand at Lambda(q) + R(q1) w (w = hand_offset_H, m); t = 0.
+
+        The hand moves with the arm tip (w constant at first).  A joint with
+        static friction and qd_i == 0 starts stuck.
+        """
+        q1, q2 = _pair("q", q)
+        q1d, q2d = _pair("qd", qd)
+        w1, w2 = _pair("hand_offset_H", hand_offset_H)
+        l = self._params.geometry.link_offset
+        lx, ly = hand_position(q1, q2, l)
+        c, s = math.cos(q1), math.sin(q1)
+        j = jacobian(q1, q2, l)
+        # Hand velocity = J qd + q1d dR/dq1 w, so the wrist deflection starts constant.
+        vx = j[0, 0] * q1d + j[0, 1] * q2d + q1d * (-s * w1 - c * w2)
+        vy = j[1, 0] * q1d + j[1, 1] * q2d + q1d * (c * w1 - s * w2)
+        self._x[:] = (q1, q2, q1d, q2d, lx + c * w1 - s * w2, ly + s * w1 + c * w2, vx, vy)
+        self._stuck[0] = 1 if (q1d == 0.0 and self._has_friction[0]) else 0
+        self._stuck[1] = 1 if (q2d == 0.0 and self._has_friction[1]) else 0
+        self._k = 0
+
+    def place_touching(self, c_y: float, frame_origin=(0.0, -0.30), preload: float = 0.0) -> tuple[float, float]:
+        """Reset at rest with the hand on the surface at C-Y = c_y ({C}: origin frame_origin, axes of {B}).
+
+        preload (N, >= 0): start in static contact, the hand pushing the surface
+        with that force (penetration preload/Kr, wrist deflection preload/Kw).
+        Returns the joint forces J^T F that hold this state (zero net force on the joints).
+        """
+        ox, oy = _pair("frame_origin", frame_origin)
+        if not math.isfinite(c_y):
+            raise ValueError(f"c_y: must be finite, got {c_y!r}")
+        if not (math.isfinite(preload) and preload >= 0.0):
+            raise ValueError(f"preload: must be finite and >= 0, got {preload!r}")
+        dx, dy = self._dir
+        if abs(dx) < 1e-9:
+            raise ValueError("surface: normal_angle makes the surface parallel to base X; no point at that C-Y")
+        y = oy + c_y
+        x = (self._surface.position(0.0) - dy * y) / dx
+        p = self._params
+        pen = preload / p.Kr if p.Kr > 0.0 else 0.0
+        hx, hy = x + pen * dx, y + pen * dy
+        # Arm tip beyond the hand by preload/Kw along d: the wrist pushes the hand with F d.
+        tip = preload / p.Kw
+        l = p.geometry.link_offset
+        q1, q2 = inverse_kinematics(hx + tip * dx, hy + tip * dy, l)
+        c, s = math.cos(q1), math.sin(q1)
+        ex, ey = -tip * dx, -tip * dy
+        self.reset((q1, q2), hand_offset_H=(c * ex + s * ey, -s * ex + c * ey))
+        j = jacobian(q1, q2, l)
+        return (float(preload * (j[0, 0] * dx + j[1, 0] * dy)), float(preload * (j[0, 1] * dx + j[1, 1] * dy)))
+
+    # -- stepping ------------------------------------------------------------------------
+    def advance(self, tau, duration: float) -> None:
+        """Integrate over duration s (a whole number of steps) with joint forces tau (N*m, N) held."""
+        t1, t2 = _pair("tau", tau)
+        if not math.isfinite(duration) or duration < 0.0:
+            raise ValueError(f"duration: must be finite and >= 0, got {duration!r}")
+        hz = self._params.step_hz
+        nf = duration * hz
+        n = round(nf)
+        if abs(nf - n) > 1e-6:
+            raise ValueError(f"duration: {duration!r} s is not a whole number of {hz} Hz steps")
+        if n == 0:
+            return
+        h = self._h
+        pos = self._surface.position
+        dx, dy = self._dir
+        k = self._k
+        k_end = k + n
+        if not self._bp_steps and not self._span_steps:
+            s0 = pos(k * h)
+            _integrate(n, h, self._x, self._stuck, t1, t2, self._p, s0, 0.0, dx, dy)
+        else:
+            while k < k_end:
+                kb = k_end
+                for b in self._bp_steps:
+                    if b > k:
+                        kb = min(kb, b)
+                        break
+                if self._span_steps:
+                    kb = min(kb, k + self._span_steps)
+                m = kb - k
+                s0 = pos(k * h)
+                sv = (pos(kb * h) - s0) / (m * h)   # the chord: exact at both ends
+                _integrate(m, h, self._x, self._stuck, t1, t2, self._p, s0, sv, dx, dy)
+                k = kb
+        self._k = k_end
+
+    def tap(self, impulse_N_s) -> None:
+        """An instantaneous impulse on the hand (base frame, N*s): its velocity jumps by impulse/M3."""
+        ix, iy = _pair("impulse_N_s", impulse_N_s)
+        self._x[6] += ix / self._params.M3
+        self._x[7] += iy / self._params.M3
+
+    set_external_impulse = tap
+
+    # -- reading -------------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        return self._k / self._params.step_hz
+
+    @property
+    def state(self) -> PlantState:
+        x = self._x
+        return PlantState(float(x[0]), float(x[1]), float(x[2]), float(x[3]), float(x[4]), float(x[5]),
+                          float(x[6]), float(x[7]), bool(self._stuck[0]), bool(self._stuck[1]))
+
+    def _geometry(self):
+        x = self._x
+        q1, q2, hx, hy = float(x[0]), float(x[1]), float(x[4]), float(x[5])
+        lx, ly = hand_position(q1, q2, self._params.geometry.link_offset)
+        xs = self._surface.position(self.time)
+        pen = hx * self._dir[0] + hy * self._dir[1] - xs
+        return q1, hx - lx, hy - ly, pen, xs
+
+    def outputs(self) -> PlantOutputs:
+        q1, ex, ey, pen, xs = self._geometry()
+        kw = self._params.Kw
+        c, s = math.cos(q1), math.sin(q1)
+        x = self._x
+        return PlantOutputs(
+            t=self.time, q1=q1, q2=float(x[1]), q1d=float(x[2]), q2d=float(x[3]),
+            hand_x=float(x[4]), hand_y=float(x[5]),
+            # ^H F = -Kw R^T (p - Lambda)
+            wrist_force_Hx=-kw * (c * ex + s * ey), wrist_force_Hy=-kw * (-s * ex + c * ey),
+            contact_force=self._params.Kr * pen if pen > 0.0 else 0.0, in_contact=pen > 0.0,
+            surface_x=xs, stuck1=bool(self._stuck[0]), stuck2=bool(self._stuck[1]))
+
+    def energy(self) -> float:
+        """Kinetic + wrist spring + contact spring energy, J."""
+        _, ex, ey, pen, _ = self._geometry()
+        x = self._x
+        p = self._params
+        kin = 0.5 * (p.I1(float(x[1])) * x[2] ** 2 + p.M2 * x[3] ** 2 + p.M3 * (x[6] ** 2 + x[7] ** 2))
+        pot = 0.5 * p.Kw * (ex * ex + ey * ey) + (0.5 * p.Kr * pen * pen if pen > 0.0 else 0.0)
+        return float(kin + pot)

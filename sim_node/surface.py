@@ -1,0 +1,168 @@
+"""The reaction surface of eq (9): where it is, and how it moves (a pure model).
+
+The surface is a straight line in the base frame {B}.  ``normal_angle`` is the
+angle of its OUTWARD normal n (pointing from the surface towards the free
+space the hand comes from); the hand pushes along d = -n.  Its placement is one
+number, ``position(t)``: the line is {p : p . d = position(t)}, so the hand
+penetrates by  delta = p_hand . d - position(t)  and, while delta > 0, the
+contact spring pushes it back with  K_r delta  along n (eq 9, unilateral).
+
+Default (the project's experiments): n = -X (normal_angle = pi), d = +X, plane
+at base x = 0.70 m; then ``position(t)`` is the plane's base X and ``delta`` is
+C_x - C_xr of eq (9).  The stiffness K_r is PlantParams.Kr (sim_node/plant.py).
+
+Motion: every scenario is ``offset`` (its t = 0 placement) plus a sum of displacement segments,
+each active on its own window [start, end] and frozen at its end value after:
+
+- ramp:      velocity * (clip(t, start, end) - start)
+- sinusoid:  amplitude * (sin(2 pi frequency (tau) + phase) - sin(phase)),
+             tau = clip(t, start, end) - start
+             (the ``- sin(phase)`` makes every scenario start at ``offset``)
+
+``kind`` picks which: "fixed" (none), "ramp" (ramp_start, ramp_end,
+ramp_velocity; the defaults are Fig 8's 0.65 cm/s recession from 1 s to 3 s),
+"sinusoid" (sin_amplitude, sin_frequency, sin_phase, from t = 0 on), or
+"sequence" (``segments``, summed; they may overlap).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+# Sinusoids are handed to the plant as chords (the integrator moves the surface
+# linearly within one call); this many chords per period keeps the chord error
+# below 1.3e-3 of the amplitude.
+CHORDS_PER_PERIOD = 64
+
+
+@dataclass(frozen=True)
+class SurfaceSegment:
+    """One displacement of the surface along the push direction d, m."""
+
+    kind: Literal["ramp", "sinusoid"] = "ramp"
+    start: float = 0.0
+    """Start of the window, s."""
+    end: float = math.inf
+    """End of the window, s (the displacement holds its value afterwards)."""
+    velocity: float = 0.0
+    """Ramp speed along d, m/s (positive: the surface recedes from the hand)."""
+    amplitude: float = 0.0
+    """Sinusoid amplitude, m."""
+    frequency: float = 0.0
+    """Sinusoid frequency, Hz."""
+    phase: float = 0.0
+    """Sinusoid phase at ``start``, rad."""
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("ramp", "sinusoid"):
+            raise ValueError(f"kind: must be 'ramp' or 'sinusoid', got {self.kind!r}")
+        for name in ("start", "velocity", "amplitude", "frequency", "phase"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"{name}: must be finite, got {getattr(self, name)!r}")
+        if math.isnan(self.end) or self.end < self.start:
+            raise ValueError(f"end: must be >= start ({self.start}), got {self.end!r}")
+        if self.frequency < 0.0:
+            raise ValueError(f"frequency: must be >= 0, got {self.frequency!r}")
+
+    def displacement(self, t: float) -> float:
+        tau = min(max(t, self.start), self.end) - self.start
+        if self.kind == "ramp":
+            return self.velocity * tau
+        return self.amplitude * (math.sin(2.0 * math.pi * self.frequency * tau + self.phase)
+                                 - math.sin(self.phase))
+
+    def rate(self, t: float) -> float:
+        if not (self.start <= t < self.end):
+            return 0.0
+        if self.kind == "ramp":
+            return self.velocity
+        w = 2.0 * math.pi * self.frequency
+        return self.amplitude * w * math.cos(w * (t - self.start) + self.phase)
+
+
+@dataclass(frozen=True)
+class SurfaceScenario:
+    """Where the reaction surface is and how it moves (module docstring)."""
+
+    kind: Literal["fixed", "ramp", "sinusoid", "sequence"] = "fixed"
+    offset: float = 0.70
+    """Plane offset along the push direction d at t = 0, m (default: base x = 0.70 m)."""
+    normal_angle: float = math.pi
+    """Angle of the outward normal n in {B}, rad (pi: n = -X, the hand pushes in +X)."""
+    ramp_start: float = 1.0
+    ramp_end: float = 3.0
+    ramp_velocity: float = 0.0065
+    """m/s along d; Fig 8: the surface recedes at 0.65 cm/s."""
+    sin_amplitude: float = 0.0
+    sin_frequency: float = 1.0
+    sin_phase: float = 0.0
+    segments: tuple[SurfaceSegment, ...] = ()
+    """Used when kind == "sequence"."""
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("fixed", "ramp", "sinusoid", "sequence"):
+            raise ValueError(f"kind: must be fixed, ramp, sinusoid or sequence, got {self.kind!r}")
+        for name in ("offset", "normal_angle", "ramp_start", "ramp_velocity",
+                     "sin_amplitude", "sin_frequency", "sin_phase"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"{name}: must be finite, got {getattr(self, name)!r}")
+        if math.isnan(self.ramp_end) or self.ramp_end < self.ramp_start:
+            raise ValueError(f"ramp_end: must be >= ramp_start ({self.ramp_start}), got {self.ramp_end!r}")
+        if self.sin_frequency < 0.0:
+            raise ValueError(f"sin_frequency: must be >= 0, got {self.sin_frequency!r}")
+        if not isinstance(self.segments, tuple) or not all(isinstance(s, SurfaceSegment) for s in self.segments):
+            raise ValueError("segments: must be a tuple of SurfaceSegment")
+        if self.kind == "sequence" and not self.segments:
+            raise ValueError("segments: kind 'sequence' needs at least one segment")
+        # The effective segment list, built once (frozen: set through object.__setattr__).
+        if self.kind == "ramp":
+            eff = (SurfaceSegment("ramp", self.ramp_start, self.ramp_end, velocity=self.ramp_velocity),)
+        elif self.kind == "sinusoid":
+            eff = (SurfaceSegment("sinusoid", 0.0, math.inf, amplitude=self.sin_amplitude,
+                                  frequency=self.sin_frequency, phase=self.sin_phase),)
+        elif self.kind == "sequence":
+            eff = self.segments
+        else:
+            eff = ()
+        object.__setattr__(self, "_eff", eff)
+
+    # -- pure functions of time --------------------------------------------------------
+    def position(self, t: float) -> float:
+        """The plane offset along d at time t, m (eq 9's C_xr for the default surface)."""
+        x = self.offset
+        for seg in self._eff:  # type: ignore[attr-defined]
+            x += seg.displacement(t)
+        return x
+
+    def velocity(self, t: float) -> float:
+        """d position / dt at time t, m/s (right-sided at the window edges)."""
+        v = 0.0
+        for seg in self._eff:  # type: ignore[attr-defined]
+            v += seg.rate(t)
+        return v
+
+    def direction(self) -> tuple[float, float]:
+        """The push direction d = -n in {B} (unit)."""
+        return (-math.cos(self.normal_angle), -math.sin(self.normal_angle))
+
+    def breakpoints(self) -> tuple[float, ...]:
+        """Times where the velocity jumps (window edges), sorted."""
+        out = set()
+        for seg in self._eff:  # type: ignore[attr-defined]
+            out.add(seg.start)
+            if math.isfinite(seg.end):
+                out.add(seg.end)
+        return tuple(sorted(out))
+
+    def max_linear_span(self) -> float:
+        """Longest time over which a chord follows the motion well enough, s (inf: piecewise linear)."""
+        span = math.inf
+        for seg in self._eff:  # type: ignore[attr-defined]
+            if seg.kind == "sinusoid" and seg.amplitude != 0.0 and seg.frequency > 0.0:
+                span = min(span, 1.0 / (CHORDS_PER_PERIOD * seg.frequency))
+        return span
+
+    def is_fixed(self) -> bool:
+        return not self._eff  # type: ignore[attr-defined]
+

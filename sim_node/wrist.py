@@ -1,0 +1,306 @@
+"""Simulated force-sensing wrist: the Scheinman "Maltese cross" of Fig 4.
+
+Raibert & Craig (1981), Fig 4 and the experiments section: one strain gauge on
+each of the 16 faces of the cross webbing, operated as 8 voltage-divider pairs
+that measure the 6-axis wrench in the hand frame {H}.  This module is a pure
+numeric model (no I/O, no clocks): a wrench in, 8 raw ADC counts out.
+
+Geometry.  Four webs leave the central hub along +x, +y, -x, -y of the sensor
+frame ({H} with z normal to the plane of motion), at load radius R
+(``hub_radius``).  Each web has two gauge pairs: one for bending in the x-y
+plane (the web's tangential load, gauges 1, 3, 5, 7 in Craig's 1-based
+numbering) and one for bending out of the plane (its z load, gauges 2, 4, 6,
+8).  The flexured outer ends release the radial load, so a wrench on the hub
+is shared by the webs as
+
+    tangential load on web i   f_t,i = (t_i . F_xy) / 2 + Mz / (4 R)
+    z load on web i            f_z,i = Fz / 4 + (u_i,y Mx - u_i,x My) / (2 R)
+
+(u_i the web's radial direction, t_i = z x u_i).  The nominal sensitivity is
+that share times one gauge gain per bending plane, so its pseudo-inverse has
+the classic sparse pattern (Craig, Introduction to Robotics): Fx from gauges
+3, 7; Fy from 1, 5; Fz from 2, 4, 6, 8; Mx from 4, 8; My from 2, 6; Mz from
+1, 3, 5, 7.  In code gauges are 0-based: Craig's gauge k is index k - 1.
+
+Raw counts (one sample):
+
+    g = clip(round(midscale + bias + (I + X) diag(1 + e) S_nominal (w + w_hand) + n))
+
+with X the cross-talk (off-diagonal, ~1 %), e the per-gauge gain error
+(~2 %), bias ~ +/-50 counts, n Gaussian noise (~1.5 counts RMS), rounding
+half-up to the ADC's integer counts and clipping at 0 .. 2**adc_bits - 1.
+
+Gauge gains are chosen so that the worst corner of the full-scale box (every
+axis at +/- full scale at once, worst signs) plus the largest bias uses
+``range_use`` (default 70 %) of the half range around midscale: the wrist's
+whole full-scale range is usable, saturation is reachable with overloads.  A
+single axis at full scale uses less (Fx alone ~30 %, Mx alone ~56 %).
+
+Sign convention (notes/common.md): the wrench is the SENSED one, the wrench
+the wrist applies to the hand, in the sensor frame.  The hand's own weight
+(``hand_weight``, default on) therefore adds w_hand = -(m g d, r x m g d)
+with d the gravity direction in the sensor frame (default -z, so Fz = +m g)
+and r the hand's centre of mass (its small x, y offset gives Mx, My).  It is
+constant, so a fit with known external loads folds it into the bias, and a
+tare removes it from a calibration made without the hand.
+
+Bus limit: the wrist frame carries 12-bit unsigned counts, so ``adc_bits``
+is validated to 4..12.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+N_GAUGES = 8
+AXES = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
+
+# Craig's pattern of the calibration matrix (rows Fx..Mz, columns gauges 1..8).
+SPARSITY = np.array([
+    [0, 0, 1, 0, 0, 0, 1, 0],   # Fx: 3, 7
+    [1, 0, 0, 0, 1, 0, 0, 0],   # Fy: 1, 5
+    [0, 1, 0, 1, 0, 1, 0, 1],   # Fz: 2, 4, 6, 8
+    [0, 0, 0, 1, 0, 0, 0, 1],   # Mx: 4, 8
+    [0, 1, 0, 0, 0, 1, 0, 0],   # My: 2, 6
+    [1, 0, 1, 0, 1, 0, 1, 0],   # Mz: 1, 3, 5, 7
+], dtype=bool)
+
+_NOISE_BLOCK = 512          # samples of 8 gauges pre-drawn per refill
+
+
+@dataclass(frozen=True)
+class WristParams:
+    """Parameters of the simulated Maltese-cross wrist (Fig 4)."""
+
+    seed: int = 0
+    """Seeds the true matrices (cross-talk, gain error, bias) and the noise."""
+    adc_bits: int = 12
+    """ADC width; counts are 0 .. 2**adc_bits - 1, midscale 2**(adc_bits-1).  <= 12 (bus frame)."""
+    full_scale: tuple[float, ...] = (100.0, 100.0, 100.0, 10.0, 10.0, 10.0)
+    """Full scale per axis (Fx, Fy, Fz in N; Mx, My, Mz in N*m)."""
+    range_use: float = 0.7
+    """Fraction of the half range used by the worst full-scale corner plus the largest bias."""
+    hub_radius: float = 0.04
+    """R, the radius at which the webs carry the hub's load, m (sets the force/moment mix)."""
+    crosstalk: float = 0.01
+    """RMS of the off-diagonal gauge cross-talk X (fraction)."""
+    gain_error: float = 0.02
+    """RMS of the per-gauge gain error e (fraction)."""
+    bias_range: float = 50.0
+    """Gauge bias drawn uniformly in +/- bias_range, counts."""
+    noise_rms: float = 1.5
+    """Gaussian noise per gauge and sample, counts RMS (before quantization)."""
+    hand_weight: bool = True
+    """Add the hand's constant weight to every sensed wrench."""
+    hand_mass: float = 0.5
+    """Mass of the hand beyond the sensor, kg."""
+    hand_com: tuple[float, ...] = (0.004, -0.003, 0.06)
+    """Hand's centre of mass in the sensor frame, m."""
+    gravity_dir: tuple[float, ...] = (0.0, 0.0, -1.0)
+    """Direction of gravity in the sensor frame (normalized here)."""
+    gravity: float = 9.81
+    """g, m/s^2."""
+
+    def __post_init__(self) -> None:
+        if not 4 <= self.adc_bits <= 12:
+            raise ValueError(f"adc_bits: must be 4..12 (the bus frame carries 12-bit counts), got {self.adc_bits}")
+        if len(self.full_scale) != 6 or not all(math.isfinite(v) and v > 0 for v in self.full_scale):
+            raise ValueError(f"full_scale: expected 6 positive finite numbers, got {self.full_scale}")
+        if not 0.0 < self.range_use < 1.0:
+            raise ValueError(f"range_use: must be in (0, 1), got {self.range_use}")
+        if not (math.isfinite(self.hub_radius) and self.hub_radius > 0):
+            raise ValueError(f"hub_radius: must be > 0, got {self.hub_radius}")
+        for name in ("crosstalk", "gain_error", "bias_range", "noise_rms", "hand_mass", "gravity"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name}: must be finite and >= 0, got {v}")
+        if self.gain_error >= 0.2:
+            raise ValueError(f"gain_error: must be < 0.2, got {self.gain_error}")
+        half = 2 ** (self.adc_bits - 1)
+        if self.bias_range >= self.range_use * half:
+            raise ValueError(f"bias_range: {self.bias_range} counts leaves no signal range "
+                             f"(range_use * half range = {self.range_use * half})")
+        if len(self.hand_com) != 3 or not all(math.isfinite(v) for v in self.hand_com):
+            raise ValueError(f"hand_com: expected 3 finite numbers, got {self.hand_com}")
+        if len(self.gravity_dir) != 3 or not all(math.isfinite(v) for v in self.gravity_dir) \
+                or math.hypot(*self.gravity_dir) == 0.0:
+            raise ValueError(f"gravity_dir: expected a non-zero 3-vector, got {self.gravity_dir}")
+
+    @property
+    def counts_max(self) -> int:
+        return 2 ** self.adc_bits - 1
+
+    @property
+    def midscale(self) -> int:
+        return 2 ** (self.adc_bits - 1)
+
+
+def load_share(hub_radius: float) -> np.ndarray:
+    """A (8x6): web loads (N) per unit wrench; rows gauges 0..7, columns Fx..Mz."""
+    r = hub_radius
+    a = np.zeros((N_GAUGES, 6))
+    for i in range(4):
+        ang = 0.5 * math.pi * i
+        ux, uy = round(math.cos(ang)), round(math.sin(ang))
+        tx, ty = -uy, ux                                  # t = z x u
+        a[2 * i] = (tx / 2, ty / 2, 0, 0, 0, 1 / (4 * r))   # in-plane bending
+        a[2 * i + 1] = (0, 0, 0.25, uy / (2 * r), -ux / (2 * r), 0)   # out-of-plane bending
+    return a
+
+
+def nominal_sensitivity(params: WristParams = WristParams()) -> np.ndarray:
+    """S_nominal (8x6, counts per N or N*m): load share times one gain per bending plane."""
+    a = load_share(params.hub_radius)
+    fs = np.asarray(params.full_scale)
+    corner = np.abs(a) @ fs                    # worst full-scale corner per gauge, N of web load
+    budget = params.range_use * params.midscale - params.bias_range
+    # one gain per bending plane (in-plane: even indices, out-of-plane: odd): the pinv stays sparse
+    k_in, k_out = budget / corner[0::2].max(), budget / corner[1::2].max()
+    gains = np.array([k_in, k_out] * 4)
+    return gains[:, None] * a
+
+
+def _true_parts(params: WristParams) -> tuple[np.ndarray, np.ndarray]:
+    """(S_true 8x6, bias 8) drawn deterministically from params.seed."""
+    rng = np.random.default_rng(np.random.SeedSequence(params.seed).spawn(2)[0])
+    x = rng.normal(0.0, params.crosstalk, (N_GAUGES, N_GAUGES)) if params.crosstalk > 0 \
+        else np.zeros((N_GAUGES, N_GAUGES))
+    np.fill_diagonal(x, 0.0)
+    e = rng.normal(0.0, params.gain_error, N_GAUGES) if params.gain_error > 0 else np.zeros(N_GAUGES)
+    bias = rng.uniform(-params.bias_range, params.bias_range, N_GAUGES) if params.bias_range > 0 \
+        else np.zeros(N_GAUGES)
+    s = (np.eye(N_GAUGES) + x) @ np.diag(1.0 + e) @ nominal_sensitivity(params)
+    return s, bias
+
+
+def hand_wrench(params: WristParams) -> np.ndarray:
+    """The hand weight's share of the sensed wrench: -(m g d, r x m g d); zeros if off."""
+    if not params.hand_weight or params.hand_mass == 0.0:
+        return np.zeros(6)
+    d = np.asarray(params.gravity_dir, float)
+    f = params.hand_mass * params.gravity * d / np.linalg.norm(d)
+    m = np.cross(np.asarray(params.hand_com, float), f)
+    return 0.0 - np.concatenate([f, m])     # 0.0 - x: no negative zeros
+
+
+class WristSensor:
+    """The simulated wrist: a sensed wrench in, 8 raw gauge counts out (one sample per call).
+
+    Both ``counts`` and ``counts_from_planar`` draw from the same seeded noise
+    stream, 8 numbers per sample, so mixing them keeps runs reproducible.
+    """
+
+    def __init__(self, params: WristParams = WristParams()) -> None:
+        self.params = params
+        self._s, self._bias = _true_parts(params)
+        self._hand = hand_wrench(params)
+        self._base = params.midscale + self._bias + self._s @ self._hand   # no-load reading
+        self._lo, self._hi = 0, params.counts_max
+        # plain-float copies for the per-cycle path
+        self._base_l = [float(v) for v in self._base]
+        self._sx_l = [float(v) for v in self._s[:, 0]]
+        self._sy_l = [float(v) for v in self._s[:, 1]]
+        self._stuck: list[int | None] = [None] * N_GAUGES
+        self._any_stuck = False
+        self.reseed(params.seed)
+
+    # --- truth, for checking a calibration ------------------------------------------------
+    def true_sensitivity(self) -> np.ndarray:
+        """S_true (8x6): (I + X) diag(1 + e) S_nominal, counts per N or N*m."""
+        return self._s.copy()
+
+    def true_bias(self) -> np.ndarray:
+        """b_true (8,): the reading at zero TOTAL wrench, midscale + bias, counts."""
+        return self.params.midscale + self._bias
+
+    def true_calibration(self) -> np.ndarray:
+        """C_true = pinv(S_true) (6x8): total wrench = C (g - true_bias()) without noise or clipping."""
+        return np.linalg.pinv(self._s)
+
+    def hand_wrench(self) -> np.ndarray:
+        """The constant hand-weight wrench added to every input wrench (zeros if off)."""
+        return self._hand.copy()
+
+    def true_no_load_counts(self) -> np.ndarray:
+        """Noise-free reading with no external load: true_bias() + S_true hand_wrench().
+
+        This is the bias a fit with known external loads (or a tare) should find.
+        """
+        return self._base.copy()
+
+    # --- noise stream ---------------------------------------------------------------------
+    def reseed(self, seed: int) -> None:
+        """Restart the noise stream from ``seed`` (the true matrices stay those of params.seed)."""
+        self._rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(2)[1])
+        self._buf: list[float] = []
+        self._k = 0
+
+    def _refill(self) -> None:
+        sigma = self.params.noise_rms
+        if sigma > 0:
+            self._buf = (self._rng.standard_normal(N_GAUGES * _NOISE_BLOCK) * sigma).tolist()
+        else:
+            self._buf = [0.0] * (N_GAUGES * _NOISE_BLOCK)
+        self._k = 0
+
+    # --- faults ---------------------------------------------------------------------------
+    def stuck(self, index: int, value: int | None) -> None:
+        """Freeze gauge ``index`` (0-based) at ``value`` counts; None releases it."""
+        if not (isinstance(index, int) and 0 <= index < N_GAUGES):
+            raise ValueError(f"stuck: gauge index must be 0..7, got {index!r}")
+        if value is not None:
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) \
+                    or not self._lo <= value <= self._hi:
+                raise ValueError(f"stuck: value must be an integer 0..{self._hi} or None, got {value!r}")
+            value = int(value)
+        self._stuck[index] = value
+        self._any_stuck = any(v is not None for v in self._stuck)
+
+    # --- sampling -------------------------------------------------------------------------
+    def counts(self, wrench6) -> np.ndarray:
+        """One sample of the 8 raw counts (int64, shape (8,)) for the sensed wrench (Fx..Mz)."""
+        w = np.asarray(wrench6, dtype=float)
+        if w.shape != (6,):
+            raise ValueError(f"counts: wrench must have shape (6,), got {w.shape}")
+        if not np.all(np.isfinite(w)):
+            raise ValueError("counts: wrench is not finite")
+        if self._k + N_GAUGES > len(self._buf):
+            self._refill()
+        k = self._k
+        self._k = k + N_GAUGES
+        v = self._base + self._s @ w + np.asarray(self._buf[k:k + N_GAUGES])
+        g = np.clip(np.floor(v + 0.5), self._lo, self._hi).astype(np.int64)
+        if self._any_stuck:
+            for i, s in enumerate(self._stuck):
+                if s is not None:
+                    g[i] = s
+        return g
+
+    def samples(self, wrench6, n: int) -> np.ndarray:
+        """n consecutive samples (n x 8) for one constant wrench: what a calibration averages."""
+        if n < 1:
+            raise ValueError(f"samples: n must be >= 1, got {n}")
+        return np.stack([self.counts(wrench6) for _ in range(n)])
+
+    def counts_from_planar(self, fx_h: float, fy_h: float) -> tuple[int, ...]:
+        """Per-cycle path: the 8 counts for the planar sensed force (^H Fx, ^H Fy), N.
+
+        Same model and noise stream as ``counts((fx, fy, 0, 0, 0, 0))``, in plain floats.
+        """
+        if self._k + N_GAUGES > len(self._buf):
+            self._refill()
+        k = self._k
+        self._k = k + N_GAUGES
+        n = self._buf
+        lo, hi = self._lo, self._hi
+        out = []
+        for i in range(N_GAUGES):
+            q = math.floor(self._base_l[i] + self._sx_l[i] * fx_h + self._sy_l[i] * fy_h + n[k + i] + 0.5)
+            out.append(lo if q < lo else hi if q > hi else q)
+        if self._any_stuck:
+            for i, s in enumerate(self._stuck):
+                if s is not None:
+                    out[i] = s
+        return tuple(out)
