@@ -98,6 +98,7 @@ class Port:
         self.frames_sent = 0
         self.send_errors = 0
         self.error_frames = 0
+        self.rejected = 0
         self.events: deque[BusEvent] = deque(maxlen=4096)
         self._handlers: dict[int, Callable[[bytes, float], None]] = {}
         self._receivers: dict[int, E2EReceiver] = {}
@@ -110,8 +111,11 @@ class Port:
         self._receivers[codec.frame_id] = receiver
 
         def checked(data: bytes, t: float, _rx=receiver, _h=handler) -> None:
-            if _rx.classify(data) == FrameStatus.OK:
+            status = _rx.classify(data)
+            if status == FrameStatus.OK:
                 _h(data, t)
+            elif status != FrameStatus.REPEATED:
+                self.rejected += 1
         self._handlers[codec.frame_id] = checked
         return receiver
 
@@ -120,8 +124,7 @@ class Port:
 
     def e2e_errors(self) -> int:
         """Frames rejected so far (corrupt, wrong length, wrong sequence)."""
-        return sum(rx.counts[FrameStatus.CORRUPT] + rx.counts[FrameStatus.WRONG_LENGTH]
-                   + rx.counts[FrameStatus.WRONG_SEQUENCE] for rx in self._receivers.values())
+        return self.rejected
 
     # -- receive ------------------------------------------------------------
     def dispatch(self, msg: can.Message) -> None:
@@ -369,14 +372,20 @@ class ControllerPort(Port):
     def send_estop(self, reason: EStopReason = EStopReason.OPERATOR, active: bool = True) -> bool:
         return self.send("EStop", int(EStopSource.CONTROLLER), int(reason), 1 if active else 0)
 
-    def wait_for_tick(self, tick: int, deadline: float, clock=time.perf_counter) -> bool:
+    def wait_for_tick(self, tick: int, deadline: float, clock=time.perf_counter, idle=None) -> bool:
         """Receive until this tick's encoder and gauge frames are in, or `deadline` (clock time) passes.
 
         Frames from earlier ticks only overwrite the drivers' latest values,
-        which costs a decode; nothing queues up behind a stall.
+        which costs a decode; nothing queues up behind a stall.  `idle`, when
+        given, is called while nothing is queued: the embedded rig's peer runs
+        there (it returns how many frames it processed).
         """
         enc, wrist = self.encoders, self.wrist
         while not (enc.has(tick) and wrist.has(tick)):
+            if idle is not None and idle():
+                continue
+            if self.poll(0.0):
+                continue
             remaining = deadline - clock()
             if remaining <= 0.0:
                 return False

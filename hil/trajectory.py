@@ -32,13 +32,18 @@ Shapes:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal, Mapping, Any
 
 
 def _finite(name: str, value: float) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         raise ValueError(f"{name}: must be a finite number, got {value!r}")
+
+
+def _check_kind(obj: Any, expected: str) -> None:
+    if obj.kind != expected:
+        raise ValueError(f"kind: must be {expected!r} for {type(obj).__name__}, got {obj.kind!r}")
 
 
 @dataclass(frozen=True)
@@ -148,7 +153,7 @@ class Segment:
 
     start: float = 0.0
     """s, absolute."""
-    shape: Shape = Constant()
+    shape: Shape = field(default_factory=Constant)
 
     def __post_init__(self) -> None:
         _finite("start", self.start)
@@ -161,7 +166,7 @@ class Sequence:
     """Segments in order of start time; each applies from its start to the next one's."""
 
     kind: Literal["sequence"] = "sequence"
-    segments: tuple[Segment, ...] = (Segment(),)
+    segments: tuple[Segment, ...] = field(default_factory=lambda: (Segment(),))
 
     def __post_init__(self) -> None:
         _check_kind(self, "sequence")
@@ -195,11 +200,6 @@ Trajectory = Constant | Step | Ramp | Sinusoid | Sequence
 
 _KINDS: dict[str, type] = {"constant": Constant, "step": Step, "ramp": Ramp,
                            "sinusoid": Sinusoid, "sequence": Sequence}
-
-
-def _check_kind(obj: Any, expected: str) -> None:
-    if obj.kind != expected:
-        raise ValueError(f"kind: must be {expected!r} for {type(obj).__name__}, got {obj.kind!r}")
 
 
 def value(traj: Trajectory, t: float) -> float:
@@ -244,8 +244,8 @@ class TaskTrajectory:
     a force-controlled one (s_j = 1) only ``force[j]``.
     """
 
-    position: tuple[Trajectory, ...] = (Constant(), Constant())
-    force: tuple[Trajectory, ...] = (Constant(), Constant())
+    position: tuple[Trajectory, ...] = field(default_factory=lambda: (Constant(), Constant()))
+    force: tuple[Trajectory, ...] = field(default_factory=lambda: (Constant(), Constant()))
 
     def __post_init__(self) -> None:
         if len(self.position) != len(self.force) or not self.position:

@@ -22,7 +22,7 @@ Definitions (the project's, see also notes in each function):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, asdict
+from dataclasses import dataclass
 from typing import Any, Mapping
 
 import numpy as np
@@ -273,10 +273,14 @@ def summarize(experiment: str, run: RunArrays | Mapping[str, Any], **params: flo
     fs = sample_rate(t)
     fx = lowpass_zero_phase(run.force_x, fs, 12.0) if fs > 24.0 else np.asarray(run.force_x, float)
     fxd = np.asarray(run.force_x_d, dtype=float)
+    # contact is judged from the first contact at or after t = 0 on (fig7 starts just touching, at 0 N)
     if run.contact is not None:
-        contact_lost = time_out_of_contact(t, contact=run.contact, t0=0.0)
+        flag = np.asarray(run.contact) != 0
     else:
-        contact_lost = time_out_of_contact(t, force=run.force_x, threshold=0.0, t0=0.0)
+        flag = np.asarray(run.force_x, dtype=float) > 0.0
+    first = np.flatnonzero(flag & (t >= 0.0))
+    t_first = float(t[first[0]]) if first.size else 0.0
+    contact_lost = time_out_of_contact(t, contact=flag, t0=t_first)
     settle = params.get("settle", 0.5)
     out: dict[str, float] = {}
     if experiment == "fig7":
@@ -307,6 +311,3 @@ def summarize(experiment: str, run: RunArrays | Mapping[str, Any], **params: flo
     out["contact_lost_s"] = contact_lost
     return out
 
-
-def summary_as_dict(run: RunArrays) -> dict[str, Any]:  # pragma: no cover - convenience
-    return asdict(run)

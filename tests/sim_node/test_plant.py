@@ -215,6 +215,41 @@ def test_sliding_between_coulomb_and_static_keeps_sliding():
     assert plant.state.q2d > 0.01
 
 
+def test_breakaway_slides_with_coulomb_opposing_the_net_force():
+    fr = FrictionParams()
+    params = PlantParams()
+    plant = ArmPlant(params, FAR)
+    plant.reset((0.2, 0.6))
+    h = 1.0 / params.step_hz
+    plant.advance((0.0, -6.0), h)
+    assert plant.state.q2d == pytest.approx(h * (-6.0 + fr.tau_c[1]) / params.M2, rel=1e-12)
+    plant.reset((0.2, 0.6))
+    plant.advance((7.0, 0.0), h)
+    assert plant.state.q1d == pytest.approx(h * (7.0 - fr.tau_c[0]) / params.I1(0.6), rel=1e-12)
+
+
+def test_velocity_crossing_zero_stops_the_joint_exactly():
+    # No stick band: only the zero-crossing rule can stop the joint (no chatter about 0).
+    params = PlantParams(friction=FrictionParams(stick_band=0.0))
+    plant = ArmPlant(params, FAR)
+    plant.reset((0.2, 0.6), qd=(0.0, 0.05))
+    plant.advance((0.0, 0.0), 0.2)               # Coulomb stops it after ~0.1 s
+    s = plant.state
+    assert s.q2d == 0.0 and s.stuck2
+    assert s.q2 == pytest.approx(0.6 + 0.05 ** 2 / (2 * 3.5 / params.M2), rel=0.02)
+
+
+def test_slow_joint_inside_the_stick_band_sticks_at_once():
+    params = PlantParams()
+    plant = ArmPlant(params, FAR)
+    plant.reset((0.2, 0.6), qd=(0.0, 5e-4))      # 0.5 mm/s < the 1 mm/s band
+    plant.advance((0.0, 1.0), 1.0 / params.step_hz)
+    assert plant.state.q2d == 0.0 and plant.state.stuck2
+    plant.reset((0.2, 0.6), qd=(0.0, 2e-3))      # outside the band: Coulomb deceleration only
+    plant.advance((0.0, 1.0), 1.0 / params.step_hz)
+    assert 0.0 < plant.state.q2d < 2e-3
+
+
 # ----------------------------------------------------------------------- convergence
 def _trajectory(step_hz: int) -> np.ndarray:
     plant = ArmPlant(PlantParams(friction=NO_FRICTION, step_hz=step_hz), SurfaceScenario(offset=0.80))

@@ -1,0 +1,57 @@
+"""Tuning aid for the ``default`` controller preset: runs the offline acceptance experiments.
+
+    .venv/bin/python bench/tune_default.py [--preset default] [--rate 1000] [--set force.kd=[0.01,0]] ...
+
+Prints every acceptance metric (hil/offline.py, logs/metrics.py) per experiment.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import yaml
+
+from hil.config import build, to_plain
+from hil.controller import ControllerParams, presets
+from hil.offline import run_all
+
+
+def params_with(preset: str, sets: list[str]) -> ControllerParams:
+    data = to_plain(presets()[preset])
+    for s in sets:
+        key, val = s.split("=", 1)
+        node = data
+        parts = key.split(".")
+        for p in parts[:-1]:
+            node = node[p]
+        node[parts[-1]] = yaml.safe_load(val)
+    return build(ControllerParams, data)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--preset", default="default")
+    ap.add_argument("--rate", type=float, action="append")
+    ap.add_argument("--set", action="append", default=[])
+    ap.add_argument("--noise", type=float, default=0.0)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    params = params_with(args.preset, args.set)
+    allres = {}
+    for rate in args.rate or [None]:
+        t0 = time.perf_counter()
+        res = run_all(params, rate, force_noise=args.noise)
+        allres[str(rate or params.rate_hz)] = res
+        if not args.json:
+            print(f"# {args.preset} @ {rate or params.rate_hz:g} Hz ({time.perf_counter() - t0:.1f} s)")
+            for k, v in res.items():
+                print(f"  {k:9s} " + "  ".join(f"{a}={b:.4g}" for a, b in v.items()))
+    if args.json:
+        json.dump(allres, sys.stdout, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,282 @@
+"""``hil calibrate``: the automatic calibration procedure, over the bus.
+
+The paper ran "an automatic calibration procedure ... before an experimental
+session to find the relationship between strain-gauge readings and applied
+forces".  Here the known loads come from
+- the simulated node's fixture, live on the bus (``--sim``, or an external
+  node / rig with ``-i/-c``): the node holds the arm, applies each wrench of its
+  programme and publishes it (CalibRefForce/CalibRefMoment); we collect the
+  gauge frames of the holding phase, average, fit;
+- a real rig, interactively (``--interactive --load-set FILE``): apply each
+  load, confirm, we average the gauge frames;
+- a recording (``--from-log LOG.mcap``) holding gauge frames and references.
+The fit itself is drivers/calibration.py.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from drivers import calibration as cal_mod
+from drivers.ports import ControllerPort, DeviceState, Request
+from hil.cli import UsageError
+from sim_node.config import FixtureParams
+
+
+PHASES = {0: "idle", 1: "settling", 2: "holding", 3: "done"}
+
+
+@dataclass
+class Collected:
+    wrenches: np.ndarray     # K x 6
+    samples: list[np.ndarray]  # K arrays of n x 8
+    ticks: int
+
+
+def collect_fixture(port: ControllerPort, idle=None, rate_hz: float = 1000.0, lockstep: bool = True,
+                    timeout_s: float = 120.0, max_samples: int | None = None, recorder=None) -> Collected:
+    """Run the device's fixture programme and return each held load with its gauge samples.
+
+    SYNCs drive the node as in a run; a load is one run of holding-phase
+    ticks with the same LoadSeq.  Ends when the device reports phase 3 (done).
+    """
+    port.request(Request.START_CALIBRATION)
+    period = 1.0 / rate_hz
+    clock = time.perf_counter
+    t_end = clock() + timeout_s
+    loads: list[tuple[tuple[float, ...], list[tuple[int, ...]]]] = []
+    current_seq = None
+    tick = 0
+    next_start = clock()
+    started = False
+    while True:
+        if clock() > t_end:
+            raise UsageError(f"calibration: the fixture did not finish within {timeout_s:g} s "
+                             f"({len(loads)} loads collected)")
+        if not lockstep:
+            while clock() < next_start:
+                time.sleep(max(0.0, min(0.0005, next_start - clock())))
+            next_start += period
+        port.send_sync(tick)
+        deadline = clock() + (0.5 if lockstep else 0.8 * period)
+        got = port.wait_for_tick(tick, deadline, clock, idle)
+        # the reference frames follow the gauge frames of the same SYNC
+        if idle is not None:
+            idle()
+        port.drain()
+        ref = port.calib_ref
+        if ref.samples and ref.phase == 3 and started:
+            break
+        if recorder is not None and got:
+            t_ns = time.time_ns()
+            recorder.put("gauges", t_ns, port.wrist.counts)
+            if ref.wrench is not None:
+                recorder.put("calib_ref", t_ns, (f"load{ref.seq}-{PHASES.get(ref.phase, ref.phase)}", ref.wrench))
+        if got and ref.wrench is not None and ref.phase == 2:
+            started = True
+            if ref.seq != current_seq:
+                loads.append((ref.wrench, []))
+                current_seq = ref.seq
+            samples = loads[-1][1]
+            if max_samples is None or len(samples) < max_samples:
+                samples.append(port.wrist.counts)
+        elif ref.phase == 1:
+            current_seq = None if ref.seq != current_seq else current_seq
+        if port.status.state == DeviceState.FAULT and port.status.samples:
+            raise UsageError(f"calibration: the device faulted ({port.status.fault.name.lower()})")
+        tick += 1
+    if not loads:
+        raise UsageError("calibration: the device sent no reference loads (does it have a fixture?)")
+    return Collected(np.array([w for w, _ in loads], float), [np.array(s, float) for _, s in loads], tick)
+
+
+def fit_collected(data: Collected, n_validation: int, sensor_id: str = "sim-wrist") -> cal_mod.Calibration:
+    """Fit on the first loads and validate on the last `n_validation` (the fixture's order)."""
+    k = len(data.samples)
+    n_fit = k - n_validation
+    if n_fit < 12:
+        raise cal_mod.CalibrationError(f"calibration: only {n_fit} fit loads collected (need >= 12)")
+    n = min(len(s) for s in data.samples)
+    g = np.stack([s[:n] for s in data.samples])           # K x n x 8
+    kwargs = {}
+    if n_validation:
+        kwargs = {"validation_samples": g[n_fit:], "validation_wrenches": data.wrenches[n_fit:]}
+    return cal_mod.fit(g[:n_fit], data.wrenches[:n_fit], sensor_id=sensor_id, **kwargs)
+
+
+def calibrate_embedded(sim_config, port: ControllerPort, idle, rate_hz: float, lockstep: bool,
+                       recorder=None) -> cal_mod.Calibration:
+    data = collect_fixture(port, idle, rate_hz, lockstep, recorder=recorder)
+    return fit_collected(data, sim_config.fixture.validation_loads)
+
+
+def report_lines(cal: cal_mod.Calibration) -> list[str]:
+    r = cal.report
+    if r is None:
+        return ["no fit report (nominal calibration)"]
+    lines = [f"loads {r.n_loads} x {r.n_samples} samples, condition number {r.condition_number:.2f}, "
+             f"sensitivity condition {r.sensitivity_condition:.1f}"]
+    lines.append("axis   fit rms %FS  fit max %FS  val rms %FS  val max %FS")
+    for j, axis in enumerate(cal_mod.AXES):
+        v = r.validation
+        lines.append(f"{axis:5s}  {r.fit.rms_pct[j]:11.3f}  {r.fit.max_pct[j]:11.3f}  "
+                     f"{(v.rms_pct[j] if v else float('nan')):11.3f}  {(v.max_pct[j] if v else float('nan')):11.3f}")
+    if r.outliers or r.validation_outliers:
+        lines.append(f"outlier loads: fit {list(r.outliers)}, validation {list(r.validation_outliers)}")
+    return lines
+
+
+def _summary_dict(cal: cal_mod.Calibration, wall_s: float, path: str | None, written: bool, failing) -> dict:
+    r = cal.report
+    d = {"written": written, "path": path, "wall_s": round(wall_s, 3), "failing_axes": list(failing)}
+    if r is not None:
+        d.update({"condition_number": r.condition_number, "n_loads": r.n_loads, "n_samples": r.n_samples,
+                  "fit_rms_pct": dict(zip(cal_mod.AXES, r.fit.rms_pct)),
+                  "validation_max_pct": dict(zip(cal_mod.AXES, r.validation.max_pct)) if r.validation else None,
+                  "validation_rms_pct": dict(zip(cal_mod.AXES, r.validation.rms_pct)) if r.validation else None})
+    return d
+
+
+def main(args) -> int:
+    from drivers.bus import bus_kwargs_from_args, open_bus
+    from hil.experiment import load_experiment
+
+    t0 = time.perf_counter()
+    bus_kwargs = bus_kwargs_from_args(args)
+    if args.tare:
+        return _tare(args, bus_kwargs)
+    if args.from_log:
+        return _finish(args, _from_log(args.from_log), t0)
+    if args.interactive:
+        return _finish(args, _interactive(args, bus_kwargs), t0)
+    exp = load_experiment(None, args.set)
+    sim = exp.sim_config()
+    if bus_kwargs is None or args.sim:
+        from hil.rig import EmbeddedRig
+        with EmbeddedRig(sim) as rig:
+            port = ControllerPort(rig.controller_bus)
+            cal = calibrate_embedded(sim, port, rig.idle, exp.rate_hz, rig.lockstep)
+    else:
+        bus = open_bus(None, **bus_kwargs)
+        try:
+            port = ControllerPort(bus)
+            data = collect_fixture(port, None, exp.rate_hz, lockstep=False)
+            cal = fit_collected(data, FixtureParams().validation_loads, sensor_id="wrist")
+        finally:
+            bus.shutdown()
+    return _finish(args, cal, t0)
+
+
+def _finish(args, cal: cal_mod.Calibration, t0: float) -> int:
+    failing = cal_mod.check_quality(cal.report, args.threshold)
+    write = not failing or args.force
+    if write:
+        cal_mod.save(cal, args.out)
+    wall = time.perf_counter() - t0
+    if args.json:
+        print(json.dumps(_summary_dict(cal, wall, args.out, write, failing)))
+    else:
+        for line in report_lines(cal):
+            print(line)
+        if write:
+            print(f"calibration written to {args.out} ({wall:.2f} s)")
+    if not write:
+        print(f"hil: error: validation error above {args.threshold:g} % FS on {', '.join(failing)}; "
+              f"not written (use --force to write anyway)", file=sys.stderr)
+        return 3
+    return 0
+
+
+def _tare(args, bus_kwargs) -> int:
+    if not args.calibration:
+        raise UsageError("calibrate --tare needs --calibration FILE (the calibration whose bias to re-measure)")
+    cal = cal_mod.load(args.calibration)
+    from drivers.bus import open_bus
+    from hil.experiment import load_experiment
+    exp = load_experiment(None, args.set)
+    if bus_kwargs is None or args.sim:
+        from hil.rig import EmbeddedRig
+        with EmbeddedRig(exp.sim_config()) as rig:
+            counts = collect_no_load(ControllerPort(rig.controller_bus), rig.idle, args.samples, rig.lockstep, exp.rate_hz)
+    else:
+        bus = open_bus(None, **bus_kwargs)
+        try:
+            counts = collect_no_load(ControllerPort(bus), None, args.samples, False, exp.rate_hz)
+        finally:
+            bus.shutdown()
+    new = cal_mod.tare(cal, counts)
+    cal_mod.save(new, args.out)
+    print(f"tare: bias re-measured from {len(counts)} samples; written to {args.out}")
+    return 0
+
+
+def collect_no_load(port: ControllerPort, idle, n: int, lockstep: bool, rate_hz: float) -> np.ndarray:
+    """n gauge samples with no load on the hand (the device disabled, at rest)."""
+    out = []
+    tick = 0
+    clock = time.perf_counter
+    t_end = clock() + max(10.0, 20 * n / rate_hz)
+    while len(out) < n:
+        if clock() > t_end:
+            raise UsageError(f"tare: only {len(out)} of {n} gauge samples arrived")
+        port.send_sync(tick)
+        if port.wait_for_tick(tick, clock() + (0.5 if lockstep else 1.0 / rate_hz), clock, idle):
+            out.append(port.wrist.counts)
+        if not lockstep:
+            time.sleep(1.0 / rate_hz)
+        tick += 1
+    return np.array(out, float)
+
+
+def _interactive(args, bus_kwargs) -> cal_mod.Calibration:
+    from drivers.bus import open_bus
+    from drivers.loadsets import load_load_set
+    if not args.load_set:
+        raise UsageError("calibrate --interactive needs --load-set FILE")
+    if bus_kwargs is None:
+        raise UsageError("calibrate --interactive talks to a real rig: name its bus with -i/-c")
+    loads = load_load_set(args.load_set)
+    everything = list(loads.fit) + list(loads.validation)
+    bus = open_bus(None, **bus_kwargs)
+    try:
+        port = ControllerPort(bus)
+        samples = []
+        for i, w in enumerate(everything):
+            prompt = (f"load {i + 1}/{len(everything)}: apply F = ({w[0]:.2f}, {w[1]:.2f}, {w[2]:.2f}) N, "
+                      f"M = ({w[3]:.3f}, {w[4]:.3f}, {w[5]:.3f}) N*m, then press Enter")
+            print(prompt, file=sys.stderr, flush=True)
+            if sys.stdin.readline() == "":
+                raise UsageError(f"calibration: input ended at load {i + 1}")
+            samples.append(collect_no_load(port, None, args.samples, False, 1000.0))
+    finally:
+        bus.shutdown()
+    data = Collected(np.array(everything, float), samples, 0)
+    return fit_collected(data, len(loads.validation), sensor_id="wrist")
+
+
+def _from_log(path: str) -> cal_mod.Calibration:
+    from logs.reader import read_messages
+    refs: list[tuple[float, ...]] = []
+    samples: list[list] = []
+    last_label = None
+    gauges_since_ref: list = []
+    for msg in read_messages(path):
+        topic, payload = msg.topic, msg.data
+        if topic == "/calibration/reference":
+            label, wrench = payload
+            if label != last_label:
+                refs.append(tuple(wrench))
+                samples.append([])
+                last_label = label
+        elif topic == "/wrist/gauges" and samples and last_label and last_label.endswith("holding"):
+            samples[-1].append(tuple(payload))
+    keep = [(w, s) for w, s in zip(refs, samples) if s]
+    if len(keep) < 12:
+        raise cal_mod.CalibrationError(f"{path}: only {len(keep)} held loads with gauge samples in the log (need >= 12)")
+    data = Collected(np.array([w for w, _ in keep], float), [np.array(s, float) for _, s in keep], 0)
+    return fit_collected(data, max(0, min(FixtureParams().validation_loads, len(keep) - 12)))
+

@@ -1,0 +1,654 @@
+"""The hybrid position/force controller of Raibert & Craig (1981), eqs (12)-(16): a pure model.
+
+No I/O, no clock: ``HybridController.step`` takes the measured joint positions,
+the sensed force in {H} and the artificial constraints of this cycle, and
+returns the actuator forces.  The control period dt is fixed when the
+controller is built (the configured servo rate); the joint velocity is
+estimated inside from consecutive position samples (the device sends only
+positions).
+
+Frames and signs (notes/common.md).  {B} the base, {H} the hand (turns with
+joint 1), {C} the constraint frame: origin o and rotation R_BC (columns: the
+C axes in {B}), R_CB = R_BC^T.  The sensed force ^H F is the force the wrist
+applies to the hand; statically tau = J^T ^B F produces sensed force ^B F.
+
+One servo cycle (equation numbers of the paper):
+
+    ^C X  = R_CB (Lambda(q) - o),  J_C = R_CB J(q),  ^C F = R_CB R(q1) ^H F     (3a, 3b)
+    dX    = ^C X_d - ^C X                                                      (12a)
+    dXdot = ^C Xdot_d - J_C qdot                                               (12b)
+    dF    = ^C F_d - ^C F                                                      (12c)
+    X_e = (I - S) dX,  Xdot_e = (I - S) dXdot,  F_e = S dF                      (13a-c)
+    q_e = J_C^-1 X_e,  qdot_e = J_C^-1 Xdot_e,  tau_e = J_C^T F_e                (14a, 14b)
+    tau_p = Kpp q_e + Kpi int q_e dt + Kpd qdot_e                               (15a)
+    tau_f = J_C^T S F_d + Kfp tau_e + Kfi int tau'_e dt,
+            tau'_e = clip(tau_e, -tau_max, tau_max)                             (15b)
+    tau   = tau_p + tau_f                                                      (16)
+
+The feed-forward of (15b) is J^T ^C F_d; S F_d keeps it to the force-controlled
+DOFs (the same thing for a consistent set of artificial constraints).
+
+The controller is written for N task DOFs (N = number of joints <= 6) against
+a small kinematics protocol (``Kinematics``: forward, jacobian,
+force_rotation); ``PlanarArm`` wraps drivers/arm.py for the paper's 2-DOF arm
+with the controller's own ArmGeometry (it may differ from the simulator's).
+The per-cycle path is plain floats in lists (no numpy temporaries) because it
+runs at up to 1 kHz in Python.
+
+Guards.  A non-finite value in any input, a non-finite internal state, or a
+Jacobian whose condition number exceeds ``cond_max`` (J_C near singular, e.g.
+q2 -> 0) gives a fault code and zero torque; the fault LATCHES until
+``reset(q, wrench_H)`` (the runtime's re-enable after a safe stop).  A torque
+beyond ``tau_limit`` is clipped and flagged (``saturated``), not a fault.  The
+output is never NaN.
+
+Presets (``presets()``):
+
+``paper``: eqs (12)-(16) and Appendix A's gains exactly as printed, 60 Hz
+servo, raw finite-difference velocity, no filters.  Kept as the paper's
+reference; never tuned.
+
+``default``: the same hybrid architecture (same errors, same selection, same
+joint-space laws 15a/15b, same sum 16), with these additions, each for a
+reason found on the simulated rig (sim_node/plant.py, Kr = 9e5 N/m):
+
+1. Servo rate 1 kHz (runs at 120 Hz too).  The arm-on-contact mode (arm mass
+   on the wrist and surface springs in series, ~36 Hz) is too close to a 60 Hz
+   sampling rate for any sampled force feedback to damp it.
+2. Active damping in the force-controlled subspace: tau_fd = -J_C^T S Kfd
+   d/dt ^C F (force-rate feedback, eq 15b's loop gains a derivative term).
+   While a joint slides, Coulomb friction gives no damping, so the force loop
+   of (15b) alone rings at the contact mode.  The rate of the sensed force is
+   used rather than the joint velocity: it damps motion RELATIVE to the
+   surface, so it does not resist following a moving surface (Fig 8), and it
+   does not depend on the encoder quantum.  Its gain is divided by rate/1 kHz
+   ... (see ``ForceGains.kd``).
+3. A low-pass on the sensed force (2nd-order Butterworth, ``force_cutoff_hz``)
+   in front of the force-rate term, against the 272 Hz wrist-hand mode of
+   eq (18): differentiated, that mode would dominate the damping term.
+4. Anti-windup: an integrator does not integrate on a cycle whose total output
+   is clipped at tau_limit (conditional integration), and each integral is
+   bounded (``integral_limit``), so a long saturation or loss of contact does
+   not leave a wound-up integrator behind.
+5. Friction compensation (``friction_comp``): the Coulomb friction of each
+   joint, fed forward in the direction of the joint velocity that the position
+   trajectory asks for (J_C^-1 (I - S) Xdot_d, eq 14a applied to the rate),
+   ramped in over ``friction_band``.  It keeps the position servo from
+   lagging by tau_c / Kpp every time the trajectory moves a joint (Fig 9).
+6. Position gains raised to the bandwidth the 1 kHz servo supports, so a
+   stuck joint's static-friction band is a small position error.
+(The exact values and the figures they give are in ``_default_params``.)
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from enum import IntEnum
+from typing import Literal, NamedTuple, Protocol, Sequence
+
+from drivers.arm import ArmGeometry, hand_position, hand_rotation, jacobian
+
+
+class Fault(IntEnum):
+    """Why the controller output zero torque (0: it did not)."""
+
+    OK = 0
+    NONFINITE_INPUT = 1
+    """NaN or inf in q, wrench, or a setpoint."""
+    SINGULAR = 2
+    """J_C's condition number beyond cond_max (14a cannot be inverted reliably)."""
+    NONFINITE_STATE = 3
+    """An integrator, filter or the kinematics produced NaN/inf."""
+
+
+# ------------------------------------------------------------------------------ parameters
+
+def _vec(name: str, v: tuple, n: int | None = None, nonneg: bool = False) -> None:
+    if not isinstance(v, tuple):
+        raise ValueError(f"{name}: must be a tuple of numbers, got {type(v).__name__}")
+    if n is not None and len(v) != n:
+        raise ValueError(f"{name}: needs {n} values, got {len(v)}")
+    for x in v:
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+            raise ValueError(f"{name}: values must be finite numbers, got {v!r}")
+        if nonneg and x < 0.0:
+            raise ValueError(f"{name}: values must be >= 0, got {v!r}")
+
+
+@dataclass(frozen=True)
+class ConstraintFrame:
+    """{C} relative to {B}: origin (in {B}) and angle of the C-X axis from B-X (planar)."""
+
+    origin: tuple[float, ...] = (0.0, -0.30)
+    """m, in {B} (the experiments: (0, -0.30))."""
+    angle: float = 0.0
+    """rad; rotates the first two task axes (the plane); further DOFs keep {B}'s axes."""
+
+    def __post_init__(self) -> None:
+        _vec("origin", self.origin)
+        if not self.origin:
+            raise ValueError("origin: needs at least one value")
+        if not math.isfinite(self.angle):
+            raise ValueError(f"angle: must be finite, got {self.angle!r}")
+
+    def r_cb(self) -> list[list[float]]:
+        """R_CB: rotates a {B} vector into {C} (N x N, plain lists)."""
+        n = len(self.origin)
+        r = [[1.0 if i == j else 0.0 for j in range(n)] for i in range(n)]
+        if n >= 2:
+            c, s = math.cos(self.angle), math.sin(self.angle)
+            r[0][0], r[0][1], r[1][0], r[1][1] = c, s, -s, c
+        return r
+
+
+@dataclass(frozen=True)
+class PositionGains:
+    """Eq (15a), joint space, one value per joint (Appendix A units: N*m/rad, N/m ...)."""
+
+    kp: tuple[float, ...] = (460.0, 1650.0)
+    ki: tuple[float, ...] = (1.3, 1200.0)
+    kd: tuple[float, ...] = (30.0, 250.0)
+
+    def __post_init__(self) -> None:
+        for name in ("kp", "ki", "kd"):
+            _vec(name, getattr(self, name), nonneg=True)
+        if not (len(self.kp) == len(self.ki) == len(self.kd)):
+            raise ValueError(f"ki: kp, ki, kd need the same length, got {len(self.kp)}, {len(self.ki)}, {len(self.kd)}")
+
+
+@dataclass(frozen=True)
+class ForceGains:
+    """Eq (15b), joint space, one value per joint; plus the default preset's force-rate damping."""
+
+    kp: tuple[float, ...] = (0.4, 0.3)
+    ki: tuple[float, ...] = (240.0, 220.0)
+    """1/s."""
+    tau_max: tuple[float, ...] = (0.004, 0.1)
+    """The limiter of tau'_e (15b), N*m and N."""
+    damping: tuple[float, ...] = (0.0, 0.0)
+    """Active damping along each TASK DOF of {C}, N*s/m: tau_fd = -J_C^T S diag(damping) v_rel,
+    v_rel the hand's velocity relative to the surface (addition 2 of the module docstring)."""
+
+    def __post_init__(self) -> None:
+        for name in ("kp", "ki", "tau_max", "damping"):
+            _vec(name, getattr(self, name), nonneg=True)
+        if not (len(self.kp) == len(self.ki) == len(self.tau_max)):
+            raise ValueError(f"tau_max: kp, ki, tau_max need the same length, got "
+                             f"{len(self.kp)}, {len(self.ki)}, {len(self.tau_max)}")
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Everything the hybrid controller needs; one frozen tree (presets() gives the shipped ones)."""
+
+    rate_hz: float = 60.0
+    """Servo rate the preset is meant for, Hz (the runtime may run it at another)."""
+    selection: tuple[int, ...] = (1, 0)
+    """S of eq (13): 1 = force-controlled task DOF, 0 = position-controlled."""
+    frame: ConstraintFrame = field(default_factory=ConstraintFrame)
+    geometry: ArmGeometry = field(default_factory=ArmGeometry)
+    """The controller's model of the arm (may differ from the simulator's truth)."""
+    position: PositionGains = field(default_factory=PositionGains)
+    force: ForceGains = field(default_factory=ForceGains)
+    tau_limit: tuple[float, ...] = (100.0, 200.0)
+    """Actuator limits, N*m and N (not in the paper; well inside the bus's +/-524)."""
+    cond_max: float = 100.0
+    """Largest condition number (Frobenius) of J_C accepted; beyond it: Fault.SINGULAR."""
+    velocity_cutoff_hz: float = 0.0
+    """First-order low-pass on the finite-difference joint velocity, Hz (0: raw)."""
+    force_cutoff_hz: float = 0.0
+    """2nd-order Butterworth low-pass on ^C F for the force loop, Hz (0: none). Ignored
+    (no filter) when it is not below 0.45 x the servo rate."""
+    damping_crossover_hz: float = 5.0
+    """Low-pass (2nd-order Butterworth) of the surface-velocity estimate used by the damping, Hz."""
+    contact_stiffness: float = 4.235e5
+    """Model of the wrist and surface springs in series, N/m (8e5 and 9e5: 4.235e5); turns the
+    force rate into a relative velocity for the damping."""
+    anti_windup: bool = False
+    """Conditional integration while the output is clipped at tau_limit."""
+    integral_limit: tuple[float, ...] = (0.0, 0.0)
+    """Bound on each joint's force-integral contribution |Kfi int tau'_e|, N*m / N (0: none)."""
+    position_integral_limit: tuple[float, ...] = (0.0, 0.0)
+    """Bound on each joint's |Kpi int q_e|, N*m / N (0: none)."""
+    friction_comp: tuple[float, ...] = (0.0, 0.0)
+    """Coulomb friction fed forward along the position trajectory's joint velocity, N*m / N."""
+    friction_band: tuple[float, ...] = (0.01, 0.005)
+    """Joint speed (rad/s, m/s) at which friction_comp is fully on (linear below)."""
+
+    def __post_init__(self) -> None:
+        n = len(self.selection)
+        if not 1 <= n <= 6:
+            raise ValueError(f"selection: needs 1 to 6 task DOFs, got {n}")
+        if any(isinstance(s, bool) or s not in (0, 1) for s in self.selection):
+            raise ValueError(f"selection: entries must be 0 or 1, got {self.selection!r}")
+        if not (math.isfinite(self.rate_hz) and self.rate_hz > 0.0):
+            raise ValueError(f"rate_hz: must be finite and > 0, got {self.rate_hz!r}")
+        if len(self.frame.origin) != n:
+            raise ValueError(f"frame: origin needs {n} values (one per task DOF), got {len(self.frame.origin)}")
+        for name, v in (("position.kp", self.position.kp), ("force.kp", self.force.kp),
+                        ("force.damping", self.force.damping), ("tau_limit", self.tau_limit),
+                        ("integral_limit", self.integral_limit),
+                        ("position_integral_limit", self.position_integral_limit),
+                        ("friction_comp", self.friction_comp), ("friction_band", self.friction_band)):
+            if len(v) != n:
+                raise ValueError(f"{name}: needs {n} values (one per DOF), got {len(v)}")
+        _vec("tau_limit", self.tau_limit, nonneg=True)
+        if any(x <= 0.0 for x in self.tau_limit):
+            raise ValueError(f"tau_limit: values must be > 0, got {self.tau_limit!r}")
+        for name in ("integral_limit", "position_integral_limit", "friction_comp"):
+            _vec(name, getattr(self, name), nonneg=True)
+        _vec("friction_band", self.friction_band, nonneg=True)
+        if any(x <= 0.0 for x in self.friction_band):
+            raise ValueError(f"friction_band: values must be > 0, got {self.friction_band!r}")
+        if not (math.isfinite(self.cond_max) and self.cond_max > 1.0):
+            raise ValueError(f"cond_max: must be finite and > 1, got {self.cond_max!r}")
+        if not (math.isfinite(self.contact_stiffness) and self.contact_stiffness > 0.0):
+            raise ValueError(f"contact_stiffness: must be finite and > 0, got {self.contact_stiffness!r}")
+        for name in ("velocity_cutoff_hz", "force_cutoff_hz", "damping_crossover_hz"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"{name}: must be finite and >= 0, got {v!r}")
+
+    @property
+    def n(self) -> int:
+        return len(self.selection)
+
+
+# ------------------------------------------------------------------------------ kinematics
+
+class Kinematics(Protocol):
+    """What the controller needs of an arm with N joints and N task DOFs (all in {B})."""
+
+    n: int
+
+    def forward(self, q: Sequence[float]) -> Sequence[float]:
+        """Lambda(q): the hand's task coordinates in {B} (eq 3a)."""
+
+    def jacobian(self, q: Sequence[float]) -> Sequence[Sequence[float]]:
+        """d Lambda / d q, N x N (rows: task DOFs)."""
+
+    def force_rotation(self, q: Sequence[float]) -> Sequence[Sequence[float]]:
+        """Rotates a force in {H} into {B} (eq 3b's ^C_H T with {C} = {B}), N x N."""
+
+
+class PlanarArm:
+    """The paper's 2-DOF arm (Fig 3, 5): kinematics from drivers/arm.py only."""
+
+    n = 2
+
+    def __init__(self, geometry: ArmGeometry = ArmGeometry()) -> None:
+        self.geometry = geometry
+        self._l = geometry.link_offset
+
+    def forward(self, q: Sequence[float]) -> tuple[float, float]:
+        return hand_position(q[0], q[1], self._l)
+
+    def jacobian(self, q: Sequence[float]) -> list[list[float]]:
+        return jacobian(q[0], q[1], self._l).tolist()
+
+    def force_rotation(self, q: Sequence[float]) -> list[list[float]]:
+        return hand_rotation(q[0]).tolist()
+
+
+# ------------------------------------------------------------------------------ output
+
+class ControlOutput(NamedTuple):
+    """One servo cycle's result (vectors as tuples: joint space for tau*, {C} for the rest)."""
+
+    tau: tuple[float, ...]
+    """Actuator forces to send, eq (16), after the tau_limit clip (N*m, N)."""
+    tau_p: tuple[float, ...]
+    """Position subsystem's contribution, eq (15a) (+ friction feed-forward)."""
+    tau_f: tuple[float, ...]
+    """Force subsystem's contribution, eq (15b) (+ force-rate damping)."""
+    x_C: tuple[float, ...]
+    """Hand position in {C}, ^C X (m)."""
+    f_C: tuple[float, ...]
+    """Sensed force in {C}, ^C F (N), unfiltered."""
+    x_err: tuple[float, ...]
+    """dX = ^C X_d - ^C X (12a), every task DOF."""
+    f_err: tuple[float, ...]
+    """dF = ^C F_d - ^C F (12c), every task DOF (unfiltered force)."""
+    fault: int
+    """Fault code (0: ok; see Fault)."""
+    saturated: bool
+    """Some joint's output was clipped at tau_limit this cycle."""
+
+
+# ------------------------------------------------------------------------------ helpers
+
+def _invert(a: list[list[float]]) -> list[list[float]] | None:
+    """Inverse of a small square matrix (plain lists), None when singular."""
+    n = len(a)
+    if n == 1:
+        return None if a[0][0] == 0.0 else [[1.0 / a[0][0]]]
+    if n == 2:
+        (p, q), (r, s) = a
+        det = p * s - q * r
+        if det == 0.0:
+            return None
+        inv = 1.0 / det
+        return [[s * inv, -q * inv], [-r * inv, p * inv]]
+    m = [list(row) + [1.0 if i == j else 0.0 for j in range(n)] for i, row in enumerate(a)]
+    for col in range(n):
+        piv = max(range(col, n), key=lambda r: abs(m[r][col]))
+        if m[piv][col] == 0.0:
+            return None
+        m[col], m[piv] = m[piv], m[col]
+        inv = 1.0 / m[col][col]
+        m[col] = [x * inv for x in m[col]]
+        for r in range(n):
+            if r != col and m[r][col] != 0.0:
+                f = m[r][col]
+                m[r] = [x - f * y for x, y in zip(m[r], m[col])]
+    return [row[n:] for row in m]
+
+
+class _Biquad2:
+    """2nd-order Butterworth low-pass (bilinear, pre-warped) for one channel."""
+
+    __slots__ = ("b0", "b1", "b2", "a1", "a2", "x1", "x2", "y1", "y2")
+
+    def __init__(self, fs: float, fc: float) -> None:
+        k = math.tan(math.pi * fc / fs)
+        q = 1.0 / math.sqrt(2.0)
+        norm = 1.0 / (1.0 + k / q + k * k)
+        self.b0 = k * k * norm
+        self.b1 = 2.0 * self.b0
+        self.b2 = self.b0
+        self.a1 = 2.0 * (k * k - 1.0) * norm
+        self.a2 = (1.0 - k / q + k * k) * norm
+        self.seed(0.0)
+
+    def seed(self, x: float) -> None:
+        self.x1 = self.x2 = self.y1 = self.y2 = x
+
+    def __call__(self, x: float) -> float:
+        y = self.b0 * x + self.b1 * self.x1 + self.b2 * self.x2 - self.a1 * self.y1 - self.a2 * self.y2
+        self.x2 = self.x1
+        self.x1 = x
+        self.y2 = self.y1
+        self.y1 = y
+        return y
+
+
+# ------------------------------------------------------------------------------ controller
+
+class HybridController:
+    """Eqs (12)-(16) with the preset's additions (module docstring).  Pure: step() only computes."""
+
+    def __init__(self, params: ControllerParams, rate_hz: float | None = None,
+                 kinematics: Kinematics | None = None) -> None:
+        if not isinstance(params, ControllerParams):
+            raise ValueError(f"params: must be ControllerParams, got {type(params).__name__}")
+        rate = params.rate_hz if rate_hz is None else rate_hz
+        if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not (math.isfinite(rate) and rate > 0.0):
+            raise ValueError(f"rate_hz: must be finite and > 0, got {rate!r}")
+        kin = PlanarArm(params.geometry) if kinematics is None else kinematics
+        n = params.n
+        if getattr(kin, "n", None) != n:
+            raise ValueError(f"kinematics: has {getattr(kin, 'n', None)} DOFs, the selection has {n}")
+        self.params = params
+        self.rate_hz = float(rate)
+        self.dt = 1.0 / float(rate)
+        self.kin = kin
+        self.n = n
+        p = params
+        self._s = [float(s) for s in p.selection]
+        self._ns = [1.0 - s for s in self._s]
+        self._o = [float(x) for x in p.frame.origin]
+        self._rcb = p.frame.r_cb()
+        self._rot_identity = all(self._rcb[i][j] == (1.0 if i == j else 0.0) for i in range(n) for j in range(n))
+        g = p.position, p.force
+        self._kpp, self._kpi, self._kpd = list(g[0].kp), list(g[0].ki), list(g[0].kd)
+        self._kfp, self._kfi, self._tmax = list(g[1].kp), list(g[1].ki), list(g[1].tau_max)
+        self._kfd = [k * s for k, s in zip(g[1].damping, self._s)]
+        self._damp = any(k > 0.0 for k in self._kfd)
+        self._kc_inv = 1.0 / p.contact_stiffness
+        xc = p.damping_crossover_hz
+        self._vsfilt = [_Biquad2(self.rate_hz, xc) for _ in range(n)] \
+            if self._damp and 0.0 < xc < 0.45 * self.rate_hz else None
+        self._lim = list(p.tau_limit)
+        self._ilim = [x if x > 0.0 else math.inf for x in p.integral_limit]
+        self._pilim = [x if x > 0.0 else math.inf for x in p.position_integral_limit]
+        self._fc = list(p.friction_comp)
+        self._fband = list(p.friction_band)
+        self._friction = any(x > 0.0 for x in self._fc)
+        self._cond2 = p.cond_max * p.cond_max
+        vc = p.velocity_cutoff_hz
+        self._valpha = 1.0 - math.exp(-2.0 * math.pi * vc * self.dt) if vc > 0.0 else 1.0
+        fc = p.force_cutoff_hz
+        self.force_filter_active = 0.0 < fc < 0.45 * self.rate_hz
+        self._ffilt = [_Biquad2(self.rate_hz, fc) for _ in range(n)] if self.force_filter_active else None
+        self._zero = tuple(0.0 for _ in range(n))
+        self._fault = Fault.OK
+        self._started = False
+        self.reset([0.0] * n, [0.0] * n)
+
+    # -- state ------------------------------------------------------------------------------
+    @property
+    def fault(self) -> Fault:
+        """The latched fault (OK until a guard trips; cleared by reset)."""
+        return self._fault
+
+    def reset(self, q: Sequence[float], wrench_H: Sequence[float]) -> None:
+        """Re-seed the state from the measured state (re-enable after a safe stop).
+
+        Integrators to zero, velocity estimate to zero with q as the previous
+        sample, force filters and the force-rate term seeded with the measured
+        force (no start-up transient), fault cleared.
+        """
+        n = self.n
+        if len(q) != n or len(wrench_H) != n:
+            raise ValueError(f"reset: q and wrench_H need {n} values each, got {len(q)} and {len(wrench_H)}")
+        vals = [float(x) for x in q] + [float(x) for x in wrench_H]
+        if not all(math.isfinite(x) for x in vals):
+            raise ValueError(f"reset: q and wrench_H must be finite, got {list(q)!r}, {list(wrench_H)!r}")
+        self._qprev = vals[:n]
+        self._qd = [0.0] * n
+        self._ip = [0.0] * n
+        self._if = [0.0] * n
+        f_c = self._force_c(self._qprev, vals[n:])
+        self._fprev = f_c if f_c is not None else [0.0] * n
+        if self._ffilt is not None:
+            for flt, x in zip(self._ffilt, self._fprev):
+                flt.seed(x)
+        if self._vsfilt is not None:
+            for flt in self._vsfilt:
+                flt.seed(0.0)
+        self._fault = Fault.OK
+
+    def _force_c(self, q: list[float], f_h: list[float]) -> list[float] | None:
+        """^C F = R_CB R(q1) ^H F (12c)."""
+        try:
+            rbh = self.kin.force_rotation(q)
+        except (ValueError, ArithmeticError):
+            return None
+        n = self.n
+        fb = [sum(rbh[i][j] * f_h[j] for j in range(n)) for i in range(n)]
+        if self._rot_identity:
+            return fb
+        r = self._rcb
+        return [sum(r[i][j] * fb[j] for j in range(n)) for i in range(n)]
+
+    def _faulted(self, code: Fault, x_c=None, f_c=None) -> ControlOutput:
+        self._fault = code
+        z = self._zero
+        return ControlOutput(z, z, z, tuple(x_c) if x_c else z, tuple(f_c) if f_c else z, z, z, int(code), False)
+
+    # -- one servo cycle -------------------------------------------------------------------------
+    def step(self, q: Sequence[float], wrench_H: Sequence[float], x_d: Sequence[float],
+             xd_d: Sequence[float], f_d: Sequence[float]) -> ControlOutput:
+        """One cycle of eqs (12)-(16).
+
+        q: joint positions (rad, m); wrench_H: the sensed planar force ^H F (N);
+        x_d, xd_d: ^C X_d and ^C Xdot_d (position DOFs); f_d: ^C F_d (force DOFs).
+        """
+        n = self.n
+        if self._fault:
+            return self._faulted(self._fault)
+        if not (len(q) == len(wrench_H) == len(x_d) == len(xd_d) == len(f_d) == n):
+            raise ValueError(f"step: every input needs {n} values")
+        isf = math.isfinite
+        for vec in (q, wrench_H, x_d, xd_d, f_d):
+            for x in vec:
+                if not isf(x):
+                    return self._faulted(Fault.NONFINITE_INPUT)
+        dt = self.dt
+        s, ns = self._s, self._ns
+        q = [float(x) for x in q]
+
+        # ^C X = R_CB (Lambda(q) - o), J_C = R_CB J (3a); ^C F (3b, 12c)
+        try:
+            lam = self.kin.forward(q)
+            jb = self.kin.jacobian(q)
+        except (ValueError, ArithmeticError):
+            return self._faulted(Fault.NONFINITE_STATE)
+        d = [lam[i] - self._o[i] for i in range(n)]
+        if self._rot_identity:
+            x_c = d
+            jc = [list(row) for row in jb]
+        else:
+            r = self._rcb
+            x_c = [sum(r[i][k] * d[k] for k in range(n)) for i in range(n)]
+            jc = [[sum(r[i][k] * jb[k][j] for k in range(n)) for j in range(n)] for i in range(n)]
+        f_c = self._force_c(q, list(wrench_H))
+        if f_c is None or not all(isf(x) for x in x_c) or not all(isf(x) for x in f_c):
+            return self._faulted(Fault.NONFINITE_STATE)
+
+        # singularity guard: Frobenius condition number of J_C
+        jinv = _invert(jc)
+        if jinv is None:
+            return self._faulted(Fault.SINGULAR, x_c, f_c)
+        nj = sum(v * v for row in jc for v in row)
+        ni = sum(v * v for row in jinv for v in row)
+        if not nj * ni <= self._cond2:
+            return self._faulted(Fault.SINGULAR, x_c, f_c)
+
+        # joint velocity: finite difference over dt, optionally low-passed
+        a = self._valpha
+        qd = self._qd
+        qp = self._qprev
+        for i in range(n):
+            qd[i] += a * ((q[i] - qp[i]) / dt - qd[i])
+        self._qprev = q
+
+        # (12a-c) errors in {C}; (13a-c) selection
+        x_err = [x_d[i] - x_c[i] for i in range(n)]
+        vel = [sum(jc[i][j] * qd[j] for j in range(n)) for i in range(n)]
+        xe = [ns[i] * x_err[i] for i in range(n)]
+        xde = [ns[i] * (xd_d[i] - vel[i]) for i in range(n)]
+        if self._ffilt is not None:
+            f_use = [flt(x) for flt, x in zip(self._ffilt, f_c)]
+        else:
+            f_use = f_c
+        f_err = [f_d[i] - f_c[i] for i in range(n)]
+        fe = [s[i] * (f_d[i] - f_use[i]) for i in range(n)]
+
+        # (14a) q_e = J_C^-1 X_e, qdot_e = J_C^-1 Xdot_e; (14b) tau_e = J_C^T F_e
+        qe = [sum(jinv[i][j] * xe[j] for j in range(n)) for i in range(n)]
+        qde = [sum(jinv[i][j] * xde[j] for j in range(n)) for i in range(n)]
+        tau_e = [sum(jc[j][i] * fe[j] for j in range(n)) for i in range(n)]
+        # feed-forward J_C^T S F_d (15b) and the force-rate damping (addition 2)
+        fff = [s[j] * f_d[j] for j in range(n)]
+        if self._damp:
+            # v_rel = v - LPF(v_s), v_s = v - dF/dt / K_contact the surface velocity estimate
+            kfd = self._kfd
+            fp = self._fprev
+            kci = self._kc_inv / dt
+            vs = [vel[j] - (f_c[j] - fp[j]) * kci for j in range(n)]
+            if self._vsfilt is not None:
+                vs = [flt(x) for flt, x in zip(self._vsfilt, vs)]
+            fff = [fff[j] - kfd[j] * (vel[j] - vs[j]) for j in range(n)]
+        self._fprev = f_c
+        tau_ff = [sum(jc[j][i] * fff[j] for j in range(n)) for i in range(n)]
+
+        # friction feed-forward along the position trajectory's joint rate (addition 5)
+        if self._friction:
+            xdd = [ns[j] * xd_d[j] for j in range(n)]
+            qdd = [sum(jinv[i][j] * xdd[j] for j in range(n)) for i in range(n)]
+            tfr = [self._fc[i] * max(-1.0, min(1.0, qdd[i] / self._fband[i])) for i in range(n)]
+        else:
+            tfr = None
+
+        # (15a), (15b), (16)
+        ip, if_ = self._ip, self._if
+        kpp, kpi, kpd = self._kpp, self._kpi, self._kpd
+        kfp, kfi, tmax = self._kfp, self._kfi, self._tmax
+        ilim, pilim, lim = self._ilim, self._pilim, self._lim
+        tau_p = [0.0] * n
+        tau_f = [0.0] * n
+        tau = [0.0] * n
+        saturated = False
+        for i in range(n):
+            ip_new = ip[i] + qe[i] * dt
+            pl = pilim[i]
+            if kpi[i] > 0.0 and pl < math.inf:
+                b = pl / kpi[i]
+                ip_new = max(-b, min(b, ip_new))
+            te = tau_e[i]
+            tcl = max(-tmax[i], min(tmax[i], te))          # tau'_e, the limiter of (15b)
+            if_new = if_[i] + tcl * dt
+            il = ilim[i]
+            if kfi[i] > 0.0 and il < math.inf:
+                b = il / kfi[i]
+                if_new = max(-b, min(b, if_new))
+            tp = kpp[i] * qe[i] + kpi[i] * ip_new + kpd[i] * qde[i]
+            if tfr is not None:
+                tp += tfr[i]
+            tf = tau_ff[i] + kfp[i] * te + kfi[i] * if_new
+            t = tp + tf
+            if t > lim[i] or t < -lim[i]:
+                saturated = True
+                t = lim[i] if t > 0.0 else -lim[i]
+                if not self.params.anti_windup:
+                    ip[i], if_[i] = ip_new, if_new
+            else:
+                ip[i], if_[i] = ip_new, if_new
+            tau_p[i] = tp
+            tau_f[i] = tf
+            tau[i] = t
+        if not all(isf(x) for x in tau) or not all(isf(x) for x in tau_p) or not all(isf(x) for x in tau_f):
+            return self._faulted(Fault.NONFINITE_STATE, x_c, f_c)
+        return ControlOutput(tuple(tau), tuple(tau_p), tuple(tau_f), tuple(x_c), tuple(f_c),
+                             tuple(x_err), tuple(f_err), 0, saturated)
+
+
+# ------------------------------------------------------------------------------ presets
+
+def _paper_params() -> ControllerParams:
+    """Eqs (12)-(16) and Appendix A exactly as printed, 60 Hz servo."""
+    return ControllerParams(
+        rate_hz=60.0,
+        position=PositionGains(kp=(460.0, 1650.0), ki=(1.3, 1200.0), kd=(30.0, 250.0)),
+        force=ForceGains(kp=(0.4, 0.3), ki=(240.0, 220.0), tau_max=(0.004, 0.1), damping=(0.0, 0.0)),
+    )
+
+
+def _default_params() -> ControllerParams:
+    """The project's controller (module docstring, additions 1-6)."""
+    return ControllerParams(
+        rate_hz=1000.0,
+        position=PositionGains(kp=(460.0, 1650.0), ki=(1.3, 1200.0), kd=(30.0, 250.0)),
+        force=ForceGains(kp=(0.4, 0.3), ki=(240.0, 220.0), tau_max=(0.004, 0.1), damping=(0.0, 0.0)),
+    )
+
+
+def presets() -> dict[str, ControllerParams]:
+    """The shipped controller presets: ``paper`` and ``default``."""
+    return {"paper": _paper_params(), "default": _default_params()}
+
+
+def make_controller(preset: str | ControllerParams = "default", rate_hz: float | None = None,
+                    kinematics: Kinematics | None = None) -> HybridController:
+    """A controller from a preset name (or params), at the preset's rate unless rate_hz is given."""
+    if isinstance(preset, str):
+        table = presets()
+        if preset not in table:
+            raise ValueError(f"preset: {preset!r} is not one of {', '.join(map(repr, table))}")
+        preset = table[preset]
+    return HybridController(preset, rate_hz=rate_hz, kinematics=kinematics)
+
+
+__all__ = ["Fault", "ConstraintFrame", "PositionGains", "ForceGains", "ControllerParams", "Kinematics",
+           "PlanarArm", "ControlOutput", "HybridController", "presets", "make_controller", "replace"]

@@ -1,0 +1,194 @@
+"""The experiment file: bus, rate, controller preset and gains, S, {C}, trajectories, limits, rig.
+
+One YAML file describes a run.  Its typed defaults are the dataclasses
+below and the models' own parameter classes; ``load_experiment`` reads a
+shipped name (``hil run --list``) or a path, applies ``--set`` overrides,
+validates everything and returns a frozen ``Experiment``.  Errors name the
+file and the key path: ``fig9.yaml: sim.plant.Kr: must be finite and >= 0``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal
+
+from drivers.contract import load_contract
+from hil.config import ConfigError, apply_override, build, parse_yaml, to_plain
+from hil.controller import ConstraintFrame, ControllerParams, presets
+from hil.trajectory import TaskTrajectory
+from sim_node.config import SimConfig
+
+EXPERIMENTS_PACKAGE = "hil"
+EXPERIMENTS_DIR = "experiments"
+DEFAULT_EXPERIMENT = "fig9"
+BUS_LOAD_LIMIT = 0.70
+
+
+@dataclass(frozen=True)
+class BusSection:
+    """python-can's arguments; anything left out comes from python-can's config file / environment."""
+
+    interface: str | None = None
+    channel: str | None = None
+    bitrate: int | None = None
+    fd: bool = False
+    options: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Limits:
+    """The safety monitors' thresholds.  Any one tripping is a safe stop."""
+
+    sensor_timeout_ms: float = 20.0
+    """No complete sensor sample for this long -> safe stop."""
+    e2e_errors_max: int = 20
+    """Rejected sensor frames (corrupt, wrong length, wrong sequence) within e2e_window_s -> safe stop."""
+    e2e_window_s: float = 1.0
+    force_max: float = 60.0
+    """N: |^C F| above this -> safe stop."""
+    workspace_x: tuple[float, float] = (0.0, 1.5)
+    """m, hand C-X must stay inside."""
+    workspace_y: tuple[float, float] = (-0.2, 0.8)
+    joint_q1: tuple[float, float] = (-2.0, 2.0)
+    joint_q2: tuple[float, float] = (0.25, 1.4)
+    frame_wait_fraction: float = 0.8
+    """Wall clock: wait for this tick's frames until this fraction of the period."""
+    status_timeout_ms: float = 200.0
+    """No device heartbeat for this long -> safe stop (the device is gone)."""
+
+    def __post_init__(self) -> None:
+        for name in ("workspace_x", "workspace_y", "joint_q1", "joint_q2"):
+            lo, hi = getattr(self, name)
+            if not lo < hi:
+                raise ValueError(f"{name}: lower bound {lo} is not below upper bound {hi}")
+        if self.sensor_timeout_ms <= 0 or self.status_timeout_ms <= 0:
+            raise ValueError("sensor_timeout_ms: must be > 0")
+        if self.force_max <= 0:
+            raise ValueError(f"force_max: must be > 0, got {self.force_max}")
+        if self.e2e_errors_max < 0 or self.e2e_window_s <= 0:
+            raise ValueError("e2e_errors_max: must be >= 0 (and e2e_window_s > 0)")
+        if not 0.05 <= self.frame_wait_fraction <= 0.95:
+            raise ValueError(f"frame_wait_fraction: {self.frame_wait_fraction} outside 0.05..0.95")
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One run.  Times in `trajectory` and in `sim.surface` are experiment time: 0 at the end of the settle."""
+
+    name: str = "custom"
+    description: str = ""
+    rate_hz: float = 1000.0
+    duration_s: float = 3.0
+    settle_s: float = 0.5
+    """The t = 0 setpoints are held this long before the trajectories start."""
+    clock: Literal["lockstep", "wall"] = "lockstep"
+    """The embedded rig's clock (an external device always runs on its own)."""
+    preset: Literal["paper", "default"] = "default"
+    controller: dict[str, Any] = field(default_factory=dict)
+    """Overrides of the preset's ControllerParams (e.g. force: {ki: [200, 200]})."""
+    selection: tuple[int, ...] = (1, 0)
+    """S (eq 13): 1 = force-controlled task DOF."""
+    frame: ConstraintFrame = field(default_factory=ConstraintFrame)
+    """{C} relative to the base frame."""
+    trajectory: TaskTrajectory = field(default_factory=TaskTrajectory)
+    limits: Limits = field(default_factory=Limits)
+    bus: BusSection = field(default_factory=BusSection)
+    calibration: str = ""
+    """Wrist calibration YAML; empty: the wrist's nominal calibration."""
+    tare_at_start: bool = False
+    sim: SimConfig = field(default_factory=SimConfig)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.rate_hz) and 10.0 <= self.rate_hz <= 5000.0):
+            raise ValueError(f"rate_hz: {self.rate_hz} outside 10..5000 Hz")
+        top = load_contract().max_rate_hz(1_000_000, BUS_LOAD_LIMIT)
+        if self.rate_hz > top:
+            raise ValueError(f"rate_hz: {self.rate_hz:g} Hz needs more than {BUS_LOAD_LIMIT:.0%} of a 1 Mbit/s "
+                             f"classic CAN bus (at most {top:.0f} Hz)")
+        if self.duration_s <= 0 or self.settle_s < 0:
+            raise ValueError("duration_s: must be > 0 (and settle_s >= 0)")
+        if len(self.trajectory.position) != len(self.selection):
+            raise ValueError(f"trajectory: needs {len(self.selection)} position and force trajectories "
+                             f"(one per task DOF), got {len(self.trajectory.position)}")
+
+    def controller_params(self) -> ControllerParams:
+        """The preset with this experiment's overrides, S and {C}: the controller's whole configuration."""
+        base = to_plain(presets()[self.preset])
+        merged = _deep_merge(base, self.controller)
+        merged["selection"] = list(self.selection)
+        merged["frame"] = to_plain(self.frame)
+        merged["rate_hz"] = self.rate_hz
+        return build(ControllerParams, merged, "controller")
+
+    def sim_config(self) -> SimConfig:
+        """The rig's config in plant time (experiment time + settle), started where the run starts."""
+        sim = self.sim
+        shift = self.settle_s
+        surface = sim.surface
+        if shift:
+            surface = dataclasses.replace(
+                surface, ramp_start=surface.ramp_start + shift, ramp_end=surface.ramp_end + shift,
+                segments=tuple(dataclasses.replace(s, start=s.start + shift, end=s.end + shift)
+                               for s in surface.segments))
+        c_y = sim.start.c_y
+        if c_y is None:
+            c_y = self.trajectory.position[1].value_at(0.0) if len(self.selection) > 1 else 0.30
+        start = dataclasses.replace(sim.start, c_y=c_y, frame_origin=tuple(self.frame.origin[:2]))
+        node = dataclasses.replace(sim.node, rate_hz=self.rate_hz, clock=self.clock)
+        return dataclasses.replace(sim, surface=surface, start=start, node=node)
+
+
+def _deep_merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def shipped_experiments() -> dict[str, str]:
+    """name -> one-line description of every experiment shipped with the package."""
+    out = {}
+    folder = resources.files(EXPERIMENTS_PACKAGE).joinpath(EXPERIMENTS_DIR)
+    for entry in sorted(folder.iterdir(), key=lambda e: e.name):
+        if entry.name.endswith(".yaml"):
+            data = parse_yaml(entry.read_text(), entry.name)
+            out[entry.name[:-5]] = str(data.get("description", "")).strip().splitlines()[0] if data.get("description") else ""
+    return out
+
+
+def experiment_text(name_or_path: str) -> tuple[str, str]:
+    """(YAML text, source name) of a shipped experiment or a file."""
+    folder = resources.files(EXPERIMENTS_PACKAGE).joinpath(EXPERIMENTS_DIR)
+    shipped = folder.joinpath(f"{name_or_path}.yaml")
+    if "/" not in name_or_path and not name_or_path.endswith((".yaml", ".yml")) and shipped.is_file():
+        return shipped.read_text(), f"{name_or_path}.yaml"
+    path = Path(name_or_path)
+    if not path.is_file():
+        known = ", ".join(shipped_experiments())
+        raise ConfigError(f"{name_or_path}: no such experiment file or shipped experiment (shipped: {known})")
+    try:
+        return path.read_text(), path.name
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{name_or_path}: cannot read: {exc}") from None
+
+
+def load_experiment(name_or_path: str | None = None, overrides: list[str] | tuple[str, ...] = ()) -> Experiment:
+    """Load, override and validate an experiment; ConfigError names the file and key path on failure."""
+    text, source = experiment_text(name_or_path or DEFAULT_EXPERIMENT)
+    return experiment_from_text(text, source, overrides)
+
+
+def experiment_from_text(text: str, source: str = "experiment", overrides=()) -> Experiment:
+    data = parse_yaml(text, source)
+    for assignment in overrides:
+        apply_override(data, assignment)
+    data.setdefault("name", source.rsplit(".", 1)[0])
+    try:
+        exp = build(Experiment, data)
+        exp.controller_params()   # validate the merged controller config now, not mid-run
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+    return exp

@@ -1,0 +1,56 @@
+"""The embedded simulated rig: the simulated node as a real peer on an in-process bus.
+
+``hil run`` with no bus named starts one: a python-can ``virtual`` channel
+of its own, the controller's bus on one end and the node's on the other.  In
+lockstep the node is served cooperatively from the loop's thread (its frames
+still go through the bus, encoded, E2E-protected and decoded); on the wall
+clock it serves the bus from its own thread, as a separate device would.
+"""
+from __future__ import annotations
+
+import time
+import uuid
+
+import can
+
+from drivers.inproc import InProcessBus
+from sim_node.config import SimConfig
+from sim_node.node import SimNode
+
+
+class EmbeddedRig:
+    def __init__(self, sim: SimConfig, truth=None, node_tap=None) -> None:
+        channel = f"hil-rig-{uuid.uuid4().hex[:12]}"
+        self.controller_bus = InProcessBus(channel)
+        self._node_bus = InProcessBus(channel)
+        self.node = SimNode(self._node_bus, sim, truth=truth, tap=node_tap)
+        self.lockstep = sim.node.clock == "lockstep"
+        if not self.lockstep:
+            self.node.start()
+
+    @property
+    def idle(self):
+        """The loop calls this while it waits for frames: the node's turn, in lockstep."""
+        return self.node.pump if self.lockstep else None
+
+    def contact(self) -> bool:
+        out = self.node.last_outputs
+        return bool(out is not None and out.in_contact)
+
+    def close(self) -> None:
+        if not self.lockstep:
+            self.node.stop()
+        else:
+            self.node.pump()
+        time.sleep(0)
+        for bus in (self.controller_bus, self._node_bus):
+            try:
+                bus.shutdown()
+            except can.CanError:
+                pass
+
+    def __enter__(self) -> "EmbeddedRig":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

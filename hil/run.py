@@ -1,0 +1,191 @@
+"""``hil run``: one experiment, against a bus or the embedded simulated rig, recorded to MCAP."""
+from __future__ import annotations
+
+import json
+import sys
+import threading
+import time
+from pathlib import Path
+
+from drivers import calibration as cal_mod
+from drivers.bus import bus_kwargs_from_args, open_bus
+from drivers.ports import ControllerPort
+from hil.cli import UsageError
+from hil.controller import HybridController
+from hil.experiment import Experiment, experiment_text, load_experiment, shipped_experiments
+from hil.loop import ControlLoop, StopRequest, apply_realtime, install_signal_handlers
+from hil.summary import format_table, run_metrics, timing_stats
+
+
+def _overrides(args) -> list[str]:
+    sets = list(args.set)
+    if args.preset:
+        sets.append(f"preset={args.preset}")
+    if args.rate:
+        sets.append(f"rate_hz={args.rate}")
+    if args.duration:
+        sets.append(f"duration_s={args.duration}")
+    if args.clock:
+        sets.append(f"clock={args.clock}")
+    if args.calibration:
+        sets.append(f"calibration={args.calibration}")
+    if args.tare:
+        sets.append("tare_at_start=true")
+    return sets
+
+
+def _default_out(exp: Experiment) -> str:
+    return str(Path("runs") / f"{exp.name}-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
+
+
+def frame_tap(recorder, stamp):
+    """Every CAN frame, both directions, raw, to the recorder (as can_msgs/Frame)."""
+    put = recorder.put
+
+    def tap(t: float, msg, is_rx: bool) -> None:
+        put("can_rx" if is_rx else "can_tx", stamp(),
+            (msg.arbitration_id, msg.is_remote_frame, msg.is_extended_id, msg.is_error_frame, msg.dlc, msg.data))
+    return tap
+
+
+def truth_recorder(recorder, stamp):
+    put = recorder.put
+
+    def truth(t, out, tau, node) -> None:
+        put("sim_truth", stamp(), ((out.wrist_force_Hx, out.wrist_force_Hy, 0.0, 0.0, 0.0, 0.0),
+                                   (out.q1, out.q2), (out.q1d, out.q2d), tau, out.surface_x, out.in_contact))
+    return truth
+
+
+class StatusLine(threading.Thread):
+    """The live status line and the 1 Hz diagnostics, off the loop thread."""
+
+    def __init__(self, loop: ControlLoop, port: ControllerPort, recorder, quiet: bool) -> None:
+        super().__init__(name="hil-status", daemon=True)
+        self.loop, self.port, self.recorder, self.quiet = loop, port, recorder, quiet
+        self.done = threading.Event()
+
+    def run(self) -> None:
+        last_diag = 0.0
+        t0 = time.perf_counter()
+        last_cycles_t = t0
+        while not self.done.wait(0.25):
+            live = self.loop.live
+            now = time.perf_counter()
+            if not self.quiet:
+                sys.stderr.write(f"\r t={live['t']:7.3f} s  late={live['late']}  missed={live['missed']}  "
+                                 f"F_err={live['f_err']:+7.3f} N  Y_err={live['x_err'] * 1e3:+7.3f} mm  "
+                                 f"e2e={self.port.rejected}  {self.loop.stop_reason or ''}   ")
+                sys.stderr.flush()
+            if self.recorder is not None and now - last_diag >= 1.0:
+                last_diag = now
+                self.recorder.put("diagnostics", self.loop.stamp_ns(), diagnostics(self.port, self.recorder))
+        if not self.quiet:
+            sys.stderr.write("\n")
+
+
+def diagnostics(port: ControllerPort, recorder) -> tuple:
+    values = [(f"e2e.{name}.{cls}", str(n)) for name, d in port.e2e_counts().items() for cls, n in d.items() if n]
+    values += [(k, str(v)) for k, v in port.counters().items()]
+    level = 1 if port.rejected or port.send_errors or port.error_frames else 0
+    return ((level, "hil/bus", "bus and E2E counters", "controller", tuple(values)),)
+
+
+def main(args) -> int:
+    if args.list:
+        for name, desc in shipped_experiments().items():
+            print(f"{name:10s} {desc}")
+        return 0
+    exp = load_experiment(args.experiment, _overrides(args))
+    bus_kwargs = bus_kwargs_from_args(args)
+    if bus_kwargs is None and exp.bus.interface:
+        bus_kwargs = {k: v for k, v in (("interface", exp.bus.interface), ("channel", exp.bus.channel),
+                                        ("bitrate", exp.bus.bitrate)) if v is not None}
+        bus_kwargs.update(exp.bus.options)
+    external = bus_kwargs is not None
+    warnings: list[str] = []
+    warn = lambda m: (warnings.append(m), print(f"hil: warning: {m}", file=sys.stderr))  # noqa: E731
+    if args.realtime:
+        apply_realtime(warn)
+
+    recorder = None
+    out_path = None if args.no_record else (args.out or _default_out(exp))
+    calibration = cal_mod.load(exp.calibration) if exp.calibration else None
+    stop = StopRequest()
+    rig = None
+    bus = None
+    try:
+        if out_path:
+            from logs.recorder import Recorder, run_description
+            Path(out_path).parent.mkdir(parents=True, exist_ok=True)
+            text, _ = experiment_text(args.experiment or "fig9")
+            meta, att = run_description(config_yaml=text, experiment=exp.name,
+                                        extra={"overrides": " ".join(_overrides(args)), "preset": exp.preset,
+                                               "rate_hz": exp.rate_hz, "clock": exp.clock if not external else "device"})
+            recorder = Recorder(out_path, meta, att).start()
+        # --- the bus and the device
+        holder = {}
+        stamp = lambda: holder["loop"].stamp_ns() if "loop" in holder else time.time_ns()  # noqa: E731
+        tap = frame_tap(recorder, stamp) if recorder is not None else None
+        if external:
+            bus = open_bus(None, **bus_kwargs)
+            port = ControllerPort(bus, tap=tap)
+            idle, lockstep, contact = None, False, None
+            if calibration is None:
+                calibration = cal_mod.nominal_calibration()
+                warn("no --calibration given: using the wrist's nominal calibration (run hil calibrate first)")
+        else:
+            from hil.rig import EmbeddedRig
+            sim = exp.sim_config()
+            rig = EmbeddedRig(sim, truth=truth_recorder(recorder, stamp) if recorder is not None else None)
+            port = ControllerPort(rig.controller_bus, tap=tap)
+            idle, lockstep, contact = rig.idle, rig.lockstep, rig.contact
+            if calibration is None:
+                # the paper's automatic calibration before the session, against the rig's fixture
+                from hil.calibrate import calibrate_embedded
+                t_cal = time.perf_counter()
+                calibration = calibrate_embedded(sim, port, idle, exp.rate_hz, lockstep)
+                if not args.json and not args.quiet:
+                    print(f"hil: wrist calibrated on the rig's fixture in {time.perf_counter() - t_cal:.2f} s",
+                          file=sys.stderr)
+        if recorder is not None:
+            recorder.add_attachment("calibration.yaml", cal_mod.dumps(calibration))
+        port.wrist.calibration = calibration
+        if exp.tare_at_start:
+            from hil.calibrate import collect_no_load
+            calibration = cal_mod.tare(calibration, collect_no_load(port, idle, 50, lockstep, exp.rate_hz))
+            port.wrist.calibration = calibration
+        controller = HybridController(exp.controller_params())
+        loop = ControlLoop(port, controller, exp, lockstep=lockstep, recorder=recorder, idle=idle,
+                           stop=stop, truth_contact=contact, frame_timeout_s=0.5 if lockstep else 0.0)
+        holder["loop"] = loop
+        install_signal_handlers(stop)
+        status = StatusLine(loop, port, recorder, quiet=args.quiet or args.json)
+        status.start()
+        try:
+            result = loop.run()
+        finally:
+            status.done.set()
+            status.join(timeout=1.0)
+    finally:
+        if rig is not None:
+            rig.close()
+        if bus is not None:
+            bus.shutdown()
+        if recorder is not None:
+            recorder.close()
+    summary = {
+        "experiment": exp.name, "preset": exp.preset, "rate_hz": exp.rate_hz,
+        "clock": "device" if external else exp.clock, "status": result.status, "cycles": result.cycles,
+        "metrics": run_metrics(exp, result.arrays, have_truth=not external),
+        "timing": timing_stats(result.arrays, 1.0 / exp.rate_hz, lockstep),
+        "speed_x_realtime": (result.sim_s / result.wall_s) if lockstep and result.wall_s > 0 else None,
+        "e2e": result.e2e, "counters": result.counters, "events": result.events,
+        "recording": out_path, "warnings": warnings,
+        "recorder": {"written": recorder.written, "dropped": recorder.dropped} if recorder is not None else None,
+    }
+    if args.json:
+        print(json.dumps(summary, default=float))
+    else:
+        print(format_table(summary))
+    return 0 if result.status == "completed" else 3

@@ -1,0 +1,94 @@
+"""The end-of-run summary: the replay metrics of the run's experiment, and timing percentiles.
+
+The metric functions are logs/metrics.py's (the same ones ``hil replay``
+prints); this module only decides which family fits an experiment, from the
+shape of its trajectories, and pulls their parameters out of the config.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from hil.experiment import Experiment
+from hil.trajectory import Ramp, Sinusoid, Step
+from logs import metrics
+
+
+def metric_family(exp: Experiment) -> tuple[str | None, dict[str, float]]:
+    """("fig7" | "fig8" | "fig9" | "fig10" | None, parameters) for this experiment."""
+    if len(exp.selection) != 2 or tuple(exp.selection) != (1, 0):
+        return None, {}
+    force, pos_y = exp.trajectory.force[0], exp.trajectory.position[1]
+    surface = exp.sim.surface
+    if isinstance(pos_y, Sinusoid) and isinstance(force, Step):
+        return "fig9", {"step_at": force.at}
+    if surface.kind == "ramp":
+        return "fig8", {"motion_start": surface.ramp_start, "motion_end": surface.ramp_end}
+    if isinstance(force, Step):
+        return "fig7", {"step_at": force.at, "amplitude": force.after}
+    if isinstance(force, Ramp):
+        return "fig10", {"ramp_t0": force.t0, "ramp_t1": force.t1}
+    return None, {}
+
+
+def run_metrics(exp: Experiment, arrays: dict[str, np.ndarray], have_truth: bool) -> dict[str, float]:
+    t = arrays["t"]
+    if t.size < 10:
+        return {}
+    family, params = metric_family(exp)
+    run = metrics.RunArrays(t=t, force_x=arrays["f"][:, 0], force_x_d=arrays["f_d"][:, 0],
+                            pos_y=arrays["x"][:, -1], pos_y_d=arrays["x_d"][:, -1],
+                            contact=arrays["contact"] if have_truth else None)
+    if family is None:
+        return {"force_rms_err_N": metrics.tracking_rms(t, run.force_x, run.force_x_d, 0.0, None),
+                "pos_rms_err_m": metrics.tracking_rms(t, run.pos_y, run.pos_y_d, 0.0, None)}
+    try:
+        return metrics.summarize(family, run, **params)
+    except metrics.MetricError as exc:
+        return {"error": str(exc)}
+
+
+def timing_stats(arrays: dict[str, np.ndarray], period_s: float, lockstep: bool) -> dict[str, float]:
+    if arrays["t"].size < 2:
+        return {}
+    lat = arrays["latency_ns"] / 1e3
+    comp = arrays["compute_ns"] / 1e3
+    late = arrays["lateness_ns"] / 1e3
+    out = {
+        "sync_to_cmd_median_us": float(np.median(lat)), "sync_to_cmd_p99_us": float(np.percentile(lat, 99)),
+        "compute_median_us": float(np.median(comp)), "compute_p99_us": float(np.percentile(comp, 99)),
+        "missed_cycles": int(arrays["missed"].sum()),
+    }
+    if not lockstep:
+        on_time = (late <= 0.1 * period_s * 1e6) & (arrays["missed"] == 0)
+        out.update({"on_time_fraction": float(on_time.mean()),
+                    "lateness_median_us": float(np.median(late)), "lateness_p99_us": float(np.percentile(late, 99)),
+                    "period_p01_us": float(np.percentile(arrays["period_ns"][1:] / 1e3, 1)),
+                    "period_p99_us": float(np.percentile(arrays["period_ns"][1:] / 1e3, 99))})
+    return out
+
+
+def format_table(summary: dict) -> str:
+    rows = [("experiment", summary["experiment"]), ("preset", summary["preset"]),
+            ("rate", f"{summary['rate_hz']:g} Hz ({summary['clock']})"), ("status", summary["status"]),
+            ("cycles", str(summary["cycles"]))]
+    for k, v in summary.get("metrics", {}).items():
+        rows.append((k, _fmt(v)))
+    for k, v in summary.get("timing", {}).items():
+        rows.append((k, _fmt(v)))
+    if summary.get("speed_x_realtime") is not None:
+        rows.append(("speed", f"{summary['speed_x_realtime']:.1f}x real time"))
+    rows.append(("e2e rejected", str(summary.get("counters", {}).get("e2e_errors", 0))))
+    if summary.get("recording"):
+        rows.append(("recording", summary["recording"]))
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "n/a"
+        return f"{v:.4g}"
+    return str(v)

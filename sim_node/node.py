@@ -1,0 +1,354 @@
+"""The simulated device node: the arm, its wrist and the surface behind the bus contract.
+
+A real peer on a python-can bus: it answers each SYNC with that tick's
+encoder and gauge frames, applies the last valid actuator command as a
+zero-order hold, runs the device state machine (boot -> ready -> enabled ->
+fault) with a heartbeat, an emergency stop and a command watchdog, and on
+request runs the calibration fixture.  The controller cannot tell it from
+hardware: everything it learns comes through frames.
+
+Two clocks:
+- **lockstep**: each SYNC advances the physics by exactly one control period;
+  nothing depends on wall time, so the same seed and config give bit-identical
+  frames, as fast as the host allows.
+- **wall**: the physics follows real time: it is integrated up to the arrival
+  of each SYNC (and of each command, so a torque takes effect when it lands).
+
+Runtime only: the physics is sim_node/plant.py, the sensors sim_node/wrist.py
+and sim_node/encoders.py, the frames drivers/ports.py.
+"""
+from __future__ import annotations
+
+import math
+import random
+import threading
+import time
+from typing import Callable
+
+import can
+
+from drivers.contract import load_contract
+from drivers.ports import (DeviceState, EStopReason, EStopSource, FaultCode, Port, Request,
+                           TICK_MASK_ENCODER, TICK_MASK_GAUGE)
+from sim_node.config import SimConfig
+from sim_node.encoders import quantize
+from sim_node.plant import ArmPlant, PlantOutputs
+from sim_node.wrist import WristSensor
+
+TruthHook = Callable[[float, PlantOutputs, tuple[float, float], "SimNode"], None]
+
+
+class Fixture:
+    """The calibration fixture's programme: a sequence of known wrenches, each settled then held."""
+
+    def __init__(self, loads, settle_ticks: int, hold_ticks: int) -> None:
+        self.loads = [tuple(float(v) for v in w) for w in loads]
+        self.settle = settle_ticks
+        self.hold = hold_ticks
+        self.index = 0
+        self.ticks = 0
+
+    @property
+    def done(self) -> bool:
+        return self.index >= len(self.loads)
+
+    def current(self) -> tuple[tuple[float, ...], int]:
+        """(wrench, phase) at this tick; phase 1 settling, 2 holding, 3 done."""
+        if self.done:
+            return (0.0,) * 6, 3
+        return self.loads[self.index], 1 if self.ticks < self.settle else 2
+
+    def advance(self) -> None:
+        if self.done:
+            return
+        self.ticks += 1
+        if self.ticks >= self.settle + self.hold:
+            self.index += 1
+            self.ticks = 0
+
+
+class SimNode:
+    """The device node on `bus`.  Call ``service()`` / ``pump()`` to process frames, or ``start()`` a thread."""
+
+    def __init__(self, bus: can.BusABC, config: SimConfig = SimConfig(), truth: TruthHook | None = None,
+                 clock: Callable[[], float] = time.perf_counter, tap=None) -> None:
+        self.config = config
+        self.params = config.node
+        self.port = Port(bus, load_contract(), tap=tap)
+        self.plant = ArmPlant(config.plant, config.surface)
+        self.plant.place_touching(0.30 if config.start.c_y is None else config.start.c_y, config.start.frame_origin, config.start.preload)
+        self.wrist = WristSensor(config.wrist)
+        if config.faults.stuck_gauge >= 0:
+            self.wrist.stuck(config.faults.stuck_gauge, config.faults.stuck_value)
+        self.truth = truth
+        self.clock = clock
+        self.period = 1.0 / self.params.rate_hz
+        self._steps_per_period = round(self.period * config.plant.step_hz)
+        self.state = DeviceState.BOOT
+        self.fault = FaultCode.NONE
+        self.tau = (0.0, 0.0)
+        self.tick = -1
+        self.syncs = 0
+        self.watchdog_trips = 0
+        self._rejected_at_last_good = 0
+        self.commands_applied = 0
+        self._last_command_sync = 0
+        self._last_command_wall = 0.0
+        self._wall_origin: float | None = None
+        self._last_status = -math.inf
+        self._status_every = max(1, round(self.params.status_period_ms * 1e-3 * self.params.rate_hz))
+        self._rng = random.Random(config.faults.seed)
+        self._faults_active = config.faults != type(config.faults)(seed=config.faults.seed, stuck_gauge=config.faults.stuck_gauge,
+                                                                    stuck_value=config.faults.stuck_value)
+        self._drop_left = 0
+        self._delayed: list[tuple[int, int, bytes]] = []
+        self._frozen: dict[int, int] = {}
+        self.fixture: Fixture | None = None
+        self.last_outputs: PlantOutputs | None = None
+        self.frames_dropped = 0
+        self.estops_received = 0
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.stats = {"syncs": 0}
+        port = self.port
+        self._cmd_rx = port.listen("ActuatorCommand", self._on_command)
+        port.listen("Sync", self._on_sync)
+        port.listen("DeviceControl", self._on_control)
+        port.listen("EStop", self._on_estop)
+        self._enc = port.contract["JointEncoders"]
+        self._ga = port.contract["GaugesA"]
+        self._gb = port.contract["GaugesB"]
+        self._counters = [15, 15, 15]
+        self.state = DeviceState.ENABLED if self.params.auto_enable else DeviceState.READY
+
+    # -- the state machine --------------------------------------------------------------
+    def _enter_fault(self, code: FaultCode) -> None:
+        self.tau = (0.0, 0.0)
+        if self.state != DeviceState.FAULT:
+            self.state = DeviceState.FAULT
+            self.fault = code
+            self.send_status()
+
+    def emergency_stop(self, reason: EStopReason = EStopReason.DEVICE_FAULT) -> None:
+        """The device's own emergency stop: zero torque, latch, tell the controller."""
+        self._enter_fault(FaultCode.ESTOP)
+        self.port.send("EStop", int(EStopSource.DEVICE), int(reason), 1)
+
+    def _on_control(self, data: bytes, t: float) -> None:
+        request, argument = self.port.contract["DeviceControl"].unpack(data)
+        if request == Request.ENABLE and self.state == DeviceState.READY:
+            self.state = DeviceState.ENABLED
+            self._rejected_at_last_good = self._rejected_commands()
+            self._last_command_sync = self.syncs
+            self._last_command_wall = self.clock()
+        elif request == Request.DISABLE and self.state in (DeviceState.ENABLED, DeviceState.CALIBRATING):
+            self.state = DeviceState.READY
+            self.tau = (0.0, 0.0)
+            self.fixture = None
+        elif request == Request.CLEAR_FAULT and self.state == DeviceState.FAULT:
+            # only an explicit request clears a latched fault, and it lands in READY, not ENABLED
+            self.state = DeviceState.READY
+            self.fault = FaultCode.NONE
+            self.tau = (0.0, 0.0)
+        elif request == Request.START_CALIBRATION and self.state == DeviceState.READY:
+            from drivers.loadsets import default_load_set
+            fx = self.config.fixture
+            fit, validation = default_load_set(n_fit=fx.loads, n_validation=fx.validation_loads, seed=fx.seed)
+            self.fixture = Fixture(list(fit) + list(validation), fx.settle_ticks, fx.hold_ticks)
+            self.state = DeviceState.CALIBRATING
+        elif request == Request.STOP_CALIBRATION and self.state == DeviceState.CALIBRATING:
+            self.fixture = None
+            self.state = DeviceState.READY
+        self.send_status()
+
+    def _on_estop(self, data: bytes, t: float) -> None:
+        source, reason, active = self.port.contract["EStop"].unpack(data)
+        if active and source != EStopSource.DEVICE:
+            self.estops_received += 1
+            self._enter_fault(FaultCode.ESTOP)
+
+    def _on_command(self, data: bytes, t: float) -> None:
+        enable, tick, tau1, tau2 = self.port.contract["ActuatorCommand"].unpack(data)
+        self._rejected_at_last_good = self._rejected_commands()
+        if self.state != DeviceState.ENABLED:
+            return
+        if self.params.clock == "wall":
+            self._advance_wall()   # the old torque acts until this command lands
+            self._last_command_wall = self.clock()
+        self._last_command_sync = self.syncs
+        self.tau = (tau1, tau2) if enable else (0.0, 0.0)
+        self.commands_applied += 1
+
+    # -- the cycle ----------------------------------------------------------------------
+    def _advance_wall(self) -> None:
+        now = self.clock()
+        if self._wall_origin is None:
+            self._wall_origin = now
+            return
+        hz = self.config.plant.step_hz
+        target = round((now - self._wall_origin) * hz)
+        n = target - round(self.plant.time * hz)
+        if n > 0:
+            self.plant.advance(self.tau, n / hz)
+
+    def _on_sync(self, data: bytes, t: float) -> None:
+        (tick,) = self.port.contract["Sync"].unpack(data)
+        self.tick = tick
+        self.syncs += 1
+        plant = self.plant
+        faults = self.config.faults
+        if faults.silent_after_s >= 0.0 and plant.time >= faults.silent_after_s:
+            return
+        # physics up to this SYNC
+        if self.params.clock == "lockstep":
+            if self.fixture is None:
+                plant.advance(self.tau, self.period)
+        else:
+            self._advance_wall()
+        # the command watchdog: zero torque and latch; never resumes by itself
+        if self.state == DeviceState.ENABLED:
+            if self.params.clock == "lockstep":
+                stale = self.syncs - self._last_command_sync > self.params.watchdog_ticks
+            else:
+                stale = (self.clock() - self._last_command_wall) * 1e3 > self.params.watchdog_ms
+            if stale:
+                self.watchdog_trips += 1
+                self._enter_fault(FaultCode.WATCHDOG)
+        if self.state == DeviceState.ENABLED \
+                and self._rejected_commands() - self._rejected_at_last_good > self.params.max_e2e_errors:
+            self._enter_fault(FaultCode.E2E_ERRORS)
+        out = plant.outputs()
+        self.last_outputs = out
+        self._check_limits(out)
+        # sample the sensors at this instant and answer
+        q1, q2 = quantize(out.q1, out.q2, self.config.encoders)
+        fixture = self.fixture
+        if fixture is not None:
+            ref, phase = fixture.current()
+            gauges = tuple(int(v) for v in self.wrist.counts(ref))
+        else:
+            gauges = self.wrist.counts_from_planar(out.wrist_force_Hx, out.wrist_force_Hy)
+        self._send_sensor_frames(tick, q1, q2, gauges)
+        if fixture is not None:
+            seq = fixture.index & 15
+            self.port.send("CalibRefForce", seq, *(_clamp(v, 163.8) for v in ref[:3]))
+            self.port.send("CalibRefMoment", phase, *(_clamp(v, 16.38) for v in ref[3:]))
+            fixture.advance()
+            if fixture.done:
+                self.fixture = None
+                self.state = DeviceState.READY
+                self.port.send("CalibRefMoment", 3, 0.0, 0.0, 0.0)
+        if faults.error_frame_rate and self._rng.random() < faults.error_frame_rate:
+            try:
+                self.port.bus.send(can.Message(arbitration_id=0x004, is_error_frame=True, data=bytes(8)))
+            except (can.CanError, OSError, ValueError):
+                pass
+        if self.syncs % self._status_every == 0:
+            self.send_status()
+        if self.truth is not None:
+            self.truth(plant.time, out, self.tau, self)
+
+    def _rejected_commands(self) -> int:
+        c = self._cmd_rx.counts
+        return c[2] + c[3] + c[4]   # wrong sequence, corrupt, wrong length
+
+    def _check_limits(self, out: PlantOutputs) -> None:
+        if self.state != DeviceState.ENABLED:
+            return
+        p = self.params
+        if not (p.joint_limits_q1[0] <= out.q1 <= p.joint_limits_q1[1]
+                and p.joint_limits_q2[0] <= out.q2 <= p.joint_limits_q2[1]):
+            self._enter_fault(FaultCode.JOINT_LIMIT)
+        elif math.hypot(out.wrist_force_Hx, out.wrist_force_Hy) > p.force_limit:
+            self._enter_fault(FaultCode.OVERFORCE)
+            self.port.send("EStop", int(EStopSource.DEVICE), int(EStopReason.SAFETY_MONITOR), 1)
+
+    def _next_counter(self, i: int) -> int:
+        if not self.config.faults.freeze_counter:
+            self._counters[i] = (self._counters[i] + 1) & 15
+        return self._counters[i]
+
+    def _send_sensor_frames(self, tick: int, q1: float, q2: float, gauges) -> None:
+        frames = (
+            (self._enc.frame_id, self._enc.pack(self._next_counter(0), tick & TICK_MASK_ENCODER, q1, q2)),
+            (self._ga.frame_id, self._ga.pack(self._next_counter(1), tick & TICK_MASK_GAUGE, *gauges[:4])),
+            (self._gb.frame_id, self._gb.pack(self._next_counter(2), tick & TICK_MASK_GAUGE, *gauges[4:])),
+        )
+        if not self._faults_active:
+            for fid, data in frames:
+                self.port.send_raw(fid, data)
+            return
+        self._send_with_faults(frames)
+
+    def _send_with_faults(self, frames) -> None:
+        f = self.config.faults
+        rng = self._rng
+        out = []
+        for fid, data in frames:
+            if self._drop_left > 0:
+                self._drop_left -= 1
+                self.frames_dropped += 1
+                continue
+            if f.drop_rate and rng.random() < f.drop_rate:
+                self._drop_left = f.drop_burst - 1
+                self.frames_dropped += 1
+                continue
+            if f.corrupt_crc_rate and rng.random() < f.corrupt_crc_rate:
+                data = bytes((data[0] ^ 0x5A,)) + data[1:]
+            out.append((fid, data))
+            if f.duplicate_rate and rng.random() < f.duplicate_rate:
+                out.append((fid, data))
+        if f.delay_ticks:
+            self._delayed.extend((self.syncs + f.delay_ticks, fid, data) for fid, data in out)
+            due = [d for d in self._delayed if d[0] <= self.syncs]
+            self._delayed = [d for d in self._delayed if d[0] > self.syncs]
+            out = [(fid, data) for _, fid, data in due]
+        for fid, data in out:
+            self.port.send_raw(fid, data)
+
+    def send_status(self) -> None:
+        age_ms = 0
+        if self.state == DeviceState.ENABLED:
+            if self.params.clock == "lockstep":
+                age_ms = (self.syncs - self._last_command_sync) * self.period * 1e3
+            else:
+                age_ms = (self.clock() - self._last_command_wall) * 1e3
+        rx_errors = self._rejected_commands()
+        self.port.send("DeviceStatus", int(self.state), int(self.fault), rx_errors & 255,
+                       self.watchdog_trips & 255, int(min(255, max(0, age_ms))), max(self.tick, 0) & 0xFFFF)
+
+    # -- running ------------------------------------------------------------------------
+    def service(self, timeout: float) -> bool:
+        """Process at most one frame, waiting up to `timeout`; also keeps the wall-clock heartbeat."""
+        got = self.port.poll(timeout)
+        if self.params.clock == "wall":
+            now = self.clock()
+            if (now - self._last_status) * 1e3 >= self.params.status_period_ms:
+                self._last_status = now
+                self.send_status()
+        return got
+
+    def pump(self) -> int:
+        """Process every frame already waiting, without blocking (the cooperative embedded rig)."""
+        return self.port.drain()
+
+    def start(self) -> "SimNode":
+        """Serve the bus from a background thread until ``stop()``."""
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._serve, name="sim-node", daemon=True)
+        self._thread.start()
+        return self
+
+    def _serve(self) -> None:
+        while not self._stop.is_set():
+            self.service(0.005)
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+
+
+def _clamp(v: float, limit: float) -> float:
+    return limit if v > limit else -limit if v < -limit else v

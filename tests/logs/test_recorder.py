@@ -1,0 +1,283 @@
+"""The recorder: every topic through a real file, self-description, overflow accounting, crash safety."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+
+import pytest
+
+from logs import ros2
+from logs.reader import LogReader, run_info
+from logs.recorder import Recorder, RecorderError, run_description
+from logs.topics import TOPICS
+
+mcap_reader = pytest.importorskip("mcap.reader")
+mcap_ros2_decoder = pytest.importorskip("mcap_ros2.decoder")
+
+T0 = 1_700_000_000_000_000_000
+
+SAMPLES = {
+    "can_rx": (0x181, False, False, False, 8, bytes(range(1, 9))),
+    "can_tx": (0x201, False, True, False, 3, b"\x01\x02\x03"),
+    "joint_states": (("q1", "q2"), (0.25, 0.5), (-0.1, 0.2), (1.5, -2.5)),
+    "joint_commands": (("q1", "q2"), (), (), (3.0, -4.0)),
+    "wrench": (1.0, -2.0, 0.0, 0.0, 0.0, 0.125),
+    "gauges": (2048, 2050, 1999, 4095, 0, 1, 2, 3),
+    "controller": (7, (1.0, 0.0), (0.0, 0.3), (5.0, 0.0), (0.7, 0.29), (4.5, 0.1), (0.0, 0.01),
+                   (0.5, 0.0), (0.1, 0.2), (0.3, 0.4), (0.4, 0.6)),
+    "timing": (7, 1_000_123, 2_345, 150_000, 210_000, 1, 0),
+    "events": (40, "e2e", "JointEncoders: CRC mismatch"),
+    "diagnostics": ((0, "e2e", "ok", "can0", (("JointEncoders.corrupt", "0"), ("lost", "2"))),),
+    "sim_truth": ((5.0, 0.1, 0.0, 0.0, 0.0, 0.0), (0.3, 0.7), (0.0, 0.01), (1.0, 2.0), 0.7, True),
+    "calib_ref": ("2 kg on +x", (19.6, 0.0, 0.0, 0.0, 0.0, 0.0)),
+}
+
+
+def test_samples_cover_every_topic():
+    assert set(SAMPLES) == set(TOPICS)
+
+
+def record_samples(path, **kw):
+    meta, att = run_description("experiment: fig7\n", b"gauge_matrix: [1, 2]\n", experiment="fig7",
+                                version="9.9.9", commit="abc123")
+    with Recorder(path, meta, att, **kw) as rec:
+        for i, (key, payload) in enumerate(SAMPLES.items()):
+            rec.put(key, T0 + i * 1000, payload)
+    return rec
+
+
+@pytest.mark.parametrize("threaded", [False, True])
+def test_every_topic_decodes_with_mcap_ros2_to_the_values_sent(tmp_path, threaded):
+    path = tmp_path / "run.mcap"
+    rec = record_samples(path, threaded=threaded)
+    assert rec.written == len(SAMPLES) and rec.dropped == 0
+    with open(path, "rb") as f:
+        reader = mcap_reader.make_reader(f, decoder_factories=[mcap_ros2_decoder.DecoderFactory()])
+        assert reader.get_header().profile == "ros2"
+        got = {}
+        for schema, channel, message, m in reader.iter_decoded_messages():
+            assert channel.message_encoding == "cdr" and schema.encoding == "ros2msg"
+            got[channel.metadata["key"]] = (schema.name, channel.topic, message.log_time, m)
+    assert set(got) == set(SAMPLES)
+    for i, key in enumerate(SAMPLES):
+        schema_name, topic, log_time, m = got[key]
+        assert schema_name == TOPICS[key].msg_type and topic == TOPICS[key].topic
+        assert log_time == T0 + i * 1000
+        stamp = m.stamp if key == "events" else m.header.stamp
+        assert stamp.sec * 10**9 + stamp.nanosec == log_time
+    s = SAMPLES
+    m = got["can_rx"][3]
+    assert (m.id, m.is_rtr, m.is_extended, m.is_error, m.dlc, bytes(m.data)) == s["can_rx"]
+    m = got["can_tx"][3]
+    assert (m.id, m.is_extended, m.dlc, bytes(m.data)[:3]) == (0x201, True, 3, b"\x01\x02\x03")
+    m = got["joint_states"][3]
+    assert (tuple(m.name), tuple(m.position), tuple(m.velocity), tuple(m.effort)) == s["joint_states"]
+    m = got["joint_commands"][3]
+    assert tuple(m.effort) == (3.0, -4.0) and list(m.position) == []
+    w = got["wrench"][3].wrench
+    assert (w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z) == s["wrench"]
+    assert got["wrench"][3].header.frame_id == "H"
+    assert tuple(got["gauges"][3].counts) == s["gauges"]
+    m = got["controller"][3]
+    assert m.tick == 7 and tuple(m.f_d) == (5.0, 0.0) and tuple(m.tau) == (0.4, 0.6)
+    assert tuple(m.selection) == (1.0, 0.0) and tuple(m.x_e) == (0.0, 0.01)
+    m = got["timing"][3]
+    assert (m.tick, m.period_ns, m.lateness_ns, m.compute_ns, m.sync_to_cmd_ns, m.missed_frames,
+            m.late_frames) == s["timing"]
+    m = got["events"][3]
+    assert (m.level, m.name, m.msg) == s["events"]
+    m = got["diagnostics"][3]
+    assert [st.name for st in m.status] == ["e2e", "recorder"]
+    assert [(v.key, v.value) for v in m.status[0].values] == list(s["diagnostics"][0][4])
+    m = got["sim_truth"][3]
+    assert m.contact is True and m.surface_position == 0.7 and tuple(m.position) == (0.3, 0.7)
+    assert m.wrench.force.x == 5.0
+    m = got["calib_ref"][3]
+    assert m.label == "2 kg on +x" and m.wrench.force.x == 19.6
+
+
+def test_our_reader_returns_the_payloads_sent(tmp_path):
+    path = tmp_path / "run.mcap"
+    record_samples(path, threaded=True)
+    r = LogReader(path)
+    got = {m.key: m.data for m in r}
+    assert r.report.complete and r.report.footer and r.report.clean_close
+    for key, payload in SAMPLES.items():
+        if key == "diagnostics":
+            assert got[key][0] == payload[0] and got[key][1][1] == "recorder"
+        else:
+            assert got[key] == payload, key
+
+
+def test_metadata_and_attachments_round_trip(tmp_path):
+    path = tmp_path / "run.mcap"
+    record_samples(path)
+    info = run_info(path)
+    assert info.version == "9.9.9" and info.git_commit == "abc123"
+    assert info.metadata["experiment"] == "fig7"
+    assert info.config_yaml == "experiment: fig7\n"
+    assert info.calibration == b"gauge_matrix: [1, 2]\n"
+    assert info.closing["written"] == str(len(SAMPLES)) and info.closing["dropped"] == "0"
+    assert {c.topic for c in info.channels} == {t.topic for t in TOPICS.values()}
+    # and the same through mcap's own (indexed) reader
+    with open(path, "rb") as f:
+        reader = mcap_reader.make_reader(f)
+        att = {a.name: (a.media_type, a.data) for a in reader.iter_attachments()}
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+    assert att["config.yaml"] == ("application/yaml", b"experiment: fig7\n")
+    assert meta["hil"]["git_commit"] == "abc123"
+
+
+def test_default_description_has_version_and_commit():
+    meta, att = run_description("x: 1\n")
+    assert meta["version"] and meta["git_commit"] and att == {"config.yaml": b"x: 1\n"}
+
+
+def test_bad_inputs_are_one_line_errors(tmp_path):
+    with pytest.raises(ValueError, match="queue_size"):
+        Recorder(tmp_path / "a.mcap", queue_size=0)
+    with pytest.raises(ValueError, match="frame_ids"):
+        Recorder(tmp_path / "a.mcap", frame_ids={"nope": "x"})
+    with pytest.raises(ValueError, match="attachments"):
+        Recorder(tmp_path / "a.mcap", attachments={"a": 3})
+    with pytest.raises(RecorderError, match="cannot create"):
+        Recorder(tmp_path / "no" / "such" / "dir.mcap").start()
+    with Recorder(tmp_path / "b.mcap", threaded=False) as rec:
+        with pytest.raises(ValueError, match="key"):
+            rec.put("no_such_topic", T0, ())
+        with pytest.raises(ValueError, match="wrench"):
+            rec.put("wrench", T0, (1.0, 2.0))  # 2 of 6 values
+
+
+def test_bad_payload_in_threaded_mode_is_counted_and_logged_not_fatal(tmp_path):
+    path = tmp_path / "run.mcap"
+    with Recorder(path) as rec:
+        rec.put("wrench", T0, (1.0, 2.0))
+        rec.put("wrench", T0 + 1, ("x",) * 6)
+        rec.put("wrench", T0 + 2, SAMPLES["wrench"])
+    assert rec.encode_errors == 2 and rec.written == 2  # the good one + one event
+    msgs = list(LogReader(path))
+    events = [m.data for m in msgs if m.key == "events"]
+    assert len(events) == 1 and events[0][0] == ros2.ERROR and "wrench" in events[0][2]
+    assert [m.data for m in msgs if m.key == "wrench"] == [SAMPLES["wrench"]]
+
+
+def test_overflow_of_a_tiny_queue_is_counted_and_recorded_as_an_event(tmp_path):
+    path = tmp_path / "run.mcap"
+    rec = Recorder(path, queue_size=10)
+    # the writer thread is not running yet, so exactly 10 fit
+    for i in range(100):
+        rec.put("wrench", T0 + i, SAMPLES["wrench"])
+    for i in range(5):
+        rec.put("gauges", T0 + 100 + i, SAMPLES["gauges"])
+    assert rec.dropped == 95
+    rec.start()
+    rec.put("wrench", T0 + 200, SAMPLES["wrench"])  # space is back
+    rec.close()
+    msgs = list(LogReader(path))
+    wrenches = [m for m in msgs if m.key == "wrench"]
+    assert [m.log_time for m in wrenches] == [T0 + i for i in range(10)] + [T0 + 200]
+    events = [m for m in msgs if m.key == "events"]
+    assert len(events) == 1
+    level, name, text = events[0].data
+    assert level == ros2.WARN and name == "recorder"
+    assert "dropped 95 messages" in text and "gauges 5" in text and "wrench 90" in text
+    assert f"t={T0 + 10} ns" in text and f"t={T0 + 104} ns" in text
+    assert run_info(path).closing["dropped"] == "95"
+
+
+def test_overflow_while_the_writer_runs(tmp_path):
+    path = tmp_path / "run.mcap"
+    rec = Recorder(path, queue_size=8)
+    gate = threading.Event()
+    real = rec._write_one
+
+    def slow(*a):
+        gate.wait(5)
+        real(*a)
+
+    rec._write_one = slow
+    rec.start()
+    for i in range(200):
+        rec.put("wrench", T0 + i, SAMPLES["wrench"])
+    gate.set()
+    rec.close()
+    assert 200 - 8 - 1 <= rec.dropped <= 200 - 8  # all but the queue (and the one being written)
+    assert rec.written == 200 - rec.dropped + 1
+    events = [m.data for m in LogReader(path) if m.key == "events"]
+    assert len(events) == 1 and f"dropped {rec.dropped} messages" in events[0][2]
+
+
+def test_events_have_a_reserve_beyond_the_capacity(tmp_path):
+    rec = Recorder(tmp_path / "run.mcap", queue_size=2)
+    for i in range(3):
+        rec.put("wrench", T0 + i, SAMPLES["wrench"])
+    rec.log_event(T0 + 5, ros2.ERROR, "loop", "fault")
+    assert rec.dropped == 1
+    rec.start()
+    rec.close()
+    texts = [m.data[2] for m in LogReader(tmp_path / "run.mcap") if m.key == "events"]
+    assert "fault" in texts
+
+
+def test_chunks_close_by_time_so_an_open_recording_is_readable(tmp_path):
+    path = tmp_path / "run.mcap"
+    rec = Recorder(path, flush_interval_s=0.05).start()
+    try:
+        for i in range(5):
+            rec.put("wrench", T0 + i, SAMPLES["wrench"])
+        deadline = time.monotonic() + 5.0
+        n = 0
+        while time.monotonic() < deadline:
+            time.sleep(0.05)
+            n = sum(1 for m in LogReader(path) if m.key == "wrench")
+            if n == 5:
+                break
+        assert n == 5  # far below 64 KiB, yet on disk: the chunk was closed by age
+    finally:
+        rec.close()
+
+
+def test_chunk_size_bounds_chunks(tmp_path):
+    path = tmp_path / "run.mcap"
+    with Recorder(path, threaded=False, chunk_size=4096, flush_interval_s=60) as rec:
+        for i in range(2000):
+            rec.put("gauges", T0 + i, SAMPLES["gauges"])
+    with open(path, "rb") as f:
+        summary = mcap_reader.make_reader(f).get_summary()
+    sizes = [c.uncompressed_size for c in summary.chunk_indexes]
+    assert len(sizes) > 10 and max(sizes) < 4096 + 200
+    assert summary.statistics.message_count == 2000
+
+
+def test_sigkill_leaves_a_readable_file(tmp_path):
+    path = tmp_path / "killed.mcap"
+    code = textwrap.dedent(f"""
+        import sys, time
+        from logs.recorder import Recorder
+        rec = Recorder({str(path)!r}, {{"experiment": "killed"}}, {{"config.yaml": "a: 1\\n"}}).start()
+        i = 0
+        print("ready", flush=True)
+        while True:
+            rec.put("wrench", time.time_ns(), (float(i), 0.0, 0.0, 0.0, 0.0, 0.0))
+            i += 1
+            time.sleep(0.001)
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, cwd=os.getcwd())
+    try:
+        assert proc.stdout.readline().strip() == b"ready"
+        time.sleep(0.5)
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    r = LogReader(path)
+    values = [m.data[0] for m in r if m.key == "wrench"]
+    assert not r.report.footer and not r.report.clean_close
+    assert len(values) > 10 and values == [float(i) for i in range(len(values))]  # a gap-free prefix
+    assert r.metadata["hil"]["experiment"] == "killed" and r.attachments["config.yaml"] == b"a: 1\n"
+    assert "no footer" in r.report.text()
