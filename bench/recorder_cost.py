@@ -78,7 +78,7 @@ def run_loop(seconds: float, rec: Recorder | None, payloads: list) -> dict:
             if i % 1000 == 999:
                 put("diagnostics", t, ((0, "e2e", "ok", "can0", (("corrupt", "0"), ("lost", "0"))),))
             b = time.perf_counter_ns()
-            put_cost.append((b - a) / len(msgs))
+            put_cost.append((b - a) / len(msgs) / 1000)
     return {"late": late, "put": put_cost, "cpu": time.process_time() - cpu0, "n": n}
 
 

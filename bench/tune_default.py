@@ -37,12 +37,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", action="append", default=[])
     ap.add_argument("--noise", type=float, default=0.0)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--only", action="append", help="experiment names to run (fig7_1N ... fig10)")
     args = ap.parse_args(argv)
     params = params_with(args.preset, args.set)
     allres = {}
     for rate in args.rate or [None]:
         t0 = time.perf_counter()
-        res = run_all(params, rate, force_noise=args.noise)
+        res = run_all(params, rate, force_noise=args.noise, only=args.only)
         allres[str(rate or params.rate_hz)] = res
         if not args.json:
             print(f"# {args.preset} @ {rate or params.rate_hz:g} Hz ({time.perf_counter() - t0:.1f} s)")

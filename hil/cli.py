@@ -110,11 +110,19 @@ def main(argv: list[str] | None = None) -> int:
             from hil.calibrate import main as cal_main
             return cal_main(args)
         if args.command == "replay":
-            from logs.replay_cli import main as replay_main
+            if args.rerun:
+                from hil.rerun import main as rerun_main
+                return rerun_main(args)
+            from logs.replay import main as replay_main
             return replay_main(args)
     except KeyboardInterrupt:
         print("hil: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader of our output went away (| head): not an error of ours
+        import os
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except _known_errors() as exc:
         text = str(exc).strip().splitlines()
         print(f"hil: error: {text[0] if text else type(exc).__name__}", file=sys.stderr)

@@ -52,32 +52,49 @@ reference; never tuned.
 joint-space laws 15a/15b, same sum 16), with these additions, each for a
 reason found on the simulated rig (sim_node/plant.py, Kr = 9e5 N/m):
 
-1. Servo rate 1 kHz (runs at 120 Hz too).  The arm-on-contact mode (arm mass
-   on the wrist and surface springs in series, ~36 Hz) is too close to a 60 Hz
-   sampling rate for any sampled force feedback to damp it.
-2. Active damping in the force-controlled subspace: tau_fd = -J_C^T S Kfd
-   d/dt ^C F (force-rate feedback, eq 15b's loop gains a derivative term).
-   While a joint slides, Coulomb friction gives no damping, so the force loop
-   of (15b) alone rings at the contact mode.  The rate of the sensed force is
-   used rather than the joint velocity: it damps motion RELATIVE to the
-   surface, so it does not resist following a moving surface (Fig 8), and it
-   does not depend on the encoder quantum.  Its gain is divided by rate/1 kHz
-   ... (see ``ForceGains.kd``).
-3. A low-pass on the sensed force (2nd-order Butterworth, ``force_cutoff_hz``)
-   in front of the force-rate term, against the 272 Hz wrist-hand mode of
-   eq (18): differentiated, that mode would dominate the damping term.
-4. Anti-windup: an integrator does not integrate on a cycle whose total output
-   is clipped at tau_limit (conditional integration), and each integral is
-   bounded (``integral_limit``), so a long saturation or loss of contact does
-   not leave a wound-up integrator behind.
-5. Friction compensation (``friction_comp``): the Coulomb friction of each
-   joint, fed forward in the direction of the joint velocity that the position
-   trajectory asks for (J_C^-1 (I - S) Xdot_d, eq 14a applied to the rate),
-   ramped in over ``friction_band``.  It keeps the position servo from
-   lagging by tau_c / Kpp every time the trajectory moves a joint (Fig 9).
-6. Position gains raised to the bandwidth the 1 kHz servo supports, so a
-   stuck joint's static-friction band is a small position error.
-(The exact values and the figures they give are in ``_default_params``.)
+1. Servo rate 1 kHz.  The arm-on-contact mode (arm mass on the wrist and
+   surface springs in series, ~36 Hz) is too close to a 60-120 Hz sampling
+   rate: the sample-and-hold and finite-difference lag there is ~110 deg at
+   120 Hz, so no sampled feedback of this structure damps it (a linear
+   discrete model of the arm-wrist-hand-surface chain, not shipped, finds
+   every damping gain destabilizing at 120 Hz).
+2. Active damping in the force-controlled subspace: tau_fd = -J_C^T S D v_rel
+   (``force.damping``, added to 15b's output).  While a joint slides, Coulomb
+   friction gives no damping and the P/I force loop rings at the contact mode.
+   v_rel is the hand velocity RELATIVE to the surface, so the damping does not
+   resist following a moving surface (Fig 8): v_rel = v - LPF(v_s), with v =
+   J_C qdot from the encoders and v_s = v - (d/dt ^C F) / K_contact an estimate
+   of the surface velocity, low-passed at ``damping_crossover_hz`` (10 Hz).
+   Above the crossover the damping acts on the encoder velocity (the wrist
+   mode is invisible there: it moves the 7 kg arm by ~0.05 um/N, below the
+   1 um encoder quantum), below it on the force rate.
+3. A low-pass on the sensed force (2nd-order Butterworth at
+   ``force_cutoff_hz`` = 100 Hz) in front of 15b and of the force rate: the
+   272 Hz wrist-hand mode of eq (18) has no damping in the plant, and the
+   force loop's P and D gains with their ~1 sample lag pump it while a joint
+   slides; attenuated 7x it stays neutral.  (Filters at or above 0.45 x the
+   servo rate are left out: they could not act.)
+4. Anti-windup: an integrator does not integrate on a cycle whose output is
+   clipped at tau_limit (conditional integration), and each integral term is
+   bounded (``integral_limit``, ``position_integral_limit``); 15b's limiter is
+   widened (tau_max 0.02 N*m / 0.5 N): with static friction (4.6 N) the paper's
+   0.1 N lets the integral climb only 22 N/s, too slow for a 1 N step.
+5. Friction compensation (``friction_comp`` = Appendix A's Coulomb friction):
+   fed forward in the direction of the joint velocity the constraints ask for,
+   J_C^-1 (  (I - S) Xdot_d  +  S v_s  ) (eq 14a applied to the rate; v_s the
+   surface-velocity estimate of 2 along force DOFs), ramped in over
+   ``friction_band``.  Without it the position servo lags by tau_c / Kpp
+   whenever the trajectory moves a joint, and the joint-2 friction of the Fig 9
+   motion shows up as a force error.
+6. Position gains raised to a ~15 Hz joint servo (Kpp 2e4, Kpi 1e3, Kpd 300 on
+   both joints; the paper: 460/1650, 1.3/1200, 30/250): the static-friction
+   band of a stuck joint becomes a 0.3 mm position error and Fig 9's
+   sinusoid is tracked to 0.25 mm RMS.
+7. A second gain set for slow servos (``low_rate``, used below 500 Hz): the
+   1 kHz gains are unstable at 120 Hz.  There: a ~6 Hz position servo, an
+   integral-only force loop, no damping (see 1).  It keeps the loops stable;
+   it does NOT keep contact on Fig 8 / Fig 9 at 120 Hz (the undamped contact
+   mode rings while the joints slide); measured by bench/tune_default.py --rate 120.
 """
 from __future__ import annotations
 
@@ -178,6 +195,24 @@ class ForceGains:
 
 
 @dataclass(frozen=True)
+class LowRateGains:
+    """Gains used instead of ``position`` / ``force`` when the servo runs below ``below_hz``.
+
+    Loop gains that the 1 kHz servo supports make a 120 Hz servo unstable (the
+    sampling lag at the ~36 Hz contact mode); a preset can carry a second set for
+    slow servos (addition 7 of the module docstring).  below_hz = 0: never used.
+    """
+
+    below_hz: float = 0.0
+    position: PositionGains = field(default_factory=PositionGains)
+    force: ForceGains = field(default_factory=ForceGains)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.below_hz) and self.below_hz >= 0.0):
+            raise ValueError(f"below_hz: must be finite and >= 0, got {self.below_hz!r}")
+
+
+@dataclass(frozen=True)
 class ControllerParams:
     """Everything the hybrid controller needs; one frozen tree (presets() gives the shipped ones)."""
 
@@ -190,6 +225,8 @@ class ControllerParams:
     """The controller's model of the arm (may differ from the simulator's truth)."""
     position: PositionGains = field(default_factory=PositionGains)
     force: ForceGains = field(default_factory=ForceGains)
+    low_rate: LowRateGains = field(default_factory=LowRateGains)
+    """A second gain set for servo rates below low_rate.below_hz (off by default)."""
     tau_limit: tuple[float, ...] = (100.0, 200.0)
     """Actuator limits, N*m and N (not in the paper; well inside the bus's +/-524)."""
     cond_max: float = 100.0
@@ -225,8 +262,11 @@ class ControllerParams:
             raise ValueError(f"rate_hz: must be finite and > 0, got {self.rate_hz!r}")
         if len(self.frame.origin) != n:
             raise ValueError(f"frame: origin needs {n} values (one per task DOF), got {len(self.frame.origin)}")
+        lr = self.low_rate
+        low = ((("low_rate.position.kp", lr.position.kp), ("low_rate.force.kp", lr.force.kp),
+                ("low_rate.force.damping", lr.force.damping)) if lr.below_hz > 0.0 else ())
         for name, v in (("position.kp", self.position.kp), ("force.kp", self.force.kp),
-                        ("force.damping", self.force.damping), ("tau_limit", self.tau_limit),
+                        ("force.damping", self.force.damping), ("tau_limit", self.tau_limit), *low,
                         ("integral_limit", self.integral_limit),
                         ("position_integral_limit", self.position_integral_limit),
                         ("friction_comp", self.friction_comp), ("friction_band", self.friction_band)):
@@ -399,7 +439,9 @@ class HybridController:
         self._o = [float(x) for x in p.frame.origin]
         self._rcb = p.frame.r_cb()
         self._rot_identity = all(self._rcb[i][j] == (1.0 if i == j else 0.0) for i in range(n) for j in range(n))
-        g = p.position, p.force
+        slow = self.rate_hz < p.low_rate.below_hz
+        g = (p.low_rate.position, p.low_rate.force) if slow else (p.position, p.force)
+        self.gains_in_use = "low_rate" if slow else "main"
         self._kpp, self._kpi, self._kpd = list(g[0].kp), list(g[0].ki), list(g[0].kd)
         self._kfp, self._kfi, self._tmax = list(g[1].kp), list(g[1].ki), list(g[1].tau_max)
         self._kfd = [k * s for k, s in zip(g[1].damping, self._s)]
@@ -556,16 +598,23 @@ class HybridController:
             kfd = self._kfd
             fp = self._fprev
             kci = self._kc_inv / dt
-            vs = [vel[j] - (f_c[j] - fp[j]) * kci for j in range(n)]
+            vs = [vel[j] - (f_use[j] - fp[j]) * kci for j in range(n)]
             if self._vsfilt is not None:
                 vs = [flt(x) for flt, x in zip(self._vsfilt, vs)]
             fff = [fff[j] - kfd[j] * (vel[j] - vs[j]) for j in range(n)]
-        self._fprev = f_c
+        else:
+            vs = None
+        self._fprev = f_use
         tau_ff = [sum(jc[j][i] * fff[j] for j in range(n)) for i in range(n)]
 
         # friction feed-forward along the position trajectory's joint rate (addition 5)
         if self._friction:
-            xdd = [ns[j] * xd_d[j] for j in range(n)]
+            # the task velocity the constraints ask for: Xdot_d along position DOFs, the
+            # surface-velocity estimate along force DOFs (where the damping runs)
+            if vs is not None:
+                xdd = [ns[j] * xd_d[j] + s[j] * vs[j] for j in range(n)]
+            else:
+                xdd = [ns[j] * xd_d[j] for j in range(n)]
             qdd = [sum(jinv[i][j] * xdd[j] for j in range(n)) for i in range(n)]
             tfr = [self._fc[i] * max(-1.0, min(1.0, qdd[i] / self._fband[i])) for i in range(n)]
         else:
@@ -626,11 +675,27 @@ def _paper_params() -> ControllerParams:
 
 
 def _default_params() -> ControllerParams:
-    """The project's controller (module docstring, additions 1-6)."""
+    """The project's controller (module docstring, additions 1-7)."""
     return ControllerParams(
         rate_hz=1000.0,
-        position=PositionGains(kp=(460.0, 1650.0), ki=(1.3, 1200.0), kd=(30.0, 250.0)),
-        force=ForceGains(kp=(0.4, 0.3), ki=(240.0, 220.0), tau_max=(0.004, 0.1), damping=(0.0, 0.0)),
+        # 6: ~15 Hz joint-space position servo (q1: I1 ~ 3.4 kg m^2), was 460 / 1.3 / 30
+        position=PositionGains(kp=(20000.0, 20000.0), ki=(1000.0, 1000.0), kd=(300.0, 300.0)),
+        # 15b's PI with a stiffer P (3 vs 0.4/0.3) now that 2 damps the contact mode, and a wider
+        # limiter (tau'_e integrates at up to Kfi tau_max = 110 N/s on joint 2, paper: 22 N/s)
+        force=ForceGains(kp=(3.0, 3.0), ki=(240.0, 220.0), tau_max=(0.02, 0.5), damping=(3000.0, 0.0)),
+        low_rate=LowRateGains(
+            below_hz=500.0,
+            # 7: 120 Hz: position servo at ~6 Hz, force loop integral-only, no damping (unstable there)
+            position=PositionGains(kp=(4400.0, 4400.0), ki=(200.0, 200.0), kd=(170.0, 170.0)),
+            force=ForceGains(kp=(0.0, 0.0), ki=(50.0, 50.0), tau_max=(0.004, 0.1), damping=(0.0, 0.0))),
+        force_cutoff_hz=100.0,          # 3
+        damping_crossover_hz=10.0,      # 2
+        contact_stiffness=4.235e5,      # 2: Kw Kr / (Kw + Kr), 8e5 and 9e5 N/m
+        anti_windup=True,               # 4
+        integral_limit=(20.0, 50.0),    # 4
+        position_integral_limit=(20.0, 50.0),
+        friction_comp=(5.0, 3.5),       # 5: Appendix A's Coulomb friction
+        friction_band=(0.01, 0.005),
     )
 
 
@@ -650,5 +715,5 @@ def make_controller(preset: str | ControllerParams = "default", rate_hz: float |
     return HybridController(preset, rate_hz=rate_hz, kinematics=kinematics)
 
 
-__all__ = ["Fault", "ConstraintFrame", "PositionGains", "ForceGains", "ControllerParams", "Kinematics",
+__all__ = ["Fault", "ConstraintFrame", "PositionGains", "ForceGains", "LowRateGains", "ControllerParams", "Kinematics",
            "PlanarArm", "ControlOutput", "HybridController", "presets", "make_controller", "replace"]

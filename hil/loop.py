@@ -116,12 +116,23 @@ class ControlLoop:
 
     # -- the run -----------------------------------------------------------------------
     def run(self) -> LoopResult:
+        # A gen-2 collection over the interpreter's heap (numba, numpy, ...) stalls for tens of
+        # ms: freeze what exists and pause the collector for the run (the cycle makes no cycles).
+        gc_was_enabled = gc.isenabled()
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        try:
+            return self._run()
+        finally:
+            if gc_was_enabled:
+                gc.enable()
+
+    def _run(self) -> LoopResult:
         exp = self.exp
         n_dof = len(exp.selection)
         settle_ticks = round(exp.settle_s * exp.rate_hz)
         n_cycles = settle_ticks + round(exp.duration_s * exp.rate_hz)
-        rows: list[tuple] = []          # one plain tuple per cycle; arrays are built after the run
-        log = rows.append
         port, ctl, lim = self.port, self.controller, self.limits
         traj = exp.trajectory
         sel = exp.selection
@@ -137,6 +148,8 @@ class ControlLoop:
         e2e_window_ticks = max(1, round(lim.e2e_window_s * exp.rate_hz))
         truth_contact = self.truth_contact
 
+        rows: list[tuple] = []          # one plain tuple per cycle; arrays are built after the run
+        log = rows.append
         # enable the device and wait for its first answer
         port.request(Request.ENABLE)
         q = (math.nan, math.nan)
@@ -161,7 +174,7 @@ class ControlLoop:
                     if next_start - now > 0.0004:
                         time.sleep(next_start - now - 0.0003)
                     while clock() < next_start:
-                        pass
+                        time.sleep(0)   # yield the GIL: the rig's node and the recorder share it
                     start = clock()
                 else:
                     start = now
@@ -218,6 +231,16 @@ class ControlLoop:
                 ctl.reset(q, f_h)   # references re-seeded from the measured state
                 enabled = True
             # ---- update
+            if not enabled:
+                # nothing measured yet: no controller step, zero torque, until the first sample
+                port.send_command(tick, 0.0, 0.0, False)
+                if reason:
+                    self._safe_stop(reason, rows)
+                    break
+                prev_start = start
+                next_start += period
+                tick += 1
+                continue
             te = t_exp if t_exp > 0.0 else 0.0
             x_d, xd_d, f_d = traj.sample(te)
             if t_exp < 0.0:

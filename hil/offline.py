@@ -200,11 +200,14 @@ ACCEPTANCE_CASES: tuple[tuple[str, float], ...] = (("fig7", 1.0), ("fig7", 5.0),
                                                    ("fig8", 0.0), ("fig9", 0.0), ("fig10", 0.0))
 
 
-def run_all(params: ControllerParams | str, rate_hz: float | None = None, **kw: Any) -> dict[str, dict[str, float]]:
-    """Summaries of every acceptance experiment for one controller and rate."""
+def run_all(params: ControllerParams | str, rate_hz: float | None = None, only: Any = None,
+            **kw: Any) -> dict[str, dict[str, float]]:
+    """Summaries of every acceptance experiment (or those named in ``only``) for one controller and rate."""
     out = {}
     for name, amp in ACCEPTANCE_CASES:
         exp = experiment(name, amp) if name == "fig7" else experiment(name)
+        if only and exp.name not in only:
+            continue
         out[exp.name] = run_offline(params, exp, rate_hz, **kw).summary()
     return out
 

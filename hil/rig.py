@@ -8,6 +8,7 @@ clock it serves the bus from its own thread, as a separate device would.
 """
 from __future__ import annotations
 
+import sys
 import time
 import uuid
 
@@ -26,6 +27,8 @@ class EmbeddedRig:
         self.node = SimNode(self._node_bus, sim, truth=truth, tap=node_tap)
         self.lockstep = sim.node.clock == "lockstep"
         if not self.lockstep:
+            # the node thread and the loop share the GIL: hand it over within 0.5 ms, not 5
+            sys.setswitchinterval(min(sys.getswitchinterval(), 0.0005))
             self.node.start()
 
     @property

@@ -103,6 +103,10 @@ def main(args) -> int:
                                         ("bitrate", exp.bus.bitrate)) if v is not None}
         bus_kwargs.update(exp.bus.options)
     external = bus_kwargs is not None
+    # The loop, the embedded node and the recorder are threads of one interpreter: a 0.5 ms
+    # GIL switch interval (default 5 ms) keeps a busy recorder from delaying a cycle by 5 ms.
+    if exp.clock == "wall" or external:
+        sys.setswitchinterval(0.0005)
     warnings: list[str] = []
     warn = lambda m: (warnings.append(m), print(f"hil: warning: {m}", file=sys.stderr))  # noqa: E731
     if args.realtime:

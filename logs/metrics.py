@@ -258,8 +258,9 @@ def summarize(experiment: str, run: RunArrays | Mapping[str, Any], **params: flo
 
     Metrics (force on the 12 Hz zero-phase low-pass):
       fig7: rise_s, overshoot_pct, ss_max_err_N (last 0.5 s), contact_lost_s
-      fig8: max_err_moving_N (motion window, excluding ``edge`` s = 0.1 s after
-            each end of the ramp, where the paper too excepts the accelerations),
+      fig8: max_err_moving_N (motion window less ``edge`` = 0.1 s at each end of
+            the ramp, where the paper too excepts the accelerations: "Force errors
+            do not exceed 1.75 Nt except at the ends of the ramp"),
             max_err_moving_incl_edges_N, max_err_after_N (from motion_end +
             settle to the end), contact_lost_s (whole run from t = 0)
       fig9: pos_rms_m, pos_max_m (whole run from t = 0), coupling_m (force step
@@ -293,7 +294,7 @@ def summarize(experiment: str, run: RunArrays | Mapping[str, Any], **params: flo
     elif experiment == "fig8":
         m0, m1 = params.get("motion_start", 1.0), params.get("motion_end", 3.0)
         edge = params.get("edge", 0.1)
-        out["max_err_moving_N"] = tracking_max(t, fx, fxd, m0 + edge, m1)
+        out["max_err_moving_N"] = tracking_max(t, fx, fxd, m0 + edge, m1 - edge)
         out["max_err_moving_incl_edges_N"] = tracking_max(t, fx, fxd, m0, m1 + edge)
         out["max_err_after_N"] = tracking_max(t, fx, fxd, m1 + settle, None)
     elif experiment == "fig9":

@@ -498,3 +498,16 @@ def read_log(path: str | os.PathLike, topics: Iterable[str] | None = None) -> tu
     for m in r:
         out.setdefault(m.key or m.topic, []).append(m)
     return out, r
+
+
+def as_dict(msg_type: str, payload: Any) -> dict[str, Any]:
+    """A decoded payload tuple as {field: value}, field names from logs/topics.FIELDS (units dropped)."""
+    from logs.topics import FIELDS
+    names = FIELDS.get(msg_type)
+    if names is None:
+        raise ValueError(f"msg_type: no field names for {msg_type!r}")
+    if msg_type == "hil_msgs/msg/GaugeCounts":
+        return {"counts": tuple(payload)}
+    if msg_type == "diagnostic_msgs/msg/DiagnosticArray":
+        return {"status": payload}
+    return {n.split(" [", 1)[0]: v for n, v in zip(names, payload)}

@@ -29,6 +29,7 @@ which matters at ~12 messages per 1 kHz cycle.
 """
 from __future__ import annotations
 
+import atexit
 import os
 import platform
 import struct
@@ -243,13 +244,12 @@ class McapFile:
             self._c_start = t
         elif t > self._c_end:
             self._c_end = t
-        buf += _MSG_HDR.pack(5, _MSG_FIXED + len(data), cid, seq, t, t)
-        buf += data
+        buf += _MSG_HDR.pack(5, _MSG_FIXED + len(data), cid, seq, t, t) + data
         idx = self._idx.get(cid)
         if idx is None:
-            idx = self._idx[cid] = []
-        idx.append(t)
-        idx.append(off)
+            self._idx[cid] = [t, off]
+        else:
+            idx += (t, off)
         if len(buf) >= self.chunk_size:
             self.close_chunk()
 
@@ -370,7 +370,7 @@ class Recorder:
                  attachments: Mapping[str, bytes | str] | None = None, *, threaded: bool = True,
                  queue_size: int = 65536, chunk_size: int = 64 * 1024, flush_interval_s: float = 0.05,
                  frame_ids: Mapping[str, str] | None = None, topics: Mapping[str, Topic] = TOPICS,
-                 batch: int = 256, poll_s: float = 0.002, zstd_level: int = 3) -> None:
+                 batch: int = 256, poll_s: float = 0.005, zstd_level: int = 3) -> None:
         if queue_size < 1:
             raise ValueError(f"queue_size: {queue_size} must be >= 1")
         if batch < 1:
@@ -397,11 +397,14 @@ class Recorder:
         self._q: deque = deque()
         self._ctrl: deque = deque()
         self._lock = threading.Lock()
+        self._sync_lock = threading.Lock()  # threaded=False: one drainer at a time
         self._file: McapFile | None = None
         self._thread: threading.Thread | None = None
         self._channels: dict[str, _Channel] = {}
         self._schema_ids: dict[str, int] = {}
         self._state = "new"  # new -> open -> closing -> closed
+        self._accepting = True  # put() queues (False once closing)
+        self._sync = False  # put() drains at once (threaded=False and open)
         self.written = 0
         self.dropped = 0
         self.encode_errors = 0
@@ -424,23 +427,35 @@ class Recorder:
         for name, data in self.attachments.items():
             f.add_attachment(name, data, now)
         self._state = "open"
+        self._sync = not self.threaded
         if self.threaded:
             self._thread = threading.Thread(target=self._run, name="hil-recorder", daemon=True)
             self._thread.start()
+        atexit.register(self._atexit)  # an interpreter that exits without close() still gets a footer
         return self
+
+    def _atexit(self) -> None:
+        try:
+            self.close()
+        except RecorderError:
+            pass
 
     def close(self) -> None:
         """Drain the queue, write the summary and footer.  Idempotent."""
         if self._state in ("closing", "closed"):
             return
+        self._accepting = False
+        self._sync = False
         if self._state == "new":
             self._state = "closed"
             return
+        atexit.unregister(self._atexit)
         self._state = "closing"
         if self._thread is not None:
             self._thread.join()
         else:
-            self._drain(unbounded=True)
+            with self._sync_lock:
+                self._drain(unbounded=True)
         f = self._file
         assert f is not None
         try:
@@ -478,20 +493,22 @@ class Recorder:
         if key not in self._topics:
             raise ValueError(f"key: unknown topic key {key!r} (see logs/topics.py)")
         q = self._q
-        if len(q) < self.capacity and self._state != "closed" and self._state != "closing":
+        if self._accepting and len(q) < self.capacity:
             q.append((key, t_ns, payload))
-            if not self.threaded and self._state == "open":
-                self._drain(unbounded=True)
+            if self._sync:
+                with self._sync_lock:
+                    self._drain(unbounded=True)
         else:
             self._drop(key, t_ns)
 
     def log_event(self, t_ns: int, level: int, name: str, msg: str) -> None:
         """An event or fault on /rosout (levels ros2.DEBUG..FATAL); events may exceed the capacity by 1024."""
         q = self._q
-        if len(q) < self.capacity + 1024 and self._state in ("new", "open"):
+        if self._accepting and len(q) < self.capacity + 1024:
             q.append(("events", t_ns, (int(level), str(name), str(msg))))
-            if not self.threaded and self._state == "open":
-                self._drain(unbounded=True)
+            if self._sync:
+                with self._sync_lock:
+                    self._drain(unbounded=True)
         else:
             self._drop("events", t_ns)
 
@@ -500,14 +517,16 @@ class Recorder:
         raw = data.encode() if isinstance(data, str) else bytes(data)
         t = time.time_ns() if t_ns is None else t_ns
         self._ctrl.append(lambda f: f.add_attachment(name, raw, t))
-        if not self.threaded and self._state == "open":
-            self._drain(unbounded=True)
+        if self._sync:
+            with self._sync_lock:
+                self._drain(unbounded=True)
 
     def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
         d = {str(k): str(v) for k, v in data.items()}
         self._ctrl.append(lambda f: f.add_metadata(name, d))
-        if not self.threaded and self._state == "open":
-            self._drain(unbounded=True)
+        if self._sync:
+            with self._sync_lock:
+                self._drain(unbounded=True)
 
     def _drop(self, key: str, t_ns: int) -> None:
         with self._lock:
@@ -622,4 +641,4 @@ class Recorder:
             with self._lock:
                 self.dropped += len(self._q)
                 self._q.clear()
-            self._state = "closing" if self._state == "open" else self._state
+            self._accepting = False  # close() still finishes (or abandons) the file and reports it

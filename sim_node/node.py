@@ -75,6 +75,8 @@ class SimNode:
         self.config = config
         self.params = config.node
         self.port = Port(bus, load_contract(), tap=tap)
+        # compile (or load from numba's cache) the plant's kernel now, not at the first SYNC
+        ArmPlant(config.plant, config.surface).advance((0.0, 0.0), 1.0 / config.plant.step_hz)
         self.plant = ArmPlant(config.plant, config.surface)
         self.plant.place_touching(0.30 if config.start.c_y is None else config.start.c_y, config.start.frame_origin, config.start.preload)
         self.wrist = WristSensor(config.wrist)
@@ -95,6 +97,7 @@ class SimNode:
         self._last_command_sync = 0
         self._last_command_wall = 0.0
         self._wall_origin: float | None = None
+        self._epoch_offset = time.time() - self.clock()
         self._last_status = -math.inf
         self._status_every = max(1, round(self.params.status_period_ms * 1e-3 * self.params.rate_hz))
         self._rng = random.Random(config.faults.seed)
@@ -140,7 +143,7 @@ class SimNode:
             self.state = DeviceState.ENABLED
             self._rejected_at_last_good = self._rejected_commands()
             self._last_command_sync = self.syncs
-            self._last_command_wall = self.clock()
+            self._last_command_wall = self._frame_time(t)
         elif request == Request.DISABLE and self.state in (DeviceState.ENABLED, DeviceState.CALIBRATING):
             self.state = DeviceState.READY
             self.tau = (0.0, 0.0)
@@ -173,20 +176,44 @@ class SimNode:
         if self.state != DeviceState.ENABLED:
             return
         if self.params.clock == "wall":
-            self._advance_wall()   # the old torque acts until this command lands
-            self._last_command_wall = self.clock()
+            arrived = self._frame_time(t)
+            self._advance_wall(arrived)   # the old torque acts until this command lands
+            if self.state != DeviceState.ENABLED:
+                return             # the watchdog tripped before it landed: the fault stays latched
+            self._last_command_wall = arrived
         self._last_command_sync = self.syncs
         self.tau = (tau1, tau2) if enable else (0.0, 0.0)
         self.commands_applied += 1
 
     # -- the cycle ----------------------------------------------------------------------
-    def _advance_wall(self) -> None:
+    def _frame_time(self, t: float) -> float:
+        """A frame's bus timestamp (epoch s) on the node's clock.
+
+        The watchdog judges the controller by when its frames reached the bus,
+        not by when this node got round to them, so a stall of the simulator's
+        own thread is not mistaken for a silent controller.
+        """
+        return t - self._epoch_offset if t else self.clock()
+
+    def _advance_wall(self, reference: float | None = None) -> None:
         now = self.clock()
+        ref = now if reference is None else reference
+        if self.state == DeviceState.ENABLED:
+            deadline = self._last_command_wall + self.params.watchdog_ms * 1e-3
+            if ref > deadline:
+                # the last torque acts only until the watchdog's deadline, not over the whole silence
+                if self._wall_origin is not None:
+                    self._integrate_to(deadline)
+                self.watchdog_trips += 1
+                self._enter_fault(FaultCode.WATCHDOG)
         if self._wall_origin is None:
             self._wall_origin = now
             return
+        self._integrate_to(now)
+
+    def _integrate_to(self, t: float) -> None:
         hz = self.config.plant.step_hz
-        target = round((now - self._wall_origin) * hz)
+        target = round((t - self._wall_origin) * hz)
         n = target - round(self.plant.time * hz)
         if n > 0:
             self.plant.advance(self.tau, n / hz)
@@ -204,13 +231,13 @@ class SimNode:
             if self.fixture is None:
                 plant.advance(self.tau, self.period)
         else:
-            self._advance_wall()
+            self._advance_wall(self._frame_time(t))
         # the command watchdog: zero torque and latch; never resumes by itself
         if self.state == DeviceState.ENABLED:
             if self.params.clock == "lockstep":
                 stale = self.syncs - self._last_command_sync > self.params.watchdog_ticks
             else:
-                stale = (self.clock() - self._last_command_wall) * 1e3 > self.params.watchdog_ms
+                stale = (self._frame_time(t) - self._last_command_wall) * 1e3 > self.params.watchdog_ms
             if stale:
                 self.watchdog_trips += 1
                 self._enter_fault(FaultCode.WATCHDOG)
@@ -320,9 +347,15 @@ class SimNode:
     # -- running ------------------------------------------------------------------------
     def service(self, timeout: float) -> bool:
         """Process at most one frame, waiting up to `timeout`; also keeps the wall-clock heartbeat."""
+        before = self.clock()
         got = self.port.poll(timeout)
         if self.params.clock == "wall":
             now = self.clock()
+            # silence counts only up to when we started listening: a nothing that came back
+            # after this thread was descheduled is not the controller's silence
+            if not got and self.state == DeviceState.ENABLED \
+                    and (before - self._last_command_wall) * 1e3 > self.params.watchdog_ms:
+                self._advance_wall(before)   # a silent controller trips the watchdog too, SYNCs or not
             if (now - self._last_status) * 1e3 >= self.params.status_period_ms:
                 self._last_status = now
                 self.send_status()

@@ -281,3 +281,30 @@ def test_sigkill_leaves_a_readable_file(tmp_path):
     assert len(values) > 10 and values == [float(i) for i in range(len(values))]  # a gap-free prefix
     assert r.metadata["hil"]["experiment"] == "killed" and r.attachments["config.yaml"] == b"a: 1\n"
     assert "no footer" in r.report.text()
+
+
+def test_exit_without_close_still_writes_the_footer(tmp_path):
+    path = tmp_path / "atexit.mcap"
+    code = (f"from logs.recorder import Recorder\nrec = Recorder({str(path)!r}).start()\n"
+            "for i in range(50):\n    rec.put('gauges', 1_700_000_000_000_000_000 + i, (i, i))\n")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=60, cwd=os.getcwd())
+    r = LogReader(path)
+    assert [m.data for m in r] == [(i, i) for i in range(50)] and r.report.footer and r.report.clean_close
+
+
+def test_a_failing_disk_stops_recording_but_never_the_caller(tmp_path):
+    rec = Recorder(tmp_path / "full.mcap", chunk_size=1024, flush_interval_s=0.001).start()
+
+    def full(data):
+        raise RecorderError("cannot write full.mcap: No space left on device")
+
+    rec._file._write = full
+    deadline = time.monotonic() + 5
+    while rec._error is None and time.monotonic() < deadline:
+        rec.put("gauges", T0, (1, 2, 3))  # never raises
+        time.sleep(0.002)
+    assert rec._error is not None
+    rec.put("gauges", T0, (1, 2, 3))
+    assert rec.dropped >= 1
+    with pytest.raises(RecorderError, match="No space left"):
+        rec.close()

@@ -1,0 +1,111 @@
+"""``hil replay LOG --rerun``: the recorded sensor frames through the controller, offline.
+
+The recording is self-describing: its attachments hold the experiment file
+and the calibration.  We rebuild the experiment (with the run's overrides),
+the controller and the wrist calibration, feed every recorded received frame
+to the controller's drivers in file order, and at every recorded actuator
+command step the controller exactly as the loop did (tick -> experiment
+time -> setpoints) and compare its torques with the ones that went out.  For
+a lockstep run they are identical, bit for bit.
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+import can
+
+from drivers import calibration as cal_mod
+from drivers.contract import load_contract
+from drivers.ports import ControllerPort
+from hil.controller import HybridController
+from hil.experiment import experiment_from_text
+
+
+class _NoBus(can.BusABC):
+    """A bus that is never read or written: the drivers only decode what we hand them."""
+
+    def __init__(self) -> None:
+        super().__init__(channel="rerun")
+
+    def send(self, msg, timeout=None) -> None:
+        pass
+
+    def _recv_internal(self, timeout):
+        return None, False
+
+
+def rerun(path: str) -> dict:
+    from logs.reader import LogReader
+    reader = LogReader(path, topics=["/can/rx", "/can/tx"])
+    frames = list(reader)
+    att = reader.attachments
+    meta = reader.metadata.get("hil", {})
+    if "config.yaml" not in att or "calibration.yaml" not in att:
+        raise ValueError(f"{path}: the recording has no config.yaml / calibration.yaml attachment to rerun from")
+    overrides = [o for o in meta.get("overrides", "").split(" ") if o]
+    exp = experiment_from_text(att["config.yaml"].decode(), meta.get("experiment", "experiment"), overrides)
+    calibration = cal_mod.loads(att["calibration.yaml"].decode())
+    contract = load_contract()
+    bus = _NoBus()
+    port = ControllerPort(bus, calibration=calibration)
+    bus.shutdown()
+    ctl = HybridController(exp.controller_params())
+    sync_id, cmd_id = contract["Sync"].frame_id, contract["ActuatorCommand"].frame_id
+    unpack_sync, unpack_cmd = contract["Sync"].unpack, contract["ActuatorCommand"].unpack
+    settle_ticks = round(exp.settle_s * exp.rate_hz)
+    period = 1.0 / exp.rate_hz
+    n_dof = len(exp.selection)
+    tick = None
+    enabled = False
+    compared = identical = 0
+    max_diff = 0.0
+    for m in frames:
+        fid, _rtr, _ext, is_error, _dlc, data = m.data
+        if m.topic == "/can/rx":
+            port.dispatch(can.Message(arbitration_id=fid, data=data, is_extended_id=False,
+                                      is_error_frame=is_error, timestamp=m.log_time / 1e9))
+            continue
+        if fid == sync_id:
+            (tick,) = unpack_sync(data)
+            continue
+        if fid != cmd_id or tick is None:
+            continue
+        enable, _tick_low, tau1, tau2 = unpack_cmd(data)
+        if not enable:
+            continue
+        q = (port.encoders.q1, port.encoders.q2)
+        f_h = port.wrist.planar_force()
+        if not enabled:
+            ctl.reset(q, f_h)
+            enabled = True
+        t_exp = (tick - settle_ticks) * period
+        x_d, xd_d, f_d = exp.trajectory.sample(t_exp if t_exp > 0.0 else 0.0)
+        if t_exp < 0.0:
+            xd_d = (0.0,) * n_dof
+        out = ctl.step(q, f_h, x_d, xd_d, f_d)
+        # the bus carries 1 mN*m / 1 mN: compare what the same encoder would have sent
+        sent = unpack_cmd(contract["ActuatorCommand"].pack(0, 1, 0, out.tau[0], out.tau[1]))[2:]
+        diff = max(abs(sent[0] - tau1), abs(sent[1] - tau2))
+        compared += 1
+        identical += diff == 0.0
+        max_diff = max(max_diff, diff)
+    return {"commands_compared": compared, "identical": identical, "max_abs_difference": max_diff,
+            "clock": meta.get("clock", "unknown"), "complete_file": reader.report.complete}
+
+
+def main(args) -> int:
+    try:
+        result = rerun(args.log)
+    except (ValueError, KeyError) as exc:
+        print(f"hil: error: {str(exc).splitlines()[0]}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(f"rerun: {result['commands_compared']} commands compared, {result['identical']} identical, "
+              f"max |difference| {result['max_abs_difference']:.6g} (N*m, N); recorded clock: {result['clock']}")
+    if result["commands_compared"] == 0:
+        return 1
+    return 0 if result["identical"] == result["commands_compared"] or result["clock"] != "lockstep" else 1

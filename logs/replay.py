@@ -1,0 +1,661 @@
+"""``hil replay LOG.mcap``: what a recording says, as text, JSON, CSV, plots, CAN exports or bus traffic.
+
+- ``load(path)`` reads every readable message (logs/reader.py: a cut or
+  damaged file gives what it has, and says what it lost) into numpy arrays
+  per topic (``Replay``).
+- ``summarize(rep)`` -> a JSON-able dict: duration, topics with counts and
+  rates, events and faults, E2E statistics (re-classified from the recorded
+  raw frames with drivers/e2e.py, and the runtime's own last counters), loop
+  timing percentiles, the experiment's acceptance metrics (logs/metrics.py,
+  on the 12 Hz zero-phase low-pass of the force), and the file's health.
+  ``format_summary`` renders it as text.
+- ``write_csv(rep, dir)``: one CSV per topic, time column ``t [s]`` from the
+  first message, named columns with units.
+- ``write_plots(rep, dir)``: force and position against their setpoints in
+  experiment time (the paper's Figs 7-10), and timing histograms.
+- ``logs.canio.export_frames`` for .asc/.blf/.log; ``replay_to_bus`` sends
+  the frames onto a python-can bus at their recorded timing.
+
+``main(args)`` is the CLI (``hil replay`` or ``python -m logs.replay``);
+it exits 1 only when nothing at all could be read.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterable
+
+import numpy as np
+
+from logs import metrics, ros2
+from logs.reader import LogReader, ReadReport
+from logs.topics import FIELDS, METADATA_NAME, TOPICS
+
+AXES = ("X", "Y", "Z", "RX", "RY", "RZ")
+JOINT_UNITS = {"q1": ("rad", "rad/s", "N*m"), "q2": ("m", "m/s", "N")}
+"""The arm of the experiments: q1 revolute, q2 prismatic (drivers/arm.py)."""
+
+
+class ReplayError(ValueError):
+    """A request replay cannot serve (one line)."""
+
+
+@dataclass
+class Replay:
+    """A recording loaded for analysis.  Times: ns as recorded; ``t0_ns`` is the first message."""
+
+    path: str
+    report: ReadReport
+    metadata: dict[str, dict[str, str]]
+    attachments: dict[str, bytes]
+    messages: dict[str, list[tuple[int, Any]]]
+    """key (or foreign topic name) -> [(log_time_ns, payload), ...] in file order."""
+    types: dict[str, str]
+    topics: dict[str, str]
+    t0_ns: int = 0
+    experiment: Any = None
+    """hil.experiment.Experiment rebuilt from the attached config, when that works."""
+    experiment_error: str | None = None
+    arrays: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+
+    @property
+    def run(self) -> dict[str, str]:
+        return self.metadata.get(METADATA_NAME, {})
+
+    def t(self, key: str) -> np.ndarray:
+        """Seconds from the first message of the file, for ``key``'s messages."""
+        return np.array([m[0] - self.t0_ns for m in self.messages.get(key, ())], dtype=np.int64) / 1e9
+
+
+def load(path: str | os.PathLike, topics: Iterable[str] | None = None) -> Replay:
+    r = LogReader(path, topics=topics)
+    msgs: dict[str, list[tuple[int, Any]]] = {}
+    types: dict[str, str] = {}
+    names: dict[str, str] = {}
+    for m in r:
+        k = m.key or m.topic
+        msgs.setdefault(k, []).append((m.log_time, m.data))
+        types[k] = m.msg_type
+        names[k] = m.topic
+    rep = Replay(os.fspath(path), r.report, r.metadata, r.attachments, msgs, types, names,
+                 t0_ns=r.report.first_time or 0)
+    rep.experiment, rep.experiment_error = _experiment(rep)
+    rep.arrays = _arrays(rep)
+    return rep
+
+
+def _experiment(rep: Replay) -> tuple[Any, str | None]:
+    """Rebuild the Experiment from the attached config and the recorded overrides (None if not possible)."""
+    text = rep.attachments.get("config.yaml")
+    if text is None:
+        return None, "no config.yaml attachment"
+    try:
+        from hil.experiment import experiment_from_text
+    except ImportError as exc:  # pragma: no cover - the package always has it
+        return None, f"hil.experiment unavailable: {exc}"
+    run = rep.run
+    overrides = [o for o in run.get("overrides", "").split(" ") if o]
+    try:
+        return experiment_from_text(text.decode(), f"{run.get('experiment', 'experiment')}.yaml", overrides), None
+    except Exception as exc:  # a config this version cannot read: replay without it
+        return None, f"attached config does not load: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
+
+
+def _stack(rows: list, n: int | None = None) -> np.ndarray:
+    if not rows:
+        return np.zeros((0, n or 0))
+    width = max(len(r) for r in rows)
+    out = np.full((len(rows), width), np.nan)
+    for i, r in enumerate(rows):
+        out[i, :len(r)] = r
+    return out
+
+
+def _arrays(rep: Replay) -> dict[str, dict[str, np.ndarray]]:
+    out: dict[str, dict[str, np.ndarray]] = {}
+    m = rep.messages
+    if "controller" in m:
+        rows = [p for _, p in m["controller"]]
+        d = {"t": rep.t("controller"), "tick": np.array([p[0] for p in rows], dtype=np.int64)}
+        for j, name in enumerate(("S", "x_d", "f_d", "x", "f", "x_e", "f_e", "tau_p", "tau_f", "tau"), start=1):
+            d[name] = _stack([p[j] for p in rows])
+        exp = rep.experiment
+        if exp is not None:
+            settle_ticks = round(exp.settle_s * exp.rate_hz)
+            d["t_exp"] = (d["tick"] - settle_ticks) / exp.rate_hz
+        out["controller"] = d
+    if "timing" in m:
+        a = np.array([p for _, p in m["timing"]], dtype=np.int64).reshape(-1, 7)
+        out["timing"] = {"t": rep.t("timing"), "tick": a[:, 0], "period_ns": a[:, 1], "lateness_ns": a[:, 2],
+                         "compute_ns": a[:, 3], "sync_to_cmd_ns": a[:, 4], "missed_frames": a[:, 5],
+                         "late_frames": a[:, 6]}
+    if "wrench" in m:
+        out["wrench"] = {"t": rep.t("wrench"), "w": np.array([p for _, p in m["wrench"]], dtype=float).reshape(-1, 6)}
+    if "gauges" in m:
+        out["gauges"] = {"t": rep.t("gauges"), "counts": _stack([p for _, p in m["gauges"]])}
+    for key in ("joint_states", "joint_commands"):
+        if key in m:
+            rows = [p for _, p in m[key]]
+            out[key] = {"t": rep.t(key), "names": np.array(rows[-1][0]), "position": _stack([p[1] for p in rows]),
+                        "velocity": _stack([p[2] for p in rows]), "effort": _stack([p[3] for p in rows])}
+    if "sim_truth" in m:
+        rows = [p for _, p in m["sim_truth"]]
+        out["sim_truth"] = {"t": rep.t("sim_truth"), "t_ns": np.array([t for t, _ in m["sim_truth"]], dtype=np.int64),
+                            "w": np.array([p[0] for p in rows], dtype=float).reshape(-1, 6),
+                            "position": _stack([p[1] for p in rows]), "velocity": _stack([p[2] for p in rows]),
+                            "effort": _stack([p[3] for p in rows]),
+                            "surface": np.array([p[4] for p in rows], dtype=float),
+                            "contact": np.array([bool(p[5]) for p in rows])}
+    return out
+
+
+# -- summary --------------------------------------------------------------------
+
+def _pcts(values: np.ndarray, scale: float = 1.0) -> dict[str, float]:
+    if values.size == 0:
+        return {}
+    v = values.astype(float) * scale
+    return {"min": float(v.min()), "p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)),
+            "p99.9": float(np.percentile(v, 99.9)), "max": float(v.max())}
+
+
+def e2e_from_frames(rep: Replay) -> dict[str, dict[str, dict[str, int]]]:
+    """Re-classify every recorded frame of the bus contract with an E2E receiver, per direction."""
+    try:
+        from drivers.contract import load_contract
+        from drivers.e2e import E2EReceiver
+    except ImportError:  # pragma: no cover
+        return {}
+    contract = load_contract()
+    out: dict[str, dict[str, dict[str, int]]] = {}
+    for key in ("can_rx", "can_tx"):
+        receivers: dict[int, Any] = {}
+        unknown = 0
+        for _, (cid, rtr, ext, err, dlc, data) in rep.messages.get(key, ()):
+            if rtr or err or ext:
+                continue
+            codec = contract.by_id.get(cid)
+            if codec is None:
+                unknown += 1
+                continue
+            rx = receivers.get(cid)
+            if rx is None:
+                rx = receivers[cid] = E2EReceiver(codec)
+            rx.classify(data)
+        if receivers or unknown:
+            d = {contract.by_id[cid].name: r.as_dict() for cid, r in sorted(receivers.items())}
+            if unknown:
+                d["unknown_ids"] = {"frames": unknown}
+            out[key[4:]] = d
+    return out
+
+
+def _runtime_diagnostics(rep: Replay) -> dict[str, dict[str, str]]:
+    """The last /diagnostics message: status name -> {key: value}."""
+    diag = rep.messages.get("diagnostics")
+    if not diag:
+        return {}
+    return {st[1]: dict(st[4]) for st in diag[-1][1]}
+
+
+def _events(rep: Replay) -> list[dict[str, Any]]:
+    return [{"t_s": (t - rep.t0_ns) / 1e9, "level": ros2.LEVEL_NAMES.get(p[0], str(p[0])), "name": p[1],
+             "msg": p[2]} for t, p in rep.messages.get("events", ())]
+
+
+def run_metrics(rep: Replay) -> dict[str, Any]:
+    """The experiment's acceptance metrics (logs/metrics.py) from the controller state, in experiment time."""
+    c = rep.arrays.get("controller")
+    if c is None or c["tick"].size < 10:
+        return {}
+    exp = rep.experiment
+    t = c.get("t_exp")
+    if t is None:  # no experiment: time from the first cycle, no settle known
+        t = c["t"] - c["t"][0]
+    contact = None
+    truth = rep.arrays.get("sim_truth")
+    if truth is not None and truth["t_ns"].size:
+        t_ns = np.array([tt for tt, _ in rep.messages["controller"]], dtype=np.int64)
+        i = np.clip(np.searchsorted(truth["t_ns"], t_ns, side="right") - 1, 0, truth["t_ns"].size - 1)
+        contact = truth["contact"][i]
+    f, fd, x, xd = c["f"], c["f_d"], c["x"], c["x_d"]
+    if f.shape[1] < 2:
+        return {}
+    run = metrics.RunArrays(t=t, force_x=f[:, 0], force_x_d=fd[:, 0], pos_y=x[:, -1], pos_y_d=xd[:, -1],
+                            contact=contact)
+    family, params = (None, {})
+    if exp is not None:
+        try:
+            from hil.summary import metric_family
+            family, params = metric_family(exp)
+        except Exception:  # pragma: no cover - the lead's module changes shape
+            family, params = None, {}
+    out: dict[str, Any] = {"family": family}
+    try:
+        if family is None:
+            m0 = t >= 0.0
+            out["force_rms_err_N"] = metrics.tracking_rms(t, run.force_x, run.force_x_d, 0.0 if m0.any() else None)
+            out["pos_rms_err_m"] = metrics.tracking_rms(t, run.pos_y, run.pos_y_d, 0.0 if m0.any() else None)
+        else:
+            out.update(metrics.summarize(family, run, **params))
+    except metrics.MetricError as exc:
+        out["error"] = str(exc)
+    return out
+
+
+def summarize(rep: Replay) -> dict[str, Any]:
+    """Everything ``hil replay`` reports, as a JSON-able dict."""
+    r = rep.report
+    span = ((r.last_time - r.first_time) / 1e9) if r.first_time is not None and r.last_time is not None else 0.0
+    topics = {}
+    for k, msgs in rep.messages.items():
+        n = len(msgs)
+        dur = (msgs[-1][0] - msgs[0][0]) / 1e9 if n > 1 else 0.0
+        topics[rep.topics[k]] = {"key": k if k in TOPICS else None, "type": rep.types[k], "count": n,
+                                 "rate_hz": (n - 1) / dur if dur > 0 else 0.0}
+    events = _events(rep)
+    timing: dict[str, Any] = {}
+    ta = rep.arrays.get("timing")
+    if ta is not None and ta["tick"].size:
+        timing = {"cycles": int(ta["tick"].size),
+                  "period_us": _pcts(ta["period_ns"][1:], 1e-3), "lateness_us": _pcts(ta["lateness_ns"], 1e-3),
+                  "compute_us": _pcts(ta["compute_ns"], 1e-3), "sync_to_cmd_us": _pcts(ta["sync_to_cmd_ns"], 1e-3),
+                  "missed_frames": int(ta["missed_frames"].sum()), "late_frames": int(ta["late_frames"].sum()),
+                  "tick_gaps": int(np.count_nonzero(np.diff(ta["tick"]) != 1)) if ta["tick"].size > 1 else 0}
+    health = {"complete": r.complete, "footer": r.footer, "clean_close": r.clean_close, "messages": r.messages,
+              "lost_bytes": r.lost_bytes, "corrupt_chunks": r.corrupt_chunks, "undecodable": r.undecodable,
+              "text": r.text()}
+    closing = rep.metadata.get(METADATA_NAME + ".close")
+    exp = rep.experiment
+    return {
+        "file": rep.path,
+        "run": dict(rep.run),
+        "experiment": None if exp is None else {"name": exp.name, "rate_hz": exp.rate_hz, "settle_s": exp.settle_s,
+                                                "duration_s": exp.duration_s},
+        "experiment_error": rep.experiment_error,
+        "attachments": sorted(rep.attachments),
+        "duration_s": span,
+        "topics": topics,
+        "events": events,
+        "faults": sum(1 for e in events if e["level"] in ("WARN", "ERROR", "FATAL")),
+        "e2e": {"from_frames": e2e_from_frames(rep), "runtime": _runtime_diagnostics(rep)},
+        "timing": timing,
+        "metrics": run_metrics(rep),
+        "recorder": closing,
+        "read": health,
+    }
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+def format_summary(s: dict[str, Any]) -> str:
+    out = [f"{s['file']}"]
+    run = s["run"]
+    if run:
+        out.append(f"  run: {run.get('experiment', '?')}  version {run.get('version', '?')}  "
+                   f"commit {run.get('git_commit', '?')}  started {run.get('start_time_utc', '?')}")
+    if s.get("experiment_error"):
+        out.append(f"  experiment: {s['experiment_error']}")
+    out.append(f"  duration {s['duration_s']:.3f} s, attachments: {', '.join(s['attachments']) or 'none'}")
+    out.append("  topics:")
+    for name, t in sorted(s["topics"].items()):
+        out.append(f"    {name:24s} {t['type']:38s} {t['count']:8d}  {t['rate_hz']:8.1f} Hz")
+    if s["metrics"]:
+        out.append(f"  metrics ({s['metrics'].get('family') or 'generic'}):")
+        for k, v in s["metrics"].items():
+            if k != "family":
+                out.append(f"    {k:28s} {_fmt(v)}")
+    if s["timing"]:
+        tm = s["timing"]
+        out.append(f"  timing ({tm['cycles']} cycles, missed frames {tm['missed_frames']}, "
+                   f"late frames {tm['late_frames']}, tick gaps {tm['tick_gaps']}):")
+        for k in ("period_us", "lateness_us", "compute_us", "sync_to_cmd_us"):
+            p = tm.get(k) or {}
+            if p:
+                out.append(f"    {k:16s} p50 {p['p50']:9.1f}  p99 {p['p99']:9.1f}  p99.9 {p['p99.9']:9.1f}  "
+                           f"max {p['max']:9.1f}")
+    e2e = s["e2e"]["from_frames"]
+    if e2e:
+        out.append("  E2E (recorded frames re-checked):")
+        for direction, d in e2e.items():
+            for name, c in d.items():
+                bad = {k: v for k, v in c.items() if k != "ok" and v}
+                out.append(f"    {direction} {name:16s} ok {c.get('ok', c.get('frames', 0)):7d}"
+                           + ("  " + "  ".join(f"{k} {v}" for k, v in bad.items()) if bad else ""))
+    out.append(f"  events: {len(s['events'])} ({s['faults']} warnings/faults)")
+    for e in s["events"][:50]:
+        out.append(f"    {e['t_s']:9.3f} s  {e['level']:5s} {e['name']}: {e['msg']}")
+    if len(s["events"]) > 50:
+        out.append(f"    ... {len(s['events']) - 50} more")
+    if s.get("recorder"):
+        rc = s["recorder"]
+        out.append(f"  recorder: written {rc.get('written')}, dropped {rc.get('dropped')}, "
+                   f"queue high water {rc.get('queue_high_water')}/{rc.get('queue_capacity')}")
+    out.append("  file: " + s["read"]["text"].split("\n", 1)[-1].strip().replace("\n  ", "; "))
+    return "\n".join(out)
+
+
+# -- CSV ------------------------------------------------------------------------
+
+def _axes(n: int) -> tuple[str, ...]:
+    return AXES[:n] if n <= len(AXES) else tuple(str(i) for i in range(n))
+
+
+def _joint_cols(names: Iterable[str], what: int, prefix: str) -> list[str]:
+    return [f"{prefix}_{nm} [{JOINT_UNITS.get(nm, ('', '', ''))[what]}]".replace(" []", "") for nm in names]
+
+
+def _csv_rows(rep: Replay, key: str) -> tuple[list[str], list[list[Any]]] | None:
+    msgs = rep.messages[key]
+    t = [(tt - rep.t0_ns) / 1e9 for tt, _ in msgs]
+    typ = rep.types[key]
+    if typ == "can_msgs/msg/Frame":
+        return (["t [s]", "id", "is_rtr", "is_extended", "is_error", "dlc", "data [hex]"],
+                [[ti, f"0x{p[0]:X}", int(p[1]), int(p[2]), int(p[3]), p[4], p[5].hex()] for ti, (_, p) in zip(t, msgs)])
+    if typ == "sensor_msgs/msg/JointState":
+        names = list(msgs[-1][1][0])
+        np_, nv, ne = (max(len(p[i]) for _, p in msgs) for i in (1, 2, 3))
+        head = ["t [s]"] + _joint_cols(names[:np_], 0, "position") + _joint_cols(names[:nv], 1, "velocity") \
+            + _joint_cols(names[:ne], 2, "effort")
+        return head, [[ti, *p[1], *p[2], *p[3]] for ti, (_, p) in zip(t, msgs)]
+    if typ == "geometry_msgs/msg/WrenchStamped":
+        return ["t [s]", *FIELDS[typ]], [[ti, *p] for ti, (_, p) in zip(t, msgs)]
+    if typ == "hil_msgs/msg/GaugeCounts":
+        n = max(len(p) for _, p in msgs)
+        return ["t [s]"] + [f"g{i + 1} [counts]" for i in range(n)], [[ti, *p] for ti, (_, p) in zip(t, msgs)]
+    if typ == "hil_msgs/msg/ControllerState":
+        first = msgs[0][1]
+        n, nj = len(first[1]), len(first[8])
+        ax = _axes(n)
+        joints = [f"q{i + 1}" for i in range(nj)]
+        head = ["t [s]"]
+        exp = rep.experiment
+        if exp is not None:
+            head.append("t_exp [s]")
+        head.append("tick")
+        for name, unit in (("S", ""), ("x_d", "m"), ("f_d", "N"), ("x", "m"), ("f", "N"), ("x_e", "m"), ("f_e", "N")):
+            head += [f"{name}_{a}" + (f" [{unit}]" if unit else "") for a in ax]
+        for name in ("tau_p", "tau_f", "tau"):
+            head += _joint_cols(joints, 2, name)
+        rows = []
+        settle = round(exp.settle_s * exp.rate_hz) if exp is not None else 0
+        for ti, (_, p) in zip(t, msgs):
+            row = [ti] + ([(p[0] - settle) / exp.rate_hz] if exp is not None else []) + [p[0]]
+            for arr in p[1:]:
+                row += list(arr)
+            rows.append(row)
+        return head, rows
+    if typ == "hil_msgs/msg/LoopTiming":
+        return ["t [s]", *FIELDS[typ]], [[ti, *p] for ti, (_, p) in zip(t, msgs)]
+    if typ == "rcl_interfaces/msg/Log":
+        return (["t [s]", "level", "name", "msg"],
+                [[ti, ros2.LEVEL_NAMES.get(p[0], p[0]), p[1], p[2]] for ti, (_, p) in zip(t, msgs)])
+    if typ == "diagnostic_msgs/msg/DiagnosticArray":
+        rows = []
+        for ti, (_, p) in zip(t, msgs):
+            for level, name, message, hw, values in p:
+                for k, v in values or (("", ""),):
+                    rows.append([ti, name, level, message, hw, k, v])
+        return ["t [s]", "status", "level", "message", "hardware_id", "key", "value"], rows
+    if typ == "hil_msgs/msg/SimTruth":
+        first = msgs[0][1]
+        joints = [f"q{i + 1}" for i in range(max(len(first[1]), len(first[2]), len(first[3])))]
+        head = (["t [s]", "fx [N]", "fy [N]", "fz [N]", "mx [N*m]", "my [N*m]", "mz [N*m]"]
+                + _joint_cols(joints[:len(first[1])], 0, "position") + _joint_cols(joints[:len(first[2])], 1, "velocity")
+                + _joint_cols(joints[:len(first[3])], 2, "effort") + ["surface_x [m]", "contact"])
+        return head, [[ti, *p[0], *p[1], *p[2], *p[3], p[4], int(p[5])] for ti, (_, p) in zip(t, msgs)]
+    if typ == "hil_msgs/msg/WrenchReference":
+        return (["t [s]", "label", "fx [N]", "fy [N]", "fz [N]", "mx [N*m]", "my [N*m]", "mz [N*m]"],
+                [[ti, p[0], *p[1]] for ti, (_, p) in zip(t, msgs)])
+    return None
+
+
+def write_csv(rep: Replay, out_dir: str | os.PathLike) -> list[str]:
+    """One CSV per topic (named after its key); foreign topics are skipped.  Returns the paths."""
+    os.makedirs(out_dir, exist_ok=True)
+    written = []
+    for key in rep.messages:
+        table = _csv_rows(rep, key)
+        if table is None:
+            continue
+        head, rows = table
+        path = os.path.join(os.fspath(out_dir), f"{key.strip('/').replace('/', '_')}.csv")
+        with open(path, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(head)
+            w.writerows(rows)
+        written.append(path)
+    return written
+
+
+# -- plots ----------------------------------------------------------------------
+
+def write_plots(rep: Replay, out_dir: str | os.PathLike) -> list[str]:
+    """PNGs: force.png and position.png against setpoints (Figs 7-10 style), timing.png histograms."""
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        raise ReplayError("--plot needs matplotlib (pip install hybrid-hil[plot])") from None
+    os.makedirs(out_dir, exist_ok=True)
+    written: list[str] = []
+    c = rep.arrays.get("controller")
+    name = rep.run.get("experiment", os.path.basename(rep.path))
+    if c is not None and c["tick"].size >= 2:
+        t = c.get("t_exp", c["t"])
+        xlabel = "t [s] (experiment time)" if "t_exp" in c else "t [s] from the first message"
+        n = c["f"].shape[1]
+        sel = c["S"][-1] if c["S"].size else np.ones(n)
+        fs = 1.0 / float(np.median(np.diff(t))) if t.size > 1 and np.median(np.diff(t)) > 0 else 0.0
+        # force: the force-controlled axes (S = 1), raw and 12 Hz zero-phase low-pass, with F_d
+        fig, axs = plt.subplots(max(1, int(np.sum(sel > 0.5))) or 1, 1, figsize=(8, 3.2 * max(1, int(np.sum(sel > 0.5)))),
+                                squeeze=False)
+        row = 0
+        for i in range(n):
+            if sel[i] <= 0.5:
+                continue
+            ax = axs[row][0]
+            row += 1
+            ax.plot(t, c["f"][:, i], color="0.75", lw=0.6, label=f"sensed C-{_axes(n)[i]} force (raw)")
+            if fs > 24.0 and t.size > 12:
+                ax.plot(t, metrics.lowpass_zero_phase(c["f"][:, i], fs, 12.0), color="C0", lw=1.4,
+                        label="sensed, 12 Hz zero-phase low-pass")
+            ax.plot(t, c["f_d"][:, i], color="k", lw=1.0, ls="--", label="setpoint F_d")
+            ax.set_ylabel(f"C-{_axes(n)[i]} force [N]")
+            ax.grid(alpha=0.3)
+            ax.legend(loc="best", fontsize=8)
+        axs[-1][0].set_xlabel(xlabel)
+        axs[0][0].set_title(f"{name}: force")
+        fig.tight_layout()
+        p = os.path.join(os.fspath(out_dir), "force.png")
+        fig.savefig(p, dpi=120)
+        plt.close(fig)
+        written.append(p)
+        # position: every axis against its setpoint (position-controlled ones are the tracked ones)
+        fig, axs = plt.subplots(n, 1, figsize=(8, 2.8 * n), squeeze=False, sharex=True)
+        truth = rep.arrays.get("sim_truth")
+        for i in range(n):
+            ax = axs[i][0]
+            ax.plot(t, c["x"][:, i] * 1e3, color="C1", lw=1.2, label=f"C-{_axes(n)[i]} position")
+            if sel[i] <= 0.5:
+                ax.plot(t, c["x_d"][:, i] * 1e3, color="k", lw=1.0, ls="--", label="setpoint X_d")
+            if i == 0 and truth is not None and truth["surface"].size and "t_exp" in c:
+                # the surface plane, base x -> {C} x (same orientation; origin x from the config)
+                ox = float(rep.experiment.frame.origin[0]) if rep.experiment is not None else 0.0
+                tt = _truth_time(rep, truth)
+                ax.plot(tt, (truth["surface"] - ox) * 1e3, color="C2", lw=0.8, ls=":", label="surface (truth)")
+            ax.set_ylabel(f"C-{_axes(n)[i]} [mm]" + (" (force ctl)" if sel[i] > 0.5 else ""))
+            ax.ticklabel_format(axis="y", useOffset=False)
+            ax.grid(alpha=0.3)
+            ax.legend(loc="best", fontsize=8)
+        axs[-1][0].set_xlabel(xlabel)
+        axs[0][0].set_title(f"{name}: position")
+        fig.tight_layout()
+        p = os.path.join(os.fspath(out_dir), "position.png")
+        fig.savefig(p, dpi=120)
+        plt.close(fig)
+        written.append(p)
+    ta = rep.arrays.get("timing")
+    if ta is not None and ta["tick"].size >= 2:
+        fig, axs = plt.subplots(2, 2, figsize=(10, 6))
+        for ax, (k, label) in zip(axs.flat, (("period_ns", "period"), ("lateness_ns", "wake-up lateness"),
+                                             ("compute_ns", "compute (frames in -> command)"),
+                                             ("sync_to_cmd_ns", "SYNC -> command"))):
+            v = ta[k][1:] / 1e3 if k == "period_ns" else ta[k] / 1e3
+            ax.hist(v, bins=100, color="C0")
+            ax.set_yscale("log")
+            ax.set_xlabel(f"{label} [us]")
+            ax.axvline(float(np.percentile(v, 99)), color="C3", lw=0.8, ls="--", label="p99")
+            ax.legend(fontsize=8)
+        fig.suptitle(f"{name}: loop timing ({ta['tick'].size} cycles)")
+        fig.tight_layout()
+        p = os.path.join(os.fspath(out_dir), "timing.png")
+        fig.savefig(p, dpi=120)
+        plt.close(fig)
+        written.append(p)
+    return written
+
+
+def _truth_time(rep: Replay, truth: dict[str, np.ndarray]) -> np.ndarray:
+    """Sim-truth samples in experiment time, through the controller's (log time -> t_exp) mapping."""
+    c = rep.arrays["controller"]
+    t_ns = np.array([tt for tt, _ in rep.messages["controller"]], dtype=np.int64)
+    return np.interp(truth["t_ns"].astype(float), t_ns.astype(float), c["t_exp"])
+
+
+# -- the bus --------------------------------------------------------------------
+
+def replay_to_bus(path: str | os.PathLike, bus: Any, direction: str = "rx", speed: float = 1.0,
+                  should_stop: Callable[[], bool] | None = None, sleep: Callable[[float], None] = time.sleep,
+                  clock: Callable[[], float] = time.perf_counter) -> int:
+    """Send the recorded frames (default: those the recorder saw arrive) at their recorded spacing."""
+    from logs.canio import FRAME_TYPE, to_message
+    if not speed > 0:
+        raise ReplayError(f"speed: {speed} must be > 0")
+    if direction not in ("rx", "tx", "both"):
+        raise ReplayError(f"direction: {direction!r} is not one of rx, tx, both")
+    n = 0
+    start = 0.0
+    t_first = None
+    for m in LogReader(path):
+        if m.msg_type != FRAME_TYPE:
+            continue
+        is_rx = not m.topic.endswith("/tx")
+        if (direction == "rx" and not is_rx) or (direction == "tx" and is_rx):
+            continue
+        if should_stop is not None and should_stop():
+            break
+        if t_first is None:
+            start, t_first = clock(), m.log_time
+        due = start + (m.log_time - t_first) / 1e9 / speed  # from integer ns: no float epoch rounding
+        wait = due - clock()
+        if wait > 0:
+            sleep(wait)
+        bus.send(to_message(m.log_time, m.data, is_rx=is_rx))
+        n += 1
+    return n
+
+
+# -- CLI ------------------------------------------------------------------------
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m logs.replay", description=__doc__.splitlines()[0])
+    ap.add_argument("log")
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--plot", metavar="DIR")
+    ap.add_argument("--csv", metavar="DIR")
+    ap.add_argument("--export", metavar="FILE")
+    ap.add_argument("--bus", action="store_true")
+    ap.add_argument("--direction", choices=("rx", "tx", "both"), default="rx")
+    ap.add_argument("--speed", type=float, default=1.0)
+    try:
+        from drivers.bus import add_bus_arguments
+        add_bus_arguments(ap)
+    except ImportError:  # pragma: no cover
+        pass
+    return ap
+
+
+def main(args: argparse.Namespace | list[str] | None = None) -> int:
+    if args is None or isinstance(args, list):
+        args = build_parser().parse_args(args)
+    path = args.log
+    if not os.path.isfile(path):
+        print(f"hil replay: {path}: no such file", file=sys.stderr)
+        return 1
+    rep = load(path)
+    r = rep.report
+    if r.messages == 0 and not rep.metadata:
+        print(f"hil replay: nothing readable in {path}\n{r.text()}", file=sys.stderr)
+        return 1
+    if not r.complete:
+        print(f"hil replay: {r.text()}", file=sys.stderr)
+    if getattr(args, "rerun", False):
+        print("hil replay: --rerun is not provided by logs/replay.py", file=sys.stderr)
+        return 2
+    s = summarize(rep)
+    if getattr(args, "csv", None):
+        for p in write_csv(rep, args.csv):
+            print(f"wrote {p}", file=sys.stderr)
+    if getattr(args, "plot", None):
+        try:
+            for p in write_plots(rep, args.plot):
+                print(f"wrote {p}", file=sys.stderr)
+        except ReplayError as exc:
+            print(f"hil replay: {exc}", file=sys.stderr)
+            return 2
+    if getattr(args, "export", None):
+        from logs.canio import export_frames
+        try:
+            n = export_frames(path, args.export)
+        except ValueError as exc:
+            print(f"hil replay: {exc}", file=sys.stderr)
+            return 2
+        print(f"wrote {n} frames to {args.export}", file=sys.stderr)
+    if getattr(args, "bus", False):
+        from drivers.bus import BusOpenError, bus_kwargs_from_args, open_bus
+        try:
+            bus = open_bus(None, **(bus_kwargs_from_args(args) or {}))
+        except BusOpenError as exc:
+            print(f"hil replay: {exc}", file=sys.stderr)
+            return 2
+        try:
+            n = replay_to_bus(path, bus, direction=getattr(args, "direction", "rx"), speed=getattr(args, "speed", 1.0))
+        except KeyboardInterrupt:
+            n = -1
+        finally:
+            bus.shutdown()
+        print(f"sent {n} frames" if n >= 0 else "interrupted", file=sys.stderr)
+    if args.json:
+        print(json.dumps(s, default=_json_default))
+    else:
+        print(format_summary(s))
+    return 0
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        f = float(o)
+        return f if math.isfinite(f) else None
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, bytes):
+        return o.hex()
+    raise TypeError(f"not JSON-able: {type(o).__name__}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

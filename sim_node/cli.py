@@ -1,0 +1,209 @@
+"""``hil sim``: the simulated device node as a peer on a bus of its own choosing.
+
+    hil sim -i socketcan -c vcan0 --clock lockstep --rate 1000
+    hil sim -i socketcan -c vcan0 --config fig9 --out node.mcap
+    hil sim -i socketcan -c vcan0 --config sim.yaml --set faults.drop_rate=0.01 --clock wall
+
+The node (sim_node/node.py) serves the bus from the main thread until
+SIGINT / SIGTERM or ``--duration`` seconds of wall time, then closes the bus
+and the recording and exits 0.  A controller elsewhere (``hil run -i ... -c
+...``, another process, another machine) drives it with SYNCs and commands.
+
+``--config`` takes a shipped experiment name, an experiment YAML (its ``sim``
+section is used, placed as ``hil run`` places it: surface times shifted by the
+settle, start C-Y from the trajectory, rate and clock from the experiment) or
+a bare simulator YAML (the ``sim`` section's keys at the top level).
+``--set`` paths are the file's own: ``sim.faults.drop_rate=0.1`` or
+``rate_hz=500`` for an experiment, ``faults.drop_rate=0.1`` for a bare file
+or none (a leading ``sim.`` is accepted there too).  ``--clock`` and
+``--rate`` win over both.
+
+``--out`` records, as ``hil run`` does, every frame the node receives and
+sends (can_rx / can_tx) and the plant's ground truth per SYNC (sim_truth),
+stamped with the epoch clock so the file lines up with the controller's.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+import yaml
+
+from hil.cli import UsageError
+from hil.config import ConfigError, apply_override, build, parse_yaml, to_plain
+from sim_node.config import SimConfig
+
+RECV_ERRORS_FATAL = 50
+"""Receive errors in a row (nothing received in between) after which the bus counts as gone."""
+LIVE_EVERY_S = 1.0
+
+
+def load_sim_config(config: str | None = None, overrides=(), clock: str | None = None,
+                    rate_hz: float | None = None) -> tuple[SimConfig, str | None, str]:
+    """(the node's SimConfig, the source YAML text or None, a one-word description of the source).
+
+    ConfigError (one line naming the file and the key path) on anything wrong.
+    """
+    from hil.experiment import Experiment, experiment_from_text, experiment_text
+
+    text, source = (None, "defaults")
+    data: dict = {}
+    if config:
+        text, source = experiment_text(config)
+        data = parse_yaml(text, source)
+    # an experiment has keys of its own (sim, rate_hz, trajectory, ...); a bare file only the sim section's
+    exp_keys = {f.name for f in dataclasses.fields(Experiment)}
+    if any(k in exp_keys for k in data):
+        sim = experiment_from_text(text, source, list(overrides)).sim_config()
+    else:
+        for assignment in overrides:
+            key = assignment.split("=", 1)[0].strip()
+            apply_override(data, assignment[4:] if key.startswith("sim.") else assignment)
+        try:
+            sim = build(SimConfig, data)
+        except ConfigError as exc:
+            raise ConfigError(f"{source}: {exc}") from None
+    node = sim.node
+    try:
+        if clock is not None:
+            node = dataclasses.replace(node, clock=clock)
+        if rate_hz is not None:
+            node = dataclasses.replace(node, rate_hz=float(rate_hz))
+    except ValueError as exc:
+        raise ConfigError(f"--rate: {str(exc).splitlines()[0]}") from None
+    steps = sim.plant.step_hz / node.rate_hz
+    if abs(steps - round(steps)) > 1e-6 * steps:
+        raise ConfigError(f"rate_hz: {node.rate_hz:g} Hz is not a whole number of the plant's "
+                          f"{sim.plant.step_hz} Hz steps per period (try 1000, 500, 250, 100, ...)")
+    return dataclasses.replace(sim, node=node), text, source
+
+
+def _where(kwargs: dict) -> str:
+    return " ".join(f"{k}={v}" for k, v in kwargs.items())
+
+
+def main(args) -> int:
+    from drivers.bus import bus_kwargs_from_args, open_bus
+
+    bus_kwargs = bus_kwargs_from_args(args)
+    if bus_kwargs is None:
+        raise UsageError("hil sim: a standalone node needs a bus: give -i/--interface and -c/--channel "
+                         "(e.g. -i socketcan -c vcan0); hil run without a bus embeds its own node")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise UsageError(f"--duration: must be a positive number of seconds, got {args.duration:g}")
+    sim, text, source = load_sim_config(args.config, args.set, args.clock, args.rate)
+    quiet = args.quiet
+    say = (lambda m: None) if quiet else (lambda m: print(m, file=sys.stderr, flush=True))  # noqa: E731
+
+    stop = {"reason": ""}
+
+    def on_signal(signum, frame):  # noqa: ARG001
+        stop["reason"] = stop["reason"] or f"{signal.Signals(signum).name} received"
+
+    installed = []
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            installed.append((sig, signal.signal(sig, on_signal)))
+    recorder = None
+    bus = None
+    node = None
+    try:
+        if args.out:
+            from hil.run import frame_tap, truth_recorder
+            from logs.recorder import Recorder, RecorderError, run_description
+            Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+            effective = yaml.safe_dump(to_plain(sim), sort_keys=False)
+            meta, att = run_description(
+                config_yaml=text if text is not None else effective,
+                extra={"role": "sim_node", "source": source, "overrides": " ".join(args.set),
+                       "clock": sim.node.clock, "rate_hz": sim.node.rate_hz, "bus": _where(bus_kwargs)})
+            att["sim_config.yaml"] = effective.encode()
+            channel = str(bus_kwargs.get("channel", "can0"))
+            try:
+                recorder = Recorder(args.out, meta, att, frame_ids={"can_rx": channel, "can_tx": channel}).start()
+            except RecorderError as exc:
+                raise UsageError(str(exc)) from None
+        bus = open_bus(None, **bus_kwargs)
+        from sim_node.node import SimNode
+        stamp = time.time_ns
+        node = SimNode(bus, sim,
+                       truth=truth_recorder(recorder, stamp) if recorder is not None else None,
+                       tap=frame_tap(recorder, stamp) if recorder is not None else None)
+        failure = _serve(node, sim, args.duration, stop, say, quiet, _where(bus_kwargs))
+    finally:
+        for sig, old in installed:
+            signal.signal(sig, old)
+        if bus is not None:
+            try:
+                bus.shutdown()
+            except Exception:  # noqa: BLE001 - closing is best effort; the run is over
+                pass
+        if recorder is not None:
+            recorder.close()
+    if node is not None:
+        say(_summary(node, stop["reason"] or failure or "duration reached", recorder, args.out))
+    if failure:
+        print(f"hil: error: {failure}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def _serve(node, sim: SimConfig, duration: float | None, stop: dict, say, quiet: bool, where: str) -> str:
+    """The node's loop; returns "" on a normal end, else what went wrong (one line)."""
+    from drivers.ports import EventKind
+
+    wall = sim.node.clock == "wall"
+    # wall clock: the heartbeat and the watchdog run between frames, so wake often
+    timeout = min(0.005, sim.node.status_period_ms * 0.5e-3) if wall else 0.05
+    clock = time.monotonic
+    start = clock()
+    t_end = start + duration if duration is not None else math.inf
+    live = not quiet and sys.stderr.isatty()
+    next_live = start + LIVE_EVERY_S
+    events = node.port.events
+    last_event = events[-1] if events else None
+    recv_errors = 0
+    say(f"hil sim: node up on {where}: {sim.node.clock} clock at {sim.node.rate_hz:g} Hz, "
+        f"state {node.state.name.lower()}; Ctrl-C stops it")
+    service = node.service
+    while not stop["reason"]:
+        got = service(timeout)
+        now = clock()
+        if now >= t_end:
+            break
+        if got:
+            recv_errors = 0
+        elif events and events[-1] is not last_event:
+            last_event = events[-1]
+            if last_event.kind == EventKind.RECV_ERROR:
+                recv_errors += 1
+                if recv_errors >= RECV_ERRORS_FATAL:
+                    return f"bus receive failed {recv_errors} times in a row: {last_event.detail}"
+                time.sleep(0.01)
+        if live and now >= next_live:
+            next_live = now + LIVE_EVERY_S
+            sys.stderr.write(f"\r  t_sim={node.plant.time:9.3f} s  syncs={node.syncs}  state={node.state.name.lower()}"
+                             f"  fault={node.fault.name.lower()}  tau=({node.tau[0]:+.3f}, {node.tau[1]:+.3f})"
+                             f"  rejected={node.port.rejected}   ")
+            sys.stderr.flush()
+    if live:
+        sys.stderr.write("\n")
+    return ""
+
+
+def _summary(node, reason: str, recorder, out: str | None) -> str:
+    p = node.port
+    text = (f"hil sim: stopped ({reason}): {node.syncs} SYNCs, {node.plant.time:.3f} s simulated, "
+            f"state {node.state.name.lower()}, fault {node.fault.name.lower()}, "
+            f"{node.watchdog_trips} watchdog trips, {p.frames_received} frames in, {p.frames_sent} out, "
+            f"{p.rejected} rejected, {p.send_errors} send errors")
+    if recorder is not None:
+        text += f"; recorded {recorder.written} messages to {out}"
+        if recorder.dropped:
+            text += f" ({recorder.dropped} dropped)"
+    return text
