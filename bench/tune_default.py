@@ -38,6 +38,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--noise", type=float, default=0.0)
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--only", action="append", help="experiment names to run (fig7_1N ... fig10)")
+    ap.add_argument("--timing", action="store_true", help="also time HybridController.step (median, p99)")
     args = ap.parse_args(argv)
     params = params_with(args.preset, args.set)
     allres = {}
@@ -49,9 +50,28 @@ def main(argv: list[str] | None = None) -> int:
             print(f"# {args.preset} @ {rate or params.rate_hz:g} Hz ({time.perf_counter() - t0:.1f} s)")
             for k, v in res.items():
                 print(f"  {k:9s} " + "  ".join(f"{a}={b:.4g}" for a, b in v.items()))
+    if args.timing:
+        print(step_timing(params))
     if args.json:
         json.dump(allres, sys.stdout, indent=1)
     return 0
+
+
+def step_timing(params: ControllerParams, n: int = 20000) -> str:
+    """Median and 99th percentile of one controller step, in microseconds."""
+    from hil.controller import HybridController
+    c = HybridController(params)
+    q = (0.2204, 0.6831)
+    c.reset(q, (0.0, 0.0))
+    samples = []
+    for k in range(n):
+        qk = (q[0], q[1] + 1e-6 * (k % 3))
+        t0 = time.perf_counter()
+        c.step(qk, (4.9, 0.1), (0.0, 0.3), (0.0, 0.0), (5.0, 0.0))
+        samples.append(time.perf_counter() - t0)
+    samples.sort()
+    return (f"step: median {samples[n // 2] * 1e6:.1f} us, p99 {samples[int(n * 0.99)] * 1e6:.1f} us "
+            f"({n} steps, N = {params.n})")
 
 
 if __name__ == "__main__":

@@ -155,20 +155,44 @@ def main(args) -> int:
         return _finish(args, _interactive(args, bus_kwargs), t0)
     exp = load_experiment(None, args.set)
     sim = exp.sim_config()
-    if bus_kwargs is None or args.sim:
-        from hil.rig import EmbeddedRig
-        with EmbeddedRig(sim) as rig:
-            port = ControllerPort(rig.controller_bus)
-            cal = calibrate_embedded(sim, port, rig.idle, exp.rate_hz, rig.lockstep)
-    else:
-        bus = open_bus(None, **bus_kwargs)
-        try:
-            port = ControllerPort(bus)
-            data = collect_fixture(port, None, exp.rate_hz, lockstep=False)
-            cal = fit_collected(data, FixtureParams().validation_loads, sensor_id="wrist")
-        finally:
-            bus.shutdown()
+    recorder = _recorder(args)
+    tap = None
+    if recorder is not None:
+        from hil.run import frame_tap
+        tap = frame_tap(recorder, time.time_ns)
+    try:
+        if bus_kwargs is None or args.sim:
+            from hil.rig import EmbeddedRig
+            with EmbeddedRig(sim) as rig:
+                port = ControllerPort(rig.controller_bus, tap=tap)
+                cal = calibrate_embedded(sim, port, rig.idle, exp.rate_hz, rig.lockstep, recorder=recorder)
+        else:
+            bus = open_bus(None, **bus_kwargs)
+            try:
+                port = ControllerPort(bus, tap=tap)
+                data = collect_fixture(port, None, exp.rate_hz, lockstep=False, recorder=recorder)
+                cal = fit_collected(data, FixtureParams().validation_loads, sensor_id="wrist")
+            finally:
+                bus.shutdown()
+        if recorder is not None:
+            recorder.add_attachment("calibration.yaml", cal_mod.dumps(cal))
+    finally:
+        if recorder is not None:
+            recorder.close()
     return _finish(args, cal, t0)
+
+
+def _recorder(args):
+    """Every calibration session leaves an MCAP of its frames and references (default runs/calibrate-*.mcap)."""
+    if getattr(args, "no_record", False):
+        return None
+    from pathlib import Path
+    from logs.recorder import Recorder, run_description
+    path = args.record or str(Path("runs") / f"calibrate-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    meta, att = run_description(experiment="calibrate", extra={"session": "calibrate"})
+    args.record = path
+    return Recorder(path, meta, att).start()
 
 
 def _finish(args, cal: cal_mod.Calibration, t0: float) -> int:

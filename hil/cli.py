@@ -78,7 +78,8 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--samples", type=int, default=20, help="samples averaged per load")
     cal.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE")
     cal.add_argument("--json", action="store_true")
-    cal.add_argument("--record", metavar="LOG.mcap", help="MCAP recording of the session")
+    cal.add_argument("--record", metavar="LOG.mcap", help="MCAP recording of the session (default runs/calibrate-<time>.mcap)")
+    cal.add_argument("--no-record", action="store_true", help="do not record an MCAP file")
     add_bus_arguments(cal)
 
     rep = sub.add_parser("replay", help="summarise, export or re-drive a recorded MCAP log")

@@ -347,7 +347,8 @@ def test_the_applied_torque_is_the_last_valid_command(bench):
     step()                                                # no command at all: held
     b.command((0.1, 5.0))
     step()
-    b.command((9.0, 9.0), enable=False)                   # Enable=0 is zero torque
+    b.port.send("ActuatorCommand", 0, b.tick - 1, 9.0, 9.0)   # Enable=0 is zero torque, whatever it carries
+    b.settle()
     step()
     assert applied == [(0.2, 7.0)] * 4 + [(0.1, 5.0), (0.0, 0.0)]
     # and the plant integrated exactly those held torques
