@@ -189,20 +189,21 @@ class FaultyBus(can.BusABC):
     """A python-can bus that injects seeded faults into the traffic of `inner`.
 
     ``send_rules`` / ``recv_rules``: the FaultRules of each direction;
-    ``junk``: random frames mixed into what ``recv`` returns.  ``enabled``
+    ``junk``: random frames mixed into what ``recv`` returns (``junk_clock`` paces
+    ``junk.rate_hz``: wall time by default, a simulated clock for lockstep runs).  ``enabled``
     (a plain attribute) switches every fault off and on at run time; held
     frames are still released in order.  ``counts`` holds what was injected.
     """
 
     def __init__(self, inner: can.BusABC, *, send_rules: Iterable[FaultRule] = (), recv_rules: Iterable[FaultRule] = (),
                  junk: JunkSpec = JunkSpec(), seed: int = 1, own_inner: bool = False,
-                 clock: Callable[[], float] = time.perf_counter, **kwargs) -> None:
+                 junk_clock: Callable[[], float] = time.perf_counter, **kwargs) -> None:
         self.inner = inner
         self.own_inner = own_inner
         self.seed = seed
         self.rng = random.Random(seed)
         self.junk = junk
-        self.clock = clock
+        self.junk_clock = junk_clock
         self.enabled = True
         self.counts = FaultCounts()
         self._stages = {SEND: [_Stage(r) for r in send_rules], RECV: [_Stage(r) for r in recv_rules]}
@@ -304,7 +305,7 @@ class FaultyBus(can.BusABC):
             return 0
         if spec.rate_hz <= 0.0:
             return 0
-        now = self.clock()
+        now = self.junk_clock()
         if self._junk_t0 is None:
             self._junk_t0 = now
             return 0
@@ -327,9 +328,10 @@ class FaultyBus(can.BusABC):
             self._add_junk(n, True)
         if ready:
             return ready.popleft(), False
-        deadline = None if timeout is None else self.clock() + max(0.0, timeout)
+        clock = time.monotonic
+        deadline = None if timeout is None else clock() + max(0.0, timeout)
         while True:
-            remaining = None if deadline is None else max(0.0, deadline - self.clock())
+            remaining = None if deadline is None else max(0.0, deadline - clock())
             msg = self.inner.recv(remaining)
             if msg is None:
                 return None, False
@@ -339,7 +341,7 @@ class FaultyBus(can.BusABC):
             ready.extend(m for m, _ in frames)
             if ready:
                 return ready.popleft(), False
-            if deadline is not None and self.clock() >= deadline:
+            if deadline is not None and clock() >= deadline:
                 # frames went in but none came out (dropped or held): take what is already queued
                 # behind them, so a lost frame never hides the next one from a zero-timeout poll
                 for _ in range(_DRAIN_LIMIT):

@@ -53,8 +53,17 @@ class SurfaceSegment:
     """Sinusoid frequency, Hz."""
     phase: float = 0.0
     """Sinusoid phase at ``start``, rad."""
+    accel_time: float = 0.0
+    """Ramp only: the speed builds up linearly over this long after ``start`` and dies down
+    over this long before ``end`` (a trapezoidal speed profile, as a numerically controlled
+    table moves); 0 is an instant velocity step."""
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.accel_time) and self.accel_time >= 0.0):
+            raise ValueError(f"accel_time: must be finite and >= 0, got {self.accel_time!r}")
+        if self.accel_time > 0.0 and 2.0 * self.accel_time > self.end - self.start:
+            raise ValueError(f"accel_time: {self.accel_time} s leaves no room in the ramp window "
+                             f"[{self.start}, {self.end}] s (at most half of it)")
         if self.kind not in ("ramp", "sinusoid"):
             raise ValueError(f"kind: must be 'ramp' or 'sinusoid', got {self.kind!r}")
         for name in ("start", "velocity", "amplitude", "frequency", "phase"):
@@ -68,7 +77,16 @@ class SurfaceSegment:
     def displacement(self, t: float) -> float:
         tau = min(max(t, self.start), self.end) - self.start
         if self.kind == "ramp":
-            return self.velocity * tau
+            a = self.accel_time
+            if a <= 0.0:
+                return self.velocity * tau
+            span = self.end - self.start
+            x = tau if tau < a else a
+            d = 0.5 * x * x / a + (tau - a if tau > a else 0.0)
+            if tau > span - a:   # the braking part: take back what the trapezoid cuts off
+                u = tau - (span - a)
+                d -= 0.5 * u * u / a
+            return self.velocity * d
         return self.amplitude * (math.sin(2.0 * math.pi * self.frequency * tau + self.phase)
                                  - math.sin(self.phase))
 
@@ -76,7 +94,11 @@ class SurfaceSegment:
         if not (self.start <= t < self.end):
             return 0.0
         if self.kind == "ramp":
-            return self.velocity
+            a = self.accel_time
+            if a <= 0.0:
+                return self.velocity
+            tau = t - self.start
+            return self.velocity * min(1.0, tau / a, (self.end - t) / a)
         w = 2.0 * math.pi * self.frequency
         return self.amplitude * w * math.cos(w * (t - self.start) + self.phase)
 
@@ -94,6 +116,8 @@ class SurfaceScenario:
     ramp_end: float = 3.0
     ramp_velocity: float = 0.0065
     """m/s along d; Fig 8: the surface recedes at 0.65 cm/s."""
+    ramp_accel_time: float = 0.0
+    """s: the ramp's speed builds up / dies down linearly over this long at each end (0: a step)."""
     sin_amplitude: float = 0.0
     sin_frequency: float = 1.0
     sin_phase: float = 0.0
@@ -117,7 +141,8 @@ class SurfaceScenario:
             raise ValueError("segments: kind 'sequence' needs at least one segment")
         # The effective segment list, built once (frozen: set through object.__setattr__).
         if self.kind == "ramp":
-            eff = (SurfaceSegment("ramp", self.ramp_start, self.ramp_end, velocity=self.ramp_velocity),)
+            eff = (SurfaceSegment("ramp", self.ramp_start, self.ramp_end, velocity=self.ramp_velocity,
+                                  accel_time=self.ramp_accel_time),)
         elif self.kind == "sinusoid":
             eff = (SurfaceSegment("sinusoid", 0.0, math.inf, amplitude=self.sin_amplitude,
                                   frequency=self.sin_frequency, phase=self.sin_phase),)
@@ -153,6 +178,10 @@ class SurfaceScenario:
             out.add(seg.start)
             if math.isfinite(seg.end):
                 out.add(seg.end)
+            if seg.kind == "ramp" and seg.accel_time > 0.0:
+                out.add(seg.start + seg.accel_time)
+                if math.isfinite(seg.end):
+                    out.add(seg.end - seg.accel_time)
         return tuple(sorted(out))
 
     def max_linear_span(self) -> float:
@@ -161,6 +190,8 @@ class SurfaceScenario:
         for seg in self._eff:  # type: ignore[attr-defined]
             if seg.kind == "sinusoid" and seg.amplitude != 0.0 and seg.frequency > 0.0:
                 span = min(span, 1.0 / (CHORDS_PER_PERIOD * seg.frequency))
+            if seg.kind == "ramp" and seg.accel_time > 0.0 and seg.velocity != 0.0:
+                span = min(span, seg.accel_time / 32.0)   # chords along the quadratic ends
         return span
 
     def is_fixed(self) -> bool:

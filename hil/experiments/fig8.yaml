@@ -14,4 +14,5 @@ trajectory:
     - {kind: constant, value: 0.30}
 sim:
   plant: {Kr: 9.0e5}
-  surface: {kind: ramp, offset: 0.70, ramp_start: 1.0, ramp_end: 3.0, ramp_velocity: 0.0065}
+  # the X-Y table is numerically controlled: its speed builds up and dies down over 50 ms
+  surface: {kind: ramp, offset: 0.70, ramp_start: 1.0, ramp_end: 3.0, ramp_velocity: 0.0065, ramp_accel_time: 0.05}

@@ -176,3 +176,28 @@ def test_place_touching_rejects_a_surface_parallel_to_x():
         plant.place_touching(0.3)
     with pytest.raises(ValueError, match="preload"):
         ArmPlant().place_touching(0.3, preload=-1.0)
+
+
+def test_ramp_with_acceleration_phases_is_a_trapezoid():
+    """A numerically controlled table: speed builds up and dies down linearly over accel_time."""
+    s = SurfaceScenario(kind="ramp", offset=0.7, ramp_start=1.0, ramp_end=3.0, ramp_velocity=0.0065,
+                        ramp_accel_time=0.05)
+    assert s.velocity(0.99) == 0.0 and s.velocity(3.01) == 0.0
+    assert s.velocity(1.025) == pytest.approx(0.0065 / 2)
+    assert s.velocity(2.0) == pytest.approx(0.0065)
+    assert s.velocity(2.975) == pytest.approx(0.0065 / 2)
+    # distance = area of the trapezoid; continuous position, no jump anywhere
+    assert s.position(3.5) - 0.7 == pytest.approx(0.0065 * (2.0 - 0.05))
+    ts = [1.0 + i * 1e-4 for i in range(20001)]
+    xs = [s.position(t) for t in ts]
+    steps = [b - a for a, b in zip(xs, xs[1:])]
+    assert max(steps) <= 0.0065 * 1e-4 * (1 + 1e-9)
+    # the plant cuts its chords at the phase changes
+    assert {1.0, 1.05, 2.95, 3.0} <= set(s.breakpoints())
+
+
+def test_acceleration_time_is_validated():
+    with pytest.raises(ValueError, match="accel_time"):
+        SurfaceScenario(kind="ramp", ramp_start=1.0, ramp_end=1.05, ramp_accel_time=0.05)
+    with pytest.raises(ValueError, match="accel_time"):
+        SurfaceScenario(kind="ramp", ramp_accel_time=-1.0)

@@ -1,0 +1,111 @@
+"""Real-time factor of the simulated node in lockstep (simulated seconds per wall second).
+
+    .venv/bin/python bench/node_lockstep.py [--runs 7] [--sim 2.0] [--rate 1000]
+
+The node (sim_node/node.py) alone on an InProcessBus, answering the SYNCs of a
+minimal driver loop (drivers.ports.ControllerPort: SYNC, wait for the tick's
+encoder and gauge frames with the node pumped cooperatively, send the
+command; no controller).  The hand is in contact and pushed with about 8 N
+through J^T F so the wrist and the surface are loaded.  Printed:
+
+- loop:      simulated s / wall s of the whole loop (driver + bus + node)
+- node only: simulated s / wall s spent inside the node (its pump() calls)
+- plant:     ArmPlant.advance alone, one servo period per call, same torques
+
+median and min/max over the runs; numba's compile (or cache load) is done first.
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+import uuid
+
+from drivers.arm import jacobian
+from drivers.inproc import InProcessBus
+from drivers.ports import ControllerPort, Request
+from sim_node.config import NodeParams, SimConfig
+from sim_node.node import SimNode
+from sim_node.plant import ArmPlant
+
+
+def _push(plant: ArmPlant, fx: float) -> tuple[float, float]:
+    out = plant.outputs()
+    j = jacobian(out.q1, out.q2, plant.params.geometry.link_offset)
+    return float(j[0, 0] * fx), float(j[0, 1] * fx)
+
+
+def run_node(rate: float, sim_s: float) -> tuple[float, float]:
+    """(loop RTF, node-only RTF) of one run."""
+    sim = SimConfig(node=NodeParams(rate_hz=rate))
+    channel = f"bench-{uuid.uuid4().hex}"
+    cbus, nbus = InProcessBus(channel), InProcessBus(channel)
+    node = SimNode(nbus, sim)
+    port = ControllerPort(cbus)
+    clock = time.perf_counter
+    spent = [0.0]
+    pump_node = node.pump
+
+    def pump() -> int:
+        t = clock()
+        n = pump_node()
+        spent[0] += clock() - t
+        return n
+
+    try:
+        port.request(Request.ENABLE)
+        pump()
+        tau = _push(node.plant, 8.0)
+        n = round(sim_s * rate)
+        t0 = clock()
+        for tick in range(n):
+            port.send_sync(tick)
+            if not port.wait_for_tick(tick, clock() + 1.0, clock, pump):
+                raise RuntimeError(f"tick {tick}: no answer")
+            port.send_command(tick, tau[0], tau[1], True)
+        pump()
+        wall = clock() - t0
+    finally:
+        cbus.shutdown()
+        nbus.shutdown()
+    if not node.last_outputs.in_contact or node.commands_applied != n:
+        raise RuntimeError("bench: the node lost contact or missed commands")
+    return n / rate / wall, n / rate / spent[0]
+
+
+def run_plant(rate: float, sim_s: float) -> float:
+    plant = ArmPlant()
+    plant.place_touching(0.30)
+    tau = _push(plant, 8.0)
+    period = 1.0 / rate
+    n = round(sim_s * rate)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        plant.advance(tau, period)
+    return n * period / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=7)
+    ap.add_argument("--sim", type=float, default=2.0, help="simulated seconds per run")
+    ap.add_argument("--rate", type=float, default=1000.0, help="servo (SYNC) rate, Hz")
+    args = ap.parse_args()
+    run_node(args.rate, 0.02)                 # compile / load the numba cache, warm the codecs
+    loops, nodes, plants = [], [], []
+    for _ in range(args.runs):
+        loop, node = run_node(args.rate, args.sim)
+        loops.append(loop)
+        nodes.append(node)
+        plants.append(run_plant(args.rate, args.sim))
+    print(f"node in lockstep at {args.rate:g} Hz servo, plant at {ArmPlant().params.step_hz} Hz, "
+          f"{args.runs} runs of {args.sim:g} s simulated (in contact, ~8 N push)")
+    for label, r in (("loop (driver + bus + node)", loops), ("node only (time in pump)", nodes),
+                     ("plant alone (advance/period)", plants)):
+        print(f"  {label:30s} median {statistics.median(r):7.1f}x real time   (min {min(r):.1f}, max {max(r):.1f})")
+    per_cycle = 1e6 / (statistics.median(loops) * args.rate)
+    print(f"  loop cycle: median {per_cycle:.1f} us wall per {1e3 / args.rate:g} ms simulated")
+
+
+if __name__ == "__main__":
+    main()
