@@ -99,6 +99,8 @@ class Port:
         self.send_errors = 0
         self.error_frames = 0
         self.rejected = 0
+        self.echoes = 0
+        self._sent_ids: set[int] = set()
         self.events: deque[BusEvent] = deque(maxlen=4096)
         self._handlers: dict[int, Callable[[bytes, float], None]] = {}
         self._receivers: dict[int, E2EReceiver] = {}
@@ -140,7 +142,10 @@ class Port:
             return
         handler = None if msg.is_extended_id or msg.is_remote_frame else self._handlers.get(msg.arbitration_id)
         if handler is None:
-            self.unknown_frames += 1
+            if msg.arbitration_id in self._sent_ids and not msg.is_extended_id:
+                self.echoes += 1          # our own frame back (udp_multicast loops every frame back)
+            else:
+                self.unknown_frames += 1
             return
         handler(bytes(msg.data), msg.timestamp)
 
@@ -188,13 +193,15 @@ class Port:
                                         f"send 0x{frame_id:X}: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"))
             return False
         self.frames_sent += 1
+        if frame_id not in self._sent_ids:
+            self._sent_ids.add(frame_id)
         if self.tap is not None:
             self.tap(time.time(), msg, False)
         return True
 
     def counters(self) -> dict[str, int]:
         return {"frames_received": self.frames_received, "frames_sent": self.frames_sent,
-                "unknown_frames": self.unknown_frames, "send_errors": self.send_errors,
+                "unknown_frames": self.unknown_frames, "echoed_frames": self.echoes, "send_errors": self.send_errors,
                 "error_frames": self.error_frames, "e2e_errors": self.e2e_errors()}
 
 

@@ -28,6 +28,7 @@ from sim_node.config import FixtureParams
 
 
 PHASES = {0: "idle", 1: "settling", 2: "holding", 3: "done"}
+TRIM = 2
 
 
 @dataclass
@@ -63,11 +64,15 @@ def collect_fixture(port: ControllerPort, idle=None, rate_hz: float = 1000.0, lo
             next_start += period
         port.send_sync(tick)
         deadline = clock() + (0.5 if lockstep else 0.8 * period)
+        refs_before = port.calib_ref.samples
         got = port.wait_for_tick(tick, deadline, clock, idle)
-        # the reference frames follow the gauge frames of the same SYNC
-        if idle is not None:
-            idle()
-        port.drain()
+        # this SYNC's reference frames follow its gauge frames: wait for them too, so a
+        # sample is never filed under the previous load
+        while port.calib_ref.samples == refs_before:
+            if idle is not None and idle():
+                continue
+            if not port.poll(max(0.0, min(0.05, deadline - clock()))) and clock() >= deadline:
+                break
         ref = port.calib_ref
         if ref.samples and ref.phase == 3 and started:
             break
@@ -91,7 +96,10 @@ def collect_fixture(port: ControllerPort, idle=None, rate_hz: float = 1000.0, lo
         tick += 1
     if not loads:
         raise UsageError("calibration: the device sent no reference loads (does it have a fixture?)")
-    return Collected(np.array([w for w, _ in loads], float), [np.array(s, float) for _, s in loads], tick)
+    # On a real bus a reference frame can be late by a tick: drop each hold's first and last
+    # TRIM samples, so a sample of the neighbouring load can never be averaged in.
+    trimmed = [(w, s[TRIM:-TRIM] if len(s) > 4 * TRIM else s) for w, s in loads]
+    return Collected(np.array([w for w, _ in trimmed], float), [np.array(s, float) for _, s in trimmed], tick)
 
 
 def fit_collected(data: Collected, n_validation: int, sensor_id: str = "sim-wrist") -> cal_mod.Calibration:

@@ -59,7 +59,8 @@ def experiment(name: str, amplitude: float = 5.0) -> Experiment:
     if name == "fig8":
         traj = TaskTrajectory(position=(Constant(), Constant(value=0.30)),
                               force=(Constant(value=5.0), Constant()))
-        surf = SurfaceScenario(kind="ramp", ramp_start=1.0, ramp_end=3.0, ramp_velocity=0.0065)
+        surf = SurfaceScenario(kind="ramp", ramp_start=1.0, ramp_end=3.0, ramp_velocity=0.0065,
+                               ramp_accel_time=0.05)   # as hil/experiments/fig8.yaml
         return Experiment("fig8", 4.5, traj, surf, kind="fig8",
                           metric_params=(("motion_start", 1.0), ("motion_end", 3.0)))
     if name == "fig9":

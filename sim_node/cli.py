@@ -92,7 +92,7 @@ def main(args) -> int:
 
     bus_kwargs = bus_kwargs_from_args(args)
     if bus_kwargs is None:
-        raise UsageError("hil sim: a standalone node needs a bus: give -i/--interface and -c/--channel "
+        raise UsageError("hil sim needs a bus (a standalone node is a peer): give -i/--interface and -c/--channel "
                          "(e.g. -i socketcan -c vcan0); hil run without a bus embeds its own node")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise UsageError(f"--duration: must be a positive number of seconds, got {args.duration:g}")

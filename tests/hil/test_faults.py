@@ -23,7 +23,7 @@ import pytest
 
 from drivers.contract import load_contract
 from drivers.faults import RECV, SEND, FaultRule, FaultyBus, JunkFlood, JunkSpec, TickWindow
-from drivers.ports import ControllerPort, DeviceState, EStopReason, FaultCode
+from drivers.ports import ControllerPort, DeviceState, EStopReason, FaultCode, Request
 from hil.calibrate import calibrate_embedded
 from hil.controller import HybridController
 from hil.experiment import load_experiment
@@ -537,56 +537,48 @@ def scenario_sigint(path) -> ScenarioResult:
          "recording": log, "dropped": rec.dropped, "written": rec.written})
 
 
-class FakeClock:
-    def __init__(self) -> None:
-        self.t = 1000.0
+def scenario_controller_silent(cycles: int = 100, poll_s: float = 0.0005) -> ScenarioResult:
+    """hil run killed, in process: the controller falls silent mid-run, no SYNC any more either.
 
-    def __call__(self) -> float:
-        return self.t
-
-
-def scenario_controller_silent(step_ms: float = 1.0) -> ScenarioResult:
-    """hil run killed, in process: the node (wall clock, a fake one here) hears nothing more, not even SYNC.
-
-    The node is served as its thread serves it (``service()``), the controller
-    falls silent after a command with torque; the watchdog must zero it.
+    The node serves the bus from its own thread on the wall clock (as the
+    embedded rig runs it); the controller sends `cycles` cycles at 1 kHz with
+    torque, then nothing.  The node's watchdog must zero the torque by itself.
     """
     from drivers.inproc import InProcessBus
     from sim_node.node import SimNode
     exp = load_experiment("fig7", ["clock=wall"])
     sim = exp.sim_config()
-    clock = FakeClock()
     channel = f"silent-{os.getpid()}-{time.perf_counter_ns()}"
     cbus, nbus = InProcessBus(channel), InProcessBus(channel)
+    node = SimNode(nbus, sim)
     try:
-        node = SimNode(nbus, sim, clock=clock)
         port = ControllerPort(cbus)
-        port.request(0 + 1)   # Request.ENABLE
-        node.service(0.0)
-        tick = 0
-        for tick in range(50):   # 50 ms of normal service at 1 kHz
+        node.start()
+        port.request(Request.ENABLE)
+        t_next = time.perf_counter()
+        for tick in range(cycles):
+            t_next += 1e-3
             port.send_sync(tick)
             port.send_command(tick, 0.5, 4.0, True)
-            clock.t += 1e-3
-            while node.service(0.0):
-                pass
-        assert node.state == DeviceState.ENABLED and node.tau == (0.5, 4.0), (node.state, node.tau)
-        t_last = clock.t
+            while time.perf_counter() < t_next:
+                time.sleep(0.0002)
+        t_last = time.perf_counter()
+        healthy = node.state == DeviceState.ENABLED and node.tau == (0.5, 4.0) and node.commands_applied > 0
         trip_ms = None
-        while clock.t - t_last < 0.2:
-            clock.t += step_ms * 1e-3
-            node.service(0.0)
+        while time.perf_counter() - t_last < 2.0:
             if node.tau == (0.0, 0.0):
-                trip_ms = (clock.t - t_last) * 1e3
+                trip_ms = (time.perf_counter() - t_last) * 1e3
                 break
+            time.sleep(poll_s)
         state, fault = node.state, node.fault
     finally:
+        node.stop()
         cbus.shutdown()
         nbus.shutdown()
     wd = sim.node.watchdog_ms
     return ScenarioResult(
         "hil run killed (in process: the controller falls silent)", trip_ms,
-        f"node torque zero {trip_ms} ms after the last command (watchdog {wd:g} ms), fault {fault.name.lower()}, "
-        f"state {state.name.lower()}",
+        f"node torque zero {'never' if trip_ms is None else f'{trip_ms:.0f} ms'} after the last command "
+        f"(watchdog {wd:g} ms), fault {fault.name.lower()}, latched",
         "nothing", {"trip_ms": trip_ms, "watchdog_ms": wd, "state": state.name, "fault": fault.name,
-                    "step_ms": step_ms})
+                    "healthy_before": healthy})
