@@ -389,9 +389,9 @@ class ControllerPort(Port):
         """
         enc, wrist = self.encoders, self.wrist
         while not (enc.has(tick) and wrist.has(tick)):
-            if idle is not None and idle():
-                continue
             if self.poll(0.0):
+                continue
+            if idle is not None and idle():
                 continue
             remaining = deadline - clock()
             if remaining <= 0.0:

@@ -19,6 +19,7 @@ import math
 import os
 import signal
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -157,7 +158,7 @@ class ControlLoop:
         last_good_tick = 0
         last_status_samples = port.status.samples
         last_status_tick = 0
-        e2e_marks: list[tuple[int, int]] = []
+        e2e_marks: deque[tuple[int, int]] = deque()
         e2e_base = port.e2e_errors()
         enabled = False
         wall_start = clock()
@@ -224,7 +225,7 @@ class ControlLoop:
                 errs = port.e2e_errors() - e2e_base
                 e2e_marks.append((tick, errs))
                 while e2e_marks and e2e_marks[0][0] <= tick - e2e_window_ticks:
-                    e2e_marks.pop(0)
+                    e2e_marks.popleft()
                 if errs - e2e_marks[0][1] > lim.e2e_errors_max:
                     reason = f"{errs - e2e_marks[0][1]} E2E errors within {lim.e2e_window_s:g} s"
             if not enabled and not reason and got:

@@ -131,9 +131,12 @@ def main(args) -> int:
         bus = open_bus(None, **bus_kwargs)
         from sim_node.node import SimNode
         stamp = time.time_ns
-        node = SimNode(bus, sim,
-                       truth=truth_recorder(recorder, stamp) if recorder is not None else None,
-                       tap=frame_tap(recorder, stamp) if recorder is not None else None)
+        try:
+            node = SimNode(bus, sim,
+                           truth=truth_recorder(recorder, stamp) if recorder is not None else None,
+                           tap=frame_tap(recorder, stamp) if recorder is not None else None)
+        except ValueError as exc:   # a config the models refuse (e.g. no start pose on that surface)
+            raise ConfigError(f"{source}: sim: {str(exc).splitlines()[0]}") from None
         failure = _serve(node, sim, args.duration, stop, say, quiet, _where(bus_kwargs))
     finally:
         for sig, old in installed:

@@ -122,7 +122,10 @@ class SimNode:
         self._ga = port.contract["GaugesA"]
         self._gb = port.contract["GaugesB"]
         self._counters = [15, 15, 15]
+        # boot-up message (CANopen style): one BOOT heartbeat, then READY (or ENABLED for bare peers)
+        self.send_status()
         self.state = DeviceState.ENABLED if self.params.auto_enable else DeviceState.READY
+        self.send_status()
 
     # -- the state machine --------------------------------------------------------------
     def _enter_fault(self, code: FaultCode) -> None:
