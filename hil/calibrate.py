@@ -77,10 +77,11 @@ def collect_fixture(port: ControllerPort, idle=None, rate_hz: float = 1000.0, lo
         if ref.samples and ref.phase == 3 and started:
             break
         if recorder is not None and got:
+            # the reference first: a log reader files each gauge sample under the reference before it
             t_ns = time.time_ns()
-            recorder.put("gauges", t_ns, port.wrist.counts)
             if ref.wrench is not None:
                 recorder.put("calib_ref", t_ns, (f"load{ref.seq}-{PHASES.get(ref.phase, ref.phase)}", ref.wrench))
+            recorder.put("gauges", t_ns, port.wrist.counts)
         if got and ref.wrench is not None and ref.phase == 2:
             started = True
             if ref.seq != current_seq:
@@ -96,10 +97,15 @@ def collect_fixture(port: ControllerPort, idle=None, rate_hz: float = 1000.0, lo
         tick += 1
     if not loads:
         raise UsageError("calibration: the device sent no reference loads (does it have a fixture?)")
-    # On a real bus a reference frame can be late by a tick: drop each hold's first and last
-    # TRIM samples, so a sample of the neighbouring load can never be averaged in.
+    return _collected(loads, tick)
+
+
+def _collected(loads, ticks: int) -> Collected:
+    """Each held load's samples, trimmed: on a real bus a reference frame can be late by a
+    tick, so each hold's first and last TRIM samples are dropped and a sample of the
+    neighbouring load is never averaged in."""
     trimmed = [(w, s[TRIM:-TRIM] if len(s) > 4 * TRIM else s) for w, s in loads]
-    return Collected(np.array([w for w, _ in trimmed], float), [np.array(s, float) for _, s in trimmed], tick)
+    return Collected(np.array([w for w, _ in trimmed], float), [np.array(s, float) for _, s in trimmed], ticks)
 
 
 def fit_collected(data: Collected, n_validation: int, sensor_id: str = "sim-wrist") -> cal_mod.Calibration:
@@ -309,6 +315,6 @@ def _from_log(path: str) -> cal_mod.Calibration:
     keep = [(w, s) for w, s in zip(refs, samples) if s]
     if len(keep) < 12:
         raise cal_mod.CalibrationError(f"{path}: only {len(keep)} held loads with gauge samples in the log (need >= 12)")
-    data = Collected(np.array([w for w, _ in keep], float), [np.array(s, float) for _, s in keep], 0)
+    data = _collected(keep, 0)
     return fit_collected(data, max(0, min(FixtureParams().validation_loads, len(keep) - 12)))
 

@@ -195,6 +195,60 @@ class ForceGains:
 
 
 @dataclass(frozen=True)
+class ContactObserverParams:
+    """Model-based contact observer and discrete-time force-loop design for slow servos (addition 8).
+
+    The sampled model, per force-controlled task DOF of {C}: the arm (``arm_mass``, its
+    task-space inertia along that DOF) on the wrist spring, the hand (``hand_mass``) between
+    the wrist and the surface spring, eqs (5)-(9) linearized in contact, friction and every
+    other unmodelled force on the arm as a random-walk disturbance d.  States
+    [F, w1, Fc, w2, d]: sensed force Kw (e1 - e2), arm velocity relative to the surface,
+    contact force Kr e2, hand velocity relative to the surface, d.  Measured: F, once per
+    servo cycle.  At construction the model is discretized (zero-order hold at the servo
+    period), a steady-state Kalman gain is solved for the noise model below and an LQR gain
+    for the weights below on [F, w1, Fc, w2, int (F_d - F) dt]; the LQR gains on F and on the
+    integral become 15b's Kfp and Kfi, the rest an estimated-state damping term.
+    """
+
+    enabled: bool = False
+    arm_mass: float = 6.5
+    """Arm inertia along the force DOF, kg (the 2-DOF arm in the experiments' workspace: 6 to 7 kg)."""
+    hand_mass: float = 0.58
+    """M3 of Appendix A, kg."""
+    wrist_stiffness: float = 8e5
+    """Kw, N/m."""
+    surface_stiffness: float = 9e5
+    """Kr, N/m (the printed surface)."""
+    force_noise: float = 0.18
+    """Sensed-force noise, N RMS per sample (the wrist's gauges through the live calibration)."""
+    disturbance_walk: float = 0.3
+    """Random-walk step of d per sample, N RMS (friction changes, coupling from the other DOFs)."""
+    hand_walk: float = 1e-3
+    """Random-walk step of the hand's relative velocity per sample, m/s RMS (keeps the wrist mode observable)."""
+    weight_force: float = 1.0
+    """LQR weight on the sensed-force error, 1/N^2."""
+    weight_contact: float = 1.0
+    """LQR weight on the contact-force error, 1/N^2."""
+    weight_velocity: float = 0.0
+    """LQR weight on the relative velocities, (s/m)^2."""
+    weight_integral: float = 1e4
+    """LQR weight on the force-error integral, 1/(N s)^2."""
+    weight_input: float = 1.0
+    """LQR weight on the task force command, 1/N^2."""
+
+    def __post_init__(self) -> None:
+        for name in ("arm_mass", "hand_mass", "wrist_stiffness", "surface_stiffness", "force_noise",
+                     "disturbance_walk", "hand_walk", "weight_input"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"{name}: must be finite and > 0, got {v!r}")
+        for name in ("weight_force", "weight_contact", "weight_velocity", "weight_integral"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"{name}: must be finite and >= 0, got {v!r}")
+
+
+@dataclass(frozen=True)
 class LowRateGains:
     """Gains used instead of ``position`` / ``force`` when the servo runs below ``below_hz``.
 
@@ -206,10 +260,15 @@ class LowRateGains:
     below_hz: float = 0.0
     position: PositionGains = field(default_factory=PositionGains)
     force: ForceGains = field(default_factory=ForceGains)
+    observer: ContactObserverParams = field(default_factory=ContactObserverParams)
+    """Addition 8: when enabled, the force loop's Kfp / Kfi come from its design (force.kp / ki
+    must then be 0) and its estimates replace the raw force and the force-rate damping."""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.below_hz) and self.below_hz >= 0.0):
             raise ValueError(f"below_hz: must be finite and >= 0, got {self.below_hz!r}")
+        if self.observer.enabled and (any(self.force.kp) or any(self.force.ki) or any(self.force.damping)):
+            raise ValueError("force: kp, ki and damping must be 0 with observer.enabled (the observer's design sets them)")
 
 
 @dataclass(frozen=True)
