@@ -3,6 +3,10 @@
     .venv/bin/python bench/tune_default.py [--preset default] [--rate 1000] [--set force.kd=[0.01,0]] ...
 
 Prints every acceptance metric (hil/offline.py, logs/metrics.py) per experiment.
+The contact observer of hil/controller.py (additions 8-9, off in the preset) at 120 Hz:
+
+    .venv/bin/python bench/tune_default.py --rate 120 --noise 0.18 --set low_rate.observer.enabled=true \
+        --set low_rate.force.ki=[0,0] --set low_rate.force.tau_max=[1,1]
 """
 from __future__ import annotations
 

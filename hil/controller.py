@@ -95,6 +95,33 @@ reason found on the simulated rig (sim_node/plant.py, Kr = 9e5 N/m):
    integral-only force loop, no damping (see 1).  It keeps the loops stable;
    it does NOT keep contact on Fig 8 / Fig 9 at 120 Hz (the undamped contact
    mode rings while the joints slide); measured by bench/tune_default.py --rate 120.
+8. (Built, OFF in the preset: ``low_rate.observer.enabled``.)  A model-based contact
+   observer and a force loop designed on the sampled model, for slow servos.  Per
+   force DOF a 5-state model (arm on the wrist spring, hand between wrist and
+   surface springs, eqs 5-9 linearized in contact, a random-walk disturbance d for
+   friction and the rest), discretized at the servo period (ZOH, so the 272 Hz
+   wrist mode of eq 18 is modelled where it aliases: ~35 Hz at 120 Hz, next to the
+   ~39 Hz contact mode); a steady-state Kalman gain (once per SYNC force sample,
+   noise model in ContactObserverParams) and an LQR gain on [F, w1, Fc, w2,
+   int(F_d - F)] are solved at construction (numpy there only; the step stays
+   plain floats).  The LQR's gains on F and on the integral become 15b's Kfp /
+   Kfi (same on every joint, so J^-T Kf J^T = Kf), the estimated force replaces
+   the raw one in 15b, the gains on the estimated relative velocities and contact
+   force are the damping term of 2, and the surface-velocity estimate for 5 is the
+   secant task velocity less the estimated relative one.
+9. (With 8.)  Decoupling: the position loop's torques accelerate the hand along
+   the force DOFs too (J M^-1 tau_p, M a diagonal joint-inertia model), the Fig 9
+   Y servo's ~25 N by the equivalent of ~4 N along C-X; a force along the force
+   DOFs cancels that, and the observer's input is the hand acceleration of the
+   whole tau over the DOF's mobility.
+   Why 8-9 are off: on the offline harness (with 0.18 N force noise) the best
+   weights found (those below, with low_rate.force.tau_max = (1, 1)) keep Fig 8 in contact (moving 2.6 N, after 0.28 N) but Fig 9 loses
+   contact (0.25 s, force error 6.6 N); on the bus stack Fig 8 loses 33 ms and
+   Fig 9 grows a ~15 Hz oscillation once the joints slide and safe-stops on the
+   60 N force limit.  Fig 8's limit at 120 Hz: with the 50 ms speed ramp the force
+   falls from 5 N to 0 within 13.5 ms of the surface starting if the arm does not
+   move, i.e. within 1.6 samples, and a stuck q2 sits anywhere in its +/-4.6 N
+   static band (the force integrator walks it there while the error is ~0.1 N).
 """
 from __future__ import annotations
 
@@ -235,6 +262,9 @@ class ContactObserverParams:
     """LQR weight on the force-error integral, 1/(N s)^2."""
     weight_input: float = 1.0
     """LQR weight on the task force command, 1/N^2."""
+    joint_inertia: tuple[float, ...] = (3.5, 6.68)
+    """Diagonal joint-inertia model (N*m*s^2/rad, kg) for the decoupling of addition 9 and the
+    observer's input; () turns both off (the input is then J_C^-T tau)."""
 
     def __post_init__(self) -> None:
         for name in ("arm_mass", "hand_mass", "wrist_stiffness", "surface_stiffness", "force_noise",
@@ -242,6 +272,9 @@ class ContactObserverParams:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"{name}: must be finite and > 0, got {v!r}")
+        _vec("joint_inertia", self.joint_inertia)
+        if any(x <= 0.0 for x in self.joint_inertia):
+            raise ValueError(f"joint_inertia: values must be > 0, got {self.joint_inertia!r}")
         for name in ("weight_force", "weight_contact", "weight_velocity", "weight_integral"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
@@ -471,6 +504,87 @@ class _Biquad2:
         return y
 
 
+# ------------------------------------------------------------------------------ observer design
+
+def _expm(m):
+    """Matrix exponential (scaling and squaring of a Taylor series); numpy, construction time only."""
+    import numpy as np
+    norm = float(np.abs(m).sum(axis=0).max())
+    sq = max(0, int(math.ceil(math.log2(norm))) + 1) if norm > 0.0 else 0
+    a = m / 2.0 ** sq
+    out = np.eye(len(m))
+    term = np.eye(len(m))
+    for k in range(1, 24):
+        term = term @ a / k
+        out = out + term
+    for _ in range(sq):
+        out = out @ out
+    return out
+
+
+def _dare(a, b, q, r):
+    """Stabilizing solution P of the discrete algebraic Riccati equation, and K = (R + B'PB)^-1 B'PA.
+
+    By the stable invariant subspace of the symplectic matrix (a is invertible: a ZOH model)."""
+    import numpy as np
+    n = a.shape[0]
+    ait = np.linalg.inv(a).T
+    g = b @ np.linalg.solve(r, b.T)
+    z = np.block([[a + g @ ait @ q, -g @ ait], [-ait @ q, ait]])
+    w, v = np.linalg.eig(z)
+    idx = np.argsort(np.abs(w))[:n]
+    if not np.all(np.abs(w[idx]) < 1.0):
+        raise ValueError("observer: the design has no stabilizing solution (a mode on the unit circle)")
+    p = np.real(v[n:, idx] @ np.linalg.inv(v[:n, idx]))
+    p = 0.5 * (p + p.T)
+    k = np.linalg.solve(r + b.T @ p @ b, b.T @ p @ a)
+    return p, k
+
+
+class ObserverDesign(NamedTuple):
+    """The sampled contact model and its gains (addition 8); plain lists, states [F, w1, Fc, w2, d]."""
+
+    ad: list[list[float]]
+    bd: list[float]
+    gain: list[float]
+    """Kalman filter gain L (measurement update x += L (F_meas - F_pred))."""
+    feedback: list[float]
+    """LQR gain K on [F, w1, Fc, w2, int(F_d - F) dt]: u = -K (x - x*)."""
+
+
+def design_contact_observer(obs: ContactObserverParams, dt: float) -> ObserverDesign:
+    """Discretize the arm-wrist-hand-surface model at dt (ZOH) and solve the Kalman and LQR gains."""
+    import numpy as np
+    m, mh, kw, kr = obs.arm_mass, obs.hand_mass, obs.wrist_stiffness, obs.surface_stiffness
+    a = np.zeros((5, 5))
+    b = np.zeros((5, 1))
+    a[0, 1], a[0, 3] = kw, -kw                  # F' = Kw (w1 - w2)
+    a[1, 0], a[1, 4] = -1.0 / m, 1.0 / m        # m w1' = u + d - F       (5)-(6) along the DOF
+    a[2, 3] = kr                                # Fc' = Kr w2
+    a[3, 0], a[3, 2] = 1.0 / mh, -1.0 / mh      # mh w2' = F - Fc         (7)-(8)
+    b[1, 0] = 1.0 / m
+    big = np.zeros((6, 6))
+    big[:5, :5], big[:5, 5:] = a, b
+    e = _expm(big * dt)
+    ad, bd = e[:5, :5], e[:5, 5:]
+    c = np.array([[1.0, 0.0, 0.0, 0.0, 0.0]])
+    # Kalman: random walks of d and of the hand's velocity, white force noise
+    qn = np.diag([0.0, 0.0, 0.0, obs.hand_walk ** 2, obs.disturbance_walk ** 2])
+    rn = np.array([[obs.force_noise ** 2]])
+    p, _ = _dare(ad.T, c.T, qn, rn)
+    gain = (p @ c.T / float((c @ p @ c.T + rn)[0, 0])).ravel()
+    # LQR on the controllable part plus 15b's integrator z_{k+1} = z_k + dt (F_d - F_k)
+    aa = np.zeros((5, 5))
+    aa[:4, :4] = ad[:4, :4]
+    aa[4, 0], aa[4, 4] = -dt, 1.0
+    ba = np.zeros((5, 1))
+    ba[:4] = bd[:4]
+    wv = obs.weight_velocity
+    q = np.diag([obs.weight_force, wv, obs.weight_contact, wv, obs.weight_integral])
+    _, k = _dare(aa, ba, q, np.array([[obs.weight_input]]))
+    return ObserverDesign(ad.tolist(), bd.ravel().tolist(), gain.tolist(), k.ravel().tolist())
+
+
 # ------------------------------------------------------------------------------ controller
 
 class HybridController:
@@ -505,6 +619,22 @@ class HybridController:
         self._kfp, self._kfi, self._tmax = list(g[1].kp), list(g[1].ki), list(g[1].tau_max)
         self._kfd = [k * s for k, s in zip(g[1].damping, self._s)]
         self._damp = any(k > 0.0 for k in self._kfd)
+        # addition 8: the contact observer and the force loop designed on the sampled model
+        self.observer_design = None
+        if slow and p.low_rate.observer.enabled:
+            des = design_contact_observer(p.low_rate.observer, self.dt)
+            self.observer_design = des
+            k = des.feedback
+            self._kfp = [-k[0] * 1.0 for _ in range(n)]      # 15b's P and I: same on every joint, so
+            self._kfi = [-k[4] * 1.0 for _ in range(n)]      # J^-T Kf J^T = Kf in task space
+            self._obs_ad = des.ad
+            self._obs_bd = des.bd
+            self._obs_l = des.gain
+            self._obs_k = (k[1], k[2], k[3])
+            self._damp = True
+        self._obs = self.observer_design is not None
+        ji = p.low_rate.observer.joint_inertia
+        self._minv = [1.0 / x for x in ji] if self._obs and ji else None
         self._kc_inv = 1.0 / p.contact_stiffness
         xc = p.damping_crossover_hz
         self._vsfilt = [_Biquad2(self.rate_hz, xc) for _ in range(n)] \
@@ -557,6 +687,15 @@ class HybridController:
         if self._vsfilt is not None:
             for flt in self._vsfilt:
                 flt.seed(0.0)
+        # observer at rest in equilibrium with the measured force: F = Fc, no motion, d = F (u = 0)
+        self._ox = [[f, 0.0, f, 0.0, f] for f in self._fprev]
+        try:
+            lam = self.kin.forward(self._qprev)
+            self._xprev = [lam[i] - self._o[i] for i in range(n)] if self._rot_identity else \
+                [sum(self._rcb[i][k] * (lam[k] - self._o[k]) for k in range(n)) for i in range(n)]
+        except (ValueError, ArithmeticError):
+            self._xprev = [0.0] * n
+        self._uprev = [0.0] * n
         self._fault = Fault.OK
 
     def _force_c(self, q: list[float], f_h: list[float]) -> list[float] | None:
@@ -576,6 +715,14 @@ class HybridController:
         self._fault = code
         z = self._zero
         return ControlOutput(z, z, z, tuple(x_c) if x_c else z, tuple(f_c) if f_c else z, z, z, int(code), False)
+
+    def _mobility(self, jc, tau):
+        """diag(J_C M^-1 J_C^T) and J_C M^-1 tau, M the diagonal joint-inertia model (addition 9)."""
+        n = self.n
+        mi = self._minv
+        mob = [sum(jc[i][k] * jc[i][k] * mi[k] for k in range(n)) for i in range(n)]
+        acc = [sum(jc[i][k] * mi[k] * tau[k] for k in range(n)) for i in range(n)]
+        return mob, acc
 
     # -- one servo cycle -------------------------------------------------------------------------
     def step(self, q: Sequence[float], wrench_H: Sequence[float], x_d: Sequence[float],
@@ -639,7 +786,20 @@ class HybridController:
         vel = [sum(jc[i][j] * qd[j] for j in range(n)) for i in range(n)]
         xe = [ns[i] * x_err[i] for i in range(n)]
         xde = [ns[i] * (xd_d[i] - vel[i]) for i in range(n)]
-        if self._ffilt is not None:
+        if self._obs:
+            # addition 8: predict with last cycle's task force, correct with this sample's force
+            f_use = list(f_c)
+            ad, bd, lg = self._obs_ad, self._obs_bd, self._obs_l
+            for i in range(n):
+                if s[i]:
+                    x = self._ox[i]
+                    u = self._uprev[i]
+                    xp = [ad[r][0] * x[0] + ad[r][1] * x[1] + ad[r][2] * x[2] + ad[r][3] * x[3]
+                          + ad[r][4] * x[4] + bd[r] * u for r in range(5)]
+                    inn = f_c[i] - xp[0]
+                    self._ox[i] = x = [xp[r] + lg[r] * inn for r in range(5)]
+                    f_use[i] = x[0]
+        elif self._ffilt is not None:
             f_use = [flt(x) for flt, x in zip(self._ffilt, f_c)]
         else:
             f_use = f_c
@@ -652,7 +812,21 @@ class HybridController:
         tau_e = [sum(jc[j][i] * fe[j] for j in range(n)) for i in range(n)]
         # feed-forward J_C^T S F_d (15b) and the force-rate damping (addition 2)
         fff = [s[j] * f_d[j] for j in range(n)]
-        if self._damp:
+        if self._obs:
+            # addition 8: state feedback on the estimated relative velocities and contact force;
+            # the surface velocity (friction feed-forward) is the encoder velocity less w1
+            kw1, kfc, kw2 = self._obs_k
+            vs = list(vel)
+            for j in range(n):
+                if s[j]:
+                    x = self._ox[j]
+                    fff[j] -= kw1 * x[1] + kw2 * x[3] + kfc * (x[2] - f_d[j])
+                    # the secant (x_k - x_k-1) / dt, not J qdot: at 120 Hz on a curved path J(q_k) times
+                    # the backward difference is off by ~dt/2 * centripetal acceleration (mm/s in Fig 9)
+                    vs[j] = (x_c[j] - self._xprev[j]) / dt - x[1]
+            if self._vsfilt is not None:
+                vs = [flt(x) for flt, x in zip(self._vsfilt, vs)]
+        elif self._damp:
             # v_rel = v - LPF(v_s), v_s = v - dF/dt / K_contact the surface velocity estimate
             kfd = self._kfd
             fp = self._fprev
@@ -664,6 +838,7 @@ class HybridController:
         else:
             vs = None
         self._fprev = f_use
+        self._xprev = x_c
         tau_ff = [sum(jc[j][i] * fff[j] for j in range(n)) for i in range(n)]
 
         # friction feed-forward along the position trajectory's joint rate (addition 5)
@@ -688,12 +863,28 @@ class HybridController:
         tau_f = [0.0] * n
         tau = [0.0] * n
         saturated = False
+        ipn = [0.0] * n
+        tpv = [0.0] * n
         for i in range(n):
             ip_new = ip[i] + qe[i] * dt
             pl = pilim[i]
             if kpi[i] > 0.0 and pl < math.inf:
                 b = pl / kpi[i]
                 ip_new = max(-b, min(b, ip_new))
+            ipn[i] = ip_new
+            tpv[i] = kpp[i] * qe[i] + kpi[i] * ip_new + kpd[i] * qde[i]
+        if self._obs and self._minv is not None:
+            # addition 9: decoupling.  The position loop's torques accelerate the hand along the
+            # force DOFs too (J M^-1 tau_p); cancel that with a force along them, so the force loop
+            # sees only its own input (the Fig 9 sinusoid's Y servo force otherwise acts on C-X)
+            mob, a_p = self._mobility(jc, tpv)
+            dec = [(-a_p[j] / mob[j]) if s[j] else 0.0 for j in range(n)]
+            tau_ff = [tau_ff[i] + sum(jc[j][i] * dec[j] for j in range(n)) for i in range(n)]
+        for i in range(n):
+            ip_new = ipn[i]
+            tp = tpv[i]
+            if tfr is not None:
+                tp += tfr[i]
             te = tau_e[i]
             tcl = max(-tmax[i], min(tmax[i], te))          # tau'_e, the limiter of (15b)
             if_new = if_[i] + tcl * dt
@@ -701,9 +892,6 @@ class HybridController:
             if kfi[i] > 0.0 and il < math.inf:
                 b = il / kfi[i]
                 if_new = max(-b, min(b, if_new))
-            tp = kpp[i] * qe[i] + kpi[i] * ip_new + kpd[i] * qde[i]
-            if tfr is not None:
-                tp += tfr[i]
             tf = tau_ff[i] + kfp[i] * te + kfi[i] * if_new
             t = tp + tf
             if t > lim[i] or t < -lim[i]:
@@ -718,6 +906,15 @@ class HybridController:
             tau[i] = t
         if not all(isf(x) for x in tau) or not all(isf(x) for x in tau_p) or not all(isf(x) for x in tau_f):
             return self._faulted(Fault.NONFINITE_STATE, x_c, f_c)
+        if self._obs:
+            # the task force the actuators apply until the next sample: J_C^-T tau (the observer's input)
+            if self._minv is not None:
+                # the input along each force DOF as the model sees it: the hand acceleration that
+                # the whole tau gives there, (J M^-1 tau)_i, over the DOF's mobility (J M^-1 J^T)_ii
+                mob, a = self._mobility(jc, tau)
+                self._uprev = [a[i] / mob[i] for i in range(n)]
+            else:
+                self._uprev = [sum(jinv[j][i] * tau[j] for j in range(n)) for i in range(n)]
         return ControlOutput(tuple(tau), tuple(tau_p), tuple(tau_f), tuple(x_c), tuple(f_c),
                              tuple(x_err), tuple(f_err), 0, saturated)
 
@@ -746,7 +943,11 @@ def _default_params() -> ControllerParams:
             below_hz=500.0,
             # 7: 120 Hz: position servo at ~6 Hz, force loop integral-only, no damping (unstable there)
             position=PositionGains(kp=(4400.0, 4400.0), ki=(200.0, 200.0), kd=(170.0, 170.0)),
-            force=ForceGains(kp=(0.0, 0.0), ki=(50.0, 50.0), tau_max=(0.004, 0.1), damping=(0.0, 0.0))),
+            force=ForceGains(kp=(0.0, 0.0), ki=(50.0, 50.0), tau_max=(0.004, 0.1), damping=(0.0, 0.0)),
+            # 8, 9: built but OFF -- on the bus stack it still loses contact and Fig 9 safe-stops
+            # (module docstring); enable with kp = ki = 0 to experiment
+            observer=ContactObserverParams(enabled=False, weight_input=10.0, disturbance_walk=0.3,
+                                           hand_walk=1e-3)),
         force_cutoff_hz=100.0,          # 3
         damping_crossover_hz=10.0,      # 2
         contact_stiffness=4.235e5,      # 2: Kw Kr / (Kw + Kr), 8e5 and 9e5 N/m

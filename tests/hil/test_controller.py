@@ -7,8 +7,8 @@ from hypothesis import given, strategies as st
 
 from drivers.arm import ArmGeometry, hand_position, hand_rotation, inverse_kinematics, jacobian
 from hil.config import build, to_plain
-from hil.controller import (ConstraintFrame, ControllerParams, Fault, ForceGains, HybridController, PositionGains,
-                            make_controller, presets)
+from hil.controller import (ConstraintFrame, ContactObserverParams, ControllerParams, Fault, ForceGains,
+                            HybridController, LowRateGains, PositionGains, make_controller, presets)
 
 ORIGIN = (0.0, -0.30)
 
@@ -369,3 +369,88 @@ def test_default_at_120hz_stays_stable_with_its_low_rate_gains():
     s = run_offline("default", experiment("fig9"), 120.0).summary()
     assert s["coupling_m"] <= 0.001
     assert s["pos_rms_m"] <= 0.005
+
+
+# -- 120 Hz: the acceptance of the issue (default preset, simulated rig) ----------------------------
+# NOT met yet (module docstring of hil/controller.py, additions 7-9): strict xfails, so a fix shows up.
+
+@pytest.fixture(scope="module")
+def default_120():
+    return {name: run_offline("default", experiment(name), 120.0).summary() for name in ("fig8", "fig9")}
+
+
+@pytest.mark.xfail(strict=True, reason="120 Hz: contact lost on Fig 8 (module docstring, addition 8)")
+def test_acceptance_default_120hz_fig8(default_120):
+    s = default_120["fig8"]
+    assert s["contact_lost_s"] == 0.0
+    assert s["max_err_moving_N"] <= 1.75
+    assert s["max_err_after_N"] <= 0.5
+
+
+@pytest.mark.xfail(strict=True, reason="120 Hz: contact lost on Fig 9 (module docstring, addition 8)")
+def test_acceptance_default_120hz_fig9(default_120):
+    s = default_120["fig9"]
+    assert s["contact_lost_s"] == 0.0
+    assert s["coupling_m"] <= 0.001
+    assert s["force_err_settled_N"] <= 2.0
+
+
+def test_default_120hz_fig9_position_bounds_hold(default_120):
+    s = default_120["fig9"]
+    assert s["coupling_m"] <= 0.001
+    assert s["pos_rms_m"] <= 0.005
+
+
+# -- the contact observer (addition 8; off in the preset) --------------------------------------------
+
+def observer_params(**obs) -> ControllerParams:
+    d = presets()["default"]
+    lr = replace(d.low_rate, force=replace(d.low_rate.force, kp=(0.0, 0.0), ki=(0.0, 0.0)),
+                 observer=ContactObserverParams(enabled=True, **obs))
+    return replace(d, low_rate=lr)
+
+
+def test_observer_is_off_in_the_preset_and_never_used_at_1khz():
+    assert not presets()["default"].low_rate.observer.enabled
+    assert make_controller("default", rate_hz=120.0).observer_design is None
+    c = HybridController(observer_params(), rate_hz=1000.0)
+    assert c.gains_in_use == "main" and c.observer_design is None
+
+
+def test_observer_design_sets_15b_gains_and_stabilizes_the_nominal_model():
+    c = HybridController(observer_params(), rate_hz=120.0)
+    des = c.observer_design
+    k = des.feedback
+    assert c._kfp == [pytest.approx(-k[0])] * 2 and c._kfi == [pytest.approx(-k[4])] * 2
+    assert -k[4] > 0.0                               # a positive integral gain on F_d - F
+    # closed loop of the nominal sampled model with the LQR gain: inside the unit circle
+    ad = np.array(des.ad)
+    aa = np.zeros((5, 5))
+    aa[:4, :4] = ad[:4, :4]
+    aa[4, 0], aa[4, 4] = -1.0 / 120.0, 1.0
+    ba = np.zeros((5, 1))
+    ba[:4, 0] = des.bd[:4]
+    assert np.abs(np.linalg.eigvals(aa - ba @ np.array([k]))).max() < 1.0
+    # the Kalman error dynamics (I - L C) A are stable too
+    lc = np.outer(des.gain, [1.0, 0.0, 0.0, 0.0, 0.0])
+    assert np.abs(np.linalg.eigvals((np.eye(5) - lc) @ ad)).max() < 1.0
+
+
+def test_observer_estimate_settles_on_a_constant_force():
+    c = HybridController(observer_params(), rate_hz=120.0)
+    q = q_at(0.70, 0.30)
+    c.reset(q, (0.0, 0.0))
+    f_h = tuple(hand_rotation(q[0]).T @ np.array([4.0, 0.0]))
+    for _ in range(240):
+        c.step(q, f_h, (0.0, 0.30), (0.0, 0.0), (4.0, 0.0))
+    assert c._ox[0][0] == pytest.approx(4.0, abs=0.05)   # the force estimate
+    assert abs(c._ox[0][1]) < 1e-3                       # no relative velocity
+
+
+def test_observer_params_validation():
+    with pytest.raises(ValueError, match="arm_mass"):
+        ContactObserverParams(arm_mass=0.0)
+    with pytest.raises(ValueError, match="joint_inertia"):
+        ContactObserverParams(joint_inertia=(3.5, -1.0))
+    with pytest.raises(ValueError, match="force"):
+        LowRateGains(below_hz=500.0, force=ForceGains(ki=(50.0, 50.0)), observer=ContactObserverParams(enabled=True))

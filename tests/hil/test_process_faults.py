@@ -36,8 +36,19 @@ from drivers.ports import DeviceState, FaultCode
 
 ROOT = Path(__file__).resolve().parents[2]
 NETNS = ROOT.parent / "shared" / "netns" / "run-in-netns"
-IN_NETNS = os.environ.get("HIL_IN_NETNS") == "1" and os.path.isdir("/sys/class/net") \
-    and set(os.listdir("/sys/class/net")) == {"lo"}
+
+
+def _interfaces() -> set[str]:
+    """The network interfaces of this process's own namespace (/proc/net is per namespace; /sys is not)."""
+    try:
+        with open("/proc/net/dev") as f:
+            return {line.split(":", 1)[0].strip() for line in f.readlines()[2:] if ":" in line}
+    except OSError:
+        return set()
+
+
+ASKED_NETNS = os.environ.get("HIL_IN_NETNS") == "1"
+IN_NETNS = ASKED_NETNS and _interfaces() == {"lo"}
 HAVE_MSGPACK = importlib.util.find_spec("msgpack") is not None
 HIL = [sys.executable, "-m", "hil.cli"]
 C = load_contract()
@@ -186,6 +197,8 @@ def in_netns(fn):
     def wrapper(*args, **kwargs):
         if IN_NETNS:
             return fn(*args, **kwargs)
+        if ASKED_NETNS:   # re-run here but the namespace is not loopback-only: never recurse, never go out
+            pytest.fail(f"HIL_IN_NETNS=1 but this namespace has interfaces {sorted(_interfaces())}, not only lo")
         if not HAVE_MSGPACK:
             pytest.skip("python-can's udp_multicast needs msgpack, which the test extra does not install "
                         "(add msgpack to [project.optional-dependencies].test)")
@@ -243,6 +256,7 @@ class Observer:
 
 def _start_pair(group: str, node_sets: list[str], run_args: list[str], out: Path | None):
     """hil sim and hil run on `group`; returns (node, run, observer) once commands with torque flow."""
+    assert IN_NETNS, "udp_multicast only inside the private namespace"
     obs = Observer(group)
     node = Proc(HIL + ["sim", "-i", "udp_multicast", "-c", group, "--clock", "wall", "--rate", "200",
                        "--config", "fig7", "--quiet"] + [a for s in node_sets for a in ("--set", s)])

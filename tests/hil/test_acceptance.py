@@ -1,0 +1,61 @@
+"""Acceptance on the simulated rig through the whole stack (bus contract, node, live calibration), lockstep.
+
+The printed plant, Kr = 9e5 N/m.  Force metrics on the 12 Hz zero-phase low-pass of the sensed
+force, as the paper plots it (logs/metrics.py); contact from the plant's truth.  The same
+figures, for every preset, rate and experiment, are printed by bench/acceptance_table.py.
+"""
+import json
+
+import pytest
+
+from hil.cli import main
+
+
+def hil_run(capsys, name, *extra):
+    rc = main(["run", name, "--json", "--no-record", *extra])
+    summary = json.loads(capsys.readouterr().out)
+    return rc, summary
+
+
+@pytest.mark.parametrize("name, amplitude", [("fig7-1n", 1.0), ("fig7", 5.0), ("fig7-10n", 10.0)])
+def test_default_1khz_fig7_steps(capsys, name, amplitude):
+    rc, s = hil_run(capsys, name)
+    m = s["metrics"]
+    assert rc == 0 and s["status"] == "completed"
+    assert m["rise_s"] <= 0.15
+    assert m["overshoot_pct"] <= 10.0
+    assert m["ss_max_err_N"] <= 0.5
+    assert m["contact_lost_s"] == 0.0
+
+
+def test_default_1khz_fig8_receding_surface(capsys):
+    rc, s = hil_run(capsys, "fig8")
+    m = s["metrics"]
+    assert rc == 0 and s["status"] == "completed"
+    assert m["contact_lost_s"] == 0.0
+    assert m["max_err_moving_N"] <= 1.75
+    assert m["max_err_after_N"] <= 0.5
+
+
+def test_default_1khz_fig9_sinusoid_and_force_step(capsys):
+    rc, s = hil_run(capsys, "fig9")
+    m = s["metrics"]
+    assert rc == 0 and s["status"] == "completed"
+    assert m["pos_rms_m"] <= 0.005
+    assert m["coupling_m"] <= 0.001
+    assert m["contact_lost_s"] == 0.0
+    assert m["force_err_settled_N"] <= 2.0
+
+
+def test_default_1khz_fig10_force_ramp(capsys):
+    rc, s = hil_run(capsys, "fig10")
+    assert rc == 0 and s["status"] == "completed"
+    assert s["metrics"]["rms_err_N"] <= 0.35
+
+
+def test_paper_preset_60hz_fig7(capsys):
+    """As printed (Appendix A, 60 Hz): steady state within 1 N.  (Its rise time is reported, not
+    asserted: see the README, it is not the paper's 0.15 s on this plant.)"""
+    rc, s = hil_run(capsys, "fig7", "--preset", "paper", "--rate", "60")
+    assert rc == 0 and s["status"] == "completed"
+    assert s["metrics"]["ss_max_err_N"] < 1.0
