@@ -2,7 +2,6 @@
 
 Runs inside ../shared/vcan/run-in-vm (see .ci/run); skipped where there is no vcan0.
 """
-import os
 import shutil
 import subprocess
 import time
@@ -11,12 +10,9 @@ import pytest
 
 pytestmark = pytest.mark.socketcan
 
-HAVE_VCAN = os.path.exists("/sys/class/net/vcan0")
-if not HAVE_VCAN and os.environ.get("HIL_REQUIRE_VCAN"):
-    raise RuntimeError("HIL_REQUIRE_VCAN is set but there is no vcan0")
-if not HAVE_VCAN:
-    pytest.skip("no SocketCAN vcan0 here (this kernel has no CAN); .ci/run runs these in the vcan VM",
-                allow_module_level=True)
+from tests.vcan import require_vcan  # noqa: E402
+
+require_vcan()
 
 import can  # noqa: E402
 

@@ -19,12 +19,9 @@ import pytest
 
 pytestmark = pytest.mark.socketcan
 
-HAVE_VCAN = os.path.exists("/sys/class/net/vcan0")
-if not HAVE_VCAN and os.environ.get("HIL_REQUIRE_VCAN"):
-    raise RuntimeError("HIL_REQUIRE_VCAN is set but there is no vcan0")
-if not HAVE_VCAN:
-    pytest.skip("no SocketCAN vcan0 here (this kernel has no CAN); .ci/run runs these in the vcan VM",
-                allow_module_level=True)
+from tests.vcan import require_vcan  # noqa: E402
+
+require_vcan()
 
 os.environ.setdefault("NUMBA_DISABLE_JIT", "1")   # before numba is imported (see the docstring)
 
