@@ -2,7 +2,9 @@
 
     .venv/bin/python bench/tune_default.py [--preset default] [--rate 1000] [--set force.kd=[0.01,0]] ...
 
-Prints every acceptance metric (hil/offline.py, logs/metrics.py) per experiment.
+Prints every acceptance metric (hil/offline.py, logs/metrics.py) per experiment, with the
+stack's sensed-force noise (0.17 N RMS) unless --noise says otherwise; the acceptance figures
+themselves come from the stack (hil run ... --json, tests/hil/test_acceptance.py).
 The contact observer of hil/controller.py (additions 8-9, off in the preset) at 120 Hz:
 
     .venv/bin/python bench/tune_default.py --rate 120 --noise 0.18 --set low_rate.observer.enabled=true \
@@ -19,7 +21,7 @@ import yaml
 
 from hil.config import build, to_plain
 from hil.controller import ControllerParams, presets
-from hil.offline import run_all
+from hil.offline import STACK_FORCE_NOISE, run_all
 
 
 def params_with(preset: str, sets: list[str]) -> ControllerParams:
@@ -39,7 +41,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--preset", default="default")
     ap.add_argument("--rate", type=float, action="append")
     ap.add_argument("--set", action="append", default=[])
-    ap.add_argument("--noise", type=float, default=0.0)
+    ap.add_argument("--noise", type=float, default=STACK_FORCE_NOISE,
+                    help="sensed-force noise, N RMS per sample (default: the bus stack's, 0.17)")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--only", action="append", help="experiment names to run (fig7_1N ... fig10)")
     ap.add_argument("--timing", action="store_true", help="also time HybridController.step (median, p99)")

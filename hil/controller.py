@@ -122,6 +122,26 @@ reason found on the simulated rig (sim_node/plant.py, Kr = 9e5 N/m):
    falls from 5 N to 0 within 13.5 ms of the surface starting if the arm does not
    move, i.e. within 1.6 samples, and a stuck q2 sits anywhere in its +/-4.6 N
    static band (the force integrator walks it there while the error is ~0.1 N).
+10. Quiet force hold (``hold``, ``ForceHold``).  Found on the bus stack with the wrist's real
+   gauge noise (~0.17 N RMS per 1 kHz sample through the live calibration): holding a force,
+   the force-controlled joint (q2) is stuck in its static band (4.6 N static, 3.5 N Coulomb)
+   and the force changes only by micro-slips (< 1 um, under the encoder quantum), each when
+   the net joint force crosses the breakaway level.  The torque's sample-to-sample noise
+   (Kfp 3 x the 100 Hz filtered noise: ~0.25 N RMS) then RATCHETS the force: every new noise
+   peak pushes it a little further, past F_d, and going back takes the integrator across the
+   whole 9 N static band (~0.5-1 s at Kfi e); the true force wandered +/-0.1-0.15 N, the
+   1 N step's "overshoot" (max of the 12 Hz filtered force after the step) was 16 %.  So near
+   the setpoint and with nothing moving, 15b's P and I act on a 15 Hz filtered force with
+   Kfp 1 and Kfi 40 (torque noise ~0.03 N; the quasi-static creep then converges at
+   Kfi / (1 + Kfp) ~ 20 rad/s, no stability question while the joint is stuck); the main
+   gains come back at once on a force error (0.6 N on the 15 Hz force, 1.2 N on the 100 Hz
+   one), on a surface-velocity estimate or on a trajectory speed (2 mm/s), and go back to
+   the hold gains over 20 ms.  The blend is linear; the integral is kept as its torque
+   (Kfi int tau'_e dt), so a gain change does not bump it (same as before for a constant
+   Kfi).  Main gains only (not at 120 Hz).  Limit of the figure: with the true force exactly
+   at F_d, the 12 Hz filtered sensor noise alone peaks at ~0.06-0.09 N over the 1.8 s after
+   the step (~0.024 N RMS), so a 1 N step's overshoot <= 10 % leaves ~0.01-0.04 N for the
+   true force; over wrist seeds 0-5 the stack gives 9-12 % (seed 0, the shipped one: 9.1 %).
 """
 from __future__ import annotations
 
@@ -222,6 +242,43 @@ class ForceGains:
 
 
 @dataclass(frozen=True)
+class ForceHold:
+    """Quiet force-hold gains of the default preset (addition 10 of the module docstring).
+
+    Near the setpoint, with the surface and the position trajectory at rest, 15b runs on a
+    more heavily filtered force with its own Kfp / Kfi; far from it (|F_d - F| >= ``error_band``
+    on the hold filter's force, or >= 2 ``error_band`` on the main filter's) or while the
+    surface or the trajectory moves (|v_s| or |Xdot_d| >= ``velocity_band``) the main gains.
+    Blended linearly in between (one blend for all joints: the largest over the DOFs).
+    kp = (): off (15b always uses the main gains).  Not used with the low_rate gains.
+    """
+
+    kp: tuple[float, ...] = ()
+    ki: tuple[float, ...] = ()
+    """1/s."""
+    force_cutoff_hz: float = 15.0
+    """2nd-order Butterworth low-pass on ^C F for the hold gains, Hz."""
+    error_band: float = 0.3
+    """|F_d - F| (on the hold filter's force), N, at which the main gains are fully in."""
+    velocity_band: float = 0.002
+    """|v_s| (the surface-velocity estimate of addition 2) along force DOFs, or |Xdot_d| along
+    position DOFs, m/s, at which the main gains are fully in."""
+    release_s: float = 0.02
+    """Time for the blend to go back from the main gains to the hold gains, s (it goes to the
+    main gains at once)."""
+
+    def __post_init__(self) -> None:
+        _vec("kp", self.kp, nonneg=True)
+        _vec("ki", self.ki, nonneg=True)
+        if len(self.kp) != len(self.ki):
+            raise ValueError(f"ki: needs as many values as kp ({len(self.kp)}), got {len(self.ki)}")
+        for name in ("force_cutoff_hz", "error_band", "velocity_band", "release_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"{name}: must be finite and > 0, got {v!r}")
+
+
+@dataclass(frozen=True)
 class ContactObserverParams:
     """Model-based contact observer and discrete-time force-loop design for slow servos (addition 8).
 
@@ -319,6 +376,8 @@ class ControllerParams:
     force: ForceGains = field(default_factory=ForceGains)
     low_rate: LowRateGains = field(default_factory=LowRateGains)
     """A second gain set for servo rates below low_rate.below_hz (off by default)."""
+    hold: ForceHold = field(default_factory=ForceHold)
+    """Quiet force-hold gains near the setpoint (addition 10; off by default)."""
     tau_limit: tuple[float, ...] = (100.0, 200.0)
     """Actuator limits, N*m and N (not in the paper; well inside the bus's +/-524)."""
     cond_max: float = 100.0
@@ -364,6 +423,8 @@ class ControllerParams:
                         ("friction_comp", self.friction_comp), ("friction_band", self.friction_band)):
             if len(v) != n:
                 raise ValueError(f"{name}: needs {n} values (one per DOF), got {len(v)}")
+        if self.hold.kp and len(self.hold.kp) != n:
+            raise ValueError(f"hold: kp, ki need {n} values (one per joint) or none, got {len(self.hold.kp)}")
         _vec("tau_limit", self.tau_limit, nonneg=True)
         if any(x <= 0.0 for x in self.tau_limit):
             raise ValueError(f"tau_limit: values must be > 0, got {self.tau_limit!r}")
@@ -651,6 +712,18 @@ class HybridController:
         fc = p.force_cutoff_hz
         self.force_filter_active = 0.0 < fc < 0.45 * self.rate_hz
         self._ffilt = [_Biquad2(self.rate_hz, fc) for _ in range(n)] if self.force_filter_active else None
+        # addition 10: quiet hold gains near the setpoint (main gains only)
+        h = p.hold
+        self._hold = bool(h.kp) and not slow and not self._obs
+        if self._hold:
+            self._hkp, self._hki = list(h.kp), list(h.ki)
+            hc = h.force_cutoff_hz
+            self._hfilt = [_Biquad2(self.rate_hz, hc) if hc < 0.45 * self.rate_hz else (lambda x: x)
+                           for _ in range(n)]
+            self._heb, self._hvb = 1.0 / h.error_band, 1.0 / h.velocity_band
+            self._hrel = self.dt / h.release_s
+        self.hold_weight = 1.0
+        """Last cycle's blend of the main gains (1) and the hold gains (0), addition 10."""
         self._zero = tuple(0.0 for _ in range(n))
         self._fault = Fault.OK
         self._started = False
@@ -687,6 +760,12 @@ class HybridController:
         if self._vsfilt is not None:
             for flt in self._vsfilt:
                 flt.seed(0.0)
+        self._vsl = [0.0] * n
+        if self._hold:
+            for flt, x in zip(self._hfilt, self._fprev):
+                if isinstance(flt, _Biquad2):
+                    flt.seed(x)
+        self.hold_weight = 1.0
         # observer at rest in equilibrium with the measured force: F = Fc, no motion, d = F (u = 0)
         self._ox = [[f, 0.0, f, 0.0, f] for f in self._fprev]
         try:
@@ -804,7 +883,30 @@ class HybridController:
         else:
             f_use = f_c
         f_err = [f_d[i] - f_c[i] for i in range(n)]
-        fe = [s[i] * (f_d[i] - f_use[i]) for i in range(n)]
+        kfp, kfi = self._kfp, self._kfi
+        if self._hold:
+            # addition 10: near the setpoint with the surface at rest, 15b's P and I act on the
+            # hold filter's force with the hold gains (blend w: 1 main, 0 hold)
+            fh = [flt(x) for flt, x in zip(self._hfilt, f_c)]
+            w = 0.0
+            heb = self._heb
+            for i in range(n):
+                if s[i]:
+                    # the fast filter's error (at twice the band: its noise) sees a sudden change first
+                    w = max(w, abs(f_d[i] - fh[i]) * heb, abs(f_d[i] - f_use[i]) * 0.5 * heb,
+                            abs(self._vsl[i]) * self._hvb)
+                else:
+                    w = max(w, abs(xd_d[i]) * self._hvb)    # the trajectory slides the joints
+            # attack at once, release over ``release_s``
+            w = min(1.0, max(w, self.hold_weight - self._hrel))
+            wq = 1.0 - w
+            self.hold_weight = w
+            f_pi = [w * f_use[i] + wq * fh[i] for i in range(n)]
+            kfp = [w * kfp[i] + wq * self._hkp[i] for i in range(n)]
+            kfi = [w * kfi[i] + wq * self._hki[i] for i in range(n)]
+        else:
+            f_pi = f_use
+        fe = [s[i] * (f_d[i] - f_pi[i]) for i in range(n)]
 
         # (14a) q_e = J_C^-1 X_e, qdot_e = J_C^-1 Xdot_e; (14b) tau_e = J_C^T F_e
         qe = [sum(jinv[i][j] * xe[j] for j in range(n)) for i in range(n)]
@@ -839,6 +941,8 @@ class HybridController:
             vs = None
         self._fprev = f_use
         self._xprev = x_c
+        if vs is not None:
+            self._vsl = vs
         tau_ff = [sum(jc[j][i] * fff[j] for j in range(n)) for i in range(n)]
 
         # friction feed-forward along the position trajectory's joint rate (addition 5)
@@ -857,7 +961,7 @@ class HybridController:
         # (15a), (15b), (16)
         ip, if_ = self._ip, self._if
         kpp, kpi, kpd = self._kpp, self._kpi, self._kpd
-        kfp, kfi, tmax = self._kfp, self._kfi, self._tmax
+        tmax = self._tmax
         ilim, pilim, lim = self._ilim, self._pilim, self._lim
         tau_p = [0.0] * n
         tau_f = [0.0] * n
@@ -887,12 +991,12 @@ class HybridController:
                 tp += tfr[i]
             te = tau_e[i]
             tcl = max(-tmax[i], min(tmax[i], te))          # tau'_e, the limiter of (15b)
-            if_new = if_[i] + tcl * dt
+            # the integral is kept as its torque, Kfi int tau'_e dt, so a gain change is bumpless
+            if_new = if_[i] + kfi[i] * tcl * dt
             il = ilim[i]
-            if kfi[i] > 0.0 and il < math.inf:
-                b = il / kfi[i]
-                if_new = max(-b, min(b, if_new))
-            tf = tau_ff[i] + kfp[i] * te + kfi[i] * if_new
+            if il < math.inf:
+                if_new = max(-il, min(il, if_new))
+            tf = tau_ff[i] + kfp[i] * te + if_new
             t = tp + tf
             if t > lim[i] or t < -lim[i]:
                 saturated = True
@@ -931,7 +1035,7 @@ def _paper_params() -> ControllerParams:
 
 
 def _default_params() -> ControllerParams:
-    """The project's controller (module docstring, additions 1-7)."""
+    """The project's controller (module docstring, additions 1-10)."""
     return ControllerParams(
         rate_hz=1000.0,
         # 6: ~15 Hz joint-space position servo (q1: I1 ~ 3.4 kg m^2), was 460 / 1.3 / 30
@@ -948,6 +1052,9 @@ def _default_params() -> ControllerParams:
             # (module docstring); enable with kp = ki = 0 to experiment
             observer=ContactObserverParams(enabled=False, weight_input=10.0, disturbance_walk=0.3,
                                            hand_walk=1e-3)),
+        # 10: quiet hold gains near the setpoint: ~3 Hz creep loop on a 15 Hz filtered force
+        hold=ForceHold(kp=(1.0, 1.0), ki=(40.0, 40.0), force_cutoff_hz=15.0, error_band=0.6,
+                       velocity_band=0.002, release_s=0.02),
         force_cutoff_hz=100.0,          # 3
         damping_crossover_hz=10.0,      # 2
         contact_stiffness=4.235e5,      # 2: Kw Kr / (Kw + Kr), 8e5 and 9e5 N/m
@@ -975,5 +1082,5 @@ def make_controller(preset: str | ControllerParams = "default", rate_hz: float |
     return HybridController(preset, rate_hz=rate_hz, kinematics=kinematics)
 
 
-__all__ = ["Fault", "ConstraintFrame", "PositionGains", "ForceGains", "LowRateGains", "ControllerParams", "Kinematics",
+__all__ = ["Fault", "ConstraintFrame", "PositionGains", "ForceGains", "ForceHold", "LowRateGains", "ControllerParams", "Kinematics",
            "PlanarArm", "ControlOutput", "HybridController", "presets", "make_controller", "replace"]

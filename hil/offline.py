@@ -33,6 +33,10 @@ from sim_node.plant import ArmPlant, PlantParams
 from sim_node.surface import SurfaceScenario, SurfaceSegment
 
 C_ORIGIN = (0.0, -0.30)
+STACK_FORCE_NOISE = 0.17
+"""Sensed-force noise of the bus stack, N RMS per sample at 1 kHz (the wrist's 1.5-count gauge
+noise through the live calibration); the default of the tuning CLIs.  ``run_offline`` keeps 0
+(noise-free) unless asked: the stack's figures come from ``hil run``."""
 
 
 @dataclass(frozen=True)
@@ -219,7 +223,8 @@ def main(argv: list[str] | None = None) -> int:  # pragma: no cover - a tuning a
     ap = argparse.ArgumentParser(description="offline plant + controller runs of the paper's experiments")
     ap.add_argument("--preset", default="default")
     ap.add_argument("--rate", type=float)
-    ap.add_argument("--noise", type=float, default=0.0)
+    ap.add_argument("--noise", type=float, default=STACK_FORCE_NOISE,
+                    help="sensed-force noise, N RMS per sample (default: the stack's)")
     args = ap.parse_args(argv)
     res = run_all(args.preset, args.rate, force_noise=args.noise)
     print(json.dumps(res, indent=1))

@@ -8,7 +8,7 @@ from hypothesis import given, strategies as st
 from drivers.arm import ArmGeometry, hand_position, hand_rotation, inverse_kinematics, jacobian
 from hil.config import build, to_plain
 from hil.controller import (ConstraintFrame, ContactObserverParams, ControllerParams, Fault, ForceGains,
-                            HybridController, LowRateGains, PositionGains, make_controller, presets)
+                            ForceHold, HybridController, LowRateGains, PositionGains, make_controller, presets)
 
 ORIGIN = (0.0, -0.30)
 
@@ -454,3 +454,95 @@ def test_observer_params_validation():
         ContactObserverParams(joint_inertia=(3.5, -1.0))
     with pytest.raises(ValueError, match="force"):
         LowRateGains(below_hz=500.0, force=ForceGains(ki=(50.0, 50.0)), observer=ContactObserverParams(enabled=True))
+
+
+# -- addition 10: quiet force-hold gains ----------------------------------------------------------
+
+def hold_params(**hold) -> ControllerParams:
+    h = dict(kp=(0.5, 0.5), ki=(0.0, 0.0), error_band=0.6, velocity_band=0.002, release_s=0.02)
+    h.update(hold)
+    return bare(force=ForceGains(kp=(2.0, 2.0), ki=(0.0, 0.0), tau_max=(1.0, 1.0)), hold=ForceHold(**h))
+
+
+Q_HOLD = q_at(0.7, 0.3)
+JT_HOLD = np.array(jacobian(Q_HOLD[0], Q_HOLD[1], 0.153)).T
+
+
+def wrench_h(fx: float) -> tuple[float, float]:
+    """^H F that reads ^C F = (fx, 0) at Q_HOLD."""
+    return tuple(np.array(hand_rotation(Q_HOLD[0])).T @ np.array([fx, 0.0]))
+
+
+def _p_gain(c, f_meas, f_d, xd_y=0.0):
+    """The Kfp in use on joint 2, from tau_f = J^T F_d + Kfp J^T (F_d - F) (no I, no damping)."""
+    out = c.step(Q_HOLD, wrench_h(f_meas), (0.0, 0.3), (0.0, xd_y), (f_d, 0.0))
+    te = JT_HOLD @ np.array([f_d - f_meas, 0.0])
+    return float((np.array(out.tau_f) - JT_HOLD @ np.array([f_d, 0.0]))[1] / te[1])
+
+
+def test_hold_blends_gains_by_the_force_error():
+    c = HybridController(hold_params())
+    c.reset(Q_HOLD, wrench_h(4.9))
+    for _ in range(30):                     # from reset the blend releases from the main gains
+        _p_gain(c, 4.9, 5.0)
+    w = 0.1 / 0.6                           # 0.1 N error on the hold filter (seeded at 4.9 N)
+    assert _p_gain(c, 4.9, 5.0) == pytest.approx(w * 2.0 + (1 - w) * 0.5)
+    assert c.hold_weight == pytest.approx(w)
+    c.reset(Q_HOLD, wrench_h(3.0))
+    assert _p_gain(c, 3.0, 5.0) == pytest.approx(2.0)      # 2 N error: the main gains
+    assert c.hold_weight == 1.0
+
+
+def test_hold_gives_way_to_the_main_gains_while_the_trajectory_moves_and_releases_slowly():
+    c = HybridController(hold_params(error_band=100.0))
+    c.reset(Q_HOLD, wrench_h(4.99))          # the filters start settled on the measured force
+    for _ in range(30):
+        _p_gain(c, 4.99, 5.0)
+    assert c.hold_weight < 1e-3
+    assert _p_gain(c, 4.99, 5.0, xd_y=0.01) == pytest.approx(2.0)   # 10 mm/s along C-Y: main gains at once
+    # back at rest: the blend goes back to the hold gains by dt / release_s per cycle
+    _p_gain(c, 4.99, 5.0)
+    assert c.hold_weight == pytest.approx(1.0 - 0.001 / 0.02, abs=1e-3)
+    for _ in range(30):
+        _p_gain(c, 4.99, 5.0)
+    assert _p_gain(c, 4.99, 5.0) == pytest.approx(0.5, abs=1e-3)
+
+
+def test_hold_integral_is_kept_as_torque_so_a_gain_change_does_not_bump_it():
+    p = hold_params(ki=(10.0, 10.0))
+    p = replace(p, force=replace(p.force, ki=(200.0, 200.0)))
+    c = HybridController(p)
+    c.reset(Q_HOLD, wrench_h(4.9))
+    ff = JT_HOLD @ np.array([5.0, 0.0])
+    te = JT_HOLD @ np.array([0.1, 0.0])
+    prev = None
+    jumps = []
+    for k in range(60):
+        xd = 0.01 if k >= 40 else 0.0        # the main gains (Kfi x 20) come in at k = 40
+        out = c.step(Q_HOLD, wrench_h(4.9), (0.0, 0.3), (0.0, xd), (5.0, 0.0))
+        w = c.hold_weight
+        kfp, kfi = w * 2.0 + (1 - w) * 0.5, w * 200.0 + (1 - w) * 10.0
+        integ = (np.array(out.tau_f) - ff - kfp * te)[1]
+        if prev is not None:
+            jumps.append((k, integ - prev, kfi * te[1] * 0.001))
+        prev = integ
+    # each cycle adds exactly Kfi(w) tau'_e dt, before and after the switch (no rescaling jump)
+    for k, d, expect in jumps:
+        assert d == pytest.approx(expect, rel=1e-6), k
+
+
+def test_hold_in_the_default_preset_only_with_the_main_gains():
+    assert HybridController(presets()["default"])._hold
+    assert not make_controller("default", rate_hz=120.0)._hold
+    assert not HybridController(presets()["paper"])._hold
+
+
+@pytest.mark.parametrize("kw, field", [(dict(kp=(1.0,), ki=()), "ki"), (dict(error_band=0.0), "error_band"),
+                                       (dict(velocity_band=-1.0), "velocity_band"),
+                                       (dict(force_cutoff_hz=math.nan), "force_cutoff_hz"),
+                                       (dict(release_s=0.0), "release_s"), (dict(kp=(-1.0,), ki=(0.0,)), "kp")])
+def test_hold_params_validation(kw, field):
+    with pytest.raises(ValueError, match=f"^{field}:"):
+        ForceHold(**kw)
+    with pytest.raises(ValueError, match="^hold:"):
+        bare(hold=ForceHold(kp=(1.0, 1.0, 1.0), ki=(0.0, 0.0, 0.0)))
