@@ -25,7 +25,7 @@ rejected and counted exactly what was injected.  A corrupted, duplicated or
 junk frame is always a new ``Message``: frames handed over by the inner bus
 are never mutated (the in-process bus shares them between receivers).
 
-Driver layer: no clocks beyond the junk rate, no logging, no knowledge of the loop.
+Driver layer: no clock beyond the junk rate and recv's timeout, no logging, no knowledge of the loop.
 """
 from __future__ import annotations
 
@@ -33,7 +33,7 @@ import random
 import threading
 import time
 from collections import Counter, deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable, Iterable
 
 import can
@@ -220,7 +220,7 @@ class FaultyBus(can.BusABC):
         arb = msg.arbitration_id
         frames = [(msg, False)]
         if not self.enabled:
-            # faults off: what the stages still hold goes out first, in order; nothing is counted
+            # faults off: what the stages still hold goes out first, in order; only that release is counted
             released = [f for stage in self._stages[direction] for f in self._release(stage)]
             for m, corrupt in released:
                 counts.add(direction, "delivered", m.arbitration_id)

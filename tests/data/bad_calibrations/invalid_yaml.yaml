@@ -1,0 +1,3 @@
+# expect-anywhere: not valid YAML
+matrix: [[1, 2
+bias: {

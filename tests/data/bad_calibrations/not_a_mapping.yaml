@@ -1,0 +1,3 @@
+# expect-anywhere: expected a mapping
+- 1
+- 2
