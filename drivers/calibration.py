@@ -477,7 +477,7 @@ class _Reader:
         self.name = name
 
     def err(self, key: str, msg: str) -> CalibrationError:
-        return CalibrationError(f"{self.name}: {key}: {msg}")
+        return CalibrationError(f"{self.name}: {key}: {msg}" if key else f"{self.name}: {msg}")
 
     def keys(self, d, key: str, required: set[str], optional: set[str]) -> None:
         if not isinstance(d, dict):

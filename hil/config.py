@@ -52,7 +52,7 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
                 for k in get_args(kind_tp) if get_origin(kind_tp) is Literal else ():
                     kinds[k] = o
             kind = value.get("kind")
-            if kind not in kinds:
+            if not isinstance(kind, str) or kind not in kinds:
                 raise ConfigError(f"{path}.kind: {kind!r} is not one of {', '.join(map(repr, kinds))}")
             return build(kinds[kind], value, path)
         errors = []

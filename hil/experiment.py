@@ -110,9 +110,22 @@ class Experiment:
                              f"classic CAN bus (at most {top:.0f} Hz)")
         if self.duration_s <= 0 or self.settle_s < 0:
             raise ValueError("duration_s: must be > 0 (and settle_s >= 0)")
+        if not 1 <= len(self.selection) <= 6 or any(isinstance(s, bool) or s not in (0, 1) for s in self.selection):
+            raise ValueError(f"selection: entries must be 0 or 1 (one per task DOF, 1 to 6), got {list(self.selection)}")
         if len(self.trajectory.position) != len(self.selection):
             raise ValueError(f"trajectory: needs {len(self.selection)} position and force trajectories "
                              f"(one per task DOF), got {len(self.trajectory.position)}")
+        self._check_start_pose()
+
+    def _check_start_pose(self) -> None:
+        """The rig must be able to put the hand where the run starts: refuse it here, not mid-build."""
+        from sim_node.plant import ArmPlant
+        sim = self.sim_config()
+        try:
+            ArmPlant(sim.plant, sim.surface).place_touching(sim.start.c_y, sim.start.frame_origin, sim.start.preload)
+        except ValueError as exc:
+            raise ValueError(f"frame.origin: the hand's start pose (touching the surface at C-Y = {sim.start.c_y:.4g} m "
+                             f"in this {{C}}) is not reachable: {str(exc).splitlines()[0]}") from None
 
     def controller_params(self) -> ControllerParams:
         """The preset with this experiment's overrides, S and {C}: the controller's whole configuration."""

@@ -151,8 +151,12 @@ class ControlLoop:
 
         rows: list[tuple] = []          # one plain tuple per cycle; arrays are built after the run
         log = rows.append
-        # enable the device and wait for its first answer
+        # enable the device; the loop waits for it to report ENABLED (and asks again if need be)
         port.request(Request.ENABLE)
+        enable_sent_tick = 0
+        enable_retry_ticks = max(1, round(0.02 * exp.rate_hz))
+        last_tau = (0.0,) * n_dof
+        x_c = f_c = x_d = f_d = (math.nan,) * n_dof
         q = (math.nan, math.nan)
         f_h = (0.0, 0.0)
         last_good_tick = 0
@@ -228,12 +232,19 @@ class ControlLoop:
                     e2e_marks.popleft()
                 if errs - e2e_marks[0][1] > lim.e2e_errors_max:
                     reason = f"{errs - e2e_marks[0][1]} E2E errors within {lim.e2e_window_s:g} s"
-            if not enabled and not reason and got:
-                ctl.reset(q, f_h)   # references re-seeded from the measured state
-                enabled = True
+            if not enabled and not reason:
+                if got and port.status.state == DeviceState.ENABLED:
+                    ctl.reset(q, f_h)   # references re-seeded from the measured state
+                    enabled = True
+                elif tick - enable_sent_tick >= status_timeout_ticks:
+                    reason = (f"the device did not enable within {lim.status_timeout_ms:g} ms "
+                              f"(it reports {port.status.state.name.lower()}"
+                              f"{', fault ' + port.status.fault.name.lower() if port.status.fault else ''})")
+                elif tick % enable_retry_ticks == enable_retry_ticks - 1:
+                    port.request(Request.ENABLE)   # a lost request is sent again
             # ---- update
             if not enabled:
-                # nothing measured yet: no controller step, zero torque, until the first sample
+                # not enabled yet (no sample, or the device not yet enabled): zero torque, no step
                 port.send_command(tick, 0.0, 0.0, False)
                 if reason:
                     self._safe_stop(reason, rows)
@@ -241,6 +252,19 @@ class ControlLoop:
                 prev_start = start
                 next_start += period
                 tick += 1
+                continue
+            if not got and not reason:
+                # no sample this tick: hold the last command (the device would too) and do not step
+                # the controller on a stale sample (its finite differences would see 0, then 2 steps)
+                port.send_command(tick, last_tau[0], last_tau[1], True)
+                t_cmd = clock()
+                log((t_exp, tick, x_c, f_c, x_d, f_d, last_tau,
+                     truth_contact() if truth_contact is not None else False,
+                     int((start - prev_start) * NS), int(lateness * NS), 0, int((t_cmd - t_sync) * NS), 1))
+                prev_start = start
+                next_start += period
+                tick += 1
+                k += 1
                 continue
             te = t_exp if t_exp > 0.0 else 0.0
             x_d, xd_d, f_d = traj.sample(te)
@@ -262,7 +286,7 @@ class ControlLoop:
                 self._safe_stop(reason, rows)
                 break
             # ---- write
-            tau = out.tau
+            tau = last_tau = out.tau
             port.send_command(tick, tau[0], tau[1], enabled)
             t_cmd = clock()
             # ---- bookkeeping (one tuple per cycle; the recorder thread does the encoding)

@@ -25,6 +25,14 @@ class StartPose:
     preload: float = 0.0
     """N: start in static contact pushing with this force (0: just touching)."""
 
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.preload) and self.preload >= 0.0):
+            raise ValueError(f"preload: must be finite and >= 0, got {self.preload!r}")
+        if self.c_y is not None and not math.isfinite(self.c_y):
+            raise ValueError(f"c_y: must be finite, got {self.c_y!r}")
+        if not all(math.isfinite(v) for v in self.frame_origin):
+            raise ValueError(f"frame_origin: must be finite, got {self.frame_origin!r}")
+
 
 @dataclass(frozen=True)
 class FaultKnobs:

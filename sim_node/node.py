@@ -351,6 +351,9 @@ class SimNode:
     def service(self, timeout: float) -> bool:
         """Process at most one frame, waiting up to `timeout`; also keeps the wall-clock heartbeat."""
         before = self.clock()
+        if self.params.clock == "wall" and self.state == DeviceState.ENABLED:
+            # wake up in time to trip the watchdog on its deadline, not a poll timeout later
+            timeout = min(timeout, max(0.0, self._last_command_wall + self.params.watchdog_ms * 1e-3 - before))
         got = self.port.poll(timeout)
         if self.params.clock == "wall":
             now = self.clock()

@@ -38,16 +38,7 @@ BAD_CONFIGS = sorted((DATA / "bad_configs").glob("*.yaml"))
 BAD_CALIBRATIONS = sorted((DATA / "bad_calibrations").glob("*.yaml"))
 C = load_contract()
 
-KNOWN_BROKEN = {
-    "non_binary_s.yaml": "the error names controller.selection, a key the file does not have: Experiment.selection "
-                         "is only checked when merged into ControllerParams under the 'controller' path",
-    "wrong_type_kind.yaml": "hil/config.py _convert: a list as a tagged union's kind raises TypeError "
-                            "(unhashable type: 'list') from 'kind not in kinds': a traceback",
-    "negative_preload.yaml": "StartPose does not check preload; ArmPlant.place_touching raises a plain ValueError "
-                             "when the rig is built: a traceback",
-    "singular_frame.yaml": "a start pose at the arm's singularity is not checked at load: hil run dies with a "
-                           "ValueError traceback from ArmPlant.place_touching (drivers/arm.py inverse_kinematics)",
-}
+KNOWN_BROKEN: dict[str, str] = {}   # corpus files whose one-line error is known not to come (none)
 
 
 def _expectation(path: Path) -> tuple[str, bool]:
@@ -209,37 +200,12 @@ def test_fuzzed_configs_raise_only_config_errors(data):
         msg = str(exc)
         assert msg.startswith("fuzz.yaml") and "\n" not in msg, msg
         return
-    except TypeError as exc:
-        if "unhashable" in str(exc) and _unhashable_kind(data):
-            return   # known: wrong_type_kind.yaml in the corpus (xfail there), keep fuzzing for the rest
-        raise
     _build_everything_checked(exp)
 
 
-def _unhashable_kind(node) -> bool:
-    if isinstance(node, dict):
-        k = node.get("kind")
-        if isinstance(k, (list, dict)):
-            return True
-        return any(_unhashable_kind(v) for v in node.values())
-    if isinstance(node, list):
-        return any(_unhashable_kind(v) for v in node)
-    return False
-
-
 def _build_everything_checked(exp) -> None:
-    try:
-        _build_everything(exp)
-    except ConfigError:
-        pass
-    except ValueError as exc:
-        # hil run does not turn a plain ValueError into "hil: error: ...": it would be a traceback
-        msg = str(exc)
-        if "inside the link offset" in msg or msg.startswith(("preload:", "q: must be finite")):
-            # known, unchecked start pose: singular_frame.yaml, negative_preload.yaml in the corpus
-            # (xfail there); a C-Y so large that the inverse kinematics overflows is the same defect
-            return
-        raise
+    """A config that loaded must build: anything raised here would be a traceback from hil run."""
+    _build_everything(exp)
 
 
 @settings(max_examples=200, deadline=None)

@@ -565,9 +565,9 @@ def scenario_controller_silent(cycles: int = 100, poll_s: float = 0.0005, watchd
             t_next += 1e-3
             port.send_sync(tick)
             port.send_command(tick, 0.5, 4.0, True)
+            t_last = time.perf_counter()   # the silence starts when the last command has gone out
             while time.perf_counter() < t_next:
                 time.sleep(0.0002)
-        t_last = time.perf_counter()
         healthy = node.state == DeviceState.ENABLED and node.tau == (0.5, 4.0) and node.commands_applied > 0
         trip_ms = None
         while time.perf_counter() - t_last < 2.0:
@@ -790,10 +790,9 @@ def test_random_loss_holds_the_last_values():
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "1 % loss makes overshoot and ss_max_err systematically worse (median +24 % / +22 % over 12 paired runs) "
-    "because the loop steps the controller on held samples (its finite differences see 0, then twice the step); "
-    "and Fig 7's max-type metrics on this stick-slip plant move by up to +45 % for ONE lost gauge frame; "
-    "see the report"))
+    "not met for every seed: with the loop holding the last command on a missed tick, seeds 1, 3, 4 and 11 stay "
+    "within 20 % on every Fig 7 metric, seed 2 does not (overshoot +34 %, ss_max_err +40 %, i.e. +0.036 N on a "
+    "0.09 N baseline): on this stick-slip plant one lost gauge frame moves a max-type metric that much"))
 def test_random_loss_keeps_fig7_metrics_within_20pct_for_every_seed():
     for seed in (1, 2, 3, 4):
         f = scenario_random_loss(seed=seed).figures
@@ -939,10 +938,6 @@ def test_controller_silent_node_watchdog_zeroes_torque():
     assert f["watchdog_ms"] <= f["trip_ms"] <= 1000.0   # never early; the bound here is only "it does trip"
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "SimNode's serving loop polls with a 5 ms timeout and judges silence by the poll's start, so a silent "
-    "controller trips the watchdog 5-10 ms after its time (25-30 ms for the default 20 ms); fix: bound the "
-    "poll timeout by the time left to the watchdog deadline (see the report)"))
 def test_controller_silent_node_watchdog_within_its_time():
     f = scenario_controller_silent().figures
     assert f["healthy_before"] and f["trip_ms"] is not None
