@@ -9,9 +9,10 @@ Cases, each with and without --realtime (SCHED_FIFO + frozen gc + mlockall):
   (a private loopback-only network namespace: nothing leaves the machine).  The
   script re-runs itself inside the namespace for this case.
 
-Figures: the fraction of cycles on time (started within 10 % of a period of
-their deadline, with this tick's sensor frames in), SYNC -> command latency
-median and p99, lateness p99.  The safety timeouts are raised for the bench
+Figures: the fraction of cycles on time (this tick's sensor frames in and its
+command sent before the next cycle's scheduled start), the stricter fraction of
+cycles that also started within 10 % of a period of their schedule, SYNC ->
+command latency median and p99, lateness p99.  The safety timeouts are raised for the bench
 (sensor 1 s, watchdog 1 s) so one stall of this shared machine does not end the
 run early: the point is the timing distribution over the whole run, not the
 monitors (tests cover those).
@@ -73,16 +74,18 @@ def own_process(seconds: float, rate: float, realtime: bool) -> dict:
 def figures(summary: dict) -> dict:
     t = summary["timing"]
     return {"status": summary["status"], "cycles": summary["cycles"], "on_time": t.get("on_time_fraction"),
+            "prompt": t.get("start_within_10pct_fraction"),
             "lat_med_us": t["sync_to_cmd_median_us"], "lat_p99_us": t["sync_to_cmd_p99_us"],
             "late_p99_us": t.get("lateness_p99_us"), "missed": t["missed_cycles"]}
 
 
 def report(name: str, runs: list[dict]) -> None:
     on = [r["on_time"] for r in runs]
+    prompt = [r["prompt"] for r in runs]
     med = [r["lat_med_us"] for r in runs]
     p99 = [r["lat_p99_us"] for r in runs]
     print(f"{name:34s} on time {statistics.median(on):7.2%} (runs {', '.join(f'{x:.2%}' for x in on)})  "
-          f"SYNC->cmd median {statistics.median(med):6.0f} us, p99 {statistics.median(p99):6.0f} us  "
+          f"started within 10 %: {statistics.median(prompt):7.2%}  SYNC->cmd median {statistics.median(med):6.0f} us, p99 {statistics.median(p99):6.0f} us  "
           f"missed {sum(r['missed'] for r in runs)}  statuses {sorted(set(r['status'][:20] for r in runs))}")
 
 

@@ -77,18 +77,22 @@ class E2EReceiver:
     up to two lost frames in between, and counts them in ``lost``.
     """
 
-    __slots__ = ("codec", "max_delta", "last_counter", "counts", "lost")
+    __slots__ = ("codec", "max_delta", "resync_s", "last_counter", "last_t", "counts", "lost")
 
-    def __init__(self, codec, max_delta: int = 3) -> None:
+    def __init__(self, codec, max_delta: int = 3, resync_s: float = 0.5) -> None:
         if not 1 <= max_delta <= 14:
             raise ValueError(f"max_delta: {max_delta} outside 1..14")
         self.codec = codec
         self.max_delta = max_delta
+        self.resync_s = resync_s
+        """After this long without a good frame the counter starts afresh (a new sender session)."""
         self.last_counter: int | None = None
+        self.last_t = 0.0
         self.counts = [0] * len(FrameStatus)
         self.lost = 0
 
-    def classify(self, data: bytes) -> FrameStatus:
+    def classify(self, data: bytes, t: float | None = None) -> FrameStatus:
+        """Classify one frame; `t` (its timestamp, s) lets a long silence restart the sequence."""
         codec = self.codec
         if len(data) != codec.length:
             status = FrameStatus.WRONG_LENGTH
@@ -98,6 +102,11 @@ class E2EReceiver:
             counter = data[1] & 15
             last = self.last_counter
             self.last_counter = counter
+            if t is not None:
+                # a sender that restarted (a new controller session) begins its counter again
+                if last is not None and t - self.last_t > self.resync_s:
+                    last = None
+                self.last_t = t
             if last is None:
                 status = FrameStatus.OK
             else:

@@ -113,7 +113,7 @@ class Port:
         self._receivers[codec.frame_id] = receiver
 
         def checked(data: bytes, t: float, _rx=receiver, _h=handler) -> None:
-            status = _rx.classify(data)
+            status = _rx.classify(data, t)
             if status == FrameStatus.OK:
                 _h(data, t)
             elif status != FrameStatus.REPEATED:

@@ -61,8 +61,13 @@ def timing_stats(arrays: dict[str, np.ndarray], period_s: float, lockstep: bool)
         "missed_cycles": int(arrays["missed"].sum()),
     }
     if not lockstep:
-        on_time = (late <= 0.1 * period_s * 1e6) & (arrays["missed"] == 0)
-        out.update({"on_time_fraction": float(on_time.mean()),
+        # on time: this tick's sensor frames were in and its command went out before the next
+        # cycle's scheduled start (the deadline); the stricter start-jitter figure is beside it
+        period_us = period_s * 1e6
+        met = (late + lat < period_us) & (arrays["missed"] == 0)
+        prompt = late <= 0.1 * period_us
+        out.update({"on_time_fraction": float(met.mean()),
+                    "start_within_10pct_fraction": float(prompt.mean()),
                     "lateness_median_us": float(np.median(late)), "lateness_p99_us": float(np.percentile(late, 99)),
                     "period_p01_us": float(np.percentile(arrays["period_ns"][1:] / 1e3, 1)),
                     "period_p99_us": float(np.percentile(arrays["period_ns"][1:] / 1e3, 99))})

@@ -53,3 +53,12 @@ def test_counts_add_up(counters):
     assert sum(rx.counts) == len(counters)
     consecutive = sum(1 for a, b in zip(counters, counters[1:]) if (b - a) & 15 == 1)
     assert rx.counts[FrameStatus.OK] == 1 + consecutive
+
+
+def test_a_long_silence_restarts_the_sequence():
+    """A new sender session (the controller restarted) begins its counter again: not a repeat."""
+    rx = E2EReceiver(CODEC, resync_s=0.5)
+    assert rx.classify(frame(0), t=10.0) == FrameStatus.OK
+    assert rx.classify(frame(0), t=10.1) == FrameStatus.REPEATED        # a duplicate within the window
+    assert rx.classify(frame(0), t=12.0) == FrameStatus.OK              # the same counter after a silence
+    assert rx.classify(frame(9), t=12.001) == FrameStatus.WRONG_SEQUENCE
