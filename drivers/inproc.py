@@ -48,6 +48,13 @@ class InProcessBus(can.BusABC):
 
     _waiting = False
 
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        # fast path: a frame is waiting and there is nothing to filter (BusABC.recv would add only
+        # its timeout bookkeeping and a level-9 debug log call); anything else is BusABC's own recv
+        if self._queue and self._filters is None:
+            return self._queue.popleft()
+        return super().recv(timeout)
+
     def _recv_internal(self, timeout: float | None):
         queue = self._queue
         if queue:
