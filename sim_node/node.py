@@ -85,7 +85,6 @@ class SimNode:
         self.truth = truth
         self.clock = clock
         self.period = 1.0 / self.params.rate_hz
-        self._steps_per_period = round(self.period * config.plant.step_hz)
         self.state = DeviceState.BOOT
         self.fault = FaultCode.NONE
         self.tau = (0.0, 0.0)
@@ -101,18 +100,18 @@ class SimNode:
         self._last_status = -math.inf
         self._status_every = max(1, round(self.params.status_period_ms * 1e-3 * self.params.rate_hz))
         self._rng = random.Random(config.faults.seed)
-        self._faults_active = config.faults != type(config.faults)(seed=config.faults.seed, stuck_gauge=config.faults.stuck_gauge,
-                                                                    stuck_value=config.faults.stuck_value)
+        knobs = config.faults
+        # the frame-level knobs go through _send_with_faults; without them frames go straight out
+        self._faults_active = bool(knobs.drop_rate or knobs.corrupt_crc_rate or knobs.duplicate_rate
+                                   or knobs.delay_ticks)
         self._drop_left = 0
         self._delayed: list[tuple[int, int, bytes]] = []
-        self._frozen: dict[int, int] = {}
         self.fixture: Fixture | None = None
         self.last_outputs: PlantOutputs | None = None
         self.frames_dropped = 0
         self.estops_received = 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self.stats = {"syncs": 0}
         port = self.port
         self._cmd_rx = port.listen("ActuatorCommand", self._on_command)
         port.listen("Sync", self._on_sync)
