@@ -286,11 +286,19 @@ class WristDriver:
 
 
 class CalibrationRefDriver:
-    """The calibration fixture's reference wrench; complete when force and moment share a LoadSeq."""
+    """The calibration fixture's reference wrench; complete when force and moment share a LoadSeq.
 
-    __slots__ = ("_force", "_moment", "_unpack_f", "_unpack_m", "wrench", "phase", "seq", "t", "samples")
+    The device sends a SYNC's reference frames right after that SYNC's gauge frames, so the
+    gauge tick current when a reference completes (``gauge_tick``, mod 16) names the SYNC the
+    reference belongs to: a sample is paired with its own load, whatever the bus delays.
+    """
 
-    def __init__(self, port: Port) -> None:
+    __slots__ = ("_force", "_moment", "_unpack_f", "_unpack_m", "_wrist", "wrench", "phase", "seq", "t",
+                 "samples", "gauge_tick")
+
+    def __init__(self, port: Port, wrist: "WristDriver | None" = None) -> None:
+        self._wrist = wrist
+        self.gauge_tick = -1
         self._unpack_f = port.contract["CalibRefForce"].unpack
         self._unpack_m = port.contract["CalibRefMoment"].unpack
         self._force: tuple | None = None
@@ -316,6 +324,7 @@ class CalibrationRefDriver:
             self.wrench = f[1:] + m[1:]
             self.t = t
             self.samples += 1
+            self.gauge_tick = self._wrist.tick if self._wrist is not None else -1
 
 
 class StatusDriver:
@@ -362,7 +371,7 @@ class ControllerPort(Port):
         self.encoders = EncoderDriver(self)
         self.wrist = WristDriver(self, calibration)
         self.status = StatusDriver(self)
-        self.calib_ref = CalibrationRefDriver(self)
+        self.calib_ref = CalibrationRefDriver(self, self.wrist)
 
     def send_sync(self, tick: int) -> bool:
         return self.send("Sync", tick & 0xFFFFFFFF)

@@ -64,16 +64,16 @@ def collect_fixture(port: ControllerPort, idle=None, rate_hz: float = 1000.0, lo
             next_start += period
         port.send_sync(tick)
         deadline = clock() + (0.5 if lockstep else 0.8 * period)
-        refs_before = port.calib_ref.samples
         got = port.wait_for_tick(tick, deadline, clock, idle)
         # this SYNC's reference frames follow its gauge frames: wait for them too, so a
-        # sample is never filed under the previous load
-        while port.calib_ref.samples == refs_before:
+        # sample is only ever filed under the reference of its own SYNC
+        ref = port.calib_ref
+        while ref.gauge_tick != (tick & 15) or ref.samples == 0:
             if idle is not None and idle():
                 continue
             if not port.poll(max(0.0, min(0.05, deadline - clock()))) and clock() >= deadline:
                 break
-        ref = port.calib_ref
+        got = got and ref.gauge_tick == (tick & 15)
         if ref.samples and ref.phase == 3 and started:
             break
         if recorder is not None and got:
