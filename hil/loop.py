@@ -105,7 +105,8 @@ class ControlLoop:
         self.stopped = False
         self.stop_reason = ""
         self.events: list[str] = []
-        self.live = {"t": 0.0, "late": 0, "missed": 0, "f_err": 0.0, "x_err": 0.0, "rate": 0.0, "fault": ""}
+        # read by the status-line thread; plain stores, nothing else on the cycle
+        self.live = {"t": 0.0, "cycles": 0, "late": 0, "missed": 0, "f_err": 0.0, "x_err": 0.0, "rate": 0.0}
         self._t0_ns = time.time_ns()
 
     # -- time --------------------------------------------------------------------------
@@ -313,6 +314,7 @@ class ControlLoop:
             live["missed"] = missed_total
             live["f_err"] = out.f_err[0]
             live["x_err"] = out.x_err[1] if n_dof > 1 else 0.0
+            live["cycles"] = k + 1
             prev_start = start
             next_start += period
             tick += 1

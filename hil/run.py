@@ -67,15 +67,21 @@ class StatusLine(threading.Thread):
 
     def run(self) -> None:
         last_diag = 0.0
-        t0 = time.perf_counter()
-        last_cycles_t = t0
+        last_t, last_cycles = time.perf_counter(), 0
+        rate = 0.0
         while not self.done.wait(0.25):
             live = self.loop.live
             now = time.perf_counter()
+            cycles = live["cycles"]
+            if now > last_t:
+                rate = (cycles - last_cycles) / (now - last_t)   # cycles per wall second
+            last_t, last_cycles = now, cycles
             if not self.quiet:
-                sys.stderr.write(f"\r t={live['t']:7.3f} s  late={live['late']}  missed={live['missed']}  "
-                                 f"F_err={live['f_err']:+7.3f} N  Y_err={live['x_err'] * 1e3:+7.3f} mm  "
-                                 f"e2e={self.port.rejected}  {self.loop.stop_reason or ''}   ")
+                fault = self.loop.stop_reason or (self.port.status.fault.name.lower() if self.port.status.fault else "")
+                sys.stderr.write(f"\r t={live['t']:7.3f} s  rate={rate:7.1f} Hz  late={live['late']}  "
+                                 f"missed={live['missed']}  F_err={live['f_err']:+7.3f} N  "
+                                 f"Y_err={live['x_err'] * 1e3:+7.3f} mm  e2e={self.port.rejected}  "
+                                 f"{('fault: ' + fault) if fault else ''}   ")
                 sys.stderr.flush()
             if self.recorder is not None and now - last_diag >= 1.0:
                 last_diag = now
