@@ -20,8 +20,8 @@ class UsageError(Exception):
 def _known_errors() -> tuple[type[BaseException], ...]:
     from drivers.bus import BusOpenError
     from hil.config import ConfigError
-    errors: list[type[BaseException]] = [UsageError, ConfigError, BusOpenError, FileNotFoundError,
-                                         IsADirectoryError, PermissionError]
+    from logs.recorder import RecorderError
+    errors: list[type[BaseException]] = [UsageError, ConfigError, BusOpenError, RecorderError, OSError]
     try:
         from drivers.calibration import CalibrationError
         errors.append(CalibrationError)
