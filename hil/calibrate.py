@@ -301,7 +301,6 @@ def _from_log(path: str) -> cal_mod.Calibration:
     refs: list[tuple[float, ...]] = []
     samples: list[list] = []
     last_label = None
-    gauges_since_ref: list = []
     for msg in read_messages(path):
         topic, payload = msg.topic, msg.data
         if topic == "/calibration/reference":

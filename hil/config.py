@@ -12,7 +12,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import types
-import typing
 from typing import Any, Literal, Mapping, Union, get_args, get_origin, get_type_hints
 
 import yaml

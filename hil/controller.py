@@ -148,7 +148,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from enum import IntEnum
-from typing import Literal, NamedTuple, Protocol, Sequence
+from typing import NamedTuple, Protocol, Sequence
 
 from drivers.arm import ArmGeometry, hand_position, hand_rotation, jacobian
 

@@ -26,13 +26,12 @@ from typing import Any
 import numpy as np
 
 from hil.controller import ControllerParams, HybridController, presets
-from hil.trajectory import Constant, Ramp, Sinusoid, Step, TaskTrajectory
+from hil.trajectory import TaskTrajectory
 from logs.metrics import RunArrays, summarize
 from sim_node.encoders import EncoderParams, quantize
 from sim_node.plant import ArmPlant, PlantParams
 from sim_node.surface import SurfaceScenario, SurfaceSegment
 
-C_ORIGIN = (0.0, -0.30)
 STACK_FORCE_NOISE = 0.17
 """Sensed-force noise of the bus stack, N RMS per sample at 1 kHz (the wrist's 1.5-count gauge
 noise through the live calibration); the default of the tuning CLIs.  ``run_offline`` keeps 0
@@ -54,28 +53,25 @@ class Experiment:
 
 
 def experiment(name: str, amplitude: float = 5.0) -> Experiment:
-    """fig7 (force step of ``amplitude`` N at 0.2 s), fig8, fig9 (eq 17), fig10 (common.md)."""
+    """fig7 (a force step of ``amplitude`` N), fig8, fig9 (eq 17), fig10, as shipped.
+
+    Built from the shipped experiment files (hil/experiments/*.yaml, the one definition of
+    the paper's runs), so the harness and ``hil run`` cannot drift apart.
+    """
+    from hil.experiment import load_experiment
+    from hil.summary import metric_family
+    if name not in ("fig7", "fig8", "fig9", "fig10"):
+        raise ValueError(f"experiment: {name!r} is not one of 'fig7', 'fig8', 'fig9', 'fig10'")
+    exp = load_experiment(name)
+    traj = exp.trajectory
+    label = name
     if name == "fig7":
-        traj = TaskTrajectory(position=(Constant(), Constant(value=0.30)),
-                              force=(Step(before=0.0, after=amplitude, at=0.2), Constant()))
-        return Experiment(f"fig7_{amplitude:g}N", 2.0, traj, kind="fig7",
-                          metric_params=(("step_at", 0.2), ("amplitude", amplitude)))
-    if name == "fig8":
-        traj = TaskTrajectory(position=(Constant(), Constant(value=0.30)),
-                              force=(Constant(value=5.0), Constant()))
-        surf = SurfaceScenario(kind="ramp", ramp_start=1.0, ramp_end=3.0, ramp_velocity=0.0065,
-                               ramp_accel_time=0.05)   # as hil/experiments/fig8.yaml
-        return Experiment("fig8", 4.5, traj, surf, kind="fig8",
-                          metric_params=(("motion_start", 1.0), ("motion_end", 3.0)))
-    if name == "fig9":
-        traj = TaskTrajectory(position=(Constant(), Sinusoid(offset=0.30, amplitude=-0.30, omega=0.75 * math.pi)),
-                              force=(Step(before=10.0, after=20.0, at=1.0), Constant()))
-        return Experiment("fig9", 2.667, traj, kind="fig9", metric_params=(("step_at", 1.0),))
-    if name == "fig10":
-        traj = TaskTrajectory(position=(Constant(), Constant(value=0.30)),
-                              force=(Ramp(start_value=2.0, end_value=12.0, t0=0.5, t1=2.5), Constant()))
-        return Experiment("fig10", 3.0, traj, kind="fig10")
-    raise ValueError(f"experiment: {name!r} is not one of 'fig7', 'fig8', 'fig9', 'fig10'")
+        traj = replace(traj, force=(replace(traj.force[0], after=float(amplitude)),) + tuple(traj.force[1:]))
+        exp = replace(exp, trajectory=traj)
+        label = f"fig7_{amplitude:g}N"
+    kind, params = metric_family(exp)
+    return Experiment(label, exp.duration_s, traj, exp.sim.surface, exp.settle_s,
+                      tuple(params.items()), kind)
 
 
 def _shift_surface(surf: SurfaceScenario, dt: float) -> SurfaceScenario:

@@ -11,7 +11,6 @@ a lockstep run they are identical, bit for bit.
 from __future__ import annotations
 
 import json
-import math
 import sys
 
 import can

@@ -10,7 +10,6 @@ from pathlib import Path
 from drivers import calibration as cal_mod
 from drivers.bus import bus_kwargs_from_args, open_bus
 from drivers.ports import ControllerPort
-from hil.cli import UsageError
 from hil.controller import HybridController
 from hil.experiment import Experiment, experiment_text, load_experiment, shipped_experiments
 from hil.loop import ControlLoop, StopRequest, apply_realtime, install_signal_handlers

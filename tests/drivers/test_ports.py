@@ -87,7 +87,6 @@ def test_junk_at_ten_times_the_cycle_rate_changes_nothing(buses):
     peer = Peer(peer_bus)
     rng = random.Random(7)
     junk = 0
-    known_ids = set(C.by_id)
     for tick in range(50):
         peer.cycle(tick, 0.25, 0.6, [2000, 1990, 5, 5, 0, 0, 0, 0])
         for _ in range(10 * 5):  # ten times the five frames of a cycle

@@ -4,7 +4,6 @@ import threading
 import uuid
 
 import numpy as np
-import pytest
 
 from drivers import calibration as cal_mod
 from drivers.contract import load_contract
