@@ -106,7 +106,7 @@ class ControlLoop:
         self.stop_reason = ""
         self.events: list[str] = []
         # read by the status-line thread; plain stores, nothing else on the cycle
-        self.live = {"t": 0.0, "cycles": 0, "late": 0, "missed": 0, "f_err": 0.0, "x_err": 0.0, "rate": 0.0}
+        self.live = {"t": 0.0, "cycles": 0, "late": 0, "missed": 0, "f_err": 0.0, "x_err": 0.0}
         self._t0_ns = time.time_ns()
 
     # -- time --------------------------------------------------------------------------
@@ -323,7 +323,6 @@ class ControlLoop:
             self._finish_cleanly()
         wall = clock() - wall_start
         cut = _columns(rows, n_dof)
-        self.live["rate"] = k / wall if wall > 0 else 0.0
         return LoopResult(cycles=k, status="completed" if not self.stopped else f"safe_stop: {self.stop_reason}",
                           stop_reason=self.stop_reason, arrays=cut, counters=port.counters(),
                           e2e=port.e2e_counts(), events=list(self.events), wall_s=wall, sim_s=k * period)

@@ -11,7 +11,7 @@ from drivers import calibration as cal_mod
 from drivers.bus import bus_kwargs_from_args, open_bus
 from drivers.ports import ControllerPort
 from hil.controller import HybridController
-from hil.experiment import Experiment, experiment_text, load_experiment, shipped_experiments
+from hil.experiment import DEFAULT_EXPERIMENT, Experiment, experiment_text, load_experiment, shipped_experiments
 from hil.loop import ControlLoop, StopRequest, apply_realtime, install_signal_handlers
 from hil.summary import format_table, run_metrics, timing_stats
 
@@ -127,7 +127,7 @@ def main(args) -> int:
         if out_path:
             from logs.recorder import Recorder, run_description
             Path(out_path).parent.mkdir(parents=True, exist_ok=True)
-            text, _ = experiment_text(args.experiment or "fig9")
+            text, _ = experiment_text(args.experiment or DEFAULT_EXPERIMENT)
             meta, att = run_description(config_yaml=text, experiment=exp.name,
                                         extra={"overrides": " ".join(_overrides(args)), "preset": exp.preset,
                                                "rate_hz": exp.rate_hz, "clock": exp.clock if not external else "device"})
