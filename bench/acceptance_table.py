@@ -20,7 +20,7 @@ KEYS = {
 
 
 def run(name: str, preset: str, rate: float) -> dict:
-    out = subprocess.run([sys.executable, "-m", "hil.cli", "run", name, "--preset", preset, "--rate", str(rate),
+    out = subprocess.run([sys.executable, "-m", "hybrid_hil.hil.cli", "run", name, "--preset", preset, "--rate", str(rate),
                           "--json", "--no-record"], capture_output=True, text=True, timeout=600)
     if not out.stdout.strip():
         return {"status": f"failed: {out.stderr.strip()[-200:]}", "metrics": {}}

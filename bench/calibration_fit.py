@@ -16,9 +16,9 @@ import time
 
 import numpy as np
 
-from drivers.calibration import AXES, check_quality, fit, nominal_calibration
-from drivers.loadsets import default_load_set
-from sim_node.wrist import WristParams, WristSensor
+from hybrid_hil.drivers.calibration import AXES, check_quality, fit, nominal_calibration
+from hybrid_hil.drivers.loadsets import default_load_set
+from hybrid_hil.sim_node.wrist import WristParams, WristSensor
 
 
 def _pct(a, q):

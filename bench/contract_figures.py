@@ -9,8 +9,8 @@ device the reverse.  Median and p99 of many repetitions (this machine is noisy).
 import statistics
 import time
 
-from drivers.contract import load_contract
-from drivers.e2e import E2EReceiver
+from hybrid_hil.drivers.contract import load_contract
+from hybrid_hil.drivers.e2e import E2EReceiver
 
 C = load_contract()
 

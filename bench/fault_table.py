@@ -70,9 +70,9 @@ def loss_ensemble(seeds=range(1, 9)) -> dict:
 
 def junk_timing(repeat: int = 3, rate_hz: float = 1000.0, duration: float = 2.0) -> dict:
     """Wall clock, embedded rig (node thread): timing with and without a 10 kHz junk flood thread."""
-    from drivers.faults import JunkFlood, JunkSpec
-    from drivers.inproc import InProcessBus
-    from hil.summary import timing_stats
+    from hybrid_hil.drivers.faults import JunkFlood, JunkSpec
+    from hybrid_hil.drivers.inproc import InProcessBus
+    from hybrid_hil.hil.summary import timing_stats
     cal = F.Harness(("duration_s=0.2",)).port.wrist.calibration
     out = {}
     for flood_on in (False, True):

@@ -16,7 +16,7 @@ import tempfile
 
 def speed(record: bool, tmp: str) -> float:
     out = ["--out", f"{tmp}/run.mcap"] if record else ["--no-record"]
-    r = subprocess.run([sys.executable, "-m", "hil.cli", "run", "fig9", "--json", *out],
+    r = subprocess.run([sys.executable, "-m", "hybrid_hil.hil.cli", "run", "fig9", "--json", *out],
                        capture_output=True, text=True, timeout=600, check=True)
     s = json.loads(r.stdout)
     assert s["status"] == "completed", s["status"]

@@ -34,7 +34,7 @@ NETNS = os.path.join(ROOT, "..", "shared", "netns", "run-in-netns")
 GROUP = "239.74.163.2"
 RELAX = ["--set", "limits.sensor_timeout_ms=1000", "--set", "limits.status_timeout_ms=2000",
          "--set", "sim.node.watchdog_ms=1000"]
-HIL = [sys.executable, "-m", "hil.cli"]
+HIL = [sys.executable, "-m", "hybrid_hil.hil.cli"]
 
 
 def hil_run(extra: list[str], seconds: float, rate: float, realtime: bool) -> dict:

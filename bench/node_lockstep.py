@@ -21,12 +21,12 @@ import statistics
 import time
 import uuid
 
-from drivers.arm import jacobian
-from drivers.inproc import InProcessBus
-from drivers.ports import ControllerPort, Request
-from sim_node.config import NodeParams, SimConfig
-from sim_node.node import SimNode
-from sim_node.plant import ArmPlant
+from hybrid_hil.drivers.arm import jacobian
+from hybrid_hil.drivers.inproc import InProcessBus
+from hybrid_hil.drivers.ports import ControllerPort, Request
+from hybrid_hil.sim_node.config import NodeParams, SimConfig
+from hybrid_hil.sim_node.node import SimNode
+from hybrid_hil.sim_node.plant import ArmPlant
 
 
 def _push(plant: ArmPlant, fx: float) -> tuple[float, float]:

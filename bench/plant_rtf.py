@@ -15,8 +15,8 @@ import argparse
 import statistics
 import time
 
-from sim_node.plant import ArmPlant
-from sim_node.surface import SurfaceScenario
+from hybrid_hil.sim_node.plant import ArmPlant
+from hybrid_hil.sim_node.surface import SurfaceScenario
 
 
 def _run(contact: bool, chunk: float, sim: float) -> float:

@@ -21,9 +21,9 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from logs import ros2  # noqa: E402
-from logs.reader import LogReader  # noqa: E402
-from logs.recorder import Recorder  # noqa: E402
+from hybrid_hil.logs import ros2  # noqa: E402
+from hybrid_hil.logs.reader import LogReader  # noqa: E402
+from hybrid_hil.logs.recorder import Recorder  # noqa: E402
 
 NAMES = ("q1", "q2")
 
@@ -91,7 +91,7 @@ def kill_child(path: str) -> str:
 import os, sys, time
 sys.path.insert(0, {os.path.dirname(os.path.dirname(os.path.abspath(__file__)))!r})
 from bench.recorder_cost import cycle_messages
-from logs.recorder import Recorder
+from hybrid_hil.logs.recorder import Recorder
 rec = Recorder({path!r}, {{"bench": "sigkill"}}).start()
 print("ready", flush=True)
 t0 = time.monotonic_ns()

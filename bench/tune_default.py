@@ -19,9 +19,9 @@ import time
 
 import yaml
 
-from hil.config import build, to_plain
-from hil.controller import ControllerParams, presets
-from hil.offline import STACK_FORCE_NOISE, run_all
+from hybrid_hil.hil.config import build, to_plain
+from hybrid_hil.hil.controller import ControllerParams, presets
+from hybrid_hil.hil.offline import STACK_FORCE_NOISE, run_all
 
 
 def params_with(preset: str, sets: list[str]) -> ControllerParams:
@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def step_timing(params: ControllerParams, n: int = 20000) -> str:
     """Median and 99th percentile of one controller step, in microseconds."""
-    from hil.controller import HybridController
+    from hybrid_hil.hil.controller import HybridController
     c = HybridController(params)
     q = (0.2204, 0.6831)
     c.reset(q, (0.0, 0.0))

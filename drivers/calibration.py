@@ -408,7 +408,7 @@ def nominal_calibration(params=None) -> Calibration:
     ``params``: a sim_node.wrist.WristParams (defaults when None).  No bias
     or gain correction and no hand-weight tare: tare() it before use.
     """
-    from sim_node.wrist import WristParams, nominal_sensitivity   # the design's numbers live there
+    from hybrid_hil.sim_node.wrist import WristParams, nominal_sensitivity   # the design's numbers live there
 
     p = WristParams() if params is None else params
     c = np.linalg.pinv(nominal_sensitivity(p))

@@ -26,7 +26,7 @@ from typing import Callable
 
 import cantools
 
-from drivers import e2e
+from hybrid_hil.drivers import e2e
 
 DBC_FILE = "hybrid_hil.dbc"
 HEADER_SIGNALS = ("CRC", "Counter")
@@ -181,9 +181,9 @@ class Contract:
 @lru_cache(maxsize=1)
 def load_contract() -> Contract:
     """The contract shipped with the package (parsed once per process)."""
-    text = resources.files("drivers").joinpath(DBC_FILE).read_text()
+    text = resources.files("hybrid_hil.drivers").joinpath(DBC_FILE).read_text()
     return Contract(cantools.database.load_string(text, database_format="dbc"))
 
 
 def dbc_path() -> str:
-    return str(resources.files("drivers").joinpath(DBC_FILE))
+    return str(resources.files("hybrid_hil.drivers").joinpath(DBC_FILE))

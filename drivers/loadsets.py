@@ -34,7 +34,7 @@ from typing import NamedTuple
 import numpy as np
 import yaml
 
-from drivers.calibration import DEFAULT_FULL_SCALE, CalibrationError
+from hybrid_hil.drivers.calibration import DEFAULT_FULL_SCALE, CalibrationError
 
 STANDARD_GRAVITY = 9.80665
 

@@ -20,8 +20,8 @@ from typing import Callable, NamedTuple
 
 import can
 
-from drivers.contract import Contract, EncodeError, load_contract
-from drivers.e2e import AliveCounter, E2EReceiver, FrameStatus
+from hybrid_hil.drivers.contract import Contract, EncodeError, load_contract
+from hybrid_hil.drivers.e2e import AliveCounter, E2EReceiver, FrameStatus
 
 TICK_MASK_ENCODER = 1023   # JointEncoders.Tick and ActuatorCommand.Tick: 10 bits
 TICK_MASK_GAUGE = 15       # GaugesA/B.Tick: 4 bits

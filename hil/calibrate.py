@@ -21,10 +21,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drivers import calibration as cal_mod
-from drivers.ports import ControllerPort, DeviceState, Request
-from hil.cli import UsageError
-from sim_node.config import FixtureParams
+from hybrid_hil.drivers import calibration as cal_mod
+from hybrid_hil.drivers.ports import ControllerPort, DeviceState, Request
+from hybrid_hil.hil.cli import UsageError
+from hybrid_hil.sim_node.config import FixtureParams
 
 
 PHASES = {0: "idle", 1: "settling", 2: "holding", 3: "done"}
@@ -156,8 +156,8 @@ def _summary_dict(cal: cal_mod.Calibration, wall_s: float, path: str | None, wri
 
 
 def main(args) -> int:
-    from drivers.bus import bus_kwargs_from_args, open_bus
-    from hil.experiment import load_experiment
+    from hybrid_hil.drivers.bus import bus_kwargs_from_args, open_bus
+    from hybrid_hil.hil.experiment import load_experiment
 
     t0 = time.perf_counter()
     bus_kwargs = bus_kwargs_from_args(args)
@@ -172,11 +172,11 @@ def main(args) -> int:
     recorder = _recorder(args)
     tap = None
     if recorder is not None:
-        from hil.run import frame_tap
+        from hybrid_hil.hil.run import frame_tap
         tap = frame_tap(recorder, time.time_ns)
     try:
         if bus_kwargs is None or args.sim:
-            from hil.rig import EmbeddedRig
+            from hybrid_hil.hil.rig import EmbeddedRig
             with EmbeddedRig(sim) as rig:
                 port = ControllerPort(rig.controller_bus, tap=tap)
                 cal = calibrate_embedded(sim, port, rig.idle, exp.rate_hz, rig.lockstep, recorder=recorder)
@@ -201,7 +201,7 @@ def _recorder(args):
     if getattr(args, "no_record", False):
         return None
     from pathlib import Path
-    from logs.recorder import Recorder, run_description
+    from hybrid_hil.logs.recorder import Recorder, run_description
     path = args.record or str(Path("runs") / f"calibrate-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     meta, att = run_description(experiment="calibrate", extra={"session": "calibrate"})
@@ -233,11 +233,11 @@ def _tare(args, bus_kwargs) -> int:
     if not args.calibration:
         raise UsageError("calibrate --tare needs --calibration FILE (the calibration whose bias to re-measure)")
     cal = cal_mod.load(args.calibration)
-    from drivers.bus import open_bus
-    from hil.experiment import load_experiment
+    from hybrid_hil.drivers.bus import open_bus
+    from hybrid_hil.hil.experiment import load_experiment
     exp = load_experiment(None, args.set)
     if bus_kwargs is None or args.sim:
-        from hil.rig import EmbeddedRig
+        from hybrid_hil.hil.rig import EmbeddedRig
         with EmbeddedRig(exp.sim_config()) as rig:
             counts = collect_no_load(ControllerPort(rig.controller_bus), rig.idle, args.samples, rig.lockstep, exp.rate_hz)
     else:
@@ -271,8 +271,8 @@ def collect_no_load(port: ControllerPort, idle, n: int, lockstep: bool, rate_hz:
 
 
 def _interactive(args, bus_kwargs) -> cal_mod.Calibration:
-    from drivers.bus import open_bus
-    from drivers.loadsets import load_load_set
+    from hybrid_hil.drivers.bus import open_bus
+    from hybrid_hil.drivers.loadsets import load_load_set
     if not args.load_set:
         raise UsageError("calibrate --interactive needs --load-set FILE")
     if bus_kwargs is None:
@@ -297,7 +297,7 @@ def _interactive(args, bus_kwargs) -> cal_mod.Calibration:
 
 
 def _from_log(path: str) -> cal_mod.Calibration:
-    from logs.reader import read_messages
+    from hybrid_hil.logs.reader import read_messages
     refs: list[tuple[float, ...]] = []
     samples: list[list] = []
     last_label = None

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from hil import __version__
+from hybrid_hil.hil import __version__
 
 
 class UsageError(Exception):
@@ -18,12 +18,12 @@ class UsageError(Exception):
 
 
 def _known_errors() -> tuple[type[BaseException], ...]:
-    from drivers.bus import BusOpenError
-    from hil.config import ConfigError
-    from logs.recorder import RecorderError
+    from hybrid_hil.drivers.bus import BusOpenError
+    from hybrid_hil.hil.config import ConfigError
+    from hybrid_hil.logs.recorder import RecorderError
     errors: list[type[BaseException]] = [UsageError, ConfigError, BusOpenError, RecorderError, OSError]
     try:
-        from drivers.calibration import CalibrationError
+        from hybrid_hil.drivers.calibration import CalibrationError
         errors.append(CalibrationError)
     except ImportError:  # pragma: no cover - calibration module always ships
         pass
@@ -31,7 +31,7 @@ def _known_errors() -> tuple[type[BaseException], ...]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from drivers.bus import add_bus_arguments
+    from hybrid_hil.drivers.bus import add_bus_arguments
 
     parser = argparse.ArgumentParser(
         prog="hil", description="Hybrid position/force control (Raibert & Craig 1981) over CAN, hardware in the loop.")
@@ -102,19 +102,19 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         if args.command == "run":
-            from hil.run import main as run_main
+            from hybrid_hil.hil.run import main as run_main
             return run_main(args)
         if args.command == "sim":
-            from sim_node.cli import main as sim_main
+            from hybrid_hil.sim_node.cli import main as sim_main
             return sim_main(args)
         if args.command == "calibrate":
-            from hil.calibrate import main as cal_main
+            from hybrid_hil.hil.calibrate import main as cal_main
             return cal_main(args)
         if args.command == "replay":
             if args.rerun:
-                from hil.rerun import main as rerun_main
+                from hybrid_hil.hil.rerun import main as rerun_main
                 return rerun_main(args)
-            from logs.replay import main as replay_main
+            from hybrid_hil.logs.replay import main as replay_main
             return replay_main(args)
     except KeyboardInterrupt:
         print("hil: interrupted", file=sys.stderr)

@@ -150,7 +150,7 @@ from dataclasses import dataclass, field, replace
 from enum import IntEnum
 from typing import NamedTuple, Protocol, Sequence
 
-from drivers.arm import ArmGeometry, hand_position, hand_rotation, jacobian
+from hybrid_hil.drivers.arm import ArmGeometry, hand_position, hand_rotation, jacobian
 
 
 class Fault(IntEnum):

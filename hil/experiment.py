@@ -15,13 +15,13 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
 
-from drivers.contract import load_contract
-from hil.config import ConfigError, apply_override, build, parse_yaml, to_plain
-from hil.controller import ConstraintFrame, ControllerParams, presets
-from hil.trajectory import TaskTrajectory
-from sim_node.config import SimConfig
+from hybrid_hil.drivers.contract import load_contract
+from hybrid_hil.hil.config import ConfigError, apply_override, build, parse_yaml, to_plain
+from hybrid_hil.hil.controller import ConstraintFrame, ControllerParams, presets
+from hybrid_hil.hil.trajectory import TaskTrajectory
+from hybrid_hil.sim_node.config import SimConfig
 
-EXPERIMENTS_PACKAGE = "hil"
+EXPERIMENTS_PACKAGE = "hybrid_hil.hil"
 EXPERIMENTS_DIR = "experiments"
 DEFAULT_EXPERIMENT = "fig9"
 BUS_LOAD_LIMIT = 0.70
@@ -119,7 +119,7 @@ class Experiment:
 
     def _check_start_pose(self) -> None:
         """The rig must be able to put the hand where the run starts: refuse it here, not mid-build."""
-        from sim_node.plant import ArmPlant
+        from hybrid_hil.sim_node.plant import ArmPlant
         sim = self.sim_config()
         try:
             ArmPlant(sim.plant, sim.surface).place_touching(sim.start.c_y, sim.start.frame_origin, sim.start.preload)

@@ -25,9 +25,9 @@ from typing import Callable
 
 import numpy as np
 
-from drivers.ports import ControllerPort, DeviceState, EStopReason, Request
-from hil.controller import HybridController
-from hil.experiment import Experiment, Limits
+from hybrid_hil.drivers.ports import ControllerPort, DeviceState, EStopReason, Request
+from hybrid_hil.hil.controller import HybridController
+from hybrid_hil.hil.experiment import Experiment, Limits
 
 NS = 1_000_000_000
 

@@ -25,12 +25,12 @@ from typing import Any
 
 import numpy as np
 
-from hil.controller import ControllerParams, HybridController, presets
-from hil.trajectory import TaskTrajectory
-from logs.metrics import RunArrays, summarize
-from sim_node.encoders import EncoderParams, quantize
-from sim_node.plant import ArmPlant, PlantParams
-from sim_node.surface import SurfaceScenario, SurfaceSegment
+from hybrid_hil.hil.controller import ControllerParams, HybridController, presets
+from hybrid_hil.hil.trajectory import TaskTrajectory
+from hybrid_hil.logs.metrics import RunArrays, summarize
+from hybrid_hil.sim_node.encoders import EncoderParams, quantize
+from hybrid_hil.sim_node.plant import ArmPlant, PlantParams
+from hybrid_hil.sim_node.surface import SurfaceScenario, SurfaceSegment
 
 STACK_FORCE_NOISE = 0.17
 """Sensed-force noise of the bus stack, N RMS per sample at 1 kHz (the wrist's 1.5-count gauge
@@ -58,8 +58,8 @@ def experiment(name: str, amplitude: float = 5.0) -> Experiment:
     Built from the shipped experiment files (hil/experiments/*.yaml, the one definition of
     the paper's runs), so the harness and ``hil run`` cannot drift apart.
     """
-    from hil.experiment import load_experiment
-    from hil.summary import metric_family
+    from hybrid_hil.hil.experiment import load_experiment
+    from hybrid_hil.hil.summary import metric_family
     if name not in ("fig7", "fig8", "fig9", "fig10"):
         raise ValueError(f"experiment: {name!r} is not one of 'fig7', 'fig8', 'fig9', 'fig10'")
     exp = load_experiment(name)

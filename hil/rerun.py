@@ -15,11 +15,11 @@ import sys
 
 import can
 
-from drivers import calibration as cal_mod
-from drivers.contract import load_contract
-from drivers.ports import ControllerPort
-from hil.controller import HybridController
-from hil.experiment import experiment_from_text
+from hybrid_hil.drivers import calibration as cal_mod
+from hybrid_hil.drivers.contract import load_contract
+from hybrid_hil.drivers.ports import ControllerPort
+from hybrid_hil.hil.controller import HybridController
+from hybrid_hil.hil.experiment import experiment_from_text
 
 
 class _NoBus(can.BusABC):
@@ -36,7 +36,7 @@ class _NoBus(can.BusABC):
 
 
 def rerun(path: str) -> dict:
-    from logs.reader import LogReader
+    from hybrid_hil.logs.reader import LogReader
     reader = LogReader(path, topics=["/can/rx", "/can/tx"])
     frames = list(reader)
     att = reader.attachments

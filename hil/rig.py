@@ -14,9 +14,9 @@ import uuid
 
 import can
 
-from drivers.inproc import InProcessBus
-from sim_node.config import SimConfig
-from sim_node.node import SimNode
+from hybrid_hil.drivers.inproc import InProcessBus
+from hybrid_hil.sim_node.config import SimConfig
+from hybrid_hil.sim_node.node import SimNode
 
 
 class EmbeddedRig:

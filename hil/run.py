@@ -7,13 +7,13 @@ import threading
 import time
 from pathlib import Path
 
-from drivers import calibration as cal_mod
-from drivers.bus import bus_kwargs_from_args, open_bus
-from drivers.ports import ControllerPort
-from hil.controller import HybridController
-from hil.experiment import DEFAULT_EXPERIMENT, Experiment, experiment_text, load_experiment, shipped_experiments
-from hil.loop import ControlLoop, StopRequest, apply_realtime, install_signal_handlers
-from hil.summary import format_table, run_metrics, timing_stats
+from hybrid_hil.drivers import calibration as cal_mod
+from hybrid_hil.drivers.bus import bus_kwargs_from_args, open_bus
+from hybrid_hil.drivers.ports import ControllerPort
+from hybrid_hil.hil.controller import HybridController
+from hybrid_hil.hil.experiment import DEFAULT_EXPERIMENT, Experiment, experiment_text, load_experiment, shipped_experiments
+from hybrid_hil.hil.loop import ControlLoop, StopRequest, apply_realtime, install_signal_handlers
+from hybrid_hil.hil.summary import format_table, run_metrics, timing_stats
 
 
 def _overrides(args) -> list[str]:
@@ -125,7 +125,7 @@ def main(args) -> int:
     bus = None
     try:
         if out_path:
-            from logs.recorder import Recorder, run_description
+            from hybrid_hil.logs.recorder import Recorder, run_description
             Path(out_path).parent.mkdir(parents=True, exist_ok=True)
             text, _ = experiment_text(args.experiment or DEFAULT_EXPERIMENT)
             meta, att = run_description(config_yaml=text, experiment=exp.name,
@@ -144,14 +144,14 @@ def main(args) -> int:
                 calibration = cal_mod.nominal_calibration()
                 warn("no --calibration given: using the wrist's nominal calibration (run hil calibrate first)")
         else:
-            from hil.rig import EmbeddedRig
+            from hybrid_hil.hil.rig import EmbeddedRig
             sim = exp.sim_config()
             rig = EmbeddedRig(sim, truth=truth_recorder(recorder, stamp) if recorder is not None else None)
             port = ControllerPort(rig.controller_bus, tap=tap)
             idle, lockstep, contact = rig.idle, rig.lockstep, rig.contact
             if calibration is None:
                 # the paper's automatic calibration before the session, against the rig's fixture
-                from hil.calibrate import calibrate_embedded
+                from hybrid_hil.hil.calibrate import calibrate_embedded
                 t_cal = time.perf_counter()
                 calibration = calibrate_embedded(sim, port, idle, exp.rate_hz, lockstep)
                 if not args.json and not args.quiet:
@@ -161,7 +161,7 @@ def main(args) -> int:
             recorder.add_attachment("calibration.yaml", cal_mod.dumps(calibration))
         port.wrist.calibration = calibration
         if exp.tare_at_start:
-            from hil.calibrate import collect_no_load
+            from hybrid_hil.hil.calibrate import collect_no_load
             calibration = cal_mod.tare(calibration, collect_no_load(port, idle, 50, lockstep, exp.rate_hz))
             port.wrist.calibration = calibration
         controller = HybridController(exp.controller_params())

@@ -10,9 +10,9 @@ import math
 
 import numpy as np
 
-from hil.experiment import Experiment
-from hil.trajectory import Ramp, Sinusoid, Step
-from logs import metrics
+from hybrid_hil.hil.experiment import Experiment
+from hybrid_hil.hil.trajectory import Ramp, Sinusoid, Step
+from hybrid_hil.logs import metrics
 
 
 def metric_family(exp: Experiment) -> tuple[str | None, dict[str, float]]:

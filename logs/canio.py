@@ -25,8 +25,8 @@ from typing import Any, Iterable, Iterator, Literal
 import can
 from can.io.generic import MessageReader, MessageWriter
 
-from logs.reader import LogReader, ReadReport
-from logs.recorder import Recorder
+from hybrid_hil.logs.reader import LogReader, ReadReport
+from hybrid_hil.logs.recorder import Recorder
 
 FRAME_TYPE = "can_msgs/msg/Frame"
 
@@ -60,7 +60,7 @@ class MCAPWriter(MessageWriter):
             raise ValueError("append: MCAP recordings cannot be appended to")
         if not isinstance(file, (str, os.PathLike)):
             raise ValueError("file: MCAPWriter needs a path, not an open file object")
-        meta = {"writer": "logs.canio.MCAPWriter", **(metadata or {})}
+        meta = {"writer": "hybrid_hil.logs.canio.MCAPWriter", **(metadata or {})}
         self._rec = Recorder(file, meta, threaded=False, frame_ids={"can_rx": str(channel), "can_tx": str(channel)})
         self._rec.start()
         self.path = os.fspath(file)

@@ -23,8 +23,8 @@ from typing import Any, Iterable, Iterator, NamedTuple
 
 import zstandard
 
-from logs import ros2
-from logs.topics import ATTACHMENT_CALIBRATION, ATTACHMENT_CONFIG, METADATA_NAME, TOPIC_BY_NAME
+from hybrid_hil.logs import ros2
+from hybrid_hil.logs.topics import ATTACHMENT_CALIBRATION, ATTACHMENT_CONFIG, METADATA_NAME, TOPIC_BY_NAME
 
 MAGIC = b"\x89MCAP0\r\n"
 _REC = struct.Struct("<BQ")
@@ -502,7 +502,7 @@ def read_log(path: str | os.PathLike, topics: Iterable[str] | None = None) -> tu
 
 def as_dict(msg_type: str, payload: Any) -> dict[str, Any]:
     """A decoded payload tuple as {field: value}, field names from logs/topics.FIELDS (units dropped)."""
-    from logs.topics import FIELDS
+    from hybrid_hil.logs.topics import FIELDS
     names = FIELDS.get(msg_type)
     if names is None:
         raise ValueError(f"msg_type: no field names for {msg_type!r}")

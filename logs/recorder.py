@@ -60,8 +60,8 @@ from mcap.records import (
 )
 from mcap.opcode import Opcode
 
-from logs import ros2
-from logs.topics import ATTACHMENT_CALIBRATION, ATTACHMENT_CONFIG, METADATA_NAME, TOPICS, Topic
+from hybrid_hil.logs import ros2
+from hybrid_hil.logs.topics import ATTACHMENT_CALIBRATION, ATTACHMENT_CONFIG, METADATA_NAME, TOPICS, Topic
 
 MAGIC = b"\x89MCAP0\r\n"
 PROFILE = "ros2"

@@ -16,7 +16,7 @@
 - ``logs.canio.export_frames`` for .asc/.blf/.log; ``replay_to_bus`` sends
   the frames onto a python-can bus at their recorded timing.
 
-``main(args)`` is the CLI (``hil replay`` or ``python -m logs.replay``);
+``main(args)`` is the CLI (``hil replay`` or ``python -m hybrid_hil.logs.replay``);
 it exits 1 only when nothing at all could be read.
 """
 from __future__ import annotations
@@ -33,9 +33,9 @@ from typing import Any, Callable, Iterable
 
 import numpy as np
 
-from logs import metrics, ros2
-from logs.reader import LogReader, ReadReport
-from logs.topics import FIELDS, METADATA_NAME, TOPICS
+from hybrid_hil.logs import metrics, ros2
+from hybrid_hil.logs.reader import LogReader, ReadReport
+from hybrid_hil.logs.topics import FIELDS, METADATA_NAME, TOPICS
 
 AXES = ("X", "Y", "Z", "RX", "RY", "RZ")
 JOINT_UNITS = {"q1": ("rad", "rad/s", "N*m"), "q2": ("m", "m/s", "N")}
@@ -96,7 +96,7 @@ def _experiment(rep: Replay) -> tuple[Any, str | None]:
     if text is None:
         return None, "no config.yaml attachment"
     try:
-        from hil.experiment import experiment_from_text
+        from hybrid_hil.hil.experiment import experiment_from_text
     except ImportError as exc:  # pragma: no cover - the package always has it
         return None, f"hil.experiment unavailable: {exc}"
     run = rep.run
@@ -168,8 +168,8 @@ def _pcts(values: np.ndarray, scale: float = 1.0) -> dict[str, float]:
 def e2e_from_frames(rep: Replay) -> dict[str, dict[str, dict[str, int]]]:
     """Re-classify every recorded frame of the bus contract with an E2E receiver, per direction."""
     try:
-        from drivers.contract import load_contract
-        from drivers.e2e import E2EReceiver
+        from hybrid_hil.drivers.contract import load_contract
+        from hybrid_hil.drivers.e2e import E2EReceiver
     except ImportError:  # pragma: no cover
         return {}
     contract = load_contract()
@@ -232,7 +232,7 @@ def run_metrics(rep: Replay) -> dict[str, Any]:
     family, params = (None, {})
     if exp is not None:
         try:
-            from hil.summary import metric_family
+            from hybrid_hil.hil.summary import metric_family
             family, params = metric_family(exp)
         except Exception:  # pragma: no cover - the lead's module changes shape
             family, params = None, {}
@@ -540,7 +540,7 @@ def replay_to_bus(path: str | os.PathLike, bus: Any, direction: str = "rx", spee
                   should_stop: Callable[[], bool] | None = None, sleep: Callable[[float], None] = time.sleep,
                   clock: Callable[[], float] = time.perf_counter) -> int:
     """Send the recorded frames (default: those the recorder saw arrive) at their recorded spacing."""
-    from logs.canio import FRAME_TYPE, to_message
+    from hybrid_hil.logs.canio import FRAME_TYPE, to_message
     if not speed > 0:
         raise ReplayError(f"speed: {speed} must be > 0")
     if direction not in ("rx", "tx", "both"):
@@ -570,7 +570,7 @@ def replay_to_bus(path: str | os.PathLike, bus: Any, direction: str = "rx", spee
 # -- CLI ------------------------------------------------------------------------
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m logs.replay", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m hybrid_hil.logs.replay", description=__doc__.splitlines()[0])
     ap.add_argument("log")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--plot", metavar="DIR")
@@ -580,7 +580,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--direction", choices=("rx", "tx", "both"), default="rx")
     ap.add_argument("--speed", type=float, default=1.0)
     try:
-        from drivers.bus import add_bus_arguments
+        from hybrid_hil.drivers.bus import add_bus_arguments
         add_bus_arguments(ap)
     except ImportError:  # pragma: no cover
         pass
@@ -616,7 +616,7 @@ def main(args: argparse.Namespace | list[str] | None = None) -> int:
             print(f"hil replay: {exc}", file=sys.stderr)
             return 2
     if getattr(args, "export", None):
-        from logs.canio import export_frames
+        from hybrid_hil.logs.canio import export_frames
         try:
             n = export_frames(path, args.export)
         except ValueError as exc:
@@ -624,7 +624,7 @@ def main(args: argparse.Namespace | list[str] | None = None) -> int:
             return 2
         print(f"wrote {n} frames to {args.export}", file=sys.stderr)
     if getattr(args, "bus", False):
-        from drivers.bus import BusOpenError, bus_kwargs_from_args, open_bus
+        from hybrid_hil.drivers.bus import BusOpenError, bus_kwargs_from_args, open_bus
         try:
             bus = open_bus(None, **(bus_kwargs_from_args(args) or {}))
         except BusOpenError as exc:

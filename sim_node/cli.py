@@ -34,9 +34,9 @@ from pathlib import Path
 
 import yaml
 
-from hil.cli import UsageError
-from hil.config import ConfigError, apply_override, build, parse_yaml, to_plain
-from sim_node.config import SimConfig
+from hybrid_hil.hil.cli import UsageError
+from hybrid_hil.hil.config import ConfigError, apply_override, build, parse_yaml, to_plain
+from hybrid_hil.sim_node.config import SimConfig
 
 RECV_ERRORS_FATAL = 50
 """Receive errors in a row (nothing received in between) after which the bus counts as gone."""
@@ -49,7 +49,7 @@ def load_sim_config(config: str | None = None, overrides=(), clock: str | None =
 
     ConfigError (one line naming the file and the key path) on anything wrong.
     """
-    from hil.experiment import Experiment, experiment_from_text, experiment_text
+    from hybrid_hil.hil.experiment import Experiment, experiment_from_text, experiment_text
 
     text, source = (None, "defaults")
     data: dict = {}
@@ -88,7 +88,7 @@ def _where(kwargs: dict) -> str:
 
 
 def main(args) -> int:
-    from drivers.bus import bus_kwargs_from_args, open_bus
+    from hybrid_hil.drivers.bus import bus_kwargs_from_args, open_bus
 
     bus_kwargs = bus_kwargs_from_args(args)
     if bus_kwargs is None:
@@ -114,8 +114,8 @@ def main(args) -> int:
     node = None
     try:
         if args.out:
-            from hil.run import frame_tap, truth_recorder
-            from logs.recorder import Recorder, RecorderError, run_description
+            from hybrid_hil.hil.run import frame_tap, truth_recorder
+            from hybrid_hil.logs.recorder import Recorder, RecorderError, run_description
             Path(args.out).parent.mkdir(parents=True, exist_ok=True)
             effective = yaml.safe_dump(to_plain(sim), sort_keys=False)
             meta, att = run_description(
@@ -129,7 +129,7 @@ def main(args) -> int:
             except RecorderError as exc:
                 raise UsageError(str(exc)) from None
         bus = open_bus(None, **bus_kwargs)
-        from sim_node.node import SimNode
+        from hybrid_hil.sim_node.node import SimNode
         stamp = time.time_ns
         try:
             node = SimNode(bus, sim,
@@ -158,7 +158,7 @@ def main(args) -> int:
 
 def _serve(node, sim: SimConfig, duration: float | None, stop: dict, say, quiet: bool, where: str) -> str:
     """The node's loop; returns "" on a normal end, else what went wrong (one line)."""
-    from drivers.ports import EventKind
+    from hybrid_hil.drivers.ports import EventKind
 
     wall = sim.node.clock == "wall"
     # wall clock: the heartbeat and the watchdog run between frames, so wake often

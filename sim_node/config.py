@@ -9,10 +9,10 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal
 
-from sim_node.encoders import EncoderParams
-from sim_node.plant import PlantParams
-from sim_node.surface import SurfaceScenario
-from sim_node.wrist import WristParams
+from hybrid_hil.sim_node.encoders import EncoderParams
+from hybrid_hil.sim_node.plant import PlantParams
+from hybrid_hil.sim_node.surface import SurfaceScenario
+from hybrid_hil.sim_node.wrist import WristParams
 
 
 @dataclass(frozen=True)

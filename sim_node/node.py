@@ -27,13 +27,13 @@ from typing import Callable
 
 import can
 
-from drivers.contract import load_contract
-from drivers.ports import (DeviceState, EStopReason, EStopSource, FaultCode, Port, Request,
+from hybrid_hil.drivers.contract import load_contract
+from hybrid_hil.drivers.ports import (DeviceState, EStopReason, EStopSource, FaultCode, Port, Request,
                            TICK_MASK_ENCODER, TICK_MASK_GAUGE)
-from sim_node.config import SimConfig
-from sim_node.encoders import quantize
-from sim_node.plant import ArmPlant, PlantOutputs
-from sim_node.wrist import WristSensor
+from hybrid_hil.sim_node.config import SimConfig
+from hybrid_hil.sim_node.encoders import quantize
+from hybrid_hil.sim_node.plant import ArmPlant, PlantOutputs
+from hybrid_hil.sim_node.wrist import WristSensor
 
 TruthHook = Callable[[float, PlantOutputs, tuple[float, float], "SimNode"], None]
 
@@ -156,7 +156,7 @@ class SimNode:
             self.fault = FaultCode.NONE
             self.tau = (0.0, 0.0)
         elif request == Request.START_CALIBRATION and self.state == DeviceState.READY:
-            from drivers.loadsets import default_load_set
+            from hybrid_hil.drivers.loadsets import default_load_set
             fx = self.config.fixture
             fit, validation = default_load_set(n_fit=fx.loads, n_validation=fx.validation_loads, seed=fx.seed)
             self.fixture = Fixture(list(fit) + list(validation), fx.settle_ticks, fx.hold_ticks)

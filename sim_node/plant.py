@@ -69,8 +69,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from drivers.arm import ArmGeometry, hand_position, inverse_kinematics, jacobian
-from sim_node.surface import SurfaceScenario
+from hybrid_hil.drivers.arm import ArmGeometry, hand_position, inverse_kinematics, jacobian
+from hybrid_hil.sim_node.surface import SurfaceScenario
 
 
 # ---------------------------------------------------------------------------------- params

@@ -3,7 +3,7 @@ import argparse
 
 import pytest
 
-from drivers.bus import BusOpenError, add_bus_arguments, bus_kwargs_from_args, open_bus
+from hybrid_hil.drivers.bus import BusOpenError, add_bus_arguments, bus_kwargs_from_args, open_bus
 
 
 def parse(argv):

@@ -8,11 +8,11 @@ import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from drivers.calibration import (AXES, DEFAULT_FULL_SCALE, AxisErrors, Calibration, CalibrationError,
+from hybrid_hil.drivers.calibration import (AXES, DEFAULT_FULL_SCALE, AxisErrors, Calibration, CalibrationError,
                                  FitReport, check_load_set, check_quality, dumps, evaluate, fit, load,
                                  loads, nominal_calibration, save, tare, to_dict)
-from drivers.loadsets import default_load_set, load_load_set, weight_wrench
-from sim_node.wrist import SPARSITY, WristParams, WristSensor, nominal_sensitivity
+from hybrid_hil.drivers.loadsets import default_load_set, load_load_set, weight_wrench
+from hybrid_hil.sim_node.wrist import SPARSITY, WristParams, WristSensor, nominal_sensitivity
 
 FS = np.array(DEFAULT_FULL_SCALE)
 DATE = "2024-05-06T07:08:09+00:00"

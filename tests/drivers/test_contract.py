@@ -6,7 +6,7 @@ import sys
 import pytest
 from hypothesis import given, strategies as st
 
-from drivers.contract import EncodeError, dbc_path, frame_bits_worst_case, load_contract
+from hybrid_hil.drivers.contract import EncodeError, dbc_path, frame_bits_worst_case, load_contract
 
 CONTRACT = load_contract()
 NAMES = sorted(CONTRACT.messages)

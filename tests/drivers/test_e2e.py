@@ -1,8 +1,8 @@
 """E2E receiver: classification and counting of every frame class."""
 from hypothesis import given, strategies as st
 
-from drivers.contract import load_contract
-from drivers.e2e import E2EReceiver, FrameStatus, crc8
+from hybrid_hil.drivers.contract import load_contract
+from hybrid_hil.drivers.e2e import E2EReceiver, FrameStatus, crc8
 
 CODEC = load_contract()["Sync"]
 

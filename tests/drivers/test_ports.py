@@ -6,8 +6,8 @@ import uuid
 import can
 import pytest
 
-from drivers.contract import load_contract
-from drivers.ports import ControllerPort, DeviceState, EventKind, FaultCode
+from hybrid_hil.drivers.contract import load_contract
+from hybrid_hil.drivers.ports import ControllerPort, DeviceState, EventKind, FaultCode
 
 C = load_contract()
 

@@ -16,8 +16,8 @@ require_vcan()
 
 import can  # noqa: E402
 
-from drivers.contract import load_contract  # noqa: E402
-from drivers.ports import ControllerPort  # noqa: E402
+from hybrid_hil.drivers.contract import load_contract  # noqa: E402
+from hybrid_hil.drivers.ports import ControllerPort  # noqa: E402
 
 C = load_contract()
 

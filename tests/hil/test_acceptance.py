@@ -8,7 +8,7 @@ import json
 
 import pytest
 
-from hil.cli import main
+from hybrid_hil.hil.cli import main
 
 
 def hil_run(capsys, name, *extra):

@@ -25,12 +25,12 @@ import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from drivers.contract import load_contract
-from drivers.e2e import crc8_continue, crc8_prefix
-from drivers.ports import ControllerPort, Port
-from hil.cli import main
-from hil.config import ConfigError
-from hil.experiment import experiment_from_text, experiment_text
+from hybrid_hil.drivers.contract import load_contract
+from hybrid_hil.drivers.e2e import crc8_continue, crc8_prefix
+from hybrid_hil.drivers.ports import ControllerPort, Port
+from hybrid_hil.hil.cli import main
+from hybrid_hil.hil.config import ConfigError
+from hybrid_hil.hil.experiment import experiment_from_text, experiment_text
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "tests" / "data"
@@ -105,7 +105,7 @@ def test_bad_input_in_a_real_process(path):
     """The same through the installed command: exit status 2, one stderr line, nothing on stdout."""
     argv = ["run", str(path), "--no-record"] if "bad_configs" in str(path) else \
         ["run", "fig7", "--calibration", str(path), "--no-record"]
-    res = subprocess.run([sys.executable, "-m", "hil.cli"] + argv, cwd=ROOT, capture_output=True, text=True,
+    res = subprocess.run([sys.executable, "-m", "hybrid_hil.hil.cli"] + argv, cwd=ROOT, capture_output=True, text=True,
                          timeout=120)
     assert res.returncode == 2, res.stderr
     assert len(res.stderr.strip().splitlines()) == 1 and res.stderr.startswith("hil: error: "), res.stderr
@@ -178,9 +178,9 @@ def mutated_configs(draw):
 
 def _build_everything(exp) -> None:
     """What hil run builds from a loaded experiment before the first cycle (not the bus)."""
-    from hil.controller import HybridController
-    from sim_node.node import SimNode
-    from drivers.inproc import InProcessBus
+    from hybrid_hil.hil.controller import HybridController
+    from hybrid_hil.sim_node.node import SimNode
+    from hybrid_hil.drivers.inproc import InProcessBus
     HybridController(exp.controller_params())
     sim = exp.sim_config()
     bus = InProcessBus("fuzz-config")
@@ -223,7 +223,7 @@ def test_fuzzed_text_raises_only_config_errors(text):
                           st.sampled_from(["1", "-1", "nan", "inf", "[1, 2]", "{a: 1}", "x", "", "true", "null",
                                            "1e9", "0"])), max_size=3))
 def test_fuzzed_set_overrides_raise_only_config_errors(sets):
-    from hil.experiment import load_experiment
+    from hybrid_hil.hil.experiment import load_experiment
     try:
         exp = load_experiment("fig7", [f"{k}={v}" for k, v in sets])
     except ConfigError as exc:
@@ -263,9 +263,9 @@ def frames(draw):
 
 
 def _node():
-    from drivers.inproc import InProcessBus
-    from hil.experiment import load_experiment
-    from sim_node.node import SimNode
+    from hybrid_hil.drivers.inproc import InProcessBus
+    from hybrid_hil.hil.experiment import load_experiment
+    from hybrid_hil.sim_node.node import SimNode
     bus = InProcessBus("fuzz-frames")
     return SimNode(bus, load_experiment("fig7").sim_config()), bus
 
@@ -276,8 +276,8 @@ _NODE = {}
 @settings(max_examples=300, deadline=None)
 @given(st.lists(frames(), min_size=1, max_size=20))
 def test_fuzzed_frames_never_raise_in_the_controller_port(msgs):
-    from drivers import calibration as cal_mod
-    from drivers.inproc import InProcessBus
+    from hybrid_hil.drivers import calibration as cal_mod
+    from hybrid_hil.drivers.inproc import InProcessBus
     bus = InProcessBus("fuzz-ctl")
     try:
         port = ControllerPort(bus, calibration=cal_mod.nominal_calibration())
@@ -303,7 +303,7 @@ def test_fuzzed_frames_never_raise_in_the_node(msgs):
 
 
 def test_port_dispatch_counts_what_is_not_ours():
-    from drivers.inproc import InProcessBus
+    from hybrid_hil.drivers.inproc import InProcessBus
     bus = InProcessBus("fuzz-count")
     try:
         port = Port(bus)

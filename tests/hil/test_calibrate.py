@@ -5,13 +5,13 @@ import uuid
 
 import numpy as np
 
-from drivers import calibration as cal_mod
-from drivers.contract import load_contract
-from drivers.e2e import AliveCounter
-from drivers.inproc import InProcessBus
-from drivers.loadsets import default_load_set
-from hil.cli import main
-from sim_node.wrist import WristParams, WristSensor
+from hybrid_hil.drivers import calibration as cal_mod
+from hybrid_hil.drivers.contract import load_contract
+from hybrid_hil.drivers.e2e import AliveCounter
+from hybrid_hil.drivers.inproc import InProcessBus
+from hybrid_hil.drivers.loadsets import default_load_set
+from hybrid_hil.hil.cli import main
+from hybrid_hil.sim_node.wrist import WristParams, WristSensor
 
 
 def cli(capsys, *argv):

@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from hil.cli import main
+from hybrid_hil.hil.cli import main
 
 
 def run_cli(capsys, *argv):
@@ -46,7 +46,7 @@ def test_recording_replays_and_reruns_exactly(capsys, tmp_path):
 
 
 def test_calibration_file_makes_the_sensed_wrench_the_true_one(capsys, tmp_path):
-    from logs.reader import LogReader
+    from hybrid_hil.logs.reader import LogReader
     cal = tmp_path / "wrist.yaml"
     rc, out, _ = run_cli(capsys, "calibrate", "--out", str(cal), "--no-record")
     assert rc == 0 and cal.is_file()

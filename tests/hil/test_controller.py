@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 from hypothesis import given, strategies as st
 
-from drivers.arm import ArmGeometry, hand_position, hand_rotation, inverse_kinematics, jacobian
-from hil.config import build, to_plain
-from hil.controller import (ConstraintFrame, ContactObserverParams, ControllerParams, Fault, ForceGains,
+from hybrid_hil.drivers.arm import ArmGeometry, hand_position, hand_rotation, inverse_kinematics, jacobian
+from hybrid_hil.hil.config import build, to_plain
+from hybrid_hil.hil.controller import (ConstraintFrame, ContactObserverParams, ControllerParams, Fault, ForceGains,
                             ForceHold, HybridController, LowRateGains, PositionGains, make_controller, presets)
 
 ORIGIN = (0.0, -0.30)
@@ -297,7 +297,7 @@ def test_rate_is_fixed_at_construction():
 # -- acceptance on the simulated rig (hil/offline.py: plant + controller in lockstep) -------------
 # Each run is a few tenths of a second (the plant is numba-compiled); the whole block ~3 s.
 
-from hil.offline import experiment, run_offline  # noqa: E402
+from hybrid_hil.hil.offline import experiment, run_offline  # noqa: E402
 
 
 @pytest.fixture(scope="module")

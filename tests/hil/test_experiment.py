@@ -1,9 +1,9 @@
 """Experiment files: the shipped runs load, overrides apply, bad values are refused with key paths."""
 import pytest
 
-from hil.config import ConfigError
-from hil.experiment import load_experiment, shipped_experiments
-from hil.trajectory import Sinusoid, Step
+from hybrid_hil.hil.config import ConfigError
+from hybrid_hil.hil.experiment import load_experiment, shipped_experiments
+from hybrid_hil.hil.trajectory import Sinusoid, Step
 
 
 def test_shipped_experiments_load_and_describe_the_paper():

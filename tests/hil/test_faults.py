@@ -20,15 +20,15 @@ from typing import Any, Callable
 
 import pytest
 
-from drivers.contract import load_contract
-from drivers.faults import RECV, SEND, FaultRule, FaultyBus, JunkFlood, JunkSpec, TickWindow
-from drivers.ports import ControllerPort, DeviceState, Request
-from hil.calibrate import calibrate_embedded
-from hil.controller import HybridController
-from hil.experiment import load_experiment
-from hil.loop import ControlLoop, LoopResult, StopRequest, install_signal_handlers
-from hil.rig import EmbeddedRig
-from hil.summary import run_metrics
+from hybrid_hil.drivers.contract import load_contract
+from hybrid_hil.drivers.faults import RECV, SEND, FaultRule, FaultyBus, JunkFlood, JunkSpec, TickWindow
+from hybrid_hil.drivers.ports import ControllerPort, DeviceState, Request
+from hybrid_hil.hil.calibrate import calibrate_embedded
+from hybrid_hil.hil.controller import HybridController
+from hybrid_hil.hil.experiment import load_experiment
+from hybrid_hil.hil.loop import ControlLoop, LoopResult, StopRequest, install_signal_handlers
+from hybrid_hil.hil.rig import EmbeddedRig
+from hybrid_hil.hil.summary import run_metrics
 
 CONTRACT = load_contract()
 ID = {name: codec.frame_id for name, codec in CONTRACT.messages.items()}
@@ -165,7 +165,7 @@ class Harness:
 
     def send_as_controller(self, n: int, tau: tuple[float, float]) -> None:
         """`n` valid, enabled commands from a second controller port (bypassing the injector), then the node's turn."""
-        from drivers.inproc import InProcessBus
+        from hybrid_hil.drivers.inproc import InProcessBus
         bus = InProcessBus(self.rig.controller_bus.channel)
         try:
             port = ControllerPort(bus)
@@ -498,7 +498,7 @@ def scenario_overforce(velocity: float = -0.05) -> ScenarioResult:
 
 
 def _read_recording(path) -> dict[str, Any]:
-    from logs.reader import read_log
+    from hybrid_hil.logs.reader import read_log
     msgs, reader = read_log(path)
     rep = reader.report
     return {"complete": rep.complete, "clean_close": rep.clean_close, "footer": rep.footer,
@@ -510,7 +510,7 @@ def _read_recording(path) -> dict[str, Any]:
 
 def scenario_sigint(path) -> ScenarioResult:
     """A real SIGINT to this process mid-run (hil run's handlers): safe stop, the recording closed and complete."""
-    from logs.recorder import Recorder
+    from hybrid_hil.logs.recorder import Recorder
     rec = Recorder(path, {"experiment": "fig7", "scenario": "sigint"}).start()
     h = Harness(recorder=rec)
     at = h.fault_tick()
@@ -549,8 +549,8 @@ def scenario_controller_silent(cycles: int = 100, poll_s: float = 0.0005, watchd
     The watchdog is set to `watchdog_ms` (the default 20 ms would trip on a
     stall of this loaded host's test thread before the silence begins).
     """
-    from drivers.inproc import InProcessBus
-    from sim_node.node import SimNode
+    from hybrid_hil.drivers.inproc import InProcessBus
+    from hybrid_hil.sim_node.node import SimNode
     exp = load_experiment("fig7", ["clock=wall", f"sim.node.watchdog_ms={watchdog_ms}"])
     sim = exp.sim_config()
     channel = f"silent-{os.getpid()}-{time.perf_counter_ns()}"
@@ -593,7 +593,7 @@ def scenario_controller_silent(cycles: int = 100, poll_s: float = 0.0005, watchd
 # the injector itself
 # ------------------------------------------------------------------------------------------
 def _pair(name: str):
-    from drivers.inproc import InProcessBus
+    from hybrid_hil.drivers.inproc import InProcessBus
     return InProcessBus(name), InProcessBus(name)
 
 
@@ -652,7 +652,7 @@ def test_drops_come_in_bursts_and_every_frame_is_accounted():
 
 
 def test_blackout_by_count_and_by_switch():
-    from drivers.faults import Switch
+    from hybrid_hil.drivers.faults import Switch
     out, fb = _through([FaultRule(ids=frozenset({0x101}), blackout_frames=(10, 5))], n=300)
     idx = [m.data[0] | m.data[1] << 8 for m in out if m.arbitration_id == 0x101]
     lost = sorted(set(range(1, 300, 3)) - set(idx))
@@ -800,7 +800,7 @@ def test_random_loss_keeps_fig7_metrics_within_20pct_for_every_seed():
 
 
 def test_sensor_blackout_safe_stops_at_the_timeout_with_zero_torque_and_the_fault_recorded(tmp_path):
-    from logs.recorder import Recorder
+    from hybrid_hil.logs.recorder import Recorder
     path = tmp_path / "blackout.mcap"
     rec = Recorder(path, {"scenario": "sensor blackout"}).start()
     try:
@@ -869,7 +869,7 @@ def test_junk_flood_over_all_ids_every_frame_accounted_and_fail_safe():
 
 
 def test_junk_flood_wall_clock_thread_every_frame_ignored():
-    from drivers.inproc import InProcessBus
+    from hybrid_hil.drivers.inproc import InProcessBus
     cal = Harness(("duration_s=0.2",)).port.wrist.calibration
     h = Harness(("duration_s=0.5", "settle_s=0.1"), lockstep=False, calibration=cal)
     src = InProcessBus(h.rig.controller_bus.channel)

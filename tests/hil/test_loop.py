@@ -2,12 +2,12 @@
 import numpy as np
 import pytest
 
-from drivers.calibration import nominal_calibration
-from drivers.ports import ControllerPort, DeviceState
-from hil.controller import HybridController
-from hil.experiment import load_experiment
-from hil.loop import ControlLoop, StopRequest
-from hil.rig import EmbeddedRig
+from hybrid_hil.drivers.calibration import nominal_calibration
+from hybrid_hil.drivers.ports import ControllerPort, DeviceState
+from hybrid_hil.hil.controller import HybridController
+from hybrid_hil.hil.experiment import load_experiment
+from hybrid_hil.hil.loop import ControlLoop, StopRequest
+from hybrid_hil.hil.rig import EmbeddedRig
 
 
 def run(name="fig7", overrides=(), stop_at=None, **loop_kwargs):

@@ -31,8 +31,8 @@ from pathlib import Path
 
 import pytest
 
-from drivers.contract import load_contract
-from drivers.ports import DeviceState, FaultCode
+from hybrid_hil.drivers.contract import load_contract
+from hybrid_hil.drivers.ports import DeviceState, FaultCode
 
 ROOT = Path(__file__).resolve().parents[2]
 NETNS = ROOT.parent / "shared" / "netns" / "run-in-netns"
@@ -50,7 +50,7 @@ def _interfaces() -> set[str]:
 ASKED_NETNS = os.environ.get("HIL_IN_NETNS") == "1"
 IN_NETNS = ASKED_NETNS and _interfaces() == {"lo"}
 HAVE_MSGPACK = importlib.util.find_spec("msgpack") is not None
-HIL = [sys.executable, "-m", "hil.cli"]
+HIL = [sys.executable, "-m", "hybrid_hil.hil.cli"]
 C = load_contract()
 CMD, STATUS, CONTROL = C["ActuatorCommand"], C["DeviceStatus"], C["DeviceControl"]
 RELAXED = ["--set", "limits.sensor_timeout_ms=1000", "--set", "limits.status_timeout_ms=3000"]
@@ -114,7 +114,7 @@ class Proc:
 
 
 def read_recording(path) -> dict:
-    from logs.reader import read_log
+    from hybrid_hil.logs.reader import read_log
     msgs, reader = read_log(path)
     rep = reader.report
     tx = [m.data for m in msgs.get("can_tx", [])]
@@ -162,7 +162,7 @@ def scenario_sigkill_embedded(tmp: Path, after_s: float = 1.0) -> dict:
                     "--set", "sim.node.watchdog_ms=1000"] + RELAXED)
     # --quiet prints nothing before the loop: wait for the recording to carry controller states
     t_end = time.monotonic() + STARTUP_S
-    from logs.reader import LogReader
+    from hybrid_hil.logs.reader import LogReader
     while time.monotonic() < t_end and p.p.poll() is None:
         if out.exists() and out.stat().st_size > 200_000:
             if any(True for _ in LogReader(out, topics=["controller"])):

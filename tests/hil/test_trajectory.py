@@ -3,8 +3,8 @@ import math
 import pytest
 from hypothesis import given, strategies as st
 
-from hil.config import ConfigError, build
-from hil.trajectory import (Constant, Ramp, Segment, Sequence, Sinusoid, Step, TaskTrajectory, from_mapping,
+from hybrid_hil.hil.config import ConfigError, build
+from hybrid_hil.hil.trajectory import (Constant, Ramp, Segment, Sequence, Sinusoid, Step, TaskTrajectory, from_mapping,
                             rate, value)
 
 finite = st.floats(-1e3, 1e3, allow_nan=False)

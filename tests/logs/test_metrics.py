@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from logs.metrics import (MetricError, RunArrays, coupling, lowpass_zero_phase, overshoot_pct, rise_time_10_90,
+from hybrid_hil.logs.metrics import (MetricError, RunArrays, coupling, lowpass_zero_phase, overshoot_pct, rise_time_10_90,
                           steady_state_max_error, summarize, time_out_of_contact, tracking_max, tracking_rms)
 
 FS = 1000.0

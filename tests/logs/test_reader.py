@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from logs.reader import LogReader, read_log, read_messages, run_info
-from logs.recorder import McapFile, Recorder
+from hybrid_hil.logs.reader import LogReader, read_log, read_messages, run_info
+from hybrid_hil.logs.recorder import McapFile, Recorder
 
 mcap_reader = pytest.importorskip("mcap.reader")
 from mcap.exceptions import EndOfFile  # noqa: E402
@@ -195,7 +195,7 @@ def test_file_without_summary_from_abandon(tmp_path):
     f = McapFile(str(p), library="t")
     sid = f.add_schema("hil_msgs/msg/GaugeCounts", "ros2msg", b"")
     cid = f.add_channel("/wrist/gauges", "cdr", sid, {})
-    from logs.ros2 import enc_gauge_counts
+    from hybrid_hil.logs.ros2 import enc_gauge_counts
     f.add_message(cid, 0, T0, enc_gauge_counts("")(T0, (1, 2, 3)))
     f.close_chunk()
     f.add_message(cid, 1, T0 + 1, enc_gauge_counts("")(T0 + 1, (4, 5, 6)))  # never closed
@@ -209,7 +209,7 @@ def test_file_without_summary_from_abandon(tmp_path):
 # --------------------------------------------------------------------------
 
 can = pytest.importorskip("can")
-from logs import canio  # noqa: E402
+from hybrid_hil.logs import canio  # noqa: E402
 
 
 def sample_frames(n=20):
@@ -283,8 +283,8 @@ def _fake_dist(tmp_path):
     d.mkdir(parents=True)
     (d / "METADATA").write_text("Metadata-Version: 2.1\nName: hil-canio-probe\nVersion: 0.0\n")
     (d / "entry_points.txt").write_text(
-        '[can.io.message_writer]\n.mcap = logs.canio:MCAPWriter\n\n'
-        '[can.io.message_reader]\n.mcap = logs.canio:MCAPReader\n')
+        '[can.io.message_writer]\n.mcap = hybrid_hil.logs.canio:MCAPWriter\n\n'
+        '[can.io.message_reader]\n.mcap = hybrid_hil.logs.canio:MCAPReader\n')
     return tmp_path / "site"
 
 

@@ -11,10 +11,10 @@ import time
 
 import pytest
 
-from logs import ros2
-from logs.reader import LogReader, run_info
-from logs.recorder import Recorder, RecorderError, run_description
-from logs.topics import TOPICS
+from hybrid_hil.logs import ros2
+from hybrid_hil.logs.reader import LogReader, run_info
+from hybrid_hil.logs.recorder import Recorder, RecorderError, run_description
+from hybrid_hil.logs.topics import TOPICS
 
 mcap_reader = pytest.importorskip("mcap.reader")
 mcap_ros2_decoder = pytest.importorskip("mcap_ros2.decoder")
@@ -259,7 +259,7 @@ def test_sigkill_leaves_a_readable_file(tmp_path):
     path = tmp_path / "killed.mcap"
     code = textwrap.dedent(f"""
         import sys, time
-        from logs.recorder import Recorder
+        from hybrid_hil.logs.recorder import Recorder
         rec = Recorder({str(path)!r}, {{"experiment": "killed"}}, {{"config.yaml": "a: 1\\n"}}).start()
         i = 0
         print("ready", flush=True)
@@ -285,7 +285,7 @@ def test_sigkill_leaves_a_readable_file(tmp_path):
 
 def test_exit_without_close_still_writes_the_footer(tmp_path):
     path = tmp_path / "atexit.mcap"
-    code = (f"from logs.recorder import Recorder\nrec = Recorder({str(path)!r}).start()\n"
+    code = (f"from hybrid_hil.logs.recorder import Recorder\nrec = Recorder({str(path)!r}).start()\n"
             "for i in range(50):\n    rec.put('gauges', 1_700_000_000_000_000_000 + i, (i, i))\n")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60, cwd=os.getcwd())
     r = LogReader(path)

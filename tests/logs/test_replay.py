@@ -7,13 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from logs import metrics, replay, ros2
-from logs.recorder import Recorder
+from hybrid_hil.logs import metrics, replay, ros2
+from hybrid_hil.logs.recorder import Recorder
 
 can = pytest.importorskip("can")
-pytest.importorskip("hil.experiment")
-from drivers.contract import load_contract  # noqa: E402
-from hil.experiment import experiment_text  # noqa: E402
+pytest.importorskip("hybrid_hil.hil.experiment")
+from hybrid_hil.drivers.contract import load_contract  # noqa: E402
+from hybrid_hil.hil.experiment import experiment_text  # noqa: E402
 
 T0 = 1_700_000_000_000_000_000
 RATE = 1000
@@ -110,7 +110,7 @@ def test_text_summary_and_cli_json(log, capsys):
 
 
 def test_hil_cli_namespace_is_accepted(log, capsys):
-    from hil.cli import build_parser
+    from hybrid_hil.hil.cli import build_parser
     args = build_parser().parse_args(["replay", str(log), "--json"])
     assert replay.main(args) == 0
     assert json.loads(capsys.readouterr().out)["metrics"]["family"] == "fig7"

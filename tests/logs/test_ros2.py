@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from logs import ros2
-from logs.topics import TOPICS
+from hybrid_hil.logs import ros2
+from hybrid_hil.logs.topics import TOPICS
 
 mcap_ros2_decoder = pytest.importorskip("mcap_ros2.decoder")
 from mcap.records import Schema  # noqa: E402

@@ -19,19 +19,19 @@ import uuid
 import numpy as np
 import pytest
 
-from drivers.arm import jacobian
-from drivers.contract import load_contract
-from drivers.inproc import InProcessBus
-from drivers.loadsets import default_load_set
-from drivers.ports import ControllerPort, DeviceState, EStopReason, EventKind, FaultCode, Request
-from hil.cli import main as hil_main
-from hil.config import ConfigError
-from sim_node.cli import load_sim_config
-from sim_node.config import FaultKnobs, FixtureParams, NodeParams, SimConfig
-from sim_node.encoders import quantize
-from sim_node.node import SimNode
-from sim_node.plant import ArmPlant
-from sim_node.wrist import WristSensor
+from hybrid_hil.drivers.arm import jacobian
+from hybrid_hil.drivers.contract import load_contract
+from hybrid_hil.drivers.inproc import InProcessBus
+from hybrid_hil.drivers.loadsets import default_load_set
+from hybrid_hil.drivers.ports import ControllerPort, DeviceState, EStopReason, EventKind, FaultCode, Request
+from hybrid_hil.hil.cli import main as hil_main
+from hybrid_hil.hil.config import ConfigError
+from hybrid_hil.sim_node.cli import load_sim_config
+from hybrid_hil.sim_node.config import FaultKnobs, FixtureParams, NodeParams, SimConfig
+from hybrid_hil.sim_node.encoders import quantize
+from hybrid_hil.sim_node.node import SimNode
+from hybrid_hil.sim_node.plant import ArmPlant
+from hybrid_hil.sim_node.wrist import WristSensor
 
 C = load_contract()
 SENSOR_IDS = {C[n].frame_id for n in ("JointEncoders", "GaugesA", "GaugesB")}
@@ -507,14 +507,14 @@ def test_sim_config_from_an_experiment_a_bare_file_and_flags(tmp_path):
 
 def test_hil_sim_serves_a_controller_records_it_and_stops_on_sigint(tmp_path, capsys):
     """`hil sim -i hil_inproc` in this (main) thread, a controller in another; SIGINT ends it with 0."""
-    from logs.reader import read_log, run_info
+    from hybrid_hil.logs.reader import read_log, run_info
     channel = f"test-cli-{uuid.uuid4().hex}"
     out = tmp_path / "node.mcap"
     result = {}
 
     def controller():
         try:
-            from drivers import inproc
+            from hybrid_hil.drivers import inproc
             deadline = time.monotonic() + 20.0
             while len(inproc._channels.get(channel, ())) < 1 and time.monotonic() < deadline:
                 time.sleep(0.01)          # the node's bus has joined the channel
@@ -563,7 +563,7 @@ def test_hil_sim_serves_a_controller_records_it_and_stops_on_sigint(tmp_path, ca
 
 
 def test_hil_sim_as_a_process_exits_0_on_sigterm():
-    proc = subprocess.Popen([sys.executable, "-m", "hil.cli", "sim", "-i", "virtual", "-c", f"t-{uuid.uuid4().hex}",
+    proc = subprocess.Popen([sys.executable, "-m", "hybrid_hil.hil.cli", "sim", "-i", "virtual", "-c", f"t-{uuid.uuid4().hex}",
                              "--clock", "wall"], stderr=subprocess.PIPE, text=True)
     try:
         line = proc.stderr.readline()

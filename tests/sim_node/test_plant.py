@@ -14,10 +14,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from drivers.arm import hand_position, jacobian
-from sim_node.encoders import EncoderParams, quantize
-from sim_node.plant import NO_FRICTION, ArmPlant, FrictionParams, PlantParams
-from sim_node.surface import SurfaceScenario
+from hybrid_hil.drivers.arm import hand_position, jacobian
+from hybrid_hil.sim_node.encoders import EncoderParams, quantize
+from hybrid_hil.sim_node.plant import NO_FRICTION, ArmPlant, FrictionParams, PlantParams
+from hybrid_hil.sim_node.surface import SurfaceScenario
 
 FAR = SurfaceScenario(offset=100.0)   # a surface the hand never reaches
 
@@ -361,8 +361,8 @@ def test_viscous_friction_slows_a_sliding_joint():
 # ----------------------------------------------------------------------- pure-Python fallback
 _SCRIPT = """
 import json
-from sim_node.plant import ArmPlant
-from sim_node.surface import SurfaceScenario
+from hybrid_hil.sim_node.plant import ArmPlant
+from hybrid_hil.sim_node.surface import SurfaceScenario
 p = ArmPlant(surface=SurfaceScenario(kind="ramp", ramp_start=0.0, ramp_end=0.01, ramp_velocity=0.05))
 tau = p.place_touching(0.40, preload=3.0)
 p.advance((tau[0] + 6.5, tau[1] + 8.0), 0.02)

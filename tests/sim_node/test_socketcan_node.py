@@ -28,12 +28,12 @@ os.environ.setdefault("NUMBA_DISABLE_JIT", "1")   # before numba is imported (se
 import can  # noqa: E402
 import numba  # noqa: E402
 
-from drivers.arm import jacobian  # noqa: E402
-from drivers.contract import load_contract  # noqa: E402
-from drivers.inproc import InProcessBus  # noqa: E402
-from drivers.ports import ControllerPort, DeviceState, FaultCode, Request  # noqa: E402
-from sim_node.config import NodeParams, SimConfig  # noqa: E402
-from sim_node.node import SimNode  # noqa: E402
+from hybrid_hil.drivers.arm import jacobian  # noqa: E402
+from hybrid_hil.drivers.contract import load_contract  # noqa: E402
+from hybrid_hil.drivers.inproc import InProcessBus  # noqa: E402
+from hybrid_hil.drivers.ports import ControllerPort, DeviceState, FaultCode, Request  # noqa: E402
+from hybrid_hil.sim_node.config import NodeParams, SimConfig  # noqa: E402
+from hybrid_hil.sim_node.node import SimNode  # noqa: E402
 
 C = load_contract()
 SENSOR_IDS = {C[n].frame_id for n in ("JointEncoders", "GaugesA", "GaugesB")}
@@ -108,7 +108,7 @@ def test_hil_sim_process_on_vcan0_answers_a_controller_and_exits_0_on_sigint():
     frames: list[tuple[int, bytes]] = []
     port = ControllerPort(bus, tap=lambda t, m, rx: rx and frames.append((m.arbitration_id, bytes(m.data))))
     env = dict(os.environ, NUMBA_DISABLE_JIT="1" if numba.config.DISABLE_JIT else "0", PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen([sys.executable, "-m", "hil.cli", "sim", "-i", "socketcan", "-c", "vcan0",
+    proc = subprocess.Popen([sys.executable, "-m", "hybrid_hil.hil.cli", "sim", "-i", "socketcan", "-c", "vcan0",
                              "--clock", "lockstep", "--rate", f"{RATE:g}"],
                             stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=env)
     lines: "queue.Queue[str]" = queue.Queue()

@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sim_node.plant import ArmPlant, PlantParams
-from sim_node.surface import SurfaceScenario, SurfaceSegment
+from hybrid_hil.sim_node.plant import ArmPlant, PlantParams
+from hybrid_hil.sim_node.surface import SurfaceScenario, SurfaceSegment
 
 FIG8 = SurfaceScenario(kind="ramp")   # defaults: 0.65 cm/s from 1 s to 3 s
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from sim_node.wrist import (AXES, SPARSITY, WristParams, WristSensor, hand_wrench, load_share,
+from hybrid_hil.sim_node.wrist import (AXES, SPARSITY, WristParams, WristSensor, hand_wrench, load_share,
                             nominal_sensitivity)
 
 # Craig, Introduction to Robotics: which gauges (1-based) each axis is computed from.
