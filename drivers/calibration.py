@@ -383,11 +383,12 @@ def check_quality(report: FitReport | None, threshold_pct: float = 1.0) -> list[
 
 
 def tare(cal: Calibration, no_load_samples, known_wrench=None, *, date: str | None = None,
-         counts_range=COUNTS_RANGE_12BIT) -> Calibration:
+         counts_range=COUNTS_RANGE_12BIT, check: bool = True, design: "Calibration | None" = None) -> Calibration:
     """Re-measure b from samples (n x 8 or 8) taken under a known wrench (default zero).
 
     b' = mean(g) - S w_known with S = pinv(C), so that C (mean(g) - b') = w_known.
     C, the fit report and the load set are kept; the date becomes the tare's.
+    ``check``: refuse a result that cannot be right for the wrist's design (``check_design``).
     """
     g = np.asarray(no_load_samples, dtype=float)
     if g.ndim == 1:
@@ -397,9 +398,12 @@ def tare(cal: Calibration, no_load_samples, known_wrench=None, *, date: str | No
     if w0.shape != (6,) or not np.all(np.isfinite(w0)):
         raise CalibrationError(f"known_wrench: expected 6 finite numbers, got {known_wrench}")
     b = mean[0] - cal.sensitivity() @ w0
-    return Calibration.from_arrays(cal.C, b, full_scale=cal.full_scale, sensor_id=cal.sensor_id,
-                                   date=date or _now_iso(), report=cal.report, fit_loads=cal.fit_loads,
-                                   validation_loads=cal.validation_loads)
+    out = Calibration.from_arrays(cal.C, b, full_scale=cal.full_scale, sensor_id=cal.sensor_id,
+                                  date=date or _now_iso(), report=cal.report, fit_loads=cal.fit_loads,
+                                  validation_loads=cal.validation_loads)
+    if check:
+        check_design(out, design, counts_range=counts_range)
+    return out
 
 
 def nominal_calibration(params=None) -> Calibration:
@@ -415,6 +419,80 @@ def nominal_calibration(params=None) -> Calibration:
     return Calibration.from_arrays(c, np.full(N_GAUGES, float(p.midscale)),
                                    full_scale=tuple(float(v) for v in p.full_scale),
                                    sensor_id="nominal", date="1970-01-01")
+
+
+# --------------------------------------------------------------------------------------------
+# plausibility against the sensor's design
+# --------------------------------------------------------------------------------------------
+DESIGN_FACTOR = 3.0
+"""Per-axis sensitivity allowed within 1/3..3x of the design's.  Gauge factor, bonding and
+amplifier gains put a real wrist within tens of % of its design (the simulated one within
+~3 %); the smallest unit mistake, lbf for N, is 4.45x, and mN, N*mm or counts-per-mV are
+1000x: 3x passes every sensor built to the design and refuses every unit error."""
+
+_DEFAULT_DESIGN: "Calibration | None" = None
+
+
+def _design(design: "Calibration | None") -> "Calibration":
+    global _DEFAULT_DESIGN
+    if design is not None:
+        return design
+    if _DEFAULT_DESIGN is None:
+        _DEFAULT_DESIGN = nominal_calibration()
+    return _DEFAULT_DESIGN
+
+
+def check_design(cal: Calibration, design: "Calibration | None" = None, *, factor: float = DESIGN_FACTOR,
+                 counts_range=COUNTS_RANGE_12BIT) -> None:
+    """Refuse a calibration that cannot be right for the wrist's design (``nominal_calibration()``).
+
+    One line naming what is wrong: the matrix all zeros; an axis whose
+    sensitivity (the norm of its row of C, wrench per count) is outside
+    1/factor..factor of the design's; a matrix of rank < 6; a condition number
+    (of C normalized by full scale) above factor^2 times the design's (what
+    the per-axis band alone allows on the design); a bias outside the ADC's
+    counts.  Raises CalibrationError.
+    """
+    ref = _design(design)
+    c, c0 = cal.C, ref.C
+    if not np.any(c):
+        raise CalibrationError("matrix: all zeros (no gauge reaches any axis)")
+    ratio = np.linalg.norm(c, axis=1) / np.linalg.norm(c0, axis=1)
+    for j, r in enumerate(ratio):
+        if not 1.0 / factor <= r <= factor:
+            how = "zero" if r == 0.0 else (f"{r:.3g}x the design's ({1.0 / r:.3g}x too small)" if r < 1.0
+                                           else f"{r:.3g}x the design's (too large)")
+            raise CalibrationError(f"matrix: {AXES[j]} sensitivity {how}; a wrist of this design is within "
+                                   f"1/{factor:g}..{factor:g}x")
+    fs = np.asarray(cal.full_scale, dtype=float)
+    cn = c / fs[:, None]
+    sv = np.linalg.svd(cn, compute_uv=False)
+    rank = int(np.sum(sv > sv[0] * 1e-9))
+    if rank < 6:
+        raise CalibrationError(f"matrix: rank-deficient (rank {rank} of 6): it cannot resolve all six axes")
+    cond = float(sv[0] / sv[-1])
+    fs0 = np.asarray(ref.full_scale, dtype=float)
+    bound = factor ** 2 * float(np.linalg.cond(c0 / fs0[:, None]))
+    if cond > bound:
+        raise CalibrationError(f"matrix: condition number {cond:.3g} above {bound:.3g} ({factor:g}^2 x the "
+                               f"design's): the axes are nearly dependent")
+    if counts_range is not None:
+        lo, hi = counts_range
+        bad = [i for i, v in enumerate(cal.bias) if not lo <= v <= hi]
+        if bad:
+            raise CalibrationError(f"bias: gauge {bad[0]} at {cal.bias[bad[0]]:g} counts, outside the ADC's "
+                                   f"{lo}..{hi}")
+
+
+def design_reference(cal: Calibration, design: "Calibration | None" = None) -> Calibration:
+    """The design's matrix with ``cal``'s bias: a wrench estimate that does not trust ``cal``'s C.
+
+    The run-time plausibility monitor compares ``cal.apply_planar(g)`` with
+    ``design_reference(cal).apply_planar(g)`` on the same counts.
+    """
+    ref = _design(design)
+    return Calibration.from_arrays(ref.C, cal.b, full_scale=cal.full_scale, sensor_id="design-reference",
+                                   date=cal.date)
 
 
 # --------------------------------------------------------------------------------------------
@@ -537,8 +615,12 @@ class _Reader:
         return AxisErrors(*(self.vec(d[k], f"{key}.{k}", 6) for k in ("rms", "max", "rms_pct", "max_pct")))
 
 
-def from_dict(d, name: str = "calibration") -> Calibration:
-    """Build a Calibration from parsed YAML, strictly (see load)."""
+def from_dict(d, name: str = "calibration", *, check: bool = True) -> Calibration:
+    """Build a Calibration from parsed YAML, strictly (see load).
+
+    ``check``: also refuse a calibration that cannot be right for the wrist's
+    design (``check_design``); off only to inspect such a file.
+    """
     r = _Reader(name)
     r.keys(d, "", {"version", "sensor_id", "date", "units", "full_scale", "matrix", "bias"},
            {"fit", "load_set"})
@@ -592,32 +674,35 @@ def from_dict(d, name: str = "calibration") -> Calibration:
         fit_loads = r.mat(ls["fit"], "load_set.fit", None, 6)
         val_loads = r.mat(ls["validation"], "load_set.validation", None, 6)
     try:
-        return Calibration(matrix=matrix, bias=bias, full_scale=fs, sensor_id=d["sensor_id"], date=date,
-                           report=report, fit_loads=fit_loads, validation_loads=val_loads)
+        cal = Calibration(matrix=matrix, bias=bias, full_scale=fs, sensor_id=d["sensor_id"], date=date,
+                          report=report, fit_loads=fit_loads, validation_loads=val_loads)
+        if check:
+            check_design(cal)
+        return cal
     except CalibrationError as e:
         raise CalibrationError(f"{name}: {e}") from None
 
 
-def loads(text: str, name: str = "calibration") -> Calibration:
+def loads(text: str, name: str = "calibration", *, check: bool = True) -> Calibration:
     try:
         d = yaml.safe_load(text)
     except yaml.YAMLError as e:
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         raise CalibrationError(f"{name}: not valid YAML: {first}") from None
-    return from_dict(d, name)
+    return from_dict(d, name, check=check)
 
 
-def load(path) -> Calibration:
+def load(path, *, check: bool = True) -> Calibration:
     """Read a calibration YAML file; CalibrationError "<file>: <key>: <what is wrong>" otherwise."""
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
     except OSError as e:
         raise CalibrationError(f"{p}: cannot read: {e.strerror or e}") from None
-    return loads(text, str(p))
+    return loads(text, str(p), check=check)
 
 
-__all__ = ["AXES", "AxisErrors", "Calibration", "CalibrationError", "DEFAULT_FULL_SCALE", "FitReport",
-           "check_load_set", "check_quality", "dumps", "evaluate", "fit", "from_dict", "load", "loads",
+__all__ = ["AXES", "AxisErrors", "Calibration", "CalibrationError", "DEFAULT_FULL_SCALE", "DESIGN_FACTOR",
+           "FitReport", "check_design", "check_load_set", "check_quality", "design_reference", "dumps", "evaluate", "fit", "from_dict", "load", "loads",
            "nominal_calibration", "save", "tare", "to_dict"]
 

@@ -39,11 +39,13 @@ class Collected:
 
 
 def collect_fixture(port: ControllerPort, idle=None, rate_hz: float = 1000.0, lockstep: bool = True,
-                    timeout_s: float = 120.0, max_samples: int | None = None, recorder=None) -> Collected:
+                    timeout_s: float = 120.0, max_samples: int | None = None, recorder=None, stop=None) -> Collected:
     """Run the device's fixture programme and return each held load with its gauge samples.
 
     SYNCs drive the node as in a run; a load is one run of holding-phase
     ticks with the same LoadSeq.  Ends when the device reports phase 3 (done).
+    ``stop``: a hil.loop.StopRequest checked every tick (SIGINT / SIGTERM end the fixture
+    programme: the device is told to stop calibrating, then StartupInterrupted is raised).
     """
     port.request(Request.START_CALIBRATION)
     period = 1.0 / rate_hz
@@ -55,6 +57,9 @@ def collect_fixture(port: ControllerPort, idle=None, rate_hz: float = 1000.0, lo
     next_start = clock()
     started = False
     while True:
+        if stop is not None and stop.reason:
+            port.request(Request.STOP_CALIBRATION)
+            stop.check()
         if clock() > t_end:
             raise UsageError(f"calibration: the fixture did not finish within {timeout_s:g} s "
                              f"({len(loads)} loads collected)")
@@ -123,8 +128,8 @@ def fit_collected(data: Collected, n_validation: int, sensor_id: str = "sim-wris
 
 
 def calibrate_embedded(sim_config, port: ControllerPort, idle, rate_hz: float, lockstep: bool,
-                       recorder=None) -> cal_mod.Calibration:
-    data = collect_fixture(port, idle, rate_hz, lockstep, recorder=recorder)
+                       recorder=None, stop=None) -> cal_mod.Calibration:
+    data = collect_fixture(port, idle, rate_hz, lockstep, recorder=recorder, stop=stop)
     return fit_collected(data, sim_config.fixture.validation_loads)
 
 
@@ -252,13 +257,15 @@ def _tare(args, bus_kwargs) -> int:
     return 0
 
 
-def collect_no_load(port: ControllerPort, idle, n: int, lockstep: bool, rate_hz: float) -> np.ndarray:
-    """n gauge samples with no load on the hand (the device disabled, at rest)."""
+def collect_no_load(port: ControllerPort, idle, n: int, lockstep: bool, rate_hz: float, stop=None) -> np.ndarray:
+    """n gauge samples with no load on the hand (the device disabled, at rest); ``stop`` as collect_fixture's."""
     out = []
     tick = 0
     clock = time.perf_counter
     t_end = clock() + max(10.0, 20 * n / rate_hz)
     while len(out) < n:
+        if stop is not None:
+            stop.check()
         if clock() > t_end:
             raise UsageError(f"tare: only {len(out)} of {n} gauge samples arrived")
         port.send_sync(tick)

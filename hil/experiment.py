@@ -58,6 +58,11 @@ class Limits:
     """Wall clock: wait for this tick's frames until this fraction of the period."""
     status_timeout_ms: float = 200.0
     """No device heartbeat for this long -> safe stop (the device is gone)."""
+    stuck_gauge_ms: float = 50.0
+    """A gauge unchanged this long (and >= 20 samples) while the others move -> sensor fault, safe stop."""
+    plausibility_force_N: float = 5.0
+    """Calibrated planar force vs the wrist design's from the same counts: disagreeing by more than this
+    plus half the larger -> sensor fault, safe stop (a calibration that cannot be right)."""
 
     def __post_init__(self) -> None:
         for name in ("workspace_x", "workspace_y", "joint_q1", "joint_q2"):
@@ -70,6 +75,10 @@ class Limits:
             raise ValueError(f"force_max: must be > 0, got {self.force_max}")
         if self.e2e_errors_max < 0 or self.e2e_window_s <= 0:
             raise ValueError("e2e_errors_max: must be >= 0 (and e2e_window_s > 0)")
+        if not (math.isfinite(self.stuck_gauge_ms) and self.stuck_gauge_ms > 0):
+            raise ValueError(f"stuck_gauge_ms: must be finite and > 0, got {self.stuck_gauge_ms}")
+        if not (math.isfinite(self.plausibility_force_N) and self.plausibility_force_N > 0):
+            raise ValueError(f"plausibility_force_N: must be finite and > 0, got {self.plausibility_force_N}")
         if not 0.05 <= self.frame_wait_fraction <= 0.95:
             raise ValueError(f"frame_wait_fraction: {self.frame_wait_fraction} outside 0.05..0.95")
 

@@ -10,7 +10,24 @@ the recorder thread when there is one).
 
 The safety monitors run every cycle; any of them tripping is a **safe stop**:
 zero torque on the bus, a disable request to the device, the loop latched,
-the event recorded with the last cycles.  SIGINT / SIGTERM ask for the same.
+the event recorded with the last cycles.  SIGINT / SIGTERM ask for the same,
+and so does an exception raised anywhere in the cycle (controller, drivers,
+codecs, the embedded node, the recorder, a tap or hook): the whole cycle runs
+inside one ``try``, and every way out of it goes through ``_safe_stop``
+(the event then carries the traceback).  ``_safe_stop`` itself cannot be
+stopped by a broken tap or recorder: each of its steps is tried on its own.
+
+Monitors that do not trust the calibration alone: a **stuck gauge** (one
+gauge's count unchanged for ``limits.stuck_gauge_ms``, at least
+``STUCK_MIN_SAMPLES`` samples, while at least half of the others moved in
+each of them), and **wrench plausibility** (the planar force through the
+calibration against the same counts through the wrist's nominal design, with
+the calibration's bias: they must agree within ``limits.plausibility_force_N``
+plus half the larger of the two; a matrix 1000x too small, all zeros or with
+a flipped sign fails this once the hand pushes 5-10 N).
+
+The per-cycle rows go to a ``CycleLog`` (hil/cyclelog.py): bounded memory
+for a run of any length.
 """
 from __future__ import annotations
 
@@ -19,17 +36,24 @@ import math
 import os
 import signal
 import time
+import traceback
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
+from hybrid_hil.drivers import calibration as cal_mod
 from hybrid_hil.drivers.ports import ControllerPort, DeviceState, EStopReason, Request
 from hybrid_hil.hil.controller import HybridController
+from hybrid_hil.hil.cyclelog import CHUNK, COLUMNS, CycleLog, columns
 from hybrid_hil.hil.experiment import Experiment, Limits
 
 NS = 1_000_000_000
+STUCK_MIN_SAMPLES = 20
+"""A healthy gauge with ~1.5 counts of noise repeats its count with p ~ 0.2: 20 in a row is p ~ 1e-14."""
+PLAUSIBILITY_REL = 0.5
+"""Wrench plausibility: the two estimates may differ by limits.plausibility_force_N + this x the larger."""
 
 
 @dataclass
@@ -49,7 +73,7 @@ class LoopResult:
 
 
 class StopRequest:
-    """Set from a signal handler or another thread; read once per cycle."""
+    """Set from a signal handler or another thread; read once per cycle (and at start-up checkpoints)."""
 
     def __init__(self) -> None:
         self.reason = ""
@@ -57,6 +81,15 @@ class StopRequest:
     def __call__(self, reason: str) -> None:
         if not self.reason:
             self.reason = reason
+
+    def check(self) -> None:
+        """Raise StartupInterrupted if a stop was asked for (the start-up phases call this each tick)."""
+        if self.reason:
+            raise StartupInterrupted(self.reason)
+
+
+class StartupInterrupted(Exception):
+    """A stop request (SIGINT / SIGTERM) seen before the loop began: hil run's start-up safe stop."""
 
 
 def apply_realtime(warn: Callable[[str], None]) -> list[str]:
@@ -85,10 +118,14 @@ def apply_realtime(warn: Callable[[str], None]) -> list[str]:
 class ControlLoop:
     """Runs one experiment over a ControllerPort.  Construct, then ``run()``."""
 
+    cycle_chunk = CHUNK
+    """Rows per chunk of the per-cycle log (hil/cyclelog.py)."""
+
     def __init__(self, port: ControllerPort, controller: HybridController, experiment: Experiment, *,
                  lockstep: bool, recorder=None, idle: Callable[[], int] | None = None,
                  frame_timeout_s: float = 0.5, stop: StopRequest | None = None,
-                 truth_contact: Callable[[], bool] | None = None) -> None:
+                 truth_contact: Callable[[], bool] | None = None,
+                 design: "cal_mod.Calibration | None" = None) -> None:
         self.port = port
         self.controller = controller
         self.exp = experiment
@@ -99,9 +136,12 @@ class ControlLoop:
         self.frame_timeout_s = frame_timeout_s
         self.stop = stop or StopRequest()
         self.truth_contact = truth_contact
+        self.design = design
+        """The wrist's nominal design (drivers.calibration.nominal_calibration) for the plausibility monitor."""
         self.period = 1.0 / experiment.rate_hz
         self.period_ns = round(self.period * NS)
         self.tick = 0
+        self._k = 0
         self.stopped = False
         self.stop_reason = ""
         self.events: list[str] = []
@@ -133,6 +173,35 @@ class ControlLoop:
     def _run(self) -> LoopResult:
         exp = self.exp
         n_dof = len(exp.selection)
+        log = CycleLog(n_dof, chunk=self.cycle_chunk)
+        self._log = log
+        clock = time.perf_counter
+        wall_start = clock()
+        k = 0
+        try:
+            k = self._cycles(log, wall_start)
+        except BaseException as exc:   # every way out of the cycle ends in the one safe stop
+            self._safe_stop(f"exception in the control cycle: {type(exc).__name__}: "
+                            f"{str(exc).splitlines()[0] if str(exc) else ''}".rstrip(": "),
+                            detail=traceback.format_exc())
+            if not isinstance(exc, Exception):
+                raise                  # KeyboardInterrupt / SystemExit: stopped safely, then on their way
+            k = self._k
+        wall = clock() - wall_start
+        try:
+            cut = log.arrays()
+        except OSError as exc:
+            self._event(40, f"the per-cycle log is lost: {exc}")
+            cut = columns([], n_dof)
+        port = self.port
+        return LoopResult(cycles=k, status="completed" if not self.stopped else f"safe_stop: {self.stop_reason}",
+                          stop_reason=self.stop_reason, arrays=cut, counters=port.counters(),
+                          e2e=port.e2e_counts(), events=list(self.events), wall_s=wall, sim_s=k * self.period)
+
+    def _cycles(self, cyc: CycleLog, wall_start: float) -> int:
+        """The cycles; returns how many ran.  An exception here is the caller's safe stop."""
+        exp = self.exp
+        n_dof = len(exp.selection)
         settle_ticks = round(exp.settle_s * exp.rate_hz)
         n_cycles = settle_ticks + round(exp.duration_s * exp.rate_hz)
         port, ctl, lim = self.port, self.controller, self.limits
@@ -149,9 +218,18 @@ class ControlLoop:
         status_timeout_ticks = max(1, math.ceil(lim.status_timeout_ms * 1e-3 * exp.rate_hz))
         e2e_window_ticks = max(1, round(lim.e2e_window_s * exp.rate_hz))
         truth_contact = self.truth_contact
+        # monitors that do not trust the calibration alone (module docstring)
+        wrist = port.wrist
+        stuck_samples = max(STUCK_MIN_SAMPLES, math.ceil(lim.stuck_gauge_ms * 1e-3 * exp.rate_hz))
+        stuck_run = [0] * 8
+        prev_counts = None
+        reference = None
+        if wrist.calibration is not None:
+            reference = cal_mod.design_reference(wrist.calibration, self.design)
+        ref_planar = reference.apply_planar if reference is not None else None
+        plaus_abs = lim.plausibility_force_N
 
-        rows: list[tuple] = []          # one plain tuple per cycle; arrays are built after the run
-        log = rows.append
+        log = cyc.add
         # enable the device; the loop waits for it to report ENABLED (and asks again if need be)
         port.request(Request.ENABLE)
         enable_sent_tick = 0
@@ -166,13 +244,13 @@ class ControlLoop:
         e2e_marks: deque[tuple[int, int]] = deque()
         e2e_base = port.e2e_errors()
         enabled = False
-        wall_start = clock()
         next_start = wall_start
         prev_start = wall_start
         k = 0
         tick = 0
         late = missed_total = 0
         while k < n_cycles:
+            self._k = k
             # ---- schedule: absolute deadlines; a stall skips ticks rather than queueing them
             if not lockstep:
                 now = clock()
@@ -197,7 +275,7 @@ class ControlLoop:
             self.tick = tick
             t_exp = (tick - settle_ticks) * period
             if self.stop.reason:
-                self._safe_stop(self.stop.reason, rows)
+                self._safe_stop(self.stop.reason)
                 break
             # ---- read
             port.send_sync(tick)
@@ -205,11 +283,33 @@ class ControlLoop:
             deadline = (t_sync + self.frame_timeout_s) if lockstep else (next_start + wait_budget)
             got = port.wait_for_tick(tick, deadline, clock, self.idle)
             t_in = clock()
+            reason = ""
             if got:
                 q = (port.encoders.q1, port.encoders.q2)
-                f_h = port.wrist.planar_force()
+                f_h = wrist.planar_force()
                 last_good_tick = tick
                 missed = 0
+                counts = wrist.counts
+                # ---- sensor monitors: a stuck gauge, and the wrench against the design
+                if prev_counts is not None:
+                    same = [a == b for a, b in zip(counts, prev_counts)]
+                    if same.count(False) >= 4:           # at least half of the others moved
+                        for i, eq in enumerate(same):
+                            stuck_run[i] = stuck_run[i] + 1 if eq else 0
+                        worst = max(stuck_run)
+                        if worst >= stuck_samples:
+                            i = stuck_run.index(worst)
+                            reason = (f"sensor fault: gauge {i} stuck at {counts[i]} counts for {worst} samples "
+                                      f"({worst * period * 1e3:.0f} ms) while the others moved")
+                prev_counts = counts
+                if ref_planar is not None and not reason:
+                    rx, ry = ref_planar(counts)
+                    dev = math.hypot(rx - f_h[0], ry - f_h[1])
+                    big = max(math.hypot(rx, ry), math.hypot(*f_h))
+                    if dev > plaus_abs + PLAUSIBILITY_REL * big:
+                        reason = (f"sensor fault: implausible wrench: the calibration gives "
+                                  f"({f_h[0]:.1f}, {f_h[1]:.1f}) N, the wrist's design ({rx:.1f}, {ry:.1f}) N "
+                                  f"from the same counts")
             else:
                 missed = 1
                 missed_total += 1
@@ -217,8 +317,9 @@ class ControlLoop:
                 last_status_samples = port.status.samples
                 last_status_tick = tick
             # ---- monitors (any -> safe stop)
-            reason = ""
-            if tick - last_good_tick >= sensor_timeout_ticks:
+            if reason:
+                pass
+            elif tick - last_good_tick >= sensor_timeout_ticks:
                 reason = f"sensor frames missing for {(tick - last_good_tick) * period * 1e3:.0f} ms"
             elif port.status.estop:
                 reason = "emergency stop from the device"
@@ -248,7 +349,7 @@ class ControlLoop:
                 # not enabled yet (no sample, or the device not yet enabled): zero torque, no step
                 port.send_command(tick, 0.0, 0.0, False)
                 if reason:
-                    self._safe_stop(reason, rows)
+                    self._safe_stop(reason)
                     break
                 prev_start = start
                 next_start += period
@@ -284,7 +385,7 @@ class ControlLoop:
                 elif not (lim.joint_q1[0] <= q[0] <= lim.joint_q1[1] and lim.joint_q2[0] <= q[1] <= lim.joint_q2[1]):
                     reason = f"joint beyond its limits: q = ({q[0]:.4f} rad, {q[1]:.4f} m)"
             if reason:
-                self._safe_stop(reason, rows)
+                self._safe_stop(reason)
                 break
             # ---- write
             tau = last_tau = out.tau
@@ -302,7 +403,7 @@ class ControlLoop:
                 put("joint_states", ts, (names, q, (), ()))
                 put("joint_commands", ts, (names, (), (), tau))
                 put("wrench", ts, (f_h[0], f_h[1], 0.0, 0.0, 0.0, 0.0))
-                put("gauges", ts, port.wrist.counts)
+                put("gauges", ts, wrist.counts)
                 put("controller", ts, (tick, sel, x_d, f_d, x_c, f_c,
                                        tuple((1 - s) * e for s, e in zip(sel, out.x_err)),
                                        tuple(s * e for s, e in zip(sel, out.f_err)),
@@ -320,12 +421,10 @@ class ControlLoop:
             tick += 1
             k += 1
         else:
+            self._k = k
             self._finish_cleanly()
-        wall = clock() - wall_start
-        cut = _columns(rows, n_dof)
-        return LoopResult(cycles=k, status="completed" if not self.stopped else f"safe_stop: {self.stop_reason}",
-                          stop_reason=self.stop_reason, arrays=cut, counters=port.counters(),
-                          e2e=port.e2e_counts(), events=list(self.events), wall_s=wall, sim_s=k * period)
+        self._k = k
+        return k
 
     def emergency_stop(self) -> None:
         """The operator's emergency stop: the device is told at once; the loop stops at its next cycle."""
@@ -339,53 +438,79 @@ class ControlLoop:
         self.port.request(Request.DISABLE)
         self._event(20, "run completed")
 
-    def _safe_stop(self, reason: str, rows: list[tuple]) -> None:
-        """Zero torque, disable, latch, record the event with the last cycles."""
-        port = self.port
-        port.send_command(self.tick, 0.0, 0.0, False)
-        port.request(Request.DISABLE)
+    def _safe_stop(self, reason: str, detail: str = "") -> None:
+        """Zero torque, disable, latch, record the event with the last cycles (and a traceback, if any).
+
+        The one way out of the cycle other than completion.  Each step is tried
+        on its own, so a broken tap, codec or recorder cannot keep torque on:
+        a send that raises is retried once without the port's tap.
+        """
         self.stopped = True
-        self.stop_reason = reason
-        last = "; ".join(f"t={r[0]:.4f} F=({r[3][0]:.2f},{r[3][-1]:.2f}) X=({r[2][0]:.4f},{r[2][-1]:.4f}) "
-                         f"tau=({r[6][0]:.2f},{r[6][-1]:.2f})" for r in rows[-5:])
-        self._event(40, f"safe stop: {reason}" + (f" | last cycles: {last}" if last else ""))
+        if not self.stop_reason:
+            self.stop_reason = reason
+        notes = self._zero_and_disable()
+        log = getattr(self, "_log", None)
+        rows = log.last(5) if log is not None else []
+        try:
+            last = "; ".join(f"t={r[0]:.4f} F=({r[3][0]:.2f},{r[3][-1]:.2f}) X=({r[2][0]:.4f},{r[2][-1]:.4f}) "
+                             f"tau=({r[6][0]:.2f},{r[6][-1]:.2f})" for r in rows)
+        except (TypeError, ValueError, IndexError):
+            last = ""
+        msg = f"safe stop: {reason}" + (f" | last cycles: {last}" if last else "")
+        if notes:
+            msg += " | " + "; ".join(notes)
+        if detail:
+            msg += "\n" + detail.rstrip()
+        self._event(40, msg)
         if self.idle is not None:
-            self.idle()   # let the embedded peer see the zero command and the disable now
+            try:
+                self.idle()   # let the embedded peer see the zero command and the disable now
+            except Exception:   # noqa: BLE001 - the peer's own failure; the command is on the bus
+                pass
+
+    def _zero_and_disable(self) -> list[str]:
+        """Zero torque + disable on the bus; what could not be done, as notes."""
+        port = self.port
+        notes = []
+        for what, send in (("zero command", lambda: port.send_command(self.tick, 0.0, 0.0, False)),
+                           ("disable request", lambda: port.request(Request.DISABLE))):
+            try:
+                send()
+                continue
+            except Exception as exc:   # noqa: BLE001
+                first = exc
+            port.tap = None            # the tap (the recorder) may be what fails: the bus first
+            try:
+                send()
+                notes.append(f"{what} sent without the frame tap ({type(first).__name__}: {first})")
+            except Exception as exc:   # noqa: BLE001
+                notes.append(f"{what} could not be sent ({type(exc).__name__}: {exc}); the device's "
+                             f"watchdog is the backstop")
+        return notes
 
     def _event(self, level: int, msg: str) -> None:
         self.events.append(msg)
         if self.recorder is not None:
-            self.recorder.log_event(self.stamp_ns(), level, "loop", msg)
-
-
-COLUMNS = ("t", "tick", "x", "f", "x_d", "f_d", "tau", "contact",
-           "period_ns", "lateness_ns", "compute_ns", "latency_ns", "missed")
+            try:
+                self.recorder.log_event(self.stamp_ns(), level, "loop", msg)
+            except Exception as exc:   # noqa: BLE001 - the event stays in the summary
+                self.events.append(f"the event could not be recorded: {type(exc).__name__}: {exc}")
 
 
 def _columns(rows: list[tuple], n_dof: int) -> dict[str, np.ndarray]:
-    """The per-cycle tuples as one array per column (vectors as n x N arrays)."""
-    if not rows:
-        empty = {c: np.zeros(0) for c in COLUMNS}
-        for c in ("x", "f", "x_d", "f_d", "tau"):
-            empty[c] = np.zeros((0, n_dof))
-        return empty
-    cols = list(zip(*rows))
-    out = {}
-    for name, col in zip(COLUMNS, cols):
-        if name in ("x", "f", "x_d", "f_d", "tau"):
-            out[name] = np.asarray(col, dtype=float).reshape(len(rows), -1)
-        elif name == "contact":
-            out[name] = np.asarray(col, dtype=bool)
-        elif name == "t":
-            out[name] = np.asarray(col, dtype=float)
-        else:
-            out[name] = np.asarray(col, dtype=np.int64)
-    return out
+    """The per-cycle tuples as one array per column (hil/cyclelog.py)."""
+    return columns(rows, n_dof)
 
 
-def install_signal_handlers(stop: StopRequest) -> None:
-    """SIGINT / SIGTERM -> safe stop, then a clean exit with the recording complete."""
+def install_signal_handlers(stop: StopRequest) -> dict:
+    """SIGINT / SIGTERM -> safe stop, then a clean exit with the recording complete.
+
+    Returns the handlers it replaced ({signum: handler}), for the caller to put back.
+    """
     def handler(signum, frame):  # noqa: ARG001
         stop(f"{signal.Signals(signum).name} received")
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
+    previous = {}
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        previous[signum] = signal.getsignal(signum)
+        signal.signal(signum, handler)
+    return previous

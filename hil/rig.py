@@ -20,11 +20,11 @@ from hybrid_hil.sim_node.node import SimNode
 
 
 class EmbeddedRig:
-    def __init__(self, sim: SimConfig, truth=None, node_tap=None) -> None:
+    def __init__(self, sim: SimConfig, truth=None, node_tap=None, on_failure=None) -> None:
         channel = f"hil-rig-{uuid.uuid4().hex[:12]}"
         self.controller_bus = InProcessBus(channel)
         self._node_bus = InProcessBus(channel)
-        self.node = SimNode(self._node_bus, sim, truth=truth, tap=node_tap)
+        self.node = SimNode(self._node_bus, sim, truth=truth, tap=node_tap, on_failure=on_failure)
         self.lockstep = sim.node.clock == "lockstep"
         if not self.lockstep:
             # the node thread and the loop share the GIL: hand it over within 0.5 ms, not 5
@@ -44,7 +44,10 @@ class EmbeddedRig:
         if not self.lockstep:
             self.node.stop()
         else:
-            self.node.pump()
+            try:
+                self.node.pump()
+            except Exception:   # noqa: BLE001 - closing; the node's handlers are guarded anyway
+                pass
         time.sleep(0)
         for bus in (self.controller_bus, self._node_bus):
             try:

@@ -2,17 +2,22 @@
 from __future__ import annotations
 
 import json
+import signal
 import sys
 import threading
 import time
+import traceback
 from pathlib import Path
 
 from hybrid_hil.drivers import calibration as cal_mod
 from hybrid_hil.drivers.bus import bus_kwargs_from_args, open_bus
-from hybrid_hil.drivers.ports import ControllerPort
+from hybrid_hil.drivers.errors import HilError
+from hybrid_hil.drivers.ports import ControllerPort, Request
 from hybrid_hil.hil.controller import HybridController
 from hybrid_hil.hil.experiment import DEFAULT_EXPERIMENT, Experiment, experiment_text, load_experiment, shipped_experiments
-from hybrid_hil.hil.loop import ControlLoop, StopRequest, apply_realtime, install_signal_handlers
+from hybrid_hil.hil.cyclelog import columns
+from hybrid_hil.hil.loop import (ControlLoop, LoopResult, StartupInterrupted, StopRequest, apply_realtime,
+                                 install_signal_handlers)
 from hybrid_hil.hil.summary import format_table, run_metrics, timing_stats
 
 
@@ -96,12 +101,35 @@ def diagnostics(port: ControllerPort, recorder) -> tuple:
     return ((level, "hil/bus", "bus and E2E counters", "controller", tuple(values)),)
 
 
+def _checkpoint(stop: StopRequest) -> None:
+    if stop.reason:
+        raise StartupInterrupted(stop.reason)
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
+
+
 def main(args) -> int:
     if args.list:
         for name, desc in shipped_experiments().items():
             print(f"{name:10s} {desc}")
         return 0
     exp = load_experiment(args.experiment, _overrides(args))
+    # a calibration that cannot be right is refused here, before anything touches the bus
+    calibration = cal_mod.load(exp.calibration) if exp.calibration else None
+    # SIGINT / SIGTERM are a safe stop from here on, during start-up and calibration too
+    stop = StopRequest()
+    previous = install_signal_handlers(stop)
+    try:
+        return _session(args, exp, calibration, stop)
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
+def _session(args, exp: Experiment, calibration, stop: StopRequest) -> int:
     bus_kwargs = bus_kwargs_from_args(args)
     if bus_kwargs is None and exp.bus.interface:
         bus_kwargs = {k: v for k, v in (("interface", exp.bus.interface), ("channel", exp.bus.channel),
@@ -119,10 +147,18 @@ def main(args) -> int:
 
     recorder = None
     out_path = None if args.no_record else (args.out or _default_out(exp))
-    calibration = cal_mod.load(exp.calibration) if exp.calibration else None
-    stop = StopRequest()
     rig = None
     bus = None
+    port = None
+    result = None
+    user_error: BaseException | None = None
+    holder = {}
+    stamp = lambda: holder["loop"].stamp_ns() if "loop" in holder else time.time_ns()  # noqa: E731
+
+    def device_failure(text: str) -> None:
+        """The embedded node's own failure (its traceback) into the recording."""
+        if recorder is not None:
+            recorder.log_event(stamp(), 40, "sim_node", text)
     try:
         if out_path:
             from hybrid_hil.logs.recorder import Recorder, run_description
@@ -132,10 +168,10 @@ def main(args) -> int:
                                         extra={"overrides": " ".join(_overrides(args)), "preset": exp.preset,
                                                "rate_hz": exp.rate_hz, "clock": exp.clock if not external else "device"})
             recorder = Recorder(out_path, meta, att).start()
+        _checkpoint(stop)
         # --- the bus and the device
-        holder = {}
-        stamp = lambda: holder["loop"].stamp_ns() if "loop" in holder else time.time_ns()  # noqa: E731
         tap = frame_tap(recorder, stamp) if recorder is not None else None
+        design = None
         if external:
             bus = open_bus(None, **bus_kwargs)
             port = ControllerPort(bus, tap=tap)
@@ -146,29 +182,36 @@ def main(args) -> int:
         else:
             from hybrid_hil.hil.rig import EmbeddedRig
             sim = exp.sim_config()
-            rig = EmbeddedRig(sim, truth=truth_recorder(recorder, stamp) if recorder is not None else None)
+            rig = EmbeddedRig(sim, truth=truth_recorder(recorder, stamp) if recorder is not None else None,
+                              on_failure=device_failure)
             port = ControllerPort(rig.controller_bus, tap=tap)
             idle, lockstep, contact = rig.idle, rig.lockstep, rig.contact
+            design = cal_mod.nominal_calibration(sim.wrist)
+            _checkpoint(stop)
             if calibration is None:
                 # the paper's automatic calibration before the session, against the rig's fixture
                 from hybrid_hil.hil.calibrate import calibrate_embedded
                 t_cal = time.perf_counter()
-                calibration = calibrate_embedded(sim, port, idle, exp.rate_hz, lockstep)
+                calibration = calibrate_embedded(sim, port, idle, exp.rate_hz, lockstep, stop=stop)
+                cal_mod.check_design(calibration, design)
                 if not args.json and not args.quiet:
                     print(f"hil: wrist calibrated on the rig's fixture in {time.perf_counter() - t_cal:.2f} s",
                           file=sys.stderr)
+        _checkpoint(stop)
         if recorder is not None:
             recorder.add_attachment("calibration.yaml", cal_mod.dumps(calibration))
         port.wrist.calibration = calibration
         if exp.tare_at_start:
             from hybrid_hil.hil.calibrate import collect_no_load
-            calibration = cal_mod.tare(calibration, collect_no_load(port, idle, 50, lockstep, exp.rate_hz))
+            calibration = cal_mod.tare(calibration, collect_no_load(port, idle, 50, lockstep, exp.rate_hz, stop=stop),
+                                       design=design)
             port.wrist.calibration = calibration
+        _checkpoint(stop)
         controller = HybridController(exp.controller_params())
         loop = ControlLoop(port, controller, exp, lockstep=lockstep, recorder=recorder, idle=idle,
-                           stop=stop, truth_contact=contact, frame_timeout_s=0.5 if lockstep else 0.0)
+                           stop=stop, truth_contact=contact, frame_timeout_s=0.5 if lockstep else 0.0,
+                           design=design)
         holder["loop"] = loop
-        install_signal_handlers(stop)
         status = StatusLine(loop, port, recorder, quiet=args.quiet or args.json)
         status.start()
         try:
@@ -176,19 +219,41 @@ def main(args) -> int:
         finally:
             status.done.set()
             status.join(timeout=1.0)
+    except BaseException as exc:   # start-up failed or was interrupted: the same safe stop
+        if isinstance(exc, StartupInterrupted):
+            reason, detail = str(exc), ""
+        elif isinstance(exc, HilError):
+            reason, detail = f"start-up refused: {_first_line(exc)}", ""
+            user_error = exc
+        else:
+            reason, detail = f"exception during start-up: {_first_line(exc)}", traceback.format_exc()
+        result = _startup_safe_stop(port, recorder, stamp, reason, detail, len(exp.selection))
+        if not isinstance(exc, Exception):
+            raise
     finally:
-        if rig is not None:
-            rig.close()
-        if bus is not None:
-            bus.shutdown()
+        for what, close in (("the embedded rig", rig.close if rig is not None else None),
+                            ("the bus", bus.shutdown if bus is not None else None)):
+            if close is not None:
+                try:
+                    close()
+                except Exception as exc:   # noqa: BLE001
+                    warn(f"closing {what}: {_first_line(exc)}")
         if recorder is not None:
-            recorder.close()
+            try:
+                recorder.close()
+            except Exception as exc:   # noqa: BLE001 - the summary still comes, the exit says it
+                warn(f"the recording did not close cleanly: {_first_line(exc)}")
+                if result is not None and result.status == "completed":
+                    result.status = "completed, recording incomplete"
+    if user_error is not None:
+        raise user_error      # one line from the CLI, exit 2 (the device was zeroed and disabled first)
     summary = {
         "experiment": exp.name, "preset": exp.preset, "rate_hz": exp.rate_hz,
         "clock": "device" if external else exp.clock, "status": result.status, "cycles": result.cycles,
         "metrics": run_metrics(exp, result.arrays, have_truth=not external),
-        "timing": timing_stats(result.arrays, 1.0 / exp.rate_hz, lockstep),
-        "speed_x_realtime": (result.sim_s / result.wall_s) if lockstep and result.wall_s > 0 else None,
+        "timing": timing_stats(result.arrays, 1.0 / exp.rate_hz, lockstep=not external and exp.clock == "lockstep"),
+        "speed_x_realtime": (result.sim_s / result.wall_s) if not external and exp.clock == "lockstep"
+        and result.wall_s > 0 else None,
         "e2e": result.e2e, "counters": result.counters, "events": result.events,
         "recording": out_path, "warnings": warnings,
         "recorder": {"written": recorder.written, "dropped": recorder.dropped} if recorder is not None else None,
@@ -198,3 +263,29 @@ def main(args) -> int:
     else:
         print(format_table(summary))
     return 0 if result.status == "completed" else 3
+
+
+def _startup_safe_stop(port, recorder, stamp, reason: str, detail: str, n_dof: int) -> LoopResult:
+    """Zero torque + disable (if a bus was open), the event recorded: the loop's safe stop, before the loop."""
+    events = []
+    if port is not None:
+        for send in (lambda: port.send_command(0, 0.0, 0.0, False), lambda: port.request(Request.DISABLE)):
+            try:
+                send()
+            except Exception:   # noqa: BLE001
+                port.tap = None
+                try:
+                    send()
+                except Exception as exc:   # noqa: BLE001
+                    events.append(f"could not send the zero command / disable: {_first_line(exc)}")
+    msg = f"safe stop: {reason}" + (f"\n{detail.rstrip()}" if detail else "")
+    events.insert(0, msg)
+    if recorder is not None:
+        try:
+            recorder.log_event(stamp(), 40, "run", msg)
+        except Exception as exc:   # noqa: BLE001
+            events.append(f"the event could not be recorded: {_first_line(exc)}")
+    counters = port.counters() if port is not None else {}
+    e2e = port.e2e_counts() if port is not None else {}
+    return LoopResult(cycles=0, status=f"safe_stop: {reason}", stop_reason=reason, arrays=columns([], n_dof),
+                      counters=counters, e2e=e2e, events=events)

@@ -76,10 +76,6 @@ def load_sim_config(config: str | None = None, overrides=(), clock: str | None =
             node = dataclasses.replace(node, rate_hz=float(rate_hz))
     except ValueError as exc:
         raise ConfigError(f"--rate: {str(exc).splitlines()[0]}") from None
-    steps = sim.plant.step_hz / node.rate_hz
-    if abs(steps - round(steps)) > 1e-6 * steps:
-        raise ConfigError(f"rate_hz: {node.rate_hz:g} Hz is not a whole number of the plant's "
-                          f"{sim.plant.step_hz} Hz steps per period (try 1000, 500, 250, 100, ...)")
     return dataclasses.replace(sim, node=node), text, source
 
 

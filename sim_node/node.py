@@ -14,6 +14,14 @@ Two clocks:
 - **wall**: the physics follows real time: it is integrated up to the arrival
   of each SYNC (and of each command, so a torque takes effect when it lands).
 
+The node's own failures (an exception in any of its handlers or its serving
+thread, a plant state that is not finite, a truth hook that raises) are one
+mechanism: ``_failed`` zeroes the actuators, latches FAULT with fault code
+``internal`` (the DBC's FaultCode value table) and reports it at once in
+DeviceStatus, so the controller safe-stops on the device fault; the
+traceback goes to ``on_failure`` (the embedded rig records it) and stays in
+``failure``.
+
 Runtime only: the physics is sim_node/plant.py, the sensors sim_node/wrist.py
 and sim_node/encoders.py, the frames drivers/ports.py.
 """
@@ -23,6 +31,7 @@ import math
 import random
 import threading
 import time
+import traceback
 from typing import Callable
 
 import can
@@ -71,13 +80,19 @@ class SimNode:
     """The device node on `bus`.  Call ``service()`` / ``pump()`` to process frames, or ``start()`` a thread."""
 
     def __init__(self, bus: can.BusABC, config: SimConfig = SimConfig(), truth: TruthHook | None = None,
-                 clock: Callable[[], float] = time.perf_counter, tap=None) -> None:
+                 clock: Callable[[], float] = time.perf_counter, tap=None,
+                 on_failure: Callable[[str], None] | None = None) -> None:
         self.config = config
+        self.on_failure = on_failure
+        self.failure = ""
+        """The first internal failure's traceback text ("" while healthy)."""
+        self.failures = 0
         self.params = config.node
         self.port = Port(bus, load_contract(), tap=tap)
         # compile (or load from numba's cache) the plant's kernel now, not at the first SYNC
-        ArmPlant(config.plant, config.surface).advance((0.0, 0.0), 1.0 / config.plant.step_hz)
-        self.plant = ArmPlant(config.plant, config.surface)
+        ArmPlant(config.plant, config.surface).advance_steps((0.0, 0.0), 1)
+        # a whole number of equal integration steps per control period, at any servo rate
+        self.plant = ArmPlant(config.plant, config.surface, tick_hz=self.params.rate_hz)
         self.plant.place_touching(0.30 if config.start.c_y is None else config.start.c_y, config.start.frame_origin, config.start.preload)
         self.wrist = WristSensor(config.wrist)
         if config.faults.stuck_gauge >= 0:
@@ -113,10 +128,10 @@ class SimNode:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         port = self.port
-        self._cmd_rx = port.listen("ActuatorCommand", self._on_command)
-        port.listen("Sync", self._on_sync)
-        port.listen("DeviceControl", self._on_control)
-        port.listen("EStop", self._on_estop)
+        self._cmd_rx = port.listen("ActuatorCommand", self._guarded(self._on_command))
+        port.listen("Sync", self._guarded(self._on_sync))
+        port.listen("DeviceControl", self._guarded(self._on_control))
+        port.listen("EStop", self._guarded(self._on_estop))
         self._enc = port.contract["JointEncoders"]
         self._ga = port.contract["GaugesA"]
         self._gb = port.contract["GaugesB"]
@@ -125,6 +140,37 @@ class SimNode:
         self.send_status()
         self.state = DeviceState.ENABLED if self.params.auto_enable else DeviceState.READY
         self.send_status()
+
+    # -- the node's own failures ----------------------------------------------------------
+    def _guarded(self, handler):
+        """``handler`` with every exception turned into the node's internal fault."""
+        def run(data: bytes, t: float) -> None:
+            try:
+                handler(data, t)
+            except Exception as exc:   # noqa: BLE001 - the one place a node failure is handled
+                self._failed(exc)
+        return run
+
+    def _failed(self, exc: BaseException) -> None:
+        """Zero the actuators, latch FAULT (internal), report it; keep and pass on the traceback."""
+        self.tau = (0.0, 0.0)
+        self.fixture = None
+        self.failures += 1
+        first = not self.failure
+        if first:
+            self.failure = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
+        try:
+            if self.state != DeviceState.FAULT:
+                self.state = DeviceState.FAULT
+                self.fault = FaultCode.INTERNAL
+            self.send_status()
+        except Exception:   # noqa: BLE001 - the torque is zero; the controller's timeouts are the backstop
+            pass
+        if first and self.on_failure is not None:
+            try:
+                self.on_failure(f"device internal fault: {type(exc).__name__}: {exc}\n{self.failure}")
+            except Exception:   # noqa: BLE001
+                pass
 
     # -- the state machine --------------------------------------------------------------
     def _enter_fault(self, code: FaultCode) -> None:
@@ -214,11 +260,10 @@ class SimNode:
         self._integrate_to(now)
 
     def _integrate_to(self, t: float) -> None:
-        hz = self.config.plant.step_hz
-        target = round((t - self._wall_origin) * hz)
-        n = target - round(self.plant.time * hz)
+        plant = self.plant
+        n = round((t - self._wall_origin) * plant.step_rate) - plant.steps
         if n > 0:
-            self.plant.advance(self.tau, n / hz)
+            plant.advance_steps(self.tau, n)
 
     def _on_sync(self, data: bytes, t: float) -> None:
         (tick,) = self.port.contract["Sync"].unpack(data)
@@ -247,6 +292,10 @@ class SimNode:
                 and self._rejected_commands() - self._rejected_at_last_good > self.params.max_e2e_errors:
             self._enter_fault(FaultCode.E2E_ERRORS)
         out = plant.outputs()
+        if not (math.isfinite(out.q1) and math.isfinite(out.q2) and math.isfinite(out.wrist_force_Hx)
+                and math.isfinite(out.wrist_force_Hy)):
+            raise FloatingPointError(f"plant state not finite at t = {plant.time:.6f} s: q = ({out.q1}, {out.q2}), "
+                                     f"F = ({out.wrist_force_Hx}, {out.wrist_force_Hy})")
         self.last_outputs = out
         self._check_limits(out)
         # sample the sensors at this instant and answer
@@ -379,7 +428,10 @@ class SimNode:
 
     def _serve(self) -> None:
         while not self._stop.is_set():
-            self.service(0.005)
+            try:
+                self.service(0.005)
+            except Exception as exc:   # noqa: BLE001 - the wall-clock integration outside a handler
+                self._failed(exc)
 
     def stop(self) -> None:
         self._stop.set()

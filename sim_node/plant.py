@@ -50,8 +50,16 @@ zero within a step it stops (goes stuck) instead, and inside the band
 stick_band m/s) it sticks as soon as |F_i| <= tau_s,i.  A joint with
 tau_s = tau_c = 0 is frictionless (viscous only).
 
-Integration: fixed-step semi-implicit (symplectic) Euler at ``step_hz``
-(48 kHz: a whole number of steps in 1/60, 1/80, 1/120 and 1/1000 s).  Forces
+Integration: fixed-step semi-implicit (symplectic) Euler.  ``step_hz``
+(48 kHz) is the slowest integration rate allowed; a plant built for a control
+rate (``ArmPlant(..., tick_hz=rate)``, as the node builds it) takes
+n = ceil(step_hz / rate) steps of exactly 1 / (n rate) per control period, so
+every servo rate runs on a whole number of steps per tick (48 kHz itself at
+60, 80, 120 and 1000 Hz; 700 Hz runs 69 steps of 1/48300 s).  ``step_hz`` is
+refused at load when h = 1/step_hz would leave the stiffest mode,
+omega_max = sqrt((Kw + Kr)/M3 + Kw/M2), at omega_max h > 0.5 (symplectic Euler
+is stable to omega h < 2; 0.5 keeps its frequency error, ~(omega h)^2/24,
+near 1 %), or above 10 MHz (a tick would cost 10^4 steps and more).  Forces
 at step k use positions and velocities at k; velocities are updated first and
 positions with the new velocities, so the undamped 272.5 Hz mode of eq (18)
 (omega h = 0.036) keeps its amplitude (no numerical damping; frequency error
@@ -74,6 +82,18 @@ from hybrid_hil.sim_node.surface import SurfaceScenario
 
 
 # ---------------------------------------------------------------------------------- params
+MAX_OMEGA_H = 0.5
+"""Largest omega_max * h accepted (symplectic Euler is stable below 2)."""
+MAX_STEP_HZ = 10_000_000
+
+
+def steps_per_tick(step_hz: int, tick_hz: float) -> int:
+    """n = ceil(step_hz / tick_hz): integration steps in one control period (>= 1)."""
+    if not (math.isfinite(tick_hz) and tick_hz > 0.0):
+        raise ValueError(f"tick_hz: must be finite and > 0, got {tick_hz!r}")
+    return max(1, math.ceil(step_hz / tick_hz - 1e-9))
+
+
 @dataclass(frozen=True)
 class FrictionParams:
     """Joint friction of eq (11), per joint (q1 N*m, q2 N); Appendix A defaults."""
@@ -121,7 +141,7 @@ class PlantParams:
     """Reaction-surface stiffness, N/m (eq 9)."""
     friction: FrictionParams = field(default_factory=FrictionParams)
     step_hz: int = 48000
-    """Integration rate, Hz."""
+    """Slowest integration rate, Hz: each control period takes ceil(step_hz / rate) equal steps."""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.geometry.link_offset) and self.geometry.link_offset >= 0.0):
@@ -143,6 +163,18 @@ class PlantParams:
             raise ValueError(f"Kr: must be finite and >= 0, got {self.Kr!r}")
         if isinstance(self.step_hz, bool) or not isinstance(self.step_hz, int) or self.step_hz <= 0:
             raise ValueError(f"step_hz: must be a positive int, got {self.step_hz!r}")
+        w_max = self.max_mode_rad_s()
+        if w_max / self.step_hz > MAX_OMEGA_H:
+            raise ValueError(f"step_hz: {self.step_hz} Hz is too slow for the stiffest mode "
+                             f"(sqrt((Kw + Kr)/M3 + Kw/M2) = {w_max:.4g} rad/s needs >= "
+                             f"{math.ceil(w_max / MAX_OMEGA_H):d} Hz for a stable, accurate integration)")
+        if self.step_hz > MAX_STEP_HZ:
+            raise ValueError(f"step_hz: {self.step_hz} Hz above the {MAX_STEP_HZ:d} Hz this integrator runs "
+                             f"(10^4 steps or more per control tick)")
+
+    def max_mode_rad_s(self) -> float:
+        """An upper bound of the plant's stiffest mode, rad/s: sqrt((Kw + Kr)/M3 + Kw/M2)."""
+        return math.sqrt((self.Kw + self.Kr) / self.M3 + self.Kw / self.M2)
 
     def I1(self, q2: float) -> float:
         c0, c1, c2 = self.I1_coeffs
@@ -264,13 +296,25 @@ def _pair(name: str, v) -> tuple[float, float]:
 
 
 class ArmPlant:
-    """The simulated arm (module docstring).  Starts at q = (0, 0.7) at rest, t = 0."""
+    """The simulated arm (module docstring).  Starts at q = (0, 0.7) at rest, t = 0.
 
-    def __init__(self, params: PlantParams = PlantParams(), surface: SurfaceScenario = SurfaceScenario()):
+    ``tick_hz``: the control rate the plant is advanced at; the integration
+    step is then 1 / (n tick_hz) with n = ceil(step_hz / tick_hz), so one
+    period is exactly n steps.  None: steps of 1 / step_hz.
+    """
+
+    def __init__(self, params: PlantParams = PlantParams(), surface: SurfaceScenario = SurfaceScenario(),
+                 tick_hz: float | None = None):
         if not isinstance(params, PlantParams):
             raise ValueError(f"params: must be PlantParams, got {type(params).__name__}")
         self._params = params
-        self._h = 1.0 / params.step_hz
+        if tick_hz is None:
+            self._rate = float(params.step_hz)
+            self.steps_per_tick = 0
+        else:
+            self.steps_per_tick = steps_per_tick(params.step_hz, tick_hz)
+            self._rate = self.steps_per_tick * float(tick_hz)
+        self._h = 1.0 / self._rate
         fr = params.friction
         self._p = np.array([*params.I1_coeffs, params.M2, params.M3, params.Kw, params.Kr,
                             params.geometry.link_offset, fr.tau_c[0], fr.tau_c[1],
@@ -298,7 +342,7 @@ class ArmPlant:
             raise ValueError(f"surface: must be SurfaceScenario, got {type(surface).__name__}")
         self._surface = surface
         self._dir = surface.direction()
-        hz = self._params.step_hz
+        hz = self._rate
         self._bp_steps = tuple(sorted({round(t * hz) for t in surface.breakpoints() if t > 0.0}))
         span = surface.max_linear_span()
         self._span_steps = max(1, int(span * hz)) if math.isfinite(span) else 0
@@ -355,17 +399,31 @@ class ArmPlant:
         return (float(preload * (j[0, 0] * dx + j[1, 0] * dy)), float(preload * (j[0, 1] * dx + j[1, 1] * dy)))
 
     # -- stepping ------------------------------------------------------------------------
+    @property
+    def step_rate(self) -> float:
+        """The integration rate actually used, Hz (1 / h)."""
+        return self._rate
+
+    @property
+    def steps(self) -> int:
+        """Integration steps taken since the last reset."""
+        return self._k
+
     def advance(self, tau, duration: float) -> None:
         """Integrate over duration s (a whole number of steps) with joint forces tau (N*m, N) held."""
-        t1, t2 = _pair("tau", tau)
         if not math.isfinite(duration) or duration < 0.0:
             raise ValueError(f"duration: must be finite and >= 0, got {duration!r}")
-        hz = self._params.step_hz
+        hz = self._rate
         nf = duration * hz
         n = round(nf)
         if abs(nf - n) > 1e-6:
-            raise ValueError(f"duration: {duration!r} s is not a whole number of {hz} Hz steps")
-        if n == 0:
+            raise ValueError(f"duration: {duration!r} s is not a whole number of {hz:g} Hz steps")
+        self.advance_steps(tau, n)
+
+    def advance_steps(self, tau, n: int) -> None:
+        """Integrate n steps of h = 1 / step_rate with joint forces tau (N*m, N) held."""
+        t1, t2 = _pair("tau", tau)
+        if n <= 0:
             return
         h = self._h
         pos = self._surface.position
@@ -402,7 +460,7 @@ class ArmPlant:
     # -- reading -------------------------------------------------------------------------
     @property
     def time(self) -> float:
-        return self._k / self._params.step_hz
+        return self._k / self._rate
 
     @property
     def state(self) -> PlantState:

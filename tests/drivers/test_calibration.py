@@ -310,7 +310,7 @@ def test_yaml_round_trip_is_bit_exact(tmp_path_factory, m, b, fs, sid, stats, lo
                       date=DATE, report=rep, fit_loads=tuple(map(tuple, loads6)), validation_loads=())
     path = tmp_path_factory.mktemp("cal") / "calibration.yaml"
     save(cal, path)
-    back = load(path)
+    back = load(path, check=False)     # the file format, for any matrix; check_design is tested below
     assert back == cal
     assert _bits(back.matrix) == _bits(cal.matrix) and _bits(back.bias) == _bits(cal.bias)   # -0.0 too
     assert _bits(back.report.fit.rms) == _bits(cal.report.fit.rms)
