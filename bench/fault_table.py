@@ -4,8 +4,9 @@
     .venv/bin/python bench/fault_table.py --no-process  # the in-process rig only
     .venv/bin/python bench/fault_table.py --json
 
-The scenarios are the test suite's own (tests/hil/test_faults.py,
-tests/hil/test_process_faults.py): lockstep ones give simulated ms and are
+The in-process scenarios are project code (hybrid_hil.hil.scenarios, shared with
+tests/hil/test_faults.py); the process-level ones are tests/hil/test_process_faults.py's
+(they drive hil run and hil sim as processes): lockstep ones give simulated ms and are
 bit-reproducible; the process-level ones (hil run / hil sim as processes,
 udp_multicast inside ../shared/netns/run-in-netns) and the junk-flood timing
 are wall-clock figures on this host, so they are medians over --repeat runs.
@@ -25,7 +26,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tests.hil import test_faults as F  # noqa: E402
+from hybrid_hil.hil import scenarios as F  # noqa: E402
 from tests.hil import test_process_faults as P  # noqa: E402
 
 
