@@ -460,8 +460,8 @@ def check_design(cal: Calibration, design: "Calibration | None" = None, *, facto
     ratio = np.linalg.norm(c, axis=1) / np.linalg.norm(c0, axis=1)
     for j, r in enumerate(ratio):
         if not 1.0 / factor <= r <= factor:
-            how = "zero" if r == 0.0 else (f"{r:.3g}x the design's ({1.0 / r:.3g}x too small)" if r < 1.0
-                                           else f"{r:.3g}x the design's (too large)")
+            how = "zero" if r == 0.0 else (f"{1.0 / r:.4g}x smaller than the design's" if r < 1.0
+                                           else f"{r:.4g}x larger than the design's")
             raise CalibrationError(f"matrix: {AXES[j]} sensitivity {how}; a wrist of this design is within "
                                    f"1/{factor:g}..{factor:g}x")
     fs = np.asarray(cal.full_scale, dtype=float)

@@ -89,7 +89,10 @@ class StatusLine(threading.Thread):
                 sys.stderr.flush()
             if self.recorder is not None and now - last_diag >= 1.0:
                 last_diag = now
-                self.recorder.put("diagnostics", self.loop.stamp_ns(), diagnostics(self.port, self.recorder))
+                try:
+                    self.recorder.put("diagnostics", self.loop.stamp_ns(), diagnostics(self.port, self.recorder))
+                except Exception:   # noqa: BLE001 - a failing recorder is the loop's safe stop, not this thread's
+                    pass
         if not self.quiet:
             sys.stderr.write("\n")
 
@@ -99,6 +102,12 @@ def diagnostics(port: ControllerPort, recorder) -> tuple:
     values += [(k, str(v)) for k, v in port.counters().items()]
     level = 1 if port.rejected or port.send_errors or port.error_frames else 0
     return ((level, "hil/bus", "bus and E2E counters", "controller", tuple(values)),)
+
+
+def _user_errors() -> tuple[type[BaseException], ...]:
+    """What the CLI prints as one line (HilError and the older user-error classes)."""
+    from hybrid_hil.hil.cli import _known_errors
+    return (HilError,) + tuple(_known_errors())
 
 
 def _checkpoint(stop: StopRequest) -> None:
@@ -222,7 +231,7 @@ def _session(args, exp: Experiment, calibration, stop: StopRequest) -> int:
     except BaseException as exc:   # start-up failed or was interrupted: the same safe stop
         if isinstance(exc, StartupInterrupted):
             reason, detail = str(exc), ""
-        elif isinstance(exc, HilError):
+        elif isinstance(exc, _user_errors()):
             reason, detail = f"start-up refused: {_first_line(exc)}", ""
             user_error = exc
         else:

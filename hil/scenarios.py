@@ -590,3 +590,147 @@ def scenario_controller_silent(cycles: int = 100, poll_s: float = 0.0005, watchd
                     "healthy_before": healthy})
 
 
+
+
+# ------------------------------------------------------------------------------------------
+# issue 10: exceptions, a node's own failure, sensors and calibrations that cannot be right
+# ------------------------------------------------------------------------------------------
+class InjectedFault(RuntimeError):
+    """The exception the exception scenarios raise."""
+
+
+def _event_texts(h: Harness) -> list[str]:
+    rec = h.recorder
+    return [e[2] for e in rec.events] if isinstance(rec, ListRecorder) else list(h.result.events)
+
+
+def scenario_exception_in_cycle(stage: str = "controller") -> ScenarioResult:
+    """An exception raised in the cycle at t = 1 s (``stage``: "controller" = its step, "decode" = the
+    gauge driver, "hook" = a hook the loop calls while it waits): the same safe stop as a monitor trip."""
+    rec = ListRecorder()
+    h = Harness(recorder=rec)
+    at = h.fault_tick()
+    where = {}
+    if stage == "controller":
+        step = h.loop.controller.step
+
+        def failing_step(*a, **kw):
+            if h.loop.tick >= at:
+                where.setdefault("tick", h.loop.tick)
+                raise InjectedFault("controller step failed")
+            return step(*a, **kw)
+        h.loop.controller.step = failing_step
+    elif stage == "decode":
+        wrist = h.port.wrist
+        on_b = wrist._on_b
+        rx = h.port._receivers[ID["GaugesB"]]
+
+        def failing_decode(data, t):
+            if h.loop.tick >= at:
+                where.setdefault("tick", h.loop.tick)
+                raise InjectedFault("gauge decode failed")
+            on_b(data, t)
+        # the port's handler for GaugesB: E2E check, then the (now failing) driver
+        h.port._handlers[ID["GaugesB"]] = lambda data, t: failing_decode(data, t) if rx.classify(data, t) == 0 \
+            else None
+    elif stage == "hook":
+        def hook(tick: int) -> None:
+            if tick >= at:
+                where.setdefault("tick", tick)
+                raise InjectedFault("hook failed")
+        h.hooks.append(hook)
+    else:
+        raise ValueError(f"stage: {stage!r}")
+    r = h.run()
+    events = _event_texts(h)
+    stop_event = next((e for e in events if e.startswith("safe stop")), "")
+    det = None if "tick" not in where else _ms(h.stop_tick - where["tick"], h.period)
+    return ScenarioResult(
+        f"exception in the cycle ({stage})", det,
+        f"{r.status.split(' |')[0]}; zero torque on the bus: {_zero_on_bus(h)}; traceback recorded: "
+        f"{'Traceback' in stop_event}",
+        "nothing", {"status": r.status, "zero_on_bus": _zero_on_bus(h), "last_command": h.last_command(),
+                    "node_tau": h.node.tau, "node_state": h.node.state.name, "events": events,
+                    "traceback_recorded": "Traceback" in stop_event and "InjectedFault" in stop_event,
+                    "fault_tick": where.get("tick"), "stop_tick": h.stop_tick})
+
+
+def scenario_device_internal_fault() -> ScenarioResult:
+    """The node's plant goes NaN at t = 1 s (as ``sim.plant.M3=1e-9`` did): the node zeroes its
+    actuators and reports FAULT (internal); the controller safe-stops on the device fault."""
+    failures: list[str] = []
+    h = Harness()
+    h.node.on_failure = failures.append
+    at = h.fault_tick()
+
+    def hook(node_tick: int) -> None:
+        if node_tick == at:
+            h.node.plant._x[6] = math.nan       # the hand's velocity: NaN from the next step on
+    h.node_hooks.append(hook)
+    r = h.run()
+    trip = h.first_change(lambda tau, st: st == DeviceState.FAULT, at)
+    return ScenarioResult(
+        "the node's own failure (plant state NaN)", None if trip is None else _ms(h.stop_tick - at, h.period),
+        f"node: torque zero, fault {h.node.fault.name.lower()} in DeviceStatus; controller: "
+        f"{r.status.split(' |')[0]}; zero command on the bus: {_zero_on_bus(h)}",
+        "the node's traceback is passed to the recording" if failures else "no traceback",
+        {"status": r.status, "node_fault": h.node.fault.name, "node_state": h.node.state.name,
+         "node_tau": h.node.tau, "zero_on_bus": _zero_on_bus(h), "failures": failures,
+         "status_fault_seen": h.port.status.fault.name, "fault_tick": at, "trip_tick": trip,
+         "stop_tick": h.stop_tick})
+
+
+def scenario_stuck_gauge(gauge: int = 2) -> ScenarioResult:
+    """Gauge ``gauge`` freezes at its current count at t = 1 s: a sensor fault, safe stop."""
+    h = Harness()
+    at = h.fault_tick()
+
+    def hook(node_tick: int) -> None:
+        if node_tick == at:
+            h.node.wrist.stuck(gauge, int(h.port.wrist.counts[gauge]))
+    h.node_hooks.append(hook)
+    r = h.run()
+    stuck_ms = h.exp.limits.stuck_gauge_ms
+    return ScenarioResult(
+        f"gauge {gauge} stuck at its count", _ms(h.stop_tick - at, h.period),
+        f"{r.status.split(' |')[0].split(' while')[0]} (limit {stuck_ms:g} ms); zero torque on the bus: "
+        f"{_zero_on_bus(h)}",
+        "nothing", {"status": r.status, "fault_tick": at, "stop_tick": h.stop_tick, "stuck_ms": stuck_ms,
+                    "zero_on_bus": _zero_on_bus(h), "node_tau": h.node.tau})
+
+
+def scenario_implausible_calibration(kind: str = "1000x too small") -> ScenarioResult:
+    """A calibration that cannot be right, given to the loop directly (past the load-time check):
+    "1000x too small", "all zeros" or "Fx sign flipped".  The plausibility monitor stops the run;
+    the true force stays far below the 60 N limit (on main the 1000x case reached 68 N, 'completed')."""
+    import numpy as np
+    from hybrid_hil.drivers.calibration import Calibration
+    g = Harness(("duration_s=0.2",))
+    good = g.port.wrist.calibration
+    g.close()
+    c = np.array(good.C)
+    if kind == "1000x too small":
+        c = c * 1e-3
+    elif kind == "all zeros":
+        c = c * 0.0
+    elif kind == "Fx sign flipped":
+        c[0] = -c[0]
+    else:
+        raise ValueError(f"kind: {kind!r}")
+    bad = Calibration.from_arrays(c, good.b, full_scale=good.full_scale, sensor_id="bad")
+    h = Harness(calibration=bad)
+    r = h.run()
+    peak = max(n.force for n in h.node_ticks)
+    # the calibrated force says ~nothing: the controller pushes; detection counts from when the true
+    # force first exceeds the monitor's floor (limits.plausibility_force_N)
+    floor = h.exp.limits.plausibility_force_N
+    first_contact_force = next((n.tick for n in h.node_ticks if n.force > floor), None)
+    return ScenarioResult(
+        f"calibration {kind} (past the load check)",
+        None if r.status == "completed" or first_contact_force is None
+        else _ms(h.stop_tick - first_contact_force, h.period),
+        f"{r.status.split(' |')[0].split(': the calibration')[0]}; peak true force {peak:.1f} N "
+        f"(limit {h.exp.limits.force_max:g} N); zero torque on the bus: {_zero_on_bus(h)}",
+        "nothing", {"status": r.status, "peak_N": peak, "zero_on_bus": _zero_on_bus(h),
+                    "stop_tick": h.stop_tick, "first_force_tick": first_contact_force,
+                    "limit_N": h.exp.limits.force_max})
