@@ -42,7 +42,16 @@ def in_process_rows(tmp: Path) -> list[dict]:
                      ("junk_flood_all_ids", lambda: F.scenario_junk_flood(foreign_only=False)),
                      ("node_killed", F.scenario_node_killed), ("estop_controller", F.scenario_estop_controller),
                      ("estop_device", F.scenario_estop_device), ("overforce", F.scenario_overforce),
-                     ("sigint", lambda: F.scenario_sigint(tmp / "sigint.mcap"))):
+                     ("sigint", lambda: F.scenario_sigint(tmp / "sigint.mcap")),
+                     # issue 10: exceptions, the node's own failure, sensors and calibrations that cannot be right
+                     ("exception_controller", lambda: F.scenario_exception_in_cycle("controller")),
+                     ("exception_decode", lambda: F.scenario_exception_in_cycle("decode")),
+                     ("exception_hook", lambda: F.scenario_exception_in_cycle("hook")),
+                     ("device_internal", F.scenario_device_internal_fault),
+                     ("stuck_gauge", F.scenario_stuck_gauge),
+                     ("calibration_1000x", F.scenario_implausible_calibration),
+                     ("calibration_zero", lambda: F.scenario_implausible_calibration("all zeros")),
+                     ("calibration_sign", lambda: F.scenario_implausible_calibration("Fx sign flipped"))):
         r = fn()
         rows.append({**_row(r.scenario, r.detection_ms, r.outcome, r.lost), "key": name, "clock": "lockstep"})
     trips = [F.scenario_controller_silent().figures["trip_ms"] for _ in range(3)]
@@ -53,6 +62,17 @@ def in_process_rows(tmp: Path) -> list[dict]:
                                           f"{min(trips):.0f}-{max(trips):.0f}) after the last command, watchdog "
                                           f"{r.figures['watchdog_ms']:g} ms; fault watchdog, latched", "nothing"),
                  "key": "controller_silent", "clock": "wall"})
+    return rows
+
+
+def startup_signal_rows(tmp: Path) -> list[dict]:
+    """hil run as a process (embedded rig, no network): SIGTERM / SIGINT while it calibrates."""
+    import signal
+    rows = []
+    for signum in (signal.SIGTERM, signal.SIGINT):
+        r = F.scenario_signal_during_calibration(tmp / f"startup-{signum}.mcap", signum)
+        rows.append({**_row(r.scenario, r.detection_ms, r.outcome, r.lost), "key": f"startup_{signum}",
+                     "clock": "wall"})
     return rows
 
 
@@ -165,7 +185,7 @@ def main() -> int:
     t0 = time.perf_counter()
     if not args.process_only:
         with tempfile.TemporaryDirectory() as tmp:
-            out["in_process"] = in_process_rows(Path(tmp))
+            out["in_process"] = in_process_rows(Path(tmp)) + startup_signal_rows(Path(tmp))
         out["loss_ensemble"] = loss_ensemble()
         out["junk_timing"] = junk_timing(args.repeat)
     if not args.no_process:

@@ -734,3 +734,45 @@ def scenario_implausible_calibration(kind: str = "1000x too small") -> ScenarioR
         "nothing", {"status": r.status, "peak_N": peak, "zero_on_bus": _zero_on_bus(h),
                     "stop_tick": h.stop_tick, "first_force_tick": first_contact_force,
                     "limit_N": h.exp.limits.force_max})
+
+
+def scenario_signal_during_calibration(path, signum: int = signal.SIGTERM, hold_ticks: int = 1500,
+                                       delay_s: float = 1.5) -> ScenarioResult:
+    """``hil run`` as a process, a signal while it calibrates on the rig's fixture (start-up):
+    the same safe stop, the recording closed with its footer, the summary, exit 3, nothing on stderr.
+
+    ``hold_ticks`` lengthens the fixture programme so that the signal, sent ``delay_s`` after the
+    recording appeared, lands inside it."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+    path = Path(path)
+    root = Path(__file__).resolve().parents[1]
+    p = subprocess.Popen([sys.executable, "-m", "hybrid_hil.hil.cli", "run", "fig7", "--out", str(path),
+                          "--set", f"sim.fixture.hold_ticks={hold_ticks}", "--json"], cwd=root,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t0 = time.monotonic()
+    while not path.exists() and p.poll() is None and time.monotonic() - t0 < 120:
+        time.sleep(0.05)
+    time.sleep(delay_s)
+    alive = p.poll() is None
+    t_sig = time.monotonic()
+    if alive:
+        p.send_signal(signum)
+    stdout, stderr = p.communicate(timeout=120)
+    exit_s = time.monotonic() - t_sig
+    try:
+        summary = json.loads(stdout)
+    except json.JSONDecodeError:
+        summary = {"status": f"no summary: {stdout[-200:]!r}", "cycles": None}
+    log = _read_recording(path) if path.exists() else {}
+    name = signal.Signals(signum).name
+    return ScenarioResult(
+        f"{name} during start-up (fixture calibration, embedded rig)", None,
+        f"{summary['status']}, exit {p.returncode}, process gone {1e3 * exit_s:.0f} ms after the signal; stderr "
+        f"{'empty' if not stderr.strip() else repr(stderr.strip()[:80])}",
+        "nothing: recording closed, footer written" if log.get("complete") and log.get("clean_close")
+        else "recording incomplete",
+        {"alive_at_signal": alive, "rc": p.returncode, "summary": summary, "stderr": stderr, "recording": log,
+         "exit_s": exit_s})

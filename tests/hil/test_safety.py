@@ -8,11 +8,7 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +25,8 @@ from hybrid_hil.hil.cyclelog import CycleLog, columns
 from hybrid_hil.hil.experiment import load_experiment
 from hybrid_hil.hil.rig import EmbeddedRig
 from hybrid_hil.hil.scenarios import (Harness, scenario_device_internal_fault, scenario_exception_in_cycle,
-                                      scenario_implausible_calibration, scenario_stuck_gauge)
+                                      scenario_implausible_calibration, scenario_signal_during_calibration,
+                                      scenario_stuck_gauge)
 from hybrid_hil.logs.reader import read_log
 from hybrid_hil.logs.recorder import Recorder
 from hybrid_hil.sim_node.node import SimNode
@@ -249,26 +246,14 @@ def test_the_stuck_gauge_knob_is_detected(gauge, cal_file, capsys):
 # ------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
 def test_a_signal_during_calibration_is_a_clean_safe_stop(signum, tmp_path):
-    out = tmp_path / "run.mcap"
-    # a long fixture programme (32 loads x 1520 ticks): the signal lands while it runs
-    p = subprocess.Popen([sys.executable, "-m", "hybrid_hil.hil.cli", "run", "fig7", "--out", str(out),
-                          "--set", "sim.fixture.hold_ticks=1500", "--json"], cwd=ROOT,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    t0 = time.monotonic()
-    while not out.exists() and p.poll() is None and time.monotonic() - t0 < 120:
-        time.sleep(0.05)
-    time.sleep(1.5)                       # into the rig's start-up and its fixture programme
-    assert p.poll() is None
-    p.send_signal(signum)
-    stdout, stderr = p.communicate(timeout=120)
-    assert p.returncode == 3, stderr
-    summary = json.loads(stdout)
-    assert summary["status"] == f"safe_stop: {signal.Signals(signum).name} received" and summary["cycles"] == 0
-    assert stderr.strip() == "", stderr                 # no traceback, no stray warnings
-    msgs, reader = read_log(out)
-    assert reader.report.complete and reader.report.clean_close and reader.report.footer
-    assert any(m.data[2].startswith(f"safe stop: {signal.Signals(signum).name} received")
-               for m in msgs.get("events", []))
+    f = scenario_signal_during_calibration(tmp_path / "run.mcap", signum).figures
+    name = signal.Signals(signum).name
+    assert f["alive_at_signal"] and f["rc"] == 3, f["stderr"]
+    assert f["summary"]["status"] == f"safe_stop: {name} received" and f["summary"]["cycles"] == 0
+    assert f["stderr"].strip() == "", f["stderr"]          # no traceback, no stray warnings
+    log = f["recording"]
+    assert log["complete"] and log["clean_close"] and log["footer"]
+    assert any(e.startswith(f"safe stop: {name} received") for e in log["events"])
 
 
 # ------------------------------------------------------------------------------------------

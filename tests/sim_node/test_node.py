@@ -482,7 +482,7 @@ def test_hil_sim_without_a_bus_is_one_line_exit_2(capsys):
 @pytest.mark.parametrize("argv, words", [
     (["--set", "node.watchdog_tick=3"], "watchdog_tick"),
     (["--set", "faults.drop_rate=2"], "drop_rate"),
-    (["--rate", "7"], "rate_hz"),
+    (["--rate", "50000"], "rate_hz"),   # any rate the node's range holds runs (whole steps per tick)
     (["--clock", "wall", "--duration", "-1"], "--duration"),
     (["--config", "no-such-file.yaml"], "no-such-file.yaml"),
 ])

@@ -1,0 +1,127 @@
+"""Memory of a long lockstep run: peak RSS over time of ``hil run`` at 1 kHz with recording, and drops.
+
+    .venv/bin/python bench/long_run.py --duration 3600            # the 1 h target (~10-20 min of wall time)
+    .venv/bin/python bench/long_run.py --duration 600 --json      # 10 simulated minutes
+
+Runs ``hil run EXPERIMENT --duration D --out FILE`` as a child process (the
+embedded rig, lockstep, 1 kHz, the recorder on), samples the child's VmRSS
+from /proc every ``--every`` wall seconds, and maps each sample to simulated
+time through the live status line (``t=...``).  Prints the RSS curve (one
+row per simulated minute), the peak, the growth after the first simulated
+minute (MB per simulated minute, least squares), and the recorder's
+written / dropped counts and the run's status from the JSON summary.
+Goals (issue 10): peak < 250 MB, flat after the first minute, 0 dropped.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+LIVE_T = re.compile(r"t=\s*(-?\d+\.\d+) s")
+
+
+def rss_mb(pid: int) -> float | None:
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        return None
+    return None
+
+
+def run(experiment: str, duration: float, every: float, out: Path, rate: float) -> dict:
+    cmd = [sys.executable, "-m", "hybrid_hil.hil.cli", "run", experiment, "--duration", str(duration),
+           "--rate", str(rate), "--out", str(out), "--json"]
+    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    state = {"t": None, "err_tail": ""}
+
+    def drain_err() -> None:
+        buf = ""
+        for ch in iter(lambda: p.stderr.read(256), ""):
+            buf = (buf + ch)[-4096:]
+            m = LIVE_T.findall(buf)
+            if m:
+                state["t"] = float(m[-1])
+            state["err_tail"] = buf
+    th = threading.Thread(target=drain_err, daemon=True)
+    th.start()
+    samples = []   # (wall s, sim t or None, rss MB)
+    t0 = time.monotonic()
+    while p.poll() is None:
+        r = rss_mb(p.pid)
+        if r is not None:
+            samples.append((time.monotonic() - t0, state["t"], r))
+        time.sleep(every)
+    stdout = p.stdout.read()
+    th.join(timeout=2.0)
+    try:
+        summary = json.loads(stdout)
+    except json.JSONDecodeError:
+        summary = {"status": f"no summary (exit {p.returncode})", "stderr": state["err_tail"][-500:]}
+    return {"samples": samples, "summary": summary, "rc": p.returncode, "wall_s": time.monotonic() - t0,
+            "recording_bytes": out.stat().st_size if out.exists() else 0}
+
+
+def analyse(res: dict) -> dict:
+    s = [(w, t, r) for w, t, r in res["samples"] if t is not None]
+    peak = max((r for _, _, r in res["samples"]), default=float("nan"))
+    per_minute = {}
+    for w, t, r in s:
+        m = int(max(t, 0.0) // 60)
+        per_minute[m] = max(per_minute.get(m, 0.0), r)
+    after = [(t, r) for _, t, r in s if t >= 60.0]
+    slope = float("nan")
+    if len(after) >= 3:
+        n = len(after)
+        mt = sum(t for t, _ in after) / n
+        mr = sum(r for _, r in after) / n
+        den = sum((t - mt) ** 2 for t, _ in after)
+        slope = 60.0 * sum((t - mt) * (r - mr) for t, r in after) / den if den > 0 else float("nan")
+    rec = res["summary"].get("recorder") or {}
+    return {"peak_rss_mb": peak, "rss_by_sim_minute_mb": per_minute, "slope_mb_per_sim_minute_after_1min": slope,
+            "rss_at_1min_mb": per_minute.get(1), "rss_last_mb": s[-1][2] if s else None,
+            "written": rec.get("written"), "dropped": rec.get("dropped"), "status": res["summary"].get("status"),
+            "cycles": res["summary"].get("cycles"), "wall_s": res["wall_s"], "rc": res["rc"],
+            "recording_mb": res["recording_bytes"] / 1e6, "speed_x_realtime": res["summary"].get("speed_x_realtime")}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=3600.0, help="simulated seconds (default 1 h)")
+    ap.add_argument("--experiment", default="fig9")
+    ap.add_argument("--rate", type=float, default=1000.0)
+    ap.add_argument("--every", type=float, default=1.0, help="RSS sampling period, wall s")
+    ap.add_argument("--keep", help="keep the recording at this path (default: a temporary file, deleted)")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(args.keep) if args.keep else Path(tmp) / "long.mcap"
+        res = run(args.experiment, args.duration, args.every, out, args.rate)
+    a = analyse(res)
+    if args.json:
+        print(json.dumps({"analysis": a, "samples": res["samples"]}))
+        return 0
+    print(f"hil run {args.experiment} --duration {args.duration:g} --rate {args.rate:g} (lockstep, recording): "
+          f"{a['status']}, {a['cycles']} cycles, {a['wall_s']:.0f} s wall, "
+          f"{a['speed_x_realtime'] or float('nan'):.1f}x real time, recording {a['recording_mb']:.0f} MB")
+    print("simulated minute | peak RSS in it (MB)")
+    for m, r in sorted(a["rss_by_sim_minute_mb"].items()):
+        print(f"{m:16d} | {r:8.1f}")
+    print(f"peak RSS {a['peak_rss_mb']:.1f} MB (goal < 250); growth after the first minute "
+          f"{a['slope_mb_per_sim_minute_after_1min']:+.2f} MB per simulated minute (goal: flat); "
+          f"messages written {a['written']}, dropped {a['dropped']} (goal 0)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
