@@ -3,10 +3,10 @@
     .venv/bin/python bench/long_run.py --duration 3600            # the 1 h target (~10-20 min of wall time)
     .venv/bin/python bench/long_run.py --duration 600 --json      # 10 simulated minutes
 
-Runs ``hil run EXPERIMENT --duration D --out FILE`` as a child process (the
-embedded rig, lockstep, 1 kHz, the recorder on), samples the child's VmRSS
-from /proc every ``--every`` wall seconds, and maps each sample to simulated
-time through the live status line (``t=...``).  Prints the RSS curve (one
+Runs ``hil run EXPERIMENT --duration D --out FILE`` in this process (the
+embedded rig, lockstep, 1 kHz, the recorder on; nothing else is loaded), and
+a thread samples VmRSS from /proc every ``--every`` wall seconds together with
+the loop's simulated time (its live values).  Prints the RSS curve (one
 row per simulated minute), the peak, the growth after the first simulated
 minute (MB per simulated minute, least squares), and the recorder's
 written / dropped counts and the run's status from the JSON summary.
@@ -16,8 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
-import subprocess
 import sys
 import tempfile
 import threading
@@ -25,12 +23,13 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-LIVE_T = re.compile(r"t=\s*(-?\d+\.\d+) s")
+sys.path.insert(0, str(ROOT))
 
 
-def rss_mb(pid: int) -> float | None:
+def rss_mb() -> float | None:
+    """This process's resident set, MB (VmRSS)."""
     try:
-        with open(f"/proc/{pid}/status") as f:
+        with open("/proc/self/status") as f:
             for line in f:
                 if line.startswith("VmRSS:"):
                     return int(line.split()[1]) / 1024.0
@@ -40,35 +39,41 @@ def rss_mb(pid: int) -> float | None:
 
 
 def run(experiment: str, duration: float, every: float, out: Path, rate: float) -> dict:
-    cmd = [sys.executable, "-m", "hybrid_hil.hil.cli", "run", experiment, "--duration", str(duration),
-           "--rate", str(rate), "--out", str(out), "--json"]
-    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    state = {"t": None, "err_tail": ""}
+    """``hil run`` in this process (its main on the main thread), RSS sampled by a thread."""
+    import contextlib
+    import io
 
-    def drain_err() -> None:
-        buf = ""
-        for ch in iter(lambda: p.stderr.read(256), ""):
-            buf = (buf + ch)[-4096:]
-            m = LIVE_T.findall(buf)
-            if m:
-                state["t"] = float(m[-1])
-            state["err_tail"] = buf
-    th = threading.Thread(target=drain_err, daemon=True)
-    th.start()
+    from hybrid_hil.hil import loop as loop_mod
+    from hybrid_hil.hil.cli import main as hil_main
+    loops = []
+    init = loop_mod.ControlLoop.__init__
+
+    def spy(self, *a, **kw):
+        init(self, *a, **kw)
+        loops.append(self)
+    loop_mod.ControlLoop.__init__ = spy
     samples = []   # (wall s, sim t or None, rss MB)
+    done = threading.Event()
     t0 = time.monotonic()
-    while p.poll() is None:
-        r = rss_mb(p.pid)
-        if r is not None:
-            samples.append((time.monotonic() - t0, state["t"], r))
-        time.sleep(every)
-    stdout = p.stdout.read()
-    th.join(timeout=2.0)
+
+    def sample() -> None:
+        while not done.wait(every):
+            t = loops[-1].live["t"] if loops else None
+            samples.append((time.monotonic() - t0, t, rss_mb()))
+    th = threading.Thread(target=sample, daemon=True)
+    th.start()
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = hil_main(["run", experiment, "--duration", str(duration), "--rate", str(rate), "--out", str(out),
+                       "--json"])
+    done.set()
+    th.join()
+    loop_mod.ControlLoop.__init__ = init
     try:
-        summary = json.loads(stdout)
-    except json.JSONDecodeError:
-        summary = {"status": f"no summary (exit {p.returncode})", "stderr": state["err_tail"][-500:]}
-    return {"samples": samples, "summary": summary, "rc": p.returncode, "wall_s": time.monotonic() - t0,
+        summary = json.loads(buf.getvalue().strip().splitlines()[-1])
+    except (json.JSONDecodeError, IndexError):
+        summary = {"status": f"no summary (exit {rc})"}
+    return {"samples": samples, "summary": summary, "rc": rc, "wall_s": time.monotonic() - t0,
             "recording_bytes": out.stat().st_size if out.exists() else 0}
 
 
