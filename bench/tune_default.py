@@ -19,7 +19,7 @@ import time
 
 import yaml
 
-from hybrid_hil.hil.config import build, to_plain
+from hybrid_hil.drivers.config import build, to_plain
 from hybrid_hil.hil.controller import ControllerParams, presets
 from hybrid_hil.hil.offline import STACK_FORCE_NOISE, run_all
 

@@ -13,8 +13,10 @@ from typing import Any, Mapping
 
 import can
 
+from hybrid_hil.drivers.errors import HilError
 
-class BusOpenError(RuntimeError):
+
+class BusOpenError(HilError, RuntimeError):
     """The bus could not be opened; the message says why in one line."""
 
 

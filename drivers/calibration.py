@@ -30,15 +30,16 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-AXES = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
-N_GAUGES = 8
-DEFAULT_FULL_SCALE = (100.0, 100.0, 100.0, 10.0, 10.0, 10.0)
+from hybrid_hil.drivers.errors import HilError
+from hybrid_hil.drivers.wrist_design import AXES, DESIGN, N_GAUGES, nominal_sensitivity
+
+DEFAULT_FULL_SCALE = DESIGN.full_scale
 UNITS = {"force": "N", "moment": "N*m"}
 FORMAT_VERSION = 1
 COUNTS_RANGE_12BIT = (0, 4095)
 
 
-class CalibrationError(ValueError):
+class CalibrationError(HilError, ValueError):
     """A calibration, load set or calibration file that cannot be used; the message is one line."""
 
 
@@ -405,12 +406,11 @@ def tare(cal: Calibration, no_load_samples, known_wrench=None, *, date: str | No
 def nominal_calibration(params=None) -> Calibration:
     """The uncalibrated default: C = pinv(S_nominal) of the wrist design, b = midscale.
 
-    ``params``: a sim_node.wrist.WristParams (defaults when None).  No bias
-    or gain correction and no hand-weight tare: tare() it before use.
+    ``params``: the wrist's design (drivers/wrist_design.py; the design itself when
+    None), or anything with its fields.  No bias or gain correction and no
+    hand-weight tare: tare() it before use.
     """
-    from hybrid_hil.sim_node.wrist import WristParams, nominal_sensitivity   # the design's numbers live there
-
-    p = WristParams() if params is None else params
+    p = DESIGN if params is None else params
     c = np.linalg.pinv(nominal_sensitivity(p))
     return Calibration.from_arrays(c, np.full(N_GAUGES, float(p.midscale)),
                                    full_scale=tuple(float(v) for v in p.full_scale),

@@ -27,12 +27,13 @@ from typing import Callable
 import cantools
 
 from hybrid_hil.drivers import e2e
+from hybrid_hil.drivers.errors import HilError
 
 DBC_FILE = "hybrid_hil.dbc"
 HEADER_SIGNALS = ("CRC", "Counter")
 
 
-class EncodeError(ValueError):
+class EncodeError(HilError, ValueError):
     """A value that the contract cannot carry (out of range, NaN, wrong count)."""
 
 

@@ -23,7 +23,7 @@ import numpy as np
 
 from hybrid_hil.drivers import calibration as cal_mod
 from hybrid_hil.drivers.ports import ControllerPort, DeviceState, Request
-from hybrid_hil.hil.cli import UsageError
+from hybrid_hil.drivers.errors import UsageError
 from hybrid_hil.sim_node.config import FixtureParams
 
 
@@ -172,7 +172,7 @@ def main(args) -> int:
     recorder = _recorder(args)
     tap = None
     if recorder is not None:
-        from hybrid_hil.hil.run import frame_tap
+        from hybrid_hil.logs.taps import frame_tap
         tap = frame_tap(recorder, time.time_ns)
     try:
         if bus_kwargs is None or args.sim:

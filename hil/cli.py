@@ -10,24 +10,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from hybrid_hil.drivers.errors import HilError
 from hybrid_hil.hil import __version__
-
-
-class UsageError(Exception):
-    """A problem the user can fix; printed as one line."""
-
-
-def _known_errors() -> tuple[type[BaseException], ...]:
-    from hybrid_hil.drivers.bus import BusOpenError
-    from hybrid_hil.hil.config import ConfigError
-    from hybrid_hil.logs.recorder import RecorderError
-    errors: list[type[BaseException]] = [UsageError, ConfigError, BusOpenError, RecorderError, OSError]
-    try:
-        from hybrid_hil.drivers.calibration import CalibrationError
-        errors.append(CalibrationError)
-    except ImportError:  # pragma: no cover - calibration module always ships
-        pass
-    return tuple(errors)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -105,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
             from hybrid_hil.hil.run import main as run_main
             return run_main(args)
         if args.command == "sim":
-            from hybrid_hil.sim_node.cli import main as sim_main
+            from hybrid_hil.hil.sim import main as sim_main
             return sim_main(args)
         if args.command == "calibrate":
             from hybrid_hil.hil.calibrate import main as cal_main
@@ -124,11 +108,17 @@ def main(argv: list[str] | None = None) -> int:
         import os
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
-    except _known_errors() as exc:
-        text = str(exc).strip().splitlines()
-        print(f"hil: error: {text[0] if text else type(exc).__name__}", file=sys.stderr)
-        return 2
+    except HilError as exc:
+        return _one_line(exc)
+    except OSError as exc:   # a file or device the OS refused: its own message names it
+        return _one_line(exc)
     parser.error(f"unknown command {args.command}")
+    return 2
+
+
+def _one_line(exc: BaseException) -> int:
+    text = str(exc).strip().splitlines()
+    print(f"hil: error: {text[0] if text else type(exc).__name__}", file=sys.stderr)
     return 2
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from hybrid_hil.drivers.contract import load_contract
-from hybrid_hil.hil.config import ConfigError, apply_override, build, parse_yaml, to_plain
+from hybrid_hil.drivers.config import ConfigError, apply_override, build, parse_yaml, to_plain
 from hybrid_hil.hil.controller import ConstraintFrame, ControllerParams, presets
 from hybrid_hil.hil.trajectory import TaskTrajectory
 from hybrid_hil.sim_node.config import SimConfig

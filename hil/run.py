@@ -14,6 +14,7 @@ from hybrid_hil.hil.controller import HybridController
 from hybrid_hil.hil.experiment import DEFAULT_EXPERIMENT, Experiment, experiment_text, load_experiment, shipped_experiments
 from hybrid_hil.hil.loop import ControlLoop, StopRequest, apply_realtime, install_signal_handlers
 from hybrid_hil.hil.summary import format_table, run_metrics, timing_stats
+from hybrid_hil.logs.taps import frame_tap, truth_recorder
 
 
 def _overrides(args) -> list[str]:
@@ -35,25 +36,6 @@ def _overrides(args) -> list[str]:
 
 def _default_out(exp: Experiment) -> str:
     return str(Path("runs") / f"{exp.name}-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
-
-
-def frame_tap(recorder, stamp):
-    """Every CAN frame, both directions, raw, to the recorder (as can_msgs/Frame)."""
-    put = recorder.put
-
-    def tap(t: float, msg, is_rx: bool) -> None:
-        put("can_rx" if is_rx else "can_tx", stamp(),
-            (msg.arbitration_id, msg.is_remote_frame, msg.is_extended_id, msg.is_error_frame, msg.dlc, msg.data))
-    return tap
-
-
-def truth_recorder(recorder, stamp):
-    put = recorder.put
-
-    def truth(t, out, tau, node) -> None:
-        put("sim_truth", stamp(), ((out.wrist_force_Hx, out.wrist_force_Hy, 0.0, 0.0, 0.0, 0.0),
-                                   (out.q1, out.q2), (out.q1d, out.q2d), tau, out.surface_x, out.in_contact))
-    return truth
 
 
 class StatusLine(threading.Thread):

@@ -27,8 +27,10 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from hybrid_hil.drivers.errors import HilError
 
-class MetricError(ValueError):
+
+class MetricError(HilError, ValueError):
     """Arrays that cannot give the metric asked for (empty window, mismatched lengths, ...)."""
 
 

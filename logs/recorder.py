@@ -60,6 +60,7 @@ from mcap.records import (
 )
 from mcap.opcode import Opcode
 
+from hybrid_hil.drivers.errors import HilError
 from hybrid_hil.logs import ros2
 from hybrid_hil.logs.topics import ATTACHMENT_CALIBRATION, ATTACHMENT_CONFIG, METADATA_NAME, TOPICS, Topic
 
@@ -70,7 +71,7 @@ _CHUNK_HDR = struct.Struct("<BQQQQI")  # opcode, length, start, end, uncompresse
 _MSG_FIXED = 2 + 4 + 8 + 8
 
 
-class RecorderError(RuntimeError):
+class RecorderError(HilError, RuntimeError):
     """The recording file could not be written (the message says why in one line)."""
 
 

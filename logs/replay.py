@@ -33,6 +33,7 @@ from typing import Any, Callable, Iterable
 
 import numpy as np
 
+from hybrid_hil.drivers.errors import HilError
 from hybrid_hil.logs import metrics, ros2
 from hybrid_hil.logs.reader import LogReader, ReadReport
 from hybrid_hil.logs.topics import FIELDS, METADATA_NAME, TOPICS
@@ -42,7 +43,7 @@ JOINT_UNITS = {"q1": ("rad", "rad/s", "N*m"), "q2": ("m", "m/s", "N")}
 """The arm of the experiments: q1 revolute, q2 prismatic (drivers/arm.py)."""
 
 
-class ReplayError(ValueError):
+class ReplayError(HilError, ValueError):
     """A request replay cannot serve (one line)."""
 
 

@@ -24,6 +24,8 @@ import struct
 from functools import lru_cache
 from typing import Any, Callable, Sequence
 
+from hybrid_hil.drivers.errors import HilError
+
 CDR_LE_HEADER = b"\x00\x01\x00\x00"
 _NS = 1_000_000_000
 
@@ -524,7 +526,7 @@ def enc_diagnostic_array(frame_id: str) -> Encoder:
 # so it is not repeated in the tuple).
 # --------------------------------------------------------------------------
 
-class DecodeError(ValueError):
+class DecodeError(HilError, ValueError):
     """A message whose bytes do not fit its schema."""
 
 

@@ -54,18 +54,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-N_GAUGES = 8
-AXES = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
-
-# Craig's pattern of the calibration matrix (rows Fx..Mz, columns gauges 1..8).
-SPARSITY = np.array([
-    [0, 0, 1, 0, 0, 0, 1, 0],   # Fx: 3, 7
-    [1, 0, 0, 0, 1, 0, 0, 0],   # Fy: 1, 5
-    [0, 1, 0, 1, 0, 1, 0, 1],   # Fz: 2, 4, 6, 8
-    [0, 0, 0, 1, 0, 0, 0, 1],   # Mx: 4, 8
-    [0, 1, 0, 0, 0, 1, 0, 0],   # My: 2, 6
-    [1, 0, 1, 0, 1, 0, 1, 0],   # Mz: 1, 3, 5, 7
-], dtype=bool)
+from hybrid_hil.drivers.wrist_design import (AXES, DESIGN, N_GAUGES, SPARSITY,  # noqa: F401 - the design's
+                                           load_share, nominal_sensitivity)                # facts, shared
 
 _NOISE_BLOCK = 512          # samples of 8 gauges pre-drawn per refill
 
@@ -76,27 +66,27 @@ class WristParams:
 
     seed: int = 0
     """Seeds the true matrices (cross-talk, gain error, bias) and the noise."""
-    adc_bits: int = 12
+    adc_bits: int = DESIGN.adc_bits
     """ADC width; counts are 0 .. 2**adc_bits - 1, midscale 2**(adc_bits-1).  <= 12 (bus frame)."""
-    full_scale: tuple[float, ...] = (100.0, 100.0, 100.0, 10.0, 10.0, 10.0)
+    full_scale: tuple[float, ...] = DESIGN.full_scale
     """Full scale per axis (Fx, Fy, Fz in N; Mx, My, Mz in N*m)."""
-    range_use: float = 0.7
+    range_use: float = DESIGN.range_use
     """Fraction of the half range used by the worst full-scale corner plus the largest bias."""
-    hub_radius: float = 0.04
+    hub_radius: float = DESIGN.hub_radius
     """R, the radius at which the webs carry the hub's load, m (sets the force/moment mix)."""
     crosstalk: float = 0.01
     """RMS of the off-diagonal gauge cross-talk X (fraction)."""
     gain_error: float = 0.02
     """RMS of the per-gauge gain error e (fraction)."""
-    bias_range: float = 50.0
+    bias_range: float = DESIGN.bias_range
     """Gauge bias drawn uniformly in +/- bias_range, counts."""
     noise_rms: float = 1.5
     """Gaussian noise per gauge and sample, counts RMS (before quantization)."""
     hand_weight: bool = True
     """Add the hand's constant weight to every sensed wrench."""
-    hand_mass: float = 0.5
+    hand_mass: float = DESIGN.hand_mass
     """Mass of the hand beyond the sensor, kg."""
-    hand_com: tuple[float, ...] = (0.004, -0.003, 0.06)
+    hand_com: tuple[float, ...] = DESIGN.hand_com
     """Hand's centre of mass in the sensor frame, m."""
     gravity_dir: tuple[float, ...] = (0.0, 0.0, -1.0)
     """Direction of gravity in the sensor frame (normalized here)."""
@@ -135,31 +125,6 @@ class WristParams:
     @property
     def midscale(self) -> int:
         return 2 ** (self.adc_bits - 1)
-
-
-def load_share(hub_radius: float) -> np.ndarray:
-    """A (8x6): web loads (N) per unit wrench; rows gauges 0..7, columns Fx..Mz."""
-    r = hub_radius
-    a = np.zeros((N_GAUGES, 6))
-    for i in range(4):
-        ang = 0.5 * math.pi * i
-        ux, uy = round(math.cos(ang)), round(math.sin(ang))
-        tx, ty = -uy, ux                                  # t = z x u
-        a[2 * i] = (tx / 2, ty / 2, 0, 0, 0, 1 / (4 * r))   # in-plane bending
-        a[2 * i + 1] = (0, 0, 0.25, uy / (2 * r), -ux / (2 * r), 0)   # out-of-plane bending
-    return a
-
-
-def nominal_sensitivity(params: WristParams = WristParams()) -> np.ndarray:
-    """S_nominal (8x6, counts per N or N*m): load share times one gain per bending plane."""
-    a = load_share(params.hub_radius)
-    fs = np.asarray(params.full_scale)
-    corner = np.abs(a) @ fs                    # worst full-scale corner per gauge, N of web load
-    budget = params.range_use * params.midscale - params.bias_range
-    # one gain per bending plane (in-plane: even indices, out-of-plane: odd): the pinv stays sparse
-    k_in, k_out = budget / corner[0::2].max(), budget / corner[1::2].max()
-    gains = np.array([k_in, k_out] * 4)
-    return gains[:, None] * a
 
 
 def _true_parts(params: WristParams) -> tuple[np.ndarray, np.ndarray]:

@@ -12,7 +12,8 @@ from hybrid_hil.drivers.calibration import (AXES, DEFAULT_FULL_SCALE, AxisErrors
                                  FitReport, check_load_set, check_quality, dumps, evaluate, fit, load,
                                  loads, nominal_calibration, save, tare, to_dict)
 from hybrid_hil.drivers.loadsets import default_load_set, load_load_set, weight_wrench
-from hybrid_hil.sim_node.wrist import SPARSITY, WristParams, WristSensor, nominal_sensitivity
+from hybrid_hil.drivers.wrist_design import SPARSITY, nominal_sensitivity
+from hybrid_hil.sim_node.wrist import WristParams, WristSensor
 
 FS = np.array(DEFAULT_FULL_SCALE)
 DATE = "2024-05-06T07:08:09+00:00"

@@ -29,7 +29,7 @@ from hybrid_hil.drivers.contract import load_contract
 from hybrid_hil.drivers.e2e import crc8_continue, crc8_prefix
 from hybrid_hil.drivers.ports import ControllerPort, Port
 from hybrid_hil.hil.cli import main
-from hybrid_hil.hil.config import ConfigError
+from hybrid_hil.drivers.config import ConfigError
 from hybrid_hil.hil.experiment import experiment_from_text, experiment_text
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -5,7 +5,7 @@ from typing import Literal
 import pytest
 from hypothesis import given, strategies as st
 
-from hybrid_hil.hil.config import ConfigError, apply_override, build, parse_yaml, to_plain
+from hybrid_hil.drivers.config import ConfigError, apply_override, build, parse_yaml, to_plain
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, strategies as st
 
 from hybrid_hil.drivers.arm import ArmGeometry, hand_position, hand_rotation, inverse_kinematics, jacobian
-from hybrid_hil.hil.config import build, to_plain
+from hybrid_hil.drivers.config import build, to_plain
 from hybrid_hil.hil.controller import (ConstraintFrame, ContactObserverParams, ControllerParams, Fault, ForceGains,
                             ForceHold, HybridController, LowRateGains, PositionGains, make_controller, presets)
 

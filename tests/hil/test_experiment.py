@@ -1,7 +1,7 @@
 """Experiment files: the shipped runs load, overrides apply, bad values are refused with key paths."""
 import pytest
 
-from hybrid_hil.hil.config import ConfigError
+from hybrid_hil.drivers.config import ConfigError
 from hybrid_hil.hil.experiment import load_experiment, shipped_experiments
 from hybrid_hil.hil.trajectory import Sinusoid, Step
 

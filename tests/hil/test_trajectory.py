@@ -3,7 +3,7 @@ import math
 import pytest
 from hypothesis import given, strategies as st
 
-from hybrid_hil.hil.config import ConfigError, build
+from hybrid_hil.drivers.config import ConfigError, build
 from hybrid_hil.hil.trajectory import (Constant, Ramp, Segment, Sequence, Sinusoid, Step, TaskTrajectory, from_mapping,
                             rate, value)
 

@@ -25,8 +25,8 @@ from hybrid_hil.drivers.inproc import InProcessBus
 from hybrid_hil.drivers.loadsets import default_load_set
 from hybrid_hil.drivers.ports import ControllerPort, DeviceState, EStopReason, EventKind, FaultCode, Request
 from hybrid_hil.hil.cli import main as hil_main
-from hybrid_hil.hil.config import ConfigError
-from hybrid_hil.sim_node.cli import load_sim_config
+from hybrid_hil.drivers.config import ConfigError
+from hybrid_hil.hil.sim import load_sim_config
 from hybrid_hil.sim_node.config import FaultKnobs, FixtureParams, NodeParams, SimConfig
 from hybrid_hil.sim_node.encoders import quantize
 from hybrid_hil.sim_node.node import SimNode

@@ -1,4 +1,4 @@
-"""``hil sim``: the simulated device node as a peer on a bus of its own choosing.
+"""``hil sim``: the simulated device node as a peer on a bus of its own choosing (the command; the node is sim_node/node.py).
 
     hil sim -i socketcan -c vcan0 --clock lockstep --rate 1000
     hil sim -i socketcan -c vcan0 --config fig9 --out node.mcap
@@ -34,8 +34,8 @@ from pathlib import Path
 
 import yaml
 
-from hybrid_hil.hil.cli import UsageError
-from hybrid_hil.hil.config import ConfigError, apply_override, build, parse_yaml, to_plain
+from hybrid_hil.drivers.errors import UsageError
+from hybrid_hil.drivers.config import ConfigError, apply_override, build, parse_yaml, to_plain
 from hybrid_hil.sim_node.config import SimConfig
 
 RECV_ERRORS_FATAL = 50
@@ -114,7 +114,7 @@ def main(args) -> int:
     node = None
     try:
         if args.out:
-            from hybrid_hil.hil.run import frame_tap, truth_recorder
+            from hybrid_hil.logs.taps import frame_tap, truth_recorder
             from hybrid_hil.logs.recorder import Recorder, RecorderError, run_description
             Path(args.out).parent.mkdir(parents=True, exist_ok=True)
             effective = yaml.safe_dump(to_plain(sim), sort_keys=False)

@@ -16,8 +16,10 @@ from typing import Any, Literal, Mapping, Union, get_args, get_origin, get_type_
 
 import yaml
 
+from hybrid_hil.drivers.errors import HilError
 
-class ConfigError(ValueError):
+
+class ConfigError(HilError, ValueError):
     """A configuration that cannot be used; the message names the key path and the reason."""
 
 
