@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from hybrid_hil.drivers.config import parse_yaml, read_text
 from hybrid_hil.drivers.errors import HilError
 from hybrid_hil.drivers.wrist_design import AXES, DESIGN, N_GAUGES, nominal_sensitivity
 
@@ -599,22 +600,12 @@ def from_dict(d, name: str = "calibration") -> Calibration:
 
 
 def loads(text: str, name: str = "calibration") -> Calibration:
-    try:
-        d = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise CalibrationError(f"{name}: not valid YAML: {first}") from None
-    return from_dict(d, name)
+    return from_dict(parse_yaml(text, name, CalibrationError), name)
 
 
 def load(path) -> Calibration:
     """Read a calibration YAML file; CalibrationError "<file>: <key>: <what is wrong>" otherwise."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as e:
-        raise CalibrationError(f"{p}: cannot read: {e.strerror or e}") from None
-    return loads(text, str(p))
+    return loads(read_text(path, CalibrationError), str(Path(path)))
 
 
 __all__ = ["AXES", "AxisErrors", "Calibration", "CalibrationError", "DEFAULT_FULL_SCALE", "FitReport",

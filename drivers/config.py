@@ -2,17 +2,30 @@
 
 Every parameter has its typed default in exactly one place: the frozen
 dataclass of the model that uses it (PlantParams beside the plant,
-ControllerParams beside the controller, ...).  This module only knows how to
-build any such dataclass from a mapping, check every value on the way, and
-apply ``--set key.path=value`` overrides.  An error is one ``ConfigError``
-line: ``<file>: <key.path>: <reason>``.
+ControllerParams beside the controller, ...), and its constraints beside it,
+declared once on the field's type:
+
+    Kw: Annotated[float, Range(gt=0)] = 8e5
+    drop_rate: Annotated[float, PROBABILITY] = 0.0
+
+``check_fields(self)`` in the dataclass's ``__post_init__`` checks them
+(whether it is built from YAML or in code); the ``__post_init__`` keeps only
+the model's cross-field checks.  This module builds any such dataclass from a
+mapping (checking names and types on the way), applies ``--set key.path=value``
+overrides, and reads YAML files with bounded cost (``parse_yaml``: no
+duplicate keys, bounded alias expansion and depth).  An error is one
+``ConfigError`` line: ``<file>: <key.path>: <reason>``.  It sits in drivers/,
+below the simulator and the application, which both load YAML through it.
 """
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
+import reprlib
 import types
-from typing import Any, Literal, Mapping, Union, get_args, get_origin, get_type_hints
+from pathlib import Path
+from typing import Annotated, Any, Literal, Mapping, Union, get_args, get_origin, get_type_hints
 
 import yaml
 
@@ -24,11 +37,112 @@ class ConfigError(HilError, ValueError):
 
 
 _MISSING = dataclasses.MISSING
+INT_LIMIT = 2 ** 63
+"""Integers in a config are 64-bit: a longer one is refused (numpy, the bus and the clocks take int64)."""
+YAML_MAX_NODES = 100_000
+"""A YAML file may expand (aliases followed) to at most this many nodes: an alias bomb is refused."""
+YAML_MAX_DEPTH = 64
+"""Nesting deeper than this is refused (no RecursionError from the loader or from us)."""
+
+_short = reprlib.Repr()
+_short.maxlevel, _short.maxlist, _short.maxtuple, _short.maxdict = 2, 4, 4, 4
+_short.maxstring, _short.maxother, _short.maxlong = 30, 30, 30
+
+
+def short_repr(value: Any) -> str:
+    """repr() bounded in time and length, for error messages (never a whole expanded value)."""
+    try:
+        return _short.repr(value)
+    except Exception:  # noqa: BLE001 - a message must not fail
+        return f"<{type(value).__name__}>"
 
 
 def _describe(value: Any) -> str:
-    text = repr(value)
-    return f"{type(value).__name__} {text if len(text) < 40 else text[:37] + '...'}"
+    return f"{type(value).__name__} {short_repr(value)}"
+
+
+# ------------------------------------------------------------------------------------------
+# constraints declared on the field: Annotated[float, Range(ge=0)]
+# ------------------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class Range:
+    """A field's allowed values: bounds (each optional), finiteness, and for a tuple its length.
+
+    On a tuple field the bounds apply to every entry.  ``None`` passes when the
+    field's type allows it.
+    """
+
+    ge: float | None = None
+    gt: float | None = None
+    le: float | None = None
+    lt: float | None = None
+    n: int | None = None
+    """A tuple field: exactly this many entries."""
+
+    def text(self, integer: bool = False) -> str:
+        lo = (f"[{self.ge:g}" if self.ge is not None else f"({self.gt:g}" if self.gt is not None else None)
+        hi = (f"{self.le:g}]" if self.le is not None else f"{self.lt:g})" if self.lt is not None else None)
+        fin = "" if integer else "finite and "
+        if lo and hi:
+            return f"must be {'an integer' if integer else 'finite and'} in {lo}, {hi}"
+        if lo:
+            return f"must be {fin}{'>=' if self.ge is not None else '>'} {lo[1:]}"
+        if hi:
+            return f"must be {fin}{'<=' if self.le is not None else '<'} {hi[:-1]}"
+        return "must be an integer" if integer else "must be finite"
+
+    def ok(self, v: Any, integer: bool) -> bool:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)):
+            return False
+        if not integer and not math.isfinite(v):
+            return False
+        return ((self.ge is None or v >= self.ge) and (self.gt is None or v > self.gt)
+                and (self.le is None or v <= self.le) and (self.lt is None or v < self.lt))
+
+
+FINITE = Range()
+"""Any finite number."""
+NON_NEGATIVE = Range(ge=0)
+POSITIVE = Range(gt=0)
+PROBABILITY = Range(ge=0, le=1)
+
+
+def _scalar_type(tp: Any) -> Any:
+    """The number type a constraint applies to: int or float (inside tuple[...] and X | None)."""
+    if get_origin(tp) in (Union, types.UnionType):
+        tp = next(a for a in get_args(tp) if a is not type(None))
+    if get_origin(tp) is tuple:
+        tp = get_args(tp)[0]
+    return tp
+
+
+@functools.cache
+def constraints(cls: type) -> tuple[tuple[str, Any, Range], ...]:
+    """(field name, annotated type, Range) of every constrained field of dataclass `cls`."""
+    hints = get_type_hints(cls, include_extras=True)
+    out = []
+    for f in dataclasses.fields(cls):
+        tp = hints.get(f.name)
+        if get_origin(tp) is Annotated:
+            base, *meta = get_args(tp)
+            out += [(f.name, base, m) for m in meta if isinstance(m, Range)]
+    return tuple(out)
+
+
+def check_fields(obj: Any) -> None:
+    """Check every field of dataclass instance `obj` against its declared Range; ValueError names the field."""
+    for name, base, rng in constraints(type(obj)):
+        v = getattr(obj, name)
+        if v is None and get_origin(base) in (Union, types.UnionType) and type(None) in get_args(base):
+            continue
+        integer = _scalar_type(base) is int
+        if isinstance(v, (tuple, list)):
+            if rng.n is not None and len(v) != rng.n:
+                raise ValueError(f"{name}: needs {rng.n} values, got {len(v)}")
+            if not all(rng.ok(x, integer) for x in v):
+                raise ValueError(f"{name}: values {rng.text(integer)}, got {short_repr(v)}")
+        elif not rng.ok(v, integer):
+            raise ValueError(f"{name}: {rng.text(integer)}, got {short_repr(v)}")
 
 
 def _convert(tp: Any, value: Any, path: str) -> Any:
@@ -90,8 +204,11 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             if isinstance(value, float) and value.is_integer():
-                return int(value)
-            raise ConfigError(f"{path}: expected an integer, got {_describe(value)}")
+                value = int(value)
+            else:
+                raise ConfigError(f"{path}: expected an integer, got {_describe(value)}")
+        if not -INT_LIMIT <= value < INT_LIMIT:
+            raise ConfigError(f"{path}: integer out of range (more than 64 bits)")
         return value
     if tp is float:
         if isinstance(value, str):
@@ -101,7 +218,10 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
                 raise ConfigError(f"{path}: expected a number, got {_describe(value)}") from None
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{path}: expected a number, got {_describe(value)}")
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:   # an integer of hundreds of digits
+            raise ConfigError(f"{path}: number too large") from None
         if not math.isfinite(value):
             raise ConfigError(f"{path}: {value} is not a finite number")
         return value
@@ -149,19 +269,105 @@ def to_plain(obj: Any) -> Any:
     return obj
 
 
-def parse_yaml(text: str, source: str) -> dict[str, Any]:
+class _StrictLoader(yaml.SafeLoader):
+    """SafeLoader that refuses a mapping with the same key twice (merge keys ``<<`` may still be overridden)
+    and nesting deeper than YAML_MAX_DEPTH (checked while composing: the composer recurses per level)."""
+
+    _depth = 0
+
+    def compose_node(self, parent, index):
+        self._depth += 1
+        try:
+            if self._depth > YAML_MAX_DEPTH:
+                raise yaml.composer.ComposerError(None, None, f"nesting deeper than {YAML_MAX_DEPTH} levels",
+                                                  self.peek_event().start_mark)
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            seen = set()
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    dup = key in seen
+                    seen.add(key)
+                except TypeError:   # an unhashable key: the base class says so
+                    continue
+                if dup:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f"duplicate key {short_repr(key)}", key_node.start_mark)
+        return super().construct_mapping(node, deep)
+
+
+def _check_size(root: yaml.Node, source: str, error: type[Exception]) -> None:
+    """Refuse a node graph that expands (aliases followed) beyond YAML_MAX_NODES or YAML_MAX_DEPTH.
+
+    An alias is the same node object at several places: each node's expanded
+    size is counted once (memoised), so this costs one pass over the file.
+    """
+    size: dict[int, int] = {}
+    stack: list[tuple[yaml.Node, int, bool]] = [(root, 1, False)]
+    while stack:
+        node, depth, done = stack.pop()
+        if depth > YAML_MAX_DEPTH:
+            raise error(f"{source}: line {node.start_mark.line + 1}: nesting deeper than {YAML_MAX_DEPTH} levels")
+        kids = ([c for kv in node.value for c in kv] if isinstance(node, yaml.MappingNode)
+                else list(node.value) if isinstance(node, yaml.SequenceNode) else [])
+        if done:
+            size[id(node)] = 1 + sum(size[id(c)] for c in kids)
+            if size[id(node)] > YAML_MAX_NODES:
+                raise error(f"{source}: line {node.start_mark.line + 1}: expands to more than {YAML_MAX_NODES} "
+                            f"values (aliases of aliases?)")
+            continue
+        if id(node) in size:
+            continue
+        stack.append((node, depth, True))
+        stack += [(c, depth + 1, False) for c in kids if id(c) not in size]
+
+
+def load_yaml(text: str, source: str, error: type[Exception] = ConfigError) -> Any:
+    """Any YAML document, strictly and in bounded time: ``error`` (one line naming the source) otherwise."""
+    loader = _StrictLoader(text)
     try:
-        data = yaml.safe_load(text)
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _check_size(node, source, error)
+        return loader.construct_document(node)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" line {mark.line + 1}" if mark is not None else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ConfigError(f"{source}:{where}: invalid YAML: {' '.join(str(problem).split())}") from None
+        raise error(f"{source}:{where}: invalid YAML: {' '.join(str(problem).split())}") from None
+    except RecursionError:   # the composer recurses per level, before _check_size sees the depth
+        raise error(f"{source}: nesting deeper than {YAML_MAX_DEPTH} levels") from None
+    finally:
+        loader.dispose()
+
+
+def parse_yaml(text: str, source: str, error: type[Exception] = ConfigError) -> dict[str, Any]:
+    """A YAML file whose top level is a mapping (see load_yaml); {} for an empty one."""
+    data = load_yaml(text, source, error)
     if data is None:
         return {}
     if not isinstance(data, dict):
-        raise ConfigError(f"{source}: expected a mapping at the top level, got {_describe(data)}")
+        raise error(f"{source}: expected a mapping at the top level, got {_describe(data)}")
     return data
+
+
+def read_text(path: str | Path, error: type[Exception] = ConfigError, name: str | None = None) -> str:
+    """A config file's text (UTF-8): ``error`` "<file>: cannot read: <why>" otherwise."""
+    where = name or str(path)
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise error(f"{where}: not UTF-8 text (byte {exc.start}: {exc.reason})") from None
+    except OSError as exc:
+        raise error(f"{where}: cannot read: {exc.strerror or exc}") from None
 
 
 def apply_override(data: dict[str, Any], assignment: str) -> None:
@@ -173,8 +379,10 @@ def apply_override(data: dict[str, Any], assignment: str) -> None:
     if not all(parts):
         raise ConfigError(f"--set {assignment!r}: empty key in path")
     try:
-        value = yaml.safe_load(text) if text.strip() else ""
-    except yaml.YAMLError:
+        value = load_yaml(text, f"--set {key}") if text.strip() else ""
+    except ConfigError as exc:
+        if "invalid YAML" not in str(exc):
+            raise
         value = text
     node = data
     for i, part in enumerate(parts[:-1]):

@@ -28,15 +28,18 @@ Two sources:
 from __future__ import annotations
 
 import math
-from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
-import yaml
 
 from hybrid_hil.drivers.calibration import DEFAULT_FULL_SCALE, CalibrationError
+from hybrid_hil.drivers.config import parse_yaml, read_text
 
 STANDARD_GRAVITY = 9.80665
+
+
+class LoadSetError(CalibrationError):
+    """A load-set file that cannot be used; the message names the file and the key."""
 
 
 class LoadSet(NamedTuple):
@@ -89,38 +92,38 @@ def weight_wrench(mass: float, gravity_dir, lever_arm, gravity: float = STANDARD
 
 def _num(v, key: str, name: str) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise CalibrationError(f"{name}: {key}: expected a finite number, got {v!r}")
+        raise LoadSetError(f"{name}: {key}: expected a finite number, got {v!r}")
     return float(v)
 
 
 def _vec(v, key: str, n: int, name: str) -> np.ndarray:
     if not isinstance(v, list) or len(v) != n:
-        raise CalibrationError(f"{name}: {key}: expected a list of {n} numbers, got {v!r}")
+        raise LoadSetError(f"{name}: {key}: expected a list of {n} numbers, got {v!r}")
     return np.array([_num(x, f"{key}[{i}]", name) for i, x in enumerate(v)])
 
 
 def _load(d, key: str, gravity: float, name: str) -> np.ndarray:
     if not isinstance(d, dict):
-        raise CalibrationError(f"{name}: {key}: expected a mapping (mass/gravity_dir/lever_arm or wrench), "
+        raise LoadSetError(f"{name}: {key}: expected a mapping (mass/gravity_dir/lever_arm or wrench), "
                                f"got {d!r}")
     for k in d:
         if k not in ("mass", "gravity_dir", "lever_arm", "wrench", "name"):
-            raise CalibrationError(f"{name}: {key}.{k}: unknown key")
+            raise LoadSetError(f"{name}: {key}.{k}: unknown key")
     if "name" in d and not isinstance(d["name"], str):
-        raise CalibrationError(f"{name}: {key}.name: expected a string, got {d['name']!r}")
+        raise LoadSetError(f"{name}: {key}.name: expected a string, got {d['name']!r}")
     if "wrench" in d:
         if any(k in d for k in ("mass", "gravity_dir", "lever_arm")):
-            raise CalibrationError(f"{name}: {key}: give either wrench or mass/gravity_dir/lever_arm, not both")
+            raise LoadSetError(f"{name}: {key}: give either wrench or mass/gravity_dir/lever_arm, not both")
         return _vec(d["wrench"], f"{key}.wrench", 6, name)
     for k in ("mass", "gravity_dir", "lever_arm"):
         if k not in d:
-            raise CalibrationError(f"{name}: {key}.{k}: missing")
+            raise LoadSetError(f"{name}: {key}.{k}: missing")
     mass = _num(d["mass"], f"{key}.mass", name)
     if mass <= 0:
-        raise CalibrationError(f"{name}: {key}.mass: must be > 0 kg, got {mass}")
+        raise LoadSetError(f"{name}: {key}.mass: must be > 0 kg, got {mass}")
     gd = _vec(d["gravity_dir"], f"{key}.gravity_dir", 3, name)
     if np.linalg.norm(gd) == 0:
-        raise CalibrationError(f"{name}: {key}.gravity_dir: must not be zero")
+        raise LoadSetError(f"{name}: {key}.gravity_dir: must not be zero")
     arm = _vec(d["lever_arm"], f"{key}.lever_arm", 3, name)
     return weight_wrench(mass, gd, arm, gravity)
 
@@ -128,22 +131,22 @@ def _load(d, key: str, gravity: float, name: str) -> np.ndarray:
 def load_set_from_dict(d, name: str = "load set") -> LoadSet:
     """Build a LoadSet from parsed YAML (see the module docstring for the format)."""
     if not isinstance(d, dict):
-        raise CalibrationError(f"{name}: expected a mapping with 'loads', got {type(d).__name__}")
+        raise LoadSetError(f"{name}: expected a mapping with 'loads', got {type(d).__name__}")
     for k in d:
         if k not in ("gravity", "loads", "validation"):
-            raise CalibrationError(f"{name}: {k}: unknown key")
+            raise LoadSetError(f"{name}: {k}: unknown key")
     if "loads" not in d:
-        raise CalibrationError(f"{name}: loads: missing")
+        raise LoadSetError(f"{name}: loads: missing")
     g = _num(d.get("gravity", STANDARD_GRAVITY), "gravity", name)
     if g <= 0:
-        raise CalibrationError(f"{name}: gravity: must be > 0, got {g}")
+        raise LoadSetError(f"{name}: gravity: must be > 0, got {g}")
     out = []
     for key in ("loads", "validation"):
         lst = d.get(key, [])
         if lst is None:
             lst = []
         if not isinstance(lst, list) or (key == "loads" and not lst):
-            raise CalibrationError(f"{name}: {key}: expected a non-empty list of loads, got {lst!r}")
+            raise LoadSetError(f"{name}: {key}: expected a non-empty list of loads, got {lst!r}")
         out.append(np.array([_load(x, f"{key}[{i}]", g, name) for i, x in enumerate(lst)]).reshape(-1, 6))
     return LoadSet(out[0], out[1])
 
@@ -154,14 +157,4 @@ def load_load_set(path) -> LoadSet:
     The number of loads and their excitation are checked by the fit
     (calibration.check_load_set), not here.
     """
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as e:
-        raise CalibrationError(f"{p}: cannot read: {e.strerror or e}") from None
-    try:
-        d = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise CalibrationError(f"{p}: not valid YAML: {first}") from None
-    return load_set_from_dict(d, str(p))
+    return load_set_from_dict(parse_yaml(read_text(path, LoadSetError), str(path), LoadSetError), str(path))

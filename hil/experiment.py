@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from hybrid_hil.drivers.contract import load_contract
-from hybrid_hil.drivers.config import ConfigError, apply_override, build, parse_yaml, to_plain
+from hybrid_hil.drivers.config import ConfigError, apply_override, build, parse_yaml, read_text, to_plain
 from hybrid_hil.hil.controller import ConstraintFrame, ControllerParams, presets
 from hybrid_hil.hil.trajectory import TaskTrajectory
 from hybrid_hil.sim_node.config import SimConfig
@@ -182,10 +182,7 @@ def experiment_text(name_or_path: str) -> tuple[str, str]:
     if not path.is_file():
         known = ", ".join(shipped_experiments())
         raise ConfigError(f"{name_or_path}: no such experiment file or shipped experiment (shipped: {known})")
-    try:
-        return path.read_text(), path.name
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{name_or_path}: cannot read: {exc}") from None
+    return read_text(path, ConfigError, name_or_path), path.name
 
 
 def load_experiment(name_or_path: str | None = None, overrides: list[str] | tuple[str, ...] = ()) -> Experiment:

@@ -405,7 +405,7 @@ def test_unreadable_and_invalid_yaml(tmp_path):
         load(tmp_path / "nope.yaml")
     p = tmp_path / "c.yaml"
     p.write_text("matrix: [1, 2\nbias: ]\n")
-    with pytest.raises(CalibrationError, match="not valid YAML") as ei:
+    with pytest.raises(CalibrationError, match="invalid YAML") as ei:
         load(p)
     assert "\n" not in str(ei.value)
     with pytest.raises(CalibrationError, match="expected a mapping"):

@@ -1,3 +1,3 @@
-# expect-anywhere: not valid YAML
+# expect-anywhere: invalid YAML
 matrix: [[1, 2
 bias: {
