@@ -14,16 +14,22 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
+
+from hybrid_hil.drivers.config import NON_NEGATIVE, check_fields
 
 
 @dataclass(frozen=True)
 class ArmGeometry:
     """Kinematic parameters of the 2-DOF arm (Appendix A: l = 0.153 m)."""
 
-    link_offset: float = 0.153
+    link_offset: Annotated[float, NON_NEGATIVE] = 0.153
     """l, the offset of the hand from the prismatic axis, m."""
+
+    def __post_init__(self) -> None:
+        check_fields(self)
 
 
 def hand_position(q1: float, q2: float, link_offset: float) -> tuple[float, float]:

@@ -242,7 +242,8 @@ def build(cls: type, data: Mapping[str, Any] | None, path: str = "") -> Any:
     prefix = f"{path}." if path else ""
     for key in data:
         if key not in fields:
-            raise ConfigError(f"{prefix}{key}: unknown key (known: {', '.join(fields)})")
+            shown = key if isinstance(key, str) and key.isprintable() and 0 < len(key) <= 40 else short_repr(key)
+            raise ConfigError(f"{prefix}{shown}: unknown key (known: {', '.join(fields)})")
     kwargs = {}
     for name, f in fields.items():
         if name in data:

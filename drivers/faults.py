@@ -34,9 +34,11 @@ import threading
 import time
 from collections import Counter, deque
 from dataclasses import dataclass
-from typing import Callable, Iterable
+from typing import Annotated, Callable, Iterable
 
 import can
+
+from hybrid_hil.drivers.config import NON_NEGATIVE, PROBABILITY, Range, check_fields
 
 SEND = "send"
 RECV = "recv"
@@ -54,34 +56,24 @@ class FaultRule:
 
     ids: frozenset[int] | None = None
     """IDs this rule acts on; None: every frame."""
-    drop_rate: float = 0.0
+    drop_rate: Annotated[float, PROBABILITY] = 0.0
     """Probability that a frame starts a drop burst."""
-    drop_burst: int = 1
+    drop_burst: Annotated[int, Range(ge=1)] = 1
     """Frames lost in a row once a drop starts (the first included)."""
     blackout: Callable[[], bool] | None = None
     """While this returns True every matching frame is lost (tick- or time-based windows)."""
-    blackout_frames: tuple[int, int] = (0, 0)
+    blackout_frames: Annotated[tuple[int, int], Range(ge=0, n=2)] = (0, 0)
     """(first, count): the matching frames numbered first .. first + count - 1 (from 0) are lost."""
-    bitflip_rate: float = 0.0
+    bitflip_rate: Annotated[float, PROBABILITY] = 0.0
     """Probability that one random bit of a frame's data is flipped."""
-    duplicate_rate: float = 0.0
-    reorder_rate: float = 0.0
+    duplicate_rate: Annotated[float, PROBABILITY] = 0.0
+    reorder_rate: Annotated[float, PROBABILITY] = 0.0
     """Probability that a frame is held back and sent after the next matching frame."""
-    delay_frames: int = 0
+    delay_frames: Annotated[int, NON_NEGATIVE] = 0
     """Each frame is held until this many further matching frames have passed."""
 
     def __post_init__(self) -> None:
-        for name in ("drop_rate", "bitflip_rate", "duplicate_rate", "reorder_rate"):
-            v = getattr(self, name)
-            if not 0.0 <= v <= 1.0:
-                raise ValueError(f"{name}: {v!r} is not a probability in [0, 1]")
-        if self.drop_burst < 1:
-            raise ValueError(f"drop_burst: must be >= 1, got {self.drop_burst}")
-        if self.delay_frames < 0:
-            raise ValueError(f"delay_frames: must be >= 0, got {self.delay_frames}")
-        first, count = self.blackout_frames
-        if first < 0 or count < 0:
-            raise ValueError(f"blackout_frames: (first, count) must be >= 0, got {self.blackout_frames}")
+        check_fields(self)
         if self.ids is not None and not isinstance(self.ids, frozenset):
             object.__setattr__(self, "ids", frozenset(self.ids))
 
@@ -93,24 +85,21 @@ class FaultRule:
 class JunkSpec:
     """Random frames: IDs uniform in ``id_range`` (minus ``avoid``), DLC 0..8, random payload."""
 
-    per_frame: int = 0
+    per_frame: Annotated[int, NON_NEGATIVE] = 0
     """Junk frames delivered before each real received frame."""
-    rate_hz: float = 0.0
+    rate_hz: Annotated[float, NON_NEGATIVE] = 0.0
     """Or: junk frames per second of wall time, delivered at each receive call."""
     id_range: tuple[int, int] = (0, MAX_STD_ID)
     avoid: frozenset[int] = frozenset()
     """IDs junk never uses (e.g. the contract's, for pure foreign traffic)."""
-    extended_rate: float = 0.0
+    extended_rate: Annotated[float, PROBABILITY] = 0.0
     """Fraction of junk frames with a random 29-bit ID."""
 
     def __post_init__(self) -> None:
+        check_fields(self)
         lo, hi = self.id_range
         if not 0 <= lo <= hi <= MAX_STD_ID:
             raise ValueError(f"id_range: ({lo}, {hi}) not within 0..0x7FF")
-        if self.per_frame < 0 or not self.rate_hz >= 0.0:
-            raise ValueError("per_frame, rate_hz: must be >= 0")
-        if not 0.0 <= self.extended_rate <= 1.0:
-            raise ValueError(f"extended_rate: {self.extended_rate!r} is not a probability in [0, 1]")
         if not isinstance(self.avoid, frozenset):
             object.__setattr__(self, "avoid", frozenset(self.avoid))
         if len(self.avoid.intersection(range(lo, hi + 1))) > hi - lo:

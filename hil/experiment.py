@@ -9,14 +9,15 @@ file and the key path: ``fig9.yaml: sim.plant.Kr: must be finite and >= 0``.
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, Literal
+import re
+from typing import Annotated, Any, Literal
 
 from hybrid_hil.drivers.contract import load_contract
-from hybrid_hil.drivers.config import ConfigError, apply_override, build, parse_yaml, read_text, to_plain
+from hybrid_hil.drivers.config import (FINITE, NON_NEGATIVE, POSITIVE, ConfigError, Range, apply_override, build,
+                                       check_fields, parse_yaml, read_text, to_plain)
 from hybrid_hil.hil.controller import ConstraintFrame, ControllerParams, presets
 from hybrid_hil.hil.trajectory import TaskTrajectory
 from hybrid_hil.sim_node.config import SimConfig
@@ -25,6 +26,12 @@ EXPERIMENTS_PACKAGE = "hybrid_hil.hil"
 EXPERIMENTS_DIR = "experiments"
 DEFAULT_EXPERIMENT = "fig9"
 BUS_LOAD_LIMIT = 0.70
+MAX_DURATION_S = 1e7
+"""s (~116 days): the longest run or settle a file may ask for (cycle counts stay exact integers)."""
+SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
+"""An experiment's name is a file stem of the recording: no path separators, no leading dot."""
+CONTROLLER_OWN_KEYS = ("selection", "frame", "rate_hz")
+"""Set by the experiment's own keys; in ``controller:`` they could not take effect."""
 
 
 @dataclass(frozen=True)
@@ -33,7 +40,7 @@ class BusSection:
 
     interface: str | None = None
     channel: str | None = None
-    bitrate: int | None = None
+    bitrate: Annotated[int | None, Range(gt=0)] = None
     fd: bool = False
     options: dict[str, Any] = field(default_factory=dict)
 
@@ -42,36 +49,29 @@ class BusSection:
 class Limits:
     """The safety monitors' thresholds.  Any one tripping is a safe stop."""
 
-    sensor_timeout_ms: float = 20.0
+    sensor_timeout_ms: Annotated[float, POSITIVE] = 20.0
     """No complete sensor sample for this long -> safe stop."""
-    e2e_errors_max: int = 20
+    e2e_errors_max: Annotated[int, NON_NEGATIVE] = 20
     """Rejected sensor frames (corrupt, wrong length, wrong sequence) within e2e_window_s -> safe stop."""
-    e2e_window_s: float = 1.0
-    force_max: float = 60.0
+    e2e_window_s: Annotated[float, POSITIVE] = 1.0
+    force_max: Annotated[float, POSITIVE] = 60.0
     """N: |^C F| above this -> safe stop."""
     workspace_x: tuple[float, float] = (0.0, 1.5)
     """m, hand C-X must stay inside."""
     workspace_y: tuple[float, float] = (-0.2, 0.8)
     joint_q1: tuple[float, float] = (-2.0, 2.0)
     joint_q2: tuple[float, float] = (0.25, 1.4)
-    frame_wait_fraction: float = 0.8
+    frame_wait_fraction: Annotated[float, Range(ge=0.05, le=0.95)] = 0.8
     """Wall clock: wait for this tick's frames until this fraction of the period."""
-    status_timeout_ms: float = 200.0
+    status_timeout_ms: Annotated[float, POSITIVE] = 200.0
     """No device heartbeat for this long -> safe stop (the device is gone)."""
 
     def __post_init__(self) -> None:
+        check_fields(self)
         for name in ("workspace_x", "workspace_y", "joint_q1", "joint_q2"):
             lo, hi = getattr(self, name)
             if not lo < hi:
                 raise ValueError(f"{name}: lower bound {lo} is not below upper bound {hi}")
-        if self.sensor_timeout_ms <= 0 or self.status_timeout_ms <= 0:
-            raise ValueError("sensor_timeout_ms: must be > 0")
-        if self.force_max <= 0:
-            raise ValueError(f"force_max: must be > 0, got {self.force_max}")
-        if self.e2e_errors_max < 0 or self.e2e_window_s <= 0:
-            raise ValueError("e2e_errors_max: must be >= 0 (and e2e_window_s > 0)")
-        if not 0.05 <= self.frame_wait_fraction <= 0.95:
-            raise ValueError(f"frame_wait_fraction: {self.frame_wait_fraction} outside 0.05..0.95")
 
 
 @dataclass(frozen=True)
@@ -80,9 +80,10 @@ class Experiment:
 
     name: str = "custom"
     description: str = ""
-    rate_hz: float = 1000.0
-    duration_s: float = 3.0
-    settle_s: float = 0.5
+    rate_hz: Annotated[float, Range(ge=10.0, le=5000.0)] = 1000.0
+    duration_s: Annotated[float, Range(gt=0.0, le=MAX_DURATION_S)] = 3.0
+    """s; at least one control period."""
+    settle_s: Annotated[float, Range(ge=0.0, le=MAX_DURATION_S)] = 0.5
     """The t = 0 setpoints are held this long before the trajectories start."""
     clock: Literal["lockstep", "wall"] = "lockstep"
     """The embedded rig's clock (an external device always runs on its own)."""
@@ -102,14 +103,20 @@ class Experiment:
     sim: SimConfig = field(default_factory=SimConfig)
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.rate_hz) and 10.0 <= self.rate_hz <= 5000.0):
-            raise ValueError(f"rate_hz: {self.rate_hz} outside 10..5000 Hz")
+        check_fields(self)
+        if not SAFE_NAME.fullmatch(self.name) or ".." in self.name:
+            raise ValueError(f"name: {self.name[:40]!r} is not a safe file name (letters, digits, '.', '_', '-'; "
+                             f"it names the recording under runs/)")
+        for key in CONTROLLER_OWN_KEYS:
+            if key in self.controller:
+                raise ValueError(f"controller.{key}: set by the experiment's top-level {key}; give it there")
         top = load_contract().max_rate_hz(1_000_000, BUS_LOAD_LIMIT)
         if self.rate_hz > top:
             raise ValueError(f"rate_hz: {self.rate_hz:g} Hz needs more than {BUS_LOAD_LIMIT:.0%} of a 1 Mbit/s "
                              f"classic CAN bus (at most {top:.0f} Hz)")
-        if self.duration_s <= 0 or self.settle_s < 0:
-            raise ValueError("duration_s: must be > 0 (and settle_s >= 0)")
+        if self.duration_s * self.rate_hz < 1.0:
+            raise ValueError(f"duration_s: {self.duration_s:g} s is shorter than one control period "
+                             f"(1/{self.rate_hz:g} Hz)")
         if not 1 <= len(self.selection) <= 6 or any(isinstance(s, bool) or s not in (0, 1) for s in self.selection):
             raise ValueError(f"selection: entries must be 0 or 1 (one per task DOF, 1 to 6), got {list(self.selection)}")
         if len(self.trajectory.position) != len(self.selection):
@@ -121,11 +128,19 @@ class Experiment:
         """The rig must be able to put the hand where the run starts: refuse it here, not mid-build."""
         from hybrid_hil.sim_node.plant import ArmPlant
         sim = self.sim_config()
+        where = f"the hand's start pose (touching the surface at C-Y = {sim.start.c_y:.4g} m in this {{C}})"
+        plant = ArmPlant(sim.plant, sim.surface)
         try:
-            ArmPlant(sim.plant, sim.surface).place_touching(sim.start.c_y, sim.start.frame_origin, sim.start.preload)
+            plant.place_touching(sim.start.c_y, sim.start.frame_origin, sim.start.preload)
         except ValueError as exc:
-            raise ValueError(f"frame.origin: the hand's start pose (touching the surface at C-Y = {sim.start.c_y:.4g} m "
-                             f"in this {{C}}) is not reachable: {str(exc).splitlines()[0]}") from None
+            raise ValueError(f"frame.origin: {where} is not reachable: {str(exc).splitlines()[0]}") from None
+        # the encoders must be able to report it: the joint frame's fields have a range
+        state = plant.state
+        signals = {s.name: s for s in load_contract()["JointEncoders"].signals}
+        for q, sig in ((state.q1, signals["Q1"]), (state.q2, signals["Q2"])):
+            if not sig.minimum <= q <= sig.maximum:
+                raise ValueError(f"sim.surface.offset: {where} puts joint {sig.name} at {q:.6g} {sig.unit}, outside "
+                                 f"the encoder frame's range [{sig.minimum:g}, {sig.maximum:g}] {sig.unit}")
 
     def controller_params(self) -> ControllerParams:
         """The preset with this experiment's overrides, S and {C}: the controller's whole configuration."""
@@ -195,7 +210,8 @@ def experiment_from_text(text: str, source: str = "experiment", overrides=()) ->
     data = parse_yaml(text, source)
     for assignment in overrides:
         apply_override(data, assignment)
-    data.setdefault("name", source.rsplit(".", 1)[0])
+    # a file's stem names the run unless the file says otherwise (made safe: it names the recording)
+    data.setdefault("name", re.sub(r"[^A-Za-z0-9._-]", "_", source.rsplit(".", 1)[0]).lstrip(".") or "custom")
     try:
         exp = build(Experiment, data)
         exp.controller_params()   # validate the merged controller config now, not mid-run

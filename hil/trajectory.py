@@ -33,12 +33,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal, Mapping, Any
+from typing import Annotated, Any, Literal, Mapping
 
-
-def _finite(name: str, value: float) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ValueError(f"{name}: must be a finite number, got {value!r}")
+from hybrid_hil.drivers.config import FINITE, NON_NEGATIVE, check_fields
 
 
 def _check_kind(obj: Any, expected: str) -> None:
@@ -51,11 +48,11 @@ class Constant:
     """A constant setpoint."""
 
     kind: Literal["constant"] = "constant"
-    value: float = 0.0
+    value: Annotated[float, FINITE] = 0.0
 
     def __post_init__(self) -> None:
         _check_kind(self, "constant")
-        _finite("value", self.value)
+        check_fields(self)
 
     def value_at(self, t: float) -> float:
         return float(self.value)
@@ -69,15 +66,14 @@ class Step:
     """``before`` for t < at, ``after`` for t >= at (eq 17a's U(t - at))."""
 
     kind: Literal["step"] = "step"
-    before: float = 0.0
-    after: float = 0.0
-    at: float = 0.0
+    before: Annotated[float, FINITE] = 0.0
+    after: Annotated[float, FINITE] = 0.0
+    at: Annotated[float, FINITE] = 0.0
     """Switch time, s."""
 
     def __post_init__(self) -> None:
         _check_kind(self, "step")
-        for name in ("before", "after", "at"):
-            _finite(name, getattr(self, name))
+        check_fields(self)
 
     def value_at(self, t: float) -> float:
         return float(self.after if t >= self.at else self.before)
@@ -91,17 +87,16 @@ class Ramp:
     """Linear from start_value at t0 to end_value at t1; held outside [t0, t1]."""
 
     kind: Literal["ramp"] = "ramp"
-    start_value: float = 0.0
-    end_value: float = 0.0
-    t0: float = 0.0
+    start_value: Annotated[float, FINITE] = 0.0
+    end_value: Annotated[float, FINITE] = 0.0
+    t0: Annotated[float, FINITE] = 0.0
     """Ramp start, s."""
-    t1: float = 1.0
+    t1: Annotated[float, FINITE] = 1.0
     """Ramp end, s (> t0)."""
 
     def __post_init__(self) -> None:
         _check_kind(self, "ramp")
-        for name in ("start_value", "end_value", "t0", "t1"):
-            _finite(name, getattr(self, name))
+        check_fields(self)
         if not self.t1 > self.t0:
             raise ValueError(f"t1: must be > t0 ({self.t0}), got {self.t1!r}")
 
@@ -123,19 +118,16 @@ class Sinusoid:
     """offset + amplitude cos(omega t + phase), the general form of eq (17b)."""
 
     kind: Literal["sinusoid"] = "sinusoid"
-    offset: float = 0.0
-    amplitude: float = 0.0
-    omega: float = 0.0
+    offset: Annotated[float, FINITE] = 0.0
+    amplitude: Annotated[float, FINITE] = 0.0
+    omega: Annotated[float, NON_NEGATIVE] = 0.0
     """Angular frequency, rad/s (>= 0)."""
-    phase: float = 0.0
+    phase: Annotated[float, FINITE] = 0.0
     """rad."""
 
     def __post_init__(self) -> None:
         _check_kind(self, "sinusoid")
-        for name in ("offset", "amplitude", "omega", "phase"):
-            _finite(name, getattr(self, name))
-        if self.omega < 0.0:
-            raise ValueError(f"omega: must be >= 0, got {self.omega!r}")
+        check_fields(self)
 
     def value_at(self, t: float) -> float:
         return self.offset + self.amplitude * math.cos(self.omega * t + self.phase)
@@ -151,12 +143,12 @@ Shape = Constant | Step | Ramp | Sinusoid
 class Segment:
     """One piece of a Sequence: ``shape`` takes over at ``start``."""
 
-    start: float = 0.0
+    start: Annotated[float, FINITE] = 0.0
     """s, absolute."""
     shape: Shape = field(default_factory=Constant)
 
     def __post_init__(self) -> None:
-        _finite("start", self.start)
+        check_fields(self)
         if not isinstance(self.shape, (Constant, Step, Ramp, Sinusoid)):
             raise ValueError(f"shape: must be a constant, step, ramp or sinusoid, got {type(self.shape).__name__}")
 

@@ -5,21 +5,19 @@ simulated encoders round to that resolution by default.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+from typing import Annotated
+
+from hybrid_hil.drivers.config import Range, check_fields
 
 
 @dataclass(frozen=True)
 class EncoderParams:
-    resolution: tuple[float, ...] = (1e-5, 1e-6)
+    resolution: Annotated[tuple[float, ...], Range(gt=0.0, n=2)] = (1e-5, 1e-6)
     """Quantum of (q1 rad, q2 m)."""
 
     def __post_init__(self) -> None:
-        if len(self.resolution) != 2:
-            raise ValueError(f"resolution: needs 2 values (q1, q2), got {len(self.resolution)}")
-        for r in self.resolution:
-            if not (math.isfinite(r) and r > 0.0):
-                raise ValueError(f"resolution: each value must be finite and > 0, got {r!r}")
+        check_fields(self)
 
 
 def quantize(q1: float, q2: float, params: EncoderParams = EncoderParams()) -> tuple[float, float]:

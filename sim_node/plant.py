@@ -64,11 +64,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Annotated, NamedTuple
 
 import numpy as np
 from numba import njit
 
+from hybrid_hil.drivers.config import NON_NEGATIVE, POSITIVE, Range, check_fields
 from hybrid_hil.drivers.arm import ArmGeometry, hand_position, inverse_kinematics, jacobian
 from hybrid_hil.sim_node.surface import SurfaceScenario
 
@@ -78,26 +79,19 @@ from hybrid_hil.sim_node.surface import SurfaceScenario
 class FrictionParams:
     """Joint friction of eq (11), per joint (q1 N*m, q2 N); Appendix A defaults."""
 
-    tau_c: tuple[float, ...] = (5.00, 3.5)
+    tau_c: Annotated[tuple[float, ...], Range(ge=0.0, n=2)] = (5.00, 3.5)
     """Coulomb (sliding) friction."""
-    tau_s: tuple[float, ...] = (5.75, 4.6)
+    tau_s: Annotated[tuple[float, ...], Range(ge=0.0, n=2)] = (5.75, 4.6)
     """Static (breakaway) friction, >= tau_c."""
-    viscous: tuple[float, ...] = (0.0, 0.0)
+    viscous: Annotated[tuple[float, ...], Range(ge=0.0, n=2)] = (0.0, 0.0)
     """Viscous coefficient (N*m*s/rad, N*s/m), not in the paper."""
-    stick_band: float = 1e-3
+    stick_band: Annotated[float, NON_NEGATIVE] = 1e-3
     """Hand speed below which a joint counts as at rest, m/s (q1: divided by the radius)."""
 
     def __post_init__(self) -> None:
-        for name in ("tau_c", "tau_s", "viscous"):
-            v = getattr(self, name)
-            if len(v) != 2:
-                raise ValueError(f"{name}: needs 2 values (q1, q2), got {len(v)}")
-            if not all(math.isfinite(x) and x >= 0.0 for x in v):
-                raise ValueError(f"{name}: values must be finite and >= 0, got {v!r}")
+        check_fields(self)
         if any(s < c for s, c in zip(self.tau_s, self.tau_c)):
             raise ValueError(f"tau_s: must be >= tau_c {self.tau_c!r}, got {self.tau_s!r}")
-        if not (math.isfinite(self.stick_band) and self.stick_band >= 0.0):
-            raise ValueError(f"stick_band: must be finite and >= 0, got {self.stick_band!r}")
 
 
 NO_FRICTION = FrictionParams(tau_c=(0.0, 0.0), tau_s=(0.0, 0.0))
@@ -109,25 +103,22 @@ class PlantParams:
 
     geometry: ArmGeometry = field(default_factory=ArmGeometry)
     """Link offset l (0.153 m): the simulator's truth."""
-    I1_coeffs: tuple[float, ...] = (3.98, -5.25, 6.47)
+    I1_coeffs: Annotated[tuple[float, ...], Range(n=3)] = (3.98, -5.25, 6.47)
     """I1(q2) = c0 + c1 q2 + c2 q2^2, kg*m^2: joint-1 inertia of the arm without the hand."""
-    M2: float = 6.68
+    M2: Annotated[float, POSITIVE] = 6.68
     """Prismatic inertia of the arm without the hand, kg."""
-    M3: float = 0.58
+    M3: Annotated[float, POSITIVE] = 0.58
     """Hand mass, kg."""
-    Kw: float = 8e5
+    Kw: Annotated[float, POSITIVE] = 8e5
     """Wrist (force sensor) stiffness, N/m, isotropic in the plane."""
-    Kr: float = 9e5
+    Kr: Annotated[float, NON_NEGATIVE] = 9e5
     """Reaction-surface stiffness, N/m (eq 9)."""
     friction: FrictionParams = field(default_factory=FrictionParams)
-    step_hz: int = 48000
+    step_hz: Annotated[int, POSITIVE] = 48000
     """Integration rate, Hz."""
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.geometry.link_offset) and self.geometry.link_offset >= 0.0):
-            raise ValueError(f"geometry: link_offset must be finite and >= 0, got {self.geometry.link_offset!r}")
-        if len(self.I1_coeffs) != 3 or not all(math.isfinite(c) for c in self.I1_coeffs):
-            raise ValueError(f"I1_coeffs: needs 3 finite values (c0, c1, c2), got {self.I1_coeffs!r}")
+        check_fields(self)
         c0, c1, c2 = self.I1_coeffs
         # I1 must stay > 0 for every extension q2 >= 0.
         if c2 < 0.0 or (c2 == 0.0 and c1 < 0.0):
@@ -135,14 +126,6 @@ class PlantParams:
         q2min = -c1 / (2.0 * c2) if c2 > 0.0 and c1 < 0.0 else 0.0
         if c0 + c1 * q2min + c2 * q2min * q2min <= 0.0:
             raise ValueError(f"I1_coeffs: I1(q2) must be > 0 for q2 >= 0, got {self.I1_coeffs!r}")
-        for name in ("M2", "M3", "Kw"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0.0):
-                raise ValueError(f"{name}: must be finite and > 0, got {v!r}")
-        if not (math.isfinite(self.Kr) and self.Kr >= 0.0):
-            raise ValueError(f"Kr: must be finite and >= 0, got {self.Kr!r}")
-        if isinstance(self.step_hz, bool) or not isinstance(self.step_hz, int) or self.step_hz <= 0:
-            raise ValueError(f"step_hz: must be a positive int, got {self.step_hz!r}")
 
     def I1(self, q2: float) -> float:
         c0, c1, c2 = self.I1_coeffs

@@ -28,7 +28,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Annotated, Literal
+
+from hybrid_hil.drivers.config import FINITE, NON_NEGATIVE, check_fields
 
 # Sinusoids are handed to the plant as chords (the integrator moves the surface
 # linearly within one call); this many chords per period keeps the chord error
@@ -41,38 +43,32 @@ class SurfaceSegment:
     """One displacement of the surface along the push direction d, m."""
 
     kind: Literal["ramp", "sinusoid"] = "ramp"
-    start: float = 0.0
+    start: Annotated[float, FINITE] = 0.0
     """Start of the window, s."""
     end: float = math.inf
     """End of the window, s (the displacement holds its value afterwards)."""
-    velocity: float = 0.0
+    velocity: Annotated[float, FINITE] = 0.0
     """Ramp speed along d, m/s (positive: the surface recedes from the hand)."""
-    amplitude: float = 0.0
+    amplitude: Annotated[float, FINITE] = 0.0
     """Sinusoid amplitude, m."""
-    frequency: float = 0.0
+    frequency: Annotated[float, NON_NEGATIVE] = 0.0
     """Sinusoid frequency, Hz."""
-    phase: float = 0.0
+    phase: Annotated[float, FINITE] = 0.0
     """Sinusoid phase at ``start``, rad."""
-    accel_time: float = 0.0
+    accel_time: Annotated[float, NON_NEGATIVE] = 0.0
     """Ramp only: the speed builds up linearly over this long after ``start`` and dies down
     over this long before ``end`` (a trapezoidal speed profile, as a numerically controlled
     table moves); 0 is an instant velocity step."""
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.accel_time) and self.accel_time >= 0.0):
-            raise ValueError(f"accel_time: must be finite and >= 0, got {self.accel_time!r}")
+        check_fields(self)
         if self.accel_time > 0.0 and 2.0 * self.accel_time > self.end - self.start:
             raise ValueError(f"accel_time: {self.accel_time} s leaves no room in the ramp window "
                              f"[{self.start}, {self.end}] s (at most half of it)")
         if self.kind not in ("ramp", "sinusoid"):
             raise ValueError(f"kind: must be 'ramp' or 'sinusoid', got {self.kind!r}")
-        for name in ("start", "velocity", "amplitude", "frequency", "phase"):
-            if not math.isfinite(getattr(self, name)):
-                raise ValueError(f"{name}: must be finite, got {getattr(self, name)!r}")
         if math.isnan(self.end) or self.end < self.start:
             raise ValueError(f"end: must be >= start ({self.start}), got {self.end!r}")
-        if self.frequency < 0.0:
-            raise ValueError(f"frequency: must be >= 0, got {self.frequency!r}")
 
     def displacement(self, t: float) -> float:
         tau = min(max(t, self.start), self.end) - self.start
@@ -108,33 +104,28 @@ class SurfaceScenario:
     """Where the reaction surface is and how it moves (module docstring)."""
 
     kind: Literal["fixed", "ramp", "sinusoid", "sequence"] = "fixed"
-    offset: float = 0.70
+    offset: Annotated[float, FINITE] = 0.70
     """Plane offset along the push direction d at t = 0, m (default: base x = 0.70 m)."""
-    normal_angle: float = math.pi
+    normal_angle: Annotated[float, FINITE] = math.pi
     """Angle of the outward normal n in {B}, rad (pi: n = -X, the hand pushes in +X)."""
-    ramp_start: float = 1.0
+    ramp_start: Annotated[float, FINITE] = 1.0
     ramp_end: float = 3.0
-    ramp_velocity: float = 0.0065
+    ramp_velocity: Annotated[float, FINITE] = 0.0065
     """m/s along d; Fig 8: the surface recedes at 0.65 cm/s."""
     ramp_accel_time: float = 0.0
     """s: the ramp's speed builds up / dies down linearly over this long at each end (0: a step)."""
-    sin_amplitude: float = 0.0
-    sin_frequency: float = 1.0
-    sin_phase: float = 0.0
+    sin_amplitude: Annotated[float, FINITE] = 0.0
+    sin_frequency: Annotated[float, NON_NEGATIVE] = 1.0
+    sin_phase: Annotated[float, FINITE] = 0.0
     segments: tuple[SurfaceSegment, ...] = ()
     """Used when kind == "sequence"."""
 
     def __post_init__(self) -> None:
         if self.kind not in ("fixed", "ramp", "sinusoid", "sequence"):
             raise ValueError(f"kind: must be fixed, ramp, sinusoid or sequence, got {self.kind!r}")
-        for name in ("offset", "normal_angle", "ramp_start", "ramp_velocity",
-                     "sin_amplitude", "sin_frequency", "sin_phase"):
-            if not math.isfinite(getattr(self, name)):
-                raise ValueError(f"{name}: must be finite, got {getattr(self, name)!r}")
+        check_fields(self)
         if math.isnan(self.ramp_end) or self.ramp_end < self.ramp_start:
             raise ValueError(f"ramp_end: must be >= ramp_start ({self.ramp_start}), got {self.ramp_end!r}")
-        if self.sin_frequency < 0.0:
-            raise ValueError(f"sin_frequency: must be >= 0, got {self.sin_frequency!r}")
         if not isinstance(self.segments, tuple) or not all(isinstance(s, SurfaceSegment) for s in self.segments):
             raise ValueError("segments: must be a tuple of SurfaceSegment")
         if self.kind == "sequence" and not self.segments:

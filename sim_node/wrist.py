@@ -51,9 +51,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
 
+from hybrid_hil.drivers.config import NON_NEGATIVE, POSITIVE, Range, check_fields
 from hybrid_hil.drivers.wrist_design import (AXES, DESIGN, N_GAUGES, SPARSITY,  # noqa: F401 - the design's
                                            load_share, nominal_sensitivity)                # facts, shared
 
@@ -66,56 +68,40 @@ class WristParams:
 
     seed: int = 0
     """Seeds the true matrices (cross-talk, gain error, bias) and the noise."""
-    adc_bits: int = DESIGN.adc_bits
+    adc_bits: Annotated[int, Range(ge=4, le=12)] = DESIGN.adc_bits
     """ADC width; counts are 0 .. 2**adc_bits - 1, midscale 2**(adc_bits-1).  <= 12 (bus frame)."""
-    full_scale: tuple[float, ...] = DESIGN.full_scale
+    full_scale: Annotated[tuple[float, ...], Range(gt=0, n=6)] = DESIGN.full_scale
     """Full scale per axis (Fx, Fy, Fz in N; Mx, My, Mz in N*m)."""
-    range_use: float = DESIGN.range_use
+    range_use: Annotated[float, Range(gt=0, lt=1)] = DESIGN.range_use
     """Fraction of the half range used by the worst full-scale corner plus the largest bias."""
-    hub_radius: float = DESIGN.hub_radius
+    hub_radius: Annotated[float, POSITIVE] = DESIGN.hub_radius
     """R, the radius at which the webs carry the hub's load, m (sets the force/moment mix)."""
-    crosstalk: float = 0.01
+    crosstalk: Annotated[float, NON_NEGATIVE] = 0.01
     """RMS of the off-diagonal gauge cross-talk X (fraction)."""
-    gain_error: float = 0.02
+    gain_error: Annotated[float, Range(ge=0, lt=0.2)] = 0.02
     """RMS of the per-gauge gain error e (fraction)."""
-    bias_range: float = DESIGN.bias_range
+    bias_range: Annotated[float, NON_NEGATIVE] = DESIGN.bias_range
     """Gauge bias drawn uniformly in +/- bias_range, counts."""
-    noise_rms: float = 1.5
+    noise_rms: Annotated[float, NON_NEGATIVE] = 1.5
     """Gaussian noise per gauge and sample, counts RMS (before quantization)."""
     hand_weight: bool = True
     """Add the hand's constant weight to every sensed wrench."""
-    hand_mass: float = DESIGN.hand_mass
+    hand_mass: Annotated[float, NON_NEGATIVE] = DESIGN.hand_mass
     """Mass of the hand beyond the sensor, kg."""
-    hand_com: tuple[float, ...] = DESIGN.hand_com
+    hand_com: Annotated[tuple[float, ...], Range(n=3)] = DESIGN.hand_com
     """Hand's centre of mass in the sensor frame, m."""
-    gravity_dir: tuple[float, ...] = (0.0, 0.0, -1.0)
+    gravity_dir: Annotated[tuple[float, ...], Range(n=3)] = (0.0, 0.0, -1.0)
     """Direction of gravity in the sensor frame (normalized here)."""
-    gravity: float = 9.81
+    gravity: Annotated[float, NON_NEGATIVE] = 9.81
     """g, m/s^2."""
 
     def __post_init__(self) -> None:
-        if not 4 <= self.adc_bits <= 12:
-            raise ValueError(f"adc_bits: must be 4..12 (the bus frame carries 12-bit counts), got {self.adc_bits}")
-        if len(self.full_scale) != 6 or not all(math.isfinite(v) and v > 0 for v in self.full_scale):
-            raise ValueError(f"full_scale: expected 6 positive finite numbers, got {self.full_scale}")
-        if not 0.0 < self.range_use < 1.0:
-            raise ValueError(f"range_use: must be in (0, 1), got {self.range_use}")
-        if not (math.isfinite(self.hub_radius) and self.hub_radius > 0):
-            raise ValueError(f"hub_radius: must be > 0, got {self.hub_radius}")
-        for name in ("crosstalk", "gain_error", "bias_range", "noise_rms", "hand_mass", "gravity"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name}: must be finite and >= 0, got {v}")
-        if self.gain_error >= 0.2:
-            raise ValueError(f"gain_error: must be < 0.2, got {self.gain_error}")
+        check_fields(self)
         half = 2 ** (self.adc_bits - 1)
         if self.bias_range >= self.range_use * half:
             raise ValueError(f"bias_range: {self.bias_range} counts leaves no signal range "
                              f"(range_use * half range = {self.range_use * half})")
-        if len(self.hand_com) != 3 or not all(math.isfinite(v) for v in self.hand_com):
-            raise ValueError(f"hand_com: expected 3 finite numbers, got {self.hand_com}")
-        if len(self.gravity_dir) != 3 or not all(math.isfinite(v) for v in self.gravity_dir) \
-                or math.hypot(*self.gravity_dir) == 0.0:
+        if math.hypot(*self.gravity_dir) == 0.0:
             raise ValueError(f"gravity_dir: expected a non-zero 3-vector, got {self.gravity_dir}")
 
     @property
