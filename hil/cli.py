@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from hybrid_hil.drivers.errors import HilError
+from hybrid_hil.drivers.errors import HilError, UsageError
 from hybrid_hil.hil import __version__
 
 
@@ -85,6 +85,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 0
     try:
+        _refuse_empty_paths(args)
         if args.command == "run":
             from hybrid_hil.hil.run import main as run_main
             return run_main(args)
@@ -114,6 +115,16 @@ def main(argv: list[str] | None = None) -> int:
         return _one_line(exc)
     parser.error(f"unknown command {args.command}")
     return 2
+
+
+PATH_OPTIONS = ("out", "record", "calibration", "config", "load_set", "from_log", "plot", "csv", "export")
+
+
+def _refuse_empty_paths(args: argparse.Namespace) -> None:
+    """An empty path (``--out ""``) is a mistake, not a request for the default."""
+    for name in PATH_OPTIONS:
+        if getattr(args, name, None) == "":
+            raise UsageError(f"--{name.replace('_', '-')}: empty path")
 
 
 def _one_line(exc: BaseException) -> int:

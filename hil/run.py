@@ -21,9 +21,9 @@ def _overrides(args) -> list[str]:
     sets = list(args.set)
     if args.preset:
         sets.append(f"preset={args.preset}")
-    if args.rate:
+    if args.rate is not None:
         sets.append(f"rate_hz={args.rate}")
-    if args.duration:
+    if args.duration is not None:
         sets.append(f"duration_s={args.duration}")
     if args.clock:
         sets.append(f"clock={args.clock}")
@@ -100,7 +100,7 @@ def main(args) -> int:
         apply_realtime(warn)
 
     recorder = None
-    out_path = None if args.no_record else (args.out or _default_out(exp))
+    out_path = None if args.no_record else (args.out if args.out is not None else _default_out(exp))
     calibration = cal_mod.load(exp.calibration) if exp.calibration else None
     stop = StopRequest()
     rig = None

@@ -26,11 +26,23 @@ def test_open_virtual_from_a_section():
 
 
 def test_environment_variables_fill_what_is_not_given(monkeypatch):
+    """Interface AND channel come from python-can's environment: the bus is a virtual one, on that channel."""
+    import can
+    from can.interfaces.virtual import VirtualBus
+
+    channel = f"from-env-{id(monkeypatch)}"
     monkeypatch.setenv("CAN_INTERFACE", "virtual")
-    monkeypatch.setenv("CAN_CHANNEL", "from-env")
+    monkeypatch.setenv("CAN_CHANNEL", channel)
     bus = open_bus(None)
-    assert "from-env" in str(bus.channel_info) or "virtual" in type(bus).__name__.lower()
-    bus.shutdown()
+    peer = can.Bus(interface="virtual", channel=channel)   # a peer on the channel named only in the environment
+    try:
+        assert isinstance(bus, VirtualBus)
+        peer.send(can.Message(arbitration_id=0x123, data=b"env", is_extended_id=False))
+        got = bus.recv(2.0)
+        assert got is not None and got.arbitration_id == 0x123 and bytes(got.data) == b"env"
+    finally:
+        peer.shutdown()
+        bus.shutdown()
 
 
 def test_bad_interface_is_one_line():

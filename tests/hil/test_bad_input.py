@@ -29,7 +29,7 @@ from hybrid_hil.drivers.contract import load_contract
 from hybrid_hil.drivers.e2e import crc8_continue, crc8_prefix
 from hybrid_hil.drivers.ports import ControllerPort, Port
 from hybrid_hil.hil.cli import main
-from hybrid_hil.drivers.config import ConfigError
+from hybrid_hil.drivers.config import ConfigError, YAML_MAX_NODES, parse_yaml
 from hybrid_hil.hil.experiment import experiment_from_text, experiment_text
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -75,10 +75,14 @@ def _params(paths):
 def test_the_corpus_covers_the_issue():
     names = {p.stem for p in BAD_CONFIGS}
     for kind in ("wrong_type", "missing", "unknown_key", "nan", "non_binary_s", "rate_above_bus", "singular_frame",
-                 "negative_stiffness"):
+                 "negative_stiffness",
+                 # issue 10: every documented value works or is refused
+                 "duration_shorter_than_a_period", "duration_overflow", "huge_integer", "alias_bomb_rate",
+                 "alias_bomb_description", "deep_nesting", "duplicate_key", "selection_in_controller", "unsafe_name",
+                 "start_pose_outside_encoder_range", "stuck_value_outside_adc"):
         assert any(n.startswith(kind) for n in names), kind
     cal_names = {p.stem for p in BAD_CALIBRATIONS}
-    for kind in ("wrong_type", "missing", "unknown_key", "nan"):
+    for kind in ("wrong_type", "missing", "unknown_key", "nan", "alias_bomb_units", "duplicate_key"):
         assert any(n.startswith(kind) for n in cal_names), kind
 
 
@@ -110,6 +114,107 @@ def test_bad_input_in_a_real_process(path):
     assert res.returncode == 2, res.stderr
     assert len(res.stderr.strip().splitlines()) == 1 and res.stderr.startswith("hil: error: "), res.stderr
     assert res.stdout == ""
+
+
+# ------------------------------------------------------------------------------------------
+# issue 10: every documented value works or is refused (command-line values, files)
+# ------------------------------------------------------------------------------------------
+def _one_line(capsys, argv: list[str]) -> str:
+    rc = main(argv)
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert rc == 2 and len(lines) == 1 and lines[0].startswith("hil: error: "), (rc, err)
+    return lines[0]
+
+
+@pytest.mark.parametrize("argv, expect", [
+    (["--duration", "0"], "duration_s: must be finite and in (0, 1e+07], got 0.0"),
+    (["--rate", "0"], "rate_hz: must be finite and in [10, 5000], got 0.0"),
+    (["--duration", "1e-9"], "duration_s: 1e-09 s is shorter than one control period"),
+    (["--duration", "1e306"], "duration_s: must be finite and in (0, 1e+07]"),
+    (["--set", "name=../../x"], "name: '../../x' is not a safe file name"),
+    (["--set", "name=.hidden"], "name: '.hidden' is not a safe file name"),
+    (["--set", "controller.selection=[1, 0.5]"], "controller.selection: set by the experiment's top-level selection"),
+    (["--set", "controller.rate_hz=500"], "controller.rate_hz: set by the experiment's top-level rate_hz"),
+    (["--set", "sim.surface.offset=100"], "sim.surface.offset: the hand's start pose"),
+    (["--set", "sim.faults.stuck_value=99999999"], "sim.faults.stuck_value: must be an integer in [0, 4095]"),
+    (["--set", "sim.faults.seed=" + "9" * 400], "sim.faults.seed: integer out of range"),
+    (["--out", ""], "--out: empty path"),
+])
+def test_refused_run_values_are_one_line(capsys, argv, expect):
+    line = _one_line(capsys, ["run", "fig7", "--quiet"] + argv)
+    assert expect in line, line
+
+
+def test_a_short_wrist_adc_bounds_the_stuck_value(capsys):
+    line = _one_line(capsys, ["run", "fig7", "--quiet", "--no-record", "--set", "sim.wrist.adc_bits=10",
+                              "--set", "sim.wrist.bias_range=10", "--set", "sim.faults.stuck_value=2000"])
+    assert "faults.stuck_value: 2000 outside the wrist's ADC range 0..1023" in line, line
+
+
+@pytest.mark.parametrize("argv", [["sim", "-i", "virtual", "-c", "x", "--out", ""],
+                                  ["calibrate", "--record", ""], ["run", "fig7", "--calibration", ""]])
+def test_empty_paths_are_refused_not_defaulted(capsys, argv):
+    assert "empty path" in _one_line(capsys, argv)
+
+
+def test_a_run_is_named_by_a_safe_stem_of_its_file():
+    text = experiment_text("fig7")[0]
+    assert experiment_from_text(text, "my exp (v2).yaml").name == "my_exp__v2_"
+    assert experiment_from_text(text, "..yaml").name == "custom"
+
+
+def test_the_default_recording_lies_under_runs():
+    from hybrid_hil.hil.experiment import load_experiment
+    from hybrid_hil.hil.run import _default_out
+    out = Path(_default_out(load_experiment("fig7", ["name=a.b-c_1"])))
+    assert out.parent == Path("runs") and out.name.startswith("a.b-c_1-")
+
+
+def _no_utf8(tmp_path: Path, name: str, good: str) -> Path:
+    p = tmp_path / name
+    p.write_bytes(good.encode()[:40] + b"\xff\xfe caf\xe9\n")
+    return p
+
+
+def test_non_utf8_files_are_one_line(capsys, tmp_path):
+    exp = _no_utf8(tmp_path, "exp.yaml", experiment_text("fig7")[0])
+    assert "not UTF-8 text" in _one_line(capsys, ["run", str(exp), "--no-record", "--quiet"])
+    cal = _no_utf8(tmp_path, "cal.yaml", BAD_CALIBRATIONS[0].read_text())
+    line = _one_line(capsys, ["run", "fig7", "--calibration", str(cal), "--no-record", "--quiet"])
+    assert line.startswith(f"hil: error: {cal}: not UTF-8 text"), line
+
+
+LOAD_SET = """loads:
+  - {mass: 2.0, gravity_dir: [0, 0, -1], lever_arm: [0.0, 0.0, 0.05]}
+  - {wrench: [0, 0, 0, 0, 0, 1.5], wrench: [0, 0, 0, 0, 0, 2.5]}
+"""
+
+
+def test_duplicate_key_in_a_load_set_is_refused(capsys, tmp_path):
+    from hybrid_hil.drivers.loadsets import LoadSetError, load_load_set
+    p = tmp_path / "loads.yaml"
+    p.write_text(LOAD_SET)
+    with pytest.raises(LoadSetError, match=r"loads.yaml: line 3: invalid YAML: duplicate key 'wrench'"):
+        load_load_set(p)
+    line = _one_line(capsys, ["calibrate", "--interactive", "--load-set", str(p), "-i", "virtual", "-c", "ls-dup"])
+    assert "duplicate key 'wrench'" in line, line
+    p.write_bytes(b"loads: [\xff]\n")
+    with pytest.raises(LoadSetError, match="not UTF-8 text"):
+        load_load_set(p)
+
+
+def test_merge_keys_may_still_be_overridden():
+    assert parse_yaml("base: &b {a: 1, b: 2}\nm:\n  <<: *b\n  a: 3\n", "x.yaml")["m"] == {"a": 3, "b": 2}
+
+
+def test_an_alias_bomb_costs_one_pass_in_a_real_process(tmp_path):
+    """The bomb of the corpus through the installed command: it must end (a hang guard, not a speed test)."""
+    bomb = DATA / "bad_configs" / "alias_bomb_description.yaml"
+    res = subprocess.run([sys.executable, "-m", "hybrid_hil.hil.cli", "run", str(bomb), "--no-record"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and f"more than {YAML_MAX_NODES} values" in res.stderr, res.stderr
+    assert len(res.stderr) < 300   # the expanded value is never printed
 
 
 # ------------------------------------------------------------------------------------------

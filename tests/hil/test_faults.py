@@ -733,15 +733,38 @@ def test_junk_per_frame_and_avoid():
 
 
 def test_junk_flood_thread_sends_at_its_rate():
+    """On the flood's own clock (injected, stepped by the test): rate x elapsed frames, no more, no fewer.
+
+    No wall-clock timing: the test waits (generously) for the thread to catch up with
+    each clock step, then checks the exact count the rate allows.
+    """
+    now, reads = [0.0], [0]
     a, b = _pair(f"fi-flood-{time.perf_counter_ns()}")
+
+    def clock() -> float:
+        reads[0] += 1
+        return now[0]
+
+    def settled(target: int) -> int:
+        t_end = time.monotonic() + 10.0
+        while (flood.sent < target or reads[0] < 2) and time.monotonic() < t_end:   # 2: t0 and one batch read
+            time.sleep(0.002)
+        time.sleep(0.02)   # a few more batches: nothing beyond the target may go out
+        return flood.sent
+
     try:
-        with JunkFlood(a, 5000.0, seed=2) as flood:
-            time.sleep(0.3)
+        with JunkFlood(a, 5000.0, seed=2, clock=clock) as flood:
+            assert settled(0) == 0
+            now[0] = 0.1
+            assert settled(500) == 500            # 5000 Hz x 0.1 s
+            now[0] = 0.3
+            assert settled(1500) == 1500          # 5000 Hz x 0.3 s
         n = sum(1 for _ in iter(lambda: b.recv(0.0), None))
     finally:
         a.shutdown()
         b.shutdown()
-    assert n == flood.sent > 0 and sum(flood.by_id.values()) == n
+    assert n == flood.sent == 1500 and sum(flood.by_id.values()) == n
+    assert flood.achieved_hz == pytest.approx(5000.0)
 
 
 @pytest.mark.parametrize("kwargs, text", [
