@@ -259,6 +259,92 @@ def build(cls: type, data: Mapping[str, Any] | None, path: str = "") -> Any:
         raise ConfigError(f"{prefix}{msg}" if path else msg) from None
 
 
+def _json_default(value: Any) -> Any:
+    plain = to_plain(value)
+    if isinstance(plain, float) and not math.isfinite(plain):
+        return _MISSING
+    return plain
+
+
+def _schema(tp: Any, defs: dict[str, Any]) -> dict[str, Any]:
+    """The JSON Schema of one field type, as build() reads it (Range constraints included)."""
+    if get_origin(tp) is Annotated:
+        base, *meta = get_args(tp)
+        out = _schema(base, defs)
+        for m in meta:
+            if isinstance(m, Range):
+                target = out["items"] if out.get("type") == "array" and "items" in out else out
+                for key, bound in (("minimum", m.ge), ("exclusiveMinimum", m.gt), ("maximum", m.le),
+                                   ("exclusiveMaximum", m.lt)):
+                    if bound is not None:
+                        target[key] = bound
+                if m.n is not None and out.get("type") == "array":
+                    out["minItems"] = out["maxItems"] = m.n
+        return out
+    origin = get_origin(tp)
+    if tp is Any:
+        return {}
+    if origin is Literal:
+        return {"enum": list(get_args(tp))}
+    if origin in (Union, types.UnionType):
+        return {"anyOf": [_schema(o, defs) for o in get_args(tp)]}
+    if tp is type(None):
+        return {"type": "null"}
+    if dataclasses.is_dataclass(tp):
+        name = tp.__name__
+        if name not in defs:
+            defs[name] = {}   # placeholder: recursion stops here
+            hints = get_type_hints(tp, include_extras=True)
+            props, required = {}, []
+            for f in dataclasses.fields(tp):
+                if not f.init:
+                    continue
+                prop = _schema(hints[f.name], defs)
+                if f.default is not _MISSING:
+                    d = _json_default(f.default)
+                elif f.default_factory is not _MISSING:  # type: ignore[misc]
+                    d = _json_default(f.default_factory())  # type: ignore[misc]
+                else:
+                    d = _MISSING
+                    required.append(f.name)
+                if d is not _MISSING:
+                    prop["default"] = d
+                props[f.name] = prop
+            defs[name] = {"type": "object", "description": (tp.__doc__ or "").strip().splitlines()[0],
+                          "properties": props, "additionalProperties": False,
+                          **({"required": required} if required else {})}
+        return {"$ref": f"#/$defs/{name}"}
+    if origin is tuple:
+        args = get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return {"type": "array", "items": _schema(args[0], defs)}
+        return {"type": "array", "prefixItems": [_schema(a, defs) for a in args], "minItems": len(args),
+                "maxItems": len(args)}
+    if origin in (dict, Mapping) or tp is dict:
+        args = get_args(tp)
+        return {"type": "object", **({"additionalProperties": _schema(args[1], defs)} if args else {})}
+    if origin is frozenset:
+        return {"type": "array", "uniqueItems": True, "items": _schema(get_args(tp)[0], defs)}
+    simple = {bool: {"type": "boolean"}, int: {"type": "integer", "minimum": -INT_LIMIT, "maximum": INT_LIMIT - 1},
+              float: {"type": "number"}, str: {"type": "string"}}
+    if tp in simple:
+        return dict(simple[tp])
+    return {}
+
+
+def json_schema(cls: type, title: str | None = None) -> dict[str, Any]:
+    """A JSON Schema (2020-12) of the YAML that build(cls, ...) accepts: types, enums, ranges, defaults.
+
+    For editors (yaml-language-server's ``# yaml-language-server: $schema=...``); the loader
+    stays the judge: cross-field checks (a ramp's t1 > t0, the bus load) are not in it.
+    """
+    defs: dict[str, Any] = {}
+    root = _schema(cls, defs)
+    top = defs.pop(cls.__name__)
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title or cls.__name__,
+            **{k: v for k, v in top.items()}, "$defs": defs} if root else {}
+
+
 def to_plain(obj: Any) -> Any:
     """A dataclass tree as plain YAML-able data (tuples become lists)."""
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):

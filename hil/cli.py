@@ -25,6 +25,8 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run an experiment: the controller against a bus, or the embedded simulated rig")
     run.add_argument("experiment", nargs="?", default=None, help="a shipped experiment name (see --list) or a YAML file")
     run.add_argument("--list", action="store_true", help="list the shipped experiments and exit")
+    run.add_argument("--schema", action="store_true",
+                     help="print the experiment file's JSON Schema (for editors) and exit")
     run.add_argument("--preset", choices=("paper", "default"), help="controller preset")
     run.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE", help="override a config key (repeatable)")
     run.add_argument("--rate", type=float, help="control rate, Hz (same as --set rate_hz=...)")
@@ -86,6 +88,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         _refuse_empty_paths(args)
+        if args.command == "run" and args.schema:
+            return _print_schema()
         if args.command == "run":
             from hybrid_hil.hil.run import main as run_main
             return run_main(args)
@@ -125,6 +129,14 @@ def _refuse_empty_paths(args: argparse.Namespace) -> None:
     for name in PATH_OPTIONS:
         if getattr(args, name, None) == "":
             raise UsageError(f"--{name.replace('_', '-')}: empty path")
+
+
+def _print_schema() -> int:
+    import json
+    from hybrid_hil.drivers.config import json_schema
+    from hybrid_hil.hil.experiment import Experiment
+    print(json.dumps(json_schema(Experiment, "hybrid-hil experiment file"), indent=1))
+    return 0
 
 
 def _one_line(exc: BaseException) -> int:

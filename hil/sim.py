@@ -115,7 +115,7 @@ def main(args) -> int:
     try:
         if args.out:
             from hybrid_hil.logs.taps import frame_tap, truth_recorder
-            from hybrid_hil.logs.recorder import Recorder, RecorderError, run_description
+            from hybrid_hil.logs.recorder import Recorder, run_description
             Path(args.out).parent.mkdir(parents=True, exist_ok=True)
             effective = yaml.safe_dump(to_plain(sim), sort_keys=False)
             meta, att = run_description(
@@ -124,10 +124,7 @@ def main(args) -> int:
                        "clock": sim.node.clock, "rate_hz": sim.node.rate_hz, "bus": _where(bus_kwargs)})
             att["sim_config.yaml"] = effective.encode()
             channel = str(bus_kwargs.get("channel", "can0"))
-            try:
-                recorder = Recorder(args.out, meta, att, frame_ids={"can_rx": channel, "can_tx": channel}).start()
-            except RecorderError as exc:
-                raise UsageError(str(exc)) from None
+            recorder = Recorder(args.out, meta, att, frame_ids={"can_rx": channel, "can_tx": channel}).start()
         bus = open_bus(None, **bus_kwargs)
         from hybrid_hil.sim_node.node import SimNode
         stamp = time.time_ns
