@@ -418,8 +418,9 @@ def _check_size(root: yaml.Node, source: str, error: type[Exception]) -> None:
 
 def load_yaml(text: str, source: str, error: type[Exception] = ConfigError) -> Any:
     """Any YAML document, strictly and in bounded time: ``error`` (one line naming the source) otherwise."""
-    loader = _StrictLoader(text)
+    loader = None
     try:
+        loader = _StrictLoader(text)   # its reader refuses control characters at once
         node = loader.get_single_node()
         if node is None:
             return None
@@ -427,13 +428,14 @@ def load_yaml(text: str, source: str, error: type[Exception] = ConfigError) -> A
         return loader.construct_document(node)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
-        where = f" line {mark.line + 1}" if mark is not None else ""
+        where = f": line {mark.line + 1}" if mark is not None else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise error(f"{source}:{where}: invalid YAML: {' '.join(str(problem).split())}") from None
+        raise error(f"{source}{where}: invalid YAML: {' '.join(str(problem).split())}") from None
     except RecursionError:   # the composer recurses per level, before _check_size sees the depth
         raise error(f"{source}: nesting deeper than {YAML_MAX_DEPTH} levels") from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 def parse_yaml(text: str, source: str, error: type[Exception] = ConfigError) -> dict[str, Any]:
