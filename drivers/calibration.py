@@ -100,9 +100,7 @@ class Calibration:
         b = np.array(self.bias, dtype=float)
         if b.shape != (N_GAUGES,):
             raise CalibrationError(f"bias: expected 8 numbers, got {b.size}")
-        fs = np.array(self.full_scale, dtype=float)
-        if fs.shape != (6,) or not np.all(np.isfinite(fs)) or np.any(fs <= 0):
-            raise CalibrationError(f"full_scale: expected 6 positive numbers, got {self.full_scale}")
+        check_full_scale(self.full_scale)
         if not np.all(np.isfinite(c)):
             raise CalibrationError("matrix: contains NaN or inf")
         if not np.all(np.isfinite(b)):
@@ -181,7 +179,8 @@ def _wrenches(wrenches, what: str = "wrenches") -> np.ndarray:
     return w
 
 
-def _fs(full_scale) -> np.ndarray:
+def check_full_scale(full_scale) -> np.ndarray:
+    """Full scale per axis as an array: 6 positive finite numbers, CalibrationError otherwise."""
     fs = np.asarray(full_scale, dtype=float)
     if fs.shape != (6,) or not np.all(np.isfinite(fs)) or np.any(fs <= 0):
         raise CalibrationError(f"full_scale: expected 6 positive numbers, got {full_scale}")
@@ -211,7 +210,7 @@ def check_load_set(wrenches, full_scale=DEFAULT_FULL_SCALE, *, max_condition: fl
     proportion to another axis makes it (near) rank-deficient.
     """
     w = _wrenches(wrenches)
-    fs = _fs(full_scale)
+    fs = check_full_scale(full_scale)
     k = w.shape[0]
     if k < min_loads:
         raise CalibrationError(f"load set has {k} loads; at least {min_loads} are needed")
@@ -327,7 +326,7 @@ def fit(samples, wrenches, *, validation_samples=None, validation_wrenches=None,
     (message names them), for gauges that cannot resolve an axis, or bad input.
     """
     w = _wrenches(wrenches)
-    fs = _fs(full_scale)
+    fs = check_full_scale(full_scale)
     cond = check_load_set(w, fs, max_condition=max_condition, min_loads=min_loads)
     k = w.shape[0]
     g, n, std = _mean_samples(samples, k, "samples", counts_range)

@@ -32,7 +32,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from hybrid_hil.drivers.calibration import DEFAULT_FULL_SCALE, CalibrationError
+from hybrid_hil.drivers.calibration import DEFAULT_FULL_SCALE, CalibrationError, check_full_scale
 from hybrid_hil.drivers.config import parse_yaml, read_text
 
 STANDARD_GRAVITY = 9.80665
@@ -57,9 +57,7 @@ def default_load_set(full_scale=DEFAULT_FULL_SCALE, n_fit: int = 24, n_validatio
     +/- combo_fraction of full scale.  Validation: random combinations only
     (independent of the fit set, from the same seed).
     """
-    fs = np.asarray(full_scale, dtype=float)
-    if fs.shape != (6,) or not np.all(np.isfinite(fs)) or np.any(fs <= 0):
-        raise ValueError(f"full_scale: expected 6 positive numbers, got {full_scale}")
+    fs = check_full_scale(full_scale)
     if n_fit < 12:
         raise ValueError(f"n_fit: at least 12 loads are needed, got {n_fit}")
     if n_validation < 0:
