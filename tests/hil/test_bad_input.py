@@ -158,6 +158,16 @@ def test_empty_paths_are_refused_not_defaulted(capsys, argv):
     assert "empty path" in _one_line(capsys, argv)
 
 
+@pytest.mark.parametrize("argv, expect", [
+    (["--rate", "0"], "--rate: rate_hz: must be finite and in [1, 48000], got 0.0"),
+    (["--duration", "0"], "--duration: must be a positive number of seconds, got 0"),
+    (["--set", "faults.stuck_value=99999999"], "faults.stuck_value: must be an integer in [0, 4095]"),
+])
+def test_refused_sim_values_are_one_line(capsys, argv, expect):
+    line = _one_line(capsys, ["sim", "-i", "virtual", "-c", "sim-bad-input", "--quiet"] + argv)
+    assert expect in line, line
+
+
 def test_a_run_is_named_by_a_safe_stem_of_its_file():
     text = experiment_text("fig7")[0]
     assert experiment_from_text(text, "my exp (v2).yaml").name == "my_exp__v2_"
