@@ -36,7 +36,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reps", type=int, default=5)
     args = ap.parse_args()
-    cases = [(p, ["run", str(p), "--no-record", "--quiet"]) for p in sorted((ROOT / "tests/data/bad_configs").glob("*.yaml"))]
+    cases = [(p, ["run", str(p), "--no-record", "--quiet"])
+             for p in sorted((ROOT / "tests/data/bad_configs").glob("*.yaml"))]
     cases += [(p, ["run", "fig7", "--calibration", str(p), "--no-record", "--quiet"])
               for p in sorted((ROOT / "tests/data/bad_calibrations").glob("*.yaml"))]
     _once(cases[0][1])   # imports, numba cache

@@ -176,7 +176,8 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
                 return _convert(option, value, path)
             except ConfigError as exc:
                 errors.append(str(exc))
-        raise ConfigError(errors[0] if len(errors) == 1 else f"{path}: {_describe(value)} matches none of the allowed types")
+        raise ConfigError(errors[0] if len(errors) == 1
+                          else f"{path}: {_describe(value)} matches none of the allowed types")
     if dataclasses.is_dataclass(tp):
         if isinstance(value, tp):
             return value

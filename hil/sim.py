@@ -1,4 +1,4 @@
-"""``hil sim``: the simulated device node as a peer on a bus of its own choosing (the command; the node is sim_node/node.py).
+"""``hil sim``: the simulated device node (sim_node/node.py) as a peer on a bus of its own choosing.
 
     hil sim -i socketcan -c vcan0 --clock lockstep --rate 1000
     hil sim -i socketcan -c vcan0 --config fig9 --out node.mcap
