@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import numbers
 import reprlib
 import types
 from pathlib import Path
@@ -92,7 +93,7 @@ class Range:
         return "must be an integer" if integer else "must be finite"
 
     def ok(self, v: Any, integer: bool) -> bool:
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)):
+        if isinstance(v, bool) or not isinstance(v, numbers.Real) or (integer and not isinstance(v, numbers.Integral)):
             return False
         if not integer and not math.isfinite(v):
             return False
