@@ -9,14 +9,14 @@ file and the key path: ``fig9.yaml: sim.plant.Kr: must be finite and >= 0``.
 from __future__ import annotations
 
 import dataclasses
+import re
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-import re
 from typing import Annotated, Any, Literal
 
 from hybrid_hil.drivers.contract import load_contract
-from hybrid_hil.drivers.config import (FINITE, NON_NEGATIVE, POSITIVE, ConfigError, Range, apply_override, build,
+from hybrid_hil.drivers.config import (NON_NEGATIVE, POSITIVE, ConfigError, Range, apply_override, build,
                                        check_fields, parse_yaml, read_text, to_plain)
 from hybrid_hil.hil.controller import ConstraintFrame, ControllerParams, presets
 from hybrid_hil.hil.trajectory import TaskTrajectory
@@ -56,11 +56,11 @@ class Limits:
     e2e_window_s: Annotated[float, POSITIVE] = 1.0
     force_max: Annotated[float, POSITIVE] = 60.0
     """N: |^C F| above this -> safe stop."""
-    workspace_x: tuple[float, float] = (0.0, 1.5)
+    workspace_x: Annotated[tuple[float, float], Range(n=2)] = (0.0, 1.5)
     """m, hand C-X must stay inside."""
-    workspace_y: tuple[float, float] = (-0.2, 0.8)
-    joint_q1: tuple[float, float] = (-2.0, 2.0)
-    joint_q2: tuple[float, float] = (0.25, 1.4)
+    workspace_y: Annotated[tuple[float, float], Range(n=2)] = (-0.2, 0.8)
+    joint_q1: Annotated[tuple[float, float], Range(n=2)] = (-2.0, 2.0)
+    joint_q2: Annotated[tuple[float, float], Range(n=2)] = (0.25, 1.4)
     frame_wait_fraction: Annotated[float, Range(ge=0.05, le=0.95)] = 0.8
     """Wall clock: wait for this tick's frames until this fraction of the period."""
     status_timeout_ms: Annotated[float, POSITIVE] = 200.0
