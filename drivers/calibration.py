@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from hybrid_hil.drivers.config import parse_yaml, read_text
+from hybrid_hil.drivers.config import parse_yaml, read_text, short_repr
 from hybrid_hil.drivers.errors import HilError
 from hybrid_hil.drivers.wrist_design import AXES, DESIGN, N_GAUGES, nominal_sensitivity
 
@@ -108,7 +108,7 @@ class Calibration:
         try:
             datetime.fromisoformat(self.date)
         except (TypeError, ValueError):
-            raise CalibrationError(f"date: not an ISO 8601 date: {self.date!r}") from None
+            raise CalibrationError(f"date: not an ISO 8601 date: {short_repr(self.date)}") from None
         c.setflags(write=False)
         b.setflags(write=False)
         object.__setattr__(self, "_c", c)
@@ -492,15 +492,15 @@ class _Reader:
 
     def num(self, v, key: str) -> float:
         if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise self.err(key, f"expected a number, got {v!r}")
+            raise self.err(key, f"expected a number, got {short_repr(v)}")
         f = float(v)
         if not math.isfinite(f):
-            raise self.err(key, f"not finite ({v!r})")
+            raise self.err(key, f"not finite ({short_repr(v)})")
         return f
 
     def int_(self, v, key: str, lo: int = 0) -> int:
         if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-            raise self.err(key, f"expected an integer >= {lo}, got {v!r}")
+            raise self.err(key, f"expected an integer >= {lo}, got {short_repr(v)}")
         return v
 
     @staticmethod
@@ -543,20 +543,20 @@ def from_dict(d, name: str = "calibration") -> Calibration:
     r.keys(d, "", {"version", "sensor_id", "date", "units", "full_scale", "matrix", "bias"},
            {"fit", "load_set"})
     if d["version"] != FORMAT_VERSION or isinstance(d["version"], bool):
-        raise r.err("version", f"expected {FORMAT_VERSION}, got {d['version']!r}")
+        raise r.err("version", f"expected {FORMAT_VERSION}, got {short_repr(d['version'])}")
     if not isinstance(d["sensor_id"], str) or not d["sensor_id"]:
-        raise r.err("sensor_id", f"expected a non-empty string, got {d['sensor_id']!r}")
+        raise r.err("sensor_id", f"expected a non-empty string, got {short_repr(d['sensor_id'])}")
     date = d["date"]
     if isinstance(date, (_date, datetime)):                 # an unquoted date in a hand-written file
         date = date.isoformat()
     if not isinstance(date, str):
-        raise r.err("date", f"expected an ISO 8601 date, got {date!r}")
+        raise r.err("date", f"expected an ISO 8601 date, got {short_repr(date)}")
     try:
         datetime.fromisoformat(date)
     except ValueError:
-        raise r.err("date", f"not an ISO 8601 date: {date!r}") from None
+        raise r.err("date", f"not an ISO 8601 date: {short_repr(date)}") from None
     if d["units"] != UNITS:
-        raise r.err("units", f"expected {{force: N, moment: N*m}}, got {d['units']!r}")
+        raise r.err("units", f"expected {{force: N, moment: N*m}}, got {short_repr(d['units'])}")
     fs = r.vec(d["full_scale"], "full_scale", 6)
     if any(v <= 0 for v in fs):
         raise r.err("full_scale", f"must be positive, got {list(fs)}")

@@ -33,7 +33,7 @@ from typing import NamedTuple
 import numpy as np
 
 from hybrid_hil.drivers.calibration import DEFAULT_FULL_SCALE, CalibrationError, check_full_scale
-from hybrid_hil.drivers.config import parse_yaml, read_text
+from hybrid_hil.drivers.config import parse_yaml, read_text, short_repr
 
 STANDARD_GRAVITY = 9.80665
 
@@ -90,25 +90,25 @@ def weight_wrench(mass: float, gravity_dir, lever_arm, gravity: float = STANDARD
 
 def _num(v, key: str, name: str) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise LoadSetError(f"{name}: {key}: expected a finite number, got {v!r}")
+        raise LoadSetError(f"{name}: {key}: expected a finite number, got {short_repr(v)}")
     return float(v)
 
 
 def _vec(v, key: str, n: int, name: str) -> np.ndarray:
     if not isinstance(v, list) or len(v) != n:
-        raise LoadSetError(f"{name}: {key}: expected a list of {n} numbers, got {v!r}")
+        raise LoadSetError(f"{name}: {key}: expected a list of {n} numbers, got {short_repr(v)}")
     return np.array([_num(x, f"{key}[{i}]", name) for i, x in enumerate(v)])
 
 
 def _load(d, key: str, gravity: float, name: str) -> np.ndarray:
     if not isinstance(d, dict):
         raise LoadSetError(f"{name}: {key}: expected a mapping (mass/gravity_dir/lever_arm or wrench), "
-                               f"got {d!r}")
+                               f"got {short_repr(d)}")
     for k in d:
         if k not in ("mass", "gravity_dir", "lever_arm", "wrench", "name"):
             raise LoadSetError(f"{name}: {key}.{k}: unknown key")
     if "name" in d and not isinstance(d["name"], str):
-        raise LoadSetError(f"{name}: {key}.name: expected a string, got {d['name']!r}")
+        raise LoadSetError(f"{name}: {key}.name: expected a string, got {short_repr(d['name'])}")
     if "wrench" in d:
         if any(k in d for k in ("mass", "gravity_dir", "lever_arm")):
             raise LoadSetError(f"{name}: {key}: give either wrench or mass/gravity_dir/lever_arm, not both")
@@ -144,7 +144,7 @@ def load_set_from_dict(d, name: str = "load set") -> LoadSet:
         if lst is None:
             lst = []
         if not isinstance(lst, list) or (key == "loads" and not lst):
-            raise LoadSetError(f"{name}: {key}: expected a non-empty list of loads, got {lst!r}")
+            raise LoadSetError(f"{name}: {key}: expected a non-empty list of loads, got {short_repr(lst)}")
         out.append(np.array([_load(x, f"{key}[{i}]", g, name) for i, x in enumerate(lst)]).reshape(-1, 6))
     return LoadSet(out[0], out[1])
 

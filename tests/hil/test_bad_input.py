@@ -195,6 +195,14 @@ def test_non_utf8_files_are_one_line(capsys, tmp_path):
     assert line.startswith(f"hil: error: {cal}: not UTF-8 text"), line
 
 
+def test_a_long_wrong_value_is_not_printed_whole(capsys, tmp_path):
+    text = (DATA / "bad_calibrations" / "wrong_units.yaml").read_text()
+    cal = tmp_path / "cal.yaml"
+    cal.write_text(text.replace("units: {force: lbf, moment: N*m}", "units: [" + ", ".join(["1"] * 20000) + "]"))
+    line = _one_line(capsys, ["run", "fig7", "--calibration", str(cal), "--no-record", "--quiet"])
+    assert "units: expected {force: N, moment: N*m}, got [1, 1, 1, 1, ...]" in line and len(line) < 300, line
+
+
 LOAD_SET = """loads:
   - {mass: 2.0, gravity_dir: [0, 0, -1], lever_arm: [0.0, 0.0, 0.05]}
   - {wrench: [0, 0, 0, 0, 0, 1.5], wrench: [0, 0, 0, 0, 0, 2.5]}
