@@ -483,3 +483,13 @@ def test_bad_load_set_file(tmp_path, text, expect):
         load_load_set(p)
     msg = str(ei.value)
     assert "\n" not in msg and re.match(re.escape(str(p)) + ": " + expect, msg), msg
+
+
+def test_the_simulated_wrist_is_built_on_the_shared_design():
+    """One source for the wrist's design (drivers/wrist_design.py): the simulator's defaults are its numbers."""
+    from hybrid_hil.drivers.wrist_design import DESIGN
+    p = WristParams()
+    for name in ("adc_bits", "full_scale", "range_use", "hub_radius", "bias_range", "hand_mass", "hand_com"):
+        assert getattr(p, name) == getattr(DESIGN, name), name
+    assert nominal_calibration() == nominal_calibration(p)
+    np.testing.assert_array_equal(nominal_sensitivity(DESIGN), nominal_sensitivity(p))
