@@ -15,6 +15,7 @@ The fit itself is drivers/calibration.py.
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 from dataclasses import dataclass
@@ -160,6 +161,10 @@ def main(args) -> int:
     from hybrid_hil.hil.experiment import load_experiment
 
     t0 = time.perf_counter()
+    if args.samples < 1:
+        raise UsageError(f"--samples: must be >= 1, got {args.samples}")
+    if not (math.isfinite(args.threshold) and args.threshold > 0):
+        raise UsageError(f"--threshold: must be a positive % of full scale, got {args.threshold:g}")
     bus_kwargs = bus_kwargs_from_args(args)
     if args.tare:
         return _tare(args, bus_kwargs)

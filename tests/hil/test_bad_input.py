@@ -168,6 +168,15 @@ def test_refused_sim_values_are_one_line(capsys, argv, expect):
     assert expect in line, line
 
 
+@pytest.mark.parametrize("argv, expect", [
+    (["--samples", "0"], "--samples: must be >= 1, got 0"),
+    (["--threshold", "nan"], "--threshold: must be a positive % of full scale, got nan"),
+    (["--threshold", "0"], "--threshold: must be a positive % of full scale, got 0"),
+])
+def test_refused_calibrate_values_are_one_line(capsys, argv, expect):
+    assert expect in _one_line(capsys, ["calibrate", "--no-record"] + argv)
+
+
 def test_a_run_is_named_by_a_safe_stem_of_its_file():
     text = experiment_text("fig7")[0]
     assert experiment_from_text(text, "my exp (v2).yaml").name == "my_exp__v2_"
