@@ -9,6 +9,7 @@ file and the key path: ``fig9.yaml: sim.plant.Kr: must be finite and >= 0``.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from dataclasses import dataclass, field
 from importlib import resources
@@ -98,7 +99,11 @@ class Experiment:
     bus: BusSection = field(default_factory=BusSection)
     calibration: str = ""
     """Wrist calibration YAML; empty: the wrist's nominal calibration."""
-    tare_at_start: bool = False
+    tare_at_start: bool | None = None
+    """Zero the wrist against the unloaded hand (at rest, just touching: no force) before the run.
+    None: on the embedded rig yes, on an external device no (``tare_enabled``)."""
+    tare_samples: int = 200
+    """Gauge samples the tare averages (its noise: ~0.17 N / sqrt(200) = 0.012 N per axis)."""
     sim: SimConfig = field(default_factory=SimConfig)
 
     def __post_init__(self) -> None:
@@ -112,6 +117,8 @@ class Experiment:
             raise ValueError("duration_s: must be > 0 (and settle_s >= 0)")
         if not 1 <= len(self.selection) <= 6 or any(isinstance(s, bool) or s not in (0, 1) for s in self.selection):
             raise ValueError(f"selection: entries must be 0 or 1 (one per task DOF, 1 to 6), got {list(self.selection)}")
+        if isinstance(self.tare_samples, bool) or not isinstance(self.tare_samples, int) or self.tare_samples < 1:
+            raise ValueError(f"tare_samples: must be an int >= 1, got {self.tare_samples!r}")
         if len(self.trajectory.position) != len(self.selection):
             raise ValueError(f"trajectory: needs {len(self.selection)} position and force trajectories "
                              f"(one per task DOF), got {len(self.trajectory.position)}")
@@ -136,16 +143,23 @@ class Experiment:
         merged["rate_hz"] = self.rate_hz
         return build(ControllerParams, merged, "controller")
 
-    def sim_config(self) -> SimConfig:
-        """The rig's config in plant time (experiment time + settle), started where the run starts."""
+    def tare_enabled(self, external: bool = False) -> bool:
+        """Whether the run tares the wrist first: ``tare_at_start``, or by default on the embedded rig."""
+        return (not external) if self.tare_at_start is None else bool(self.tare_at_start)
+
+    def plant_time_offset(self, external: bool = False) -> float:
+        """Plant time at experiment time 0, s: the tare's ticks (the rig's plant runs through them),
+        then the settle.  ``external``: the node is a device of its own (``hil sim``)."""
+        tare = self.tare_samples / self.rate_hz if self.tare_enabled(external) else 0.0
+        return tare + self.settle_s
+
+    def sim_config(self, external: bool = False) -> SimConfig:
+        """The rig's config in plant time (experiment time + tare + settle), started where the run starts.
+
+        ``external``: for a node run as its own device (``hil sim``), where the tare is off by default.
+        """
         sim = self.sim
-        shift = self.settle_s
-        surface = sim.surface
-        if shift:
-            surface = dataclasses.replace(
-                surface, ramp_start=surface.ramp_start + shift, ramp_end=surface.ramp_end + shift,
-                segments=tuple(dataclasses.replace(s, start=s.start + shift, end=s.end + shift)
-                               for s in surface.segments))
+        surface = sim.surface.delayed(self.plant_time_offset(external))
         c_y = sim.start.c_y
         if c_y is None:
             c_y = self.trajectory.position[1].value_at(0.0) if len(self.selection) > 1 else 0.30
@@ -186,6 +200,26 @@ def experiment_text(name_or_path: str) -> tuple[str, str]:
         return path.read_text(), path.name
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{name_or_path}: cannot read: {exc}") from None
+
+
+def overrides_to_metadata(overrides) -> str:
+    """The ``--set`` overrides as a recording's metadata value (str): a JSON list, so values with
+    spaces (a YAML list or map) come back whole."""
+    return json.dumps([str(o) for o in overrides])
+
+
+def overrides_from_metadata(text: str) -> list[str]:
+    """The overrides recorded by ``overrides_to_metadata`` (older recordings: space-joined)."""
+    text = (text or "").strip()
+    if text.startswith("["):
+        try:
+            value = json.loads(text)
+        except ValueError:
+            raise ConfigError(f"overrides: the recorded list is not valid JSON: {text[:60]!r}") from None
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            raise ConfigError(f"overrides: expected a JSON list of strings, got {text[:60]!r}")
+        return value
+    return [o for o in text.split(" ") if o]
 
 
 def load_experiment(name_or_path: str | None = None, overrides: list[str] | tuple[str, ...] = ()) -> Experiment:

@@ -12,25 +12,22 @@ setpoints held, zero rates); the experiment's clock t is the plant's time
 minus ``settle``, so the surface scenario handed to the plant is shifted by
 ``settle`` (``Experiment.surface`` is written in experiment time).
 
-The experiments (notes/common.md): {C} origin (0, -0.30) m, axes of {B};
-surface plane at base x = 0.70 m, outward normal -X, Kr = 9e5 N/m;
-S = [1, 0]; the hand starts at rest just touching at C-Y = the initial
-setpoint.  ``experiment(name, ...)`` builds fig7 / fig8 / fig9 / fig10.
+The experiments: those of the shipped files (hil/experiments/*.yaml: {C}, surface, S,
+trajectories); the hand starts at rest just touching at C-Y = the initial setpoint.  ``experiment(name, ...)`` builds fig7 / fig8 / fig9 / fig10.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-from hybrid_hil.hil.controller import ControllerParams, HybridController, presets
+from hybrid_hil.hil.controller import ConstraintFrame, ControllerParams, HybridController, presets
 from hybrid_hil.hil.trajectory import TaskTrajectory
 from hybrid_hil.logs.metrics import RunArrays, summarize
 from hybrid_hil.sim_node.encoders import EncoderParams, quantize
 from hybrid_hil.sim_node.plant import ArmPlant, PlantParams
-from hybrid_hil.sim_node.surface import SurfaceScenario, SurfaceSegment
+from hybrid_hil.sim_node.surface import SurfaceScenario
 
 STACK_FORCE_NOISE = 0.17
 """Sensed-force noise of the bus stack, N RMS per sample at 1 kHz (the wrist's 1.5-count gauge
@@ -50,6 +47,8 @@ class Experiment:
     metric_params: tuple[tuple[str, float], ...] = ()
     kind: str = ""
     """fig7 / fig8 / fig9 / fig10: which summary applies."""
+    frame: ConstraintFrame | None = None
+    """{C} of the experiment (its file's); None: the controller params' own."""
 
 
 def experiment(name: str, amplitude: float = 5.0) -> Experiment:
@@ -71,19 +70,7 @@ def experiment(name: str, amplitude: float = 5.0) -> Experiment:
         label = f"fig7_{amplitude:g}N"
     kind, params = metric_family(exp)
     return Experiment(label, exp.duration_s, traj, exp.sim.surface, exp.settle_s,
-                      tuple(params.items()), kind)
-
-
-def _shift_surface(surf: SurfaceScenario, dt: float) -> SurfaceScenario:
-    if surf.kind == "fixed":
-        return surf
-    if surf.kind == "ramp":
-        return replace(surf, ramp_start=surf.ramp_start + dt, ramp_end=surf.ramp_end + dt)
-    if surf.kind == "sinusoid":
-        seg = SurfaceSegment("sinusoid", dt, math.inf, amplitude=surf.sin_amplitude,
-                             frequency=surf.sin_frequency, phase=surf.sin_phase)
-        return replace(surf, kind="sequence", segments=(seg,))
-    return replace(surf, segments=tuple(replace(s, start=s.start + dt, end=s.end + dt) for s in surf.segments))
+                      tuple(params.items()), kind, exp.frame)
 
 
 @dataclass
@@ -127,10 +114,12 @@ def run_offline(params: ControllerParams | str, exp: Experiment, rate_hz: float 
     """Run ``exp`` with the controller ``params`` (or a preset name) at ``rate_hz`` (the preset's when None)."""
     if isinstance(params, str):
         params = presets()[params]
+    if exp.frame is not None:
+        params = replace(params, frame=exp.frame)
     rate = params.rate_hz if rate_hz is None else float(rate_hz)
     ctrl = HybridController(params, rate_hz=rate)
     settle = exp.settle
-    plant = ArmPlant(plant_params, _shift_surface(exp.surface, settle))
+    plant = ArmPlant(plant_params, exp.surface.delayed(settle))
     traj = exp.trajectory
     x0, _, f0 = traj.sample(0.0)
     plant.place_touching(x0[1], frame_origin=params.frame.origin)

@@ -19,7 +19,7 @@ from hybrid_hil.drivers import calibration as cal_mod
 from hybrid_hil.drivers.contract import load_contract
 from hybrid_hil.drivers.ports import ControllerPort
 from hybrid_hil.hil.controller import HybridController
-from hybrid_hil.hil.experiment import experiment_from_text
+from hybrid_hil.hil.experiment import experiment_from_text, overrides_from_metadata
 
 
 class _NoBus(can.BusABC):
@@ -43,7 +43,7 @@ def rerun(path: str) -> dict:
     meta = reader.metadata.get("hil", {})
     if "config.yaml" not in att or "calibration.yaml" not in att:
         raise ValueError(f"{path}: the recording has no config.yaml / calibration.yaml attachment to rerun from")
-    overrides = [o for o in meta.get("overrides", "").split(" ") if o]
+    overrides = overrides_from_metadata(meta.get("overrides", ""))
     exp = experiment_from_text(att["config.yaml"].decode(), meta.get("experiment", "experiment"), overrides)
     calibration = cal_mod.loads(att["calibration.yaml"].decode())
     contract = load_contract()

@@ -11,7 +11,8 @@ from hybrid_hil.drivers import calibration as cal_mod
 from hybrid_hil.drivers.bus import bus_kwargs_from_args, open_bus
 from hybrid_hil.drivers.ports import ControllerPort
 from hybrid_hil.hil.controller import HybridController
-from hybrid_hil.hil.experiment import DEFAULT_EXPERIMENT, Experiment, experiment_text, load_experiment, shipped_experiments
+from hybrid_hil.hil.experiment import (DEFAULT_EXPERIMENT, Experiment, experiment_text, load_experiment,
+                                      overrides_to_metadata, shipped_experiments)
 from hybrid_hil.hil.loop import ControlLoop, StopRequest, apply_realtime, install_signal_handlers
 from hybrid_hil.hil.summary import format_table, run_metrics, timing_stats
 
@@ -129,8 +130,10 @@ def main(args) -> int:
             Path(out_path).parent.mkdir(parents=True, exist_ok=True)
             text, _ = experiment_text(args.experiment or DEFAULT_EXPERIMENT)
             meta, att = run_description(config_yaml=text, experiment=exp.name,
-                                        extra={"overrides": " ".join(_overrides(args)), "preset": exp.preset,
-                                               "rate_hz": exp.rate_hz, "clock": exp.clock if not external else "device"})
+                                        extra={"overrides": overrides_to_metadata(_overrides(args)), "preset": exp.preset,
+                                               "rate_hz": exp.rate_hz, "clock": exp.clock if not external else "device",
+                                               "tare": (f"on ({exp.tare_samples} samples, unloaded hand, before the run)"
+                                                        if exp.tare_enabled(external) else "off")})
             recorder = Recorder(out_path, meta, att).start()
         # --- the bus and the device
         holder = {}
@@ -160,9 +163,12 @@ def main(args) -> int:
         if recorder is not None:
             recorder.add_attachment("calibration.yaml", cal_mod.dumps(calibration))
         port.wrist.calibration = calibration
-        if exp.tare_at_start:
+        if exp.tare_enabled(external):
+            # zero the wrist against the unloaded hand (at rest, just touching) before the run;
+            # on the embedded rig its ticks are plant time (Experiment.plant_time_offset)
             from hybrid_hil.hil.calibrate import collect_no_load
-            calibration = cal_mod.tare(calibration, collect_no_load(port, idle, 50, lockstep, exp.rate_hz))
+            calibration = cal_mod.tare(calibration, collect_no_load(port, idle, exp.tare_samples, lockstep,
+                                                                    exp.rate_hz))
             port.wrist.calibration = calibration
         controller = HybridController(exp.controller_params())
         loop = ControlLoop(port, controller, exp, lockstep=lockstep, recorder=recorder, idle=idle,

@@ -96,12 +96,12 @@ def _experiment(rep: Replay) -> tuple[Any, str | None]:
     if text is None:
         return None, "no config.yaml attachment"
     try:
-        from hybrid_hil.hil.experiment import experiment_from_text
+        from hybrid_hil.hil.experiment import experiment_from_text, overrides_from_metadata
     except ImportError as exc:  # pragma: no cover - the package always has it
         return None, f"hil.experiment unavailable: {exc}"
     run = rep.run
-    overrides = [o for o in run.get("overrides", "").split(" ") if o]
     try:
+        overrides = overrides_from_metadata(run.get("overrides", ""))
         return experiment_from_text(text.decode(), f"{run.get('experiment', 'experiment')}.yaml", overrides), None
     except Exception as exc:  # a config this version cannot read: replay without it
         return None, f"attached config does not load: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"

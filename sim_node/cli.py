@@ -59,7 +59,7 @@ def load_sim_config(config: str | None = None, overrides=(), clock: str | None =
     # an experiment has keys of its own (sim, rate_hz, trajectory, ...); a bare file only the sim section's
     exp_keys = {f.name for f in dataclasses.fields(Experiment)}
     if any(k in exp_keys for k in data):
-        sim = experiment_from_text(text, source, list(overrides)).sim_config()
+        sim = experiment_from_text(text, source, list(overrides)).sim_config(external=True)   # a device of its own
     else:
         for assignment in overrides:
             key = assignment.split("=", 1)[0].strip()

@@ -5,6 +5,7 @@ this module only composes them into the ``sim`` section of an experiment.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Literal
@@ -133,3 +134,8 @@ class SimConfig:
     node: NodeParams = field(default_factory=NodeParams)
     faults: FaultKnobs = field(default_factory=FaultKnobs)
     fixture: FixtureParams = field(default_factory=FixtureParams)
+
+    def __post_init__(self) -> None:
+        # One hand: the wrist weighs the plant's M3 unless a hand mass is given explicitly.
+        if self.wrist.hand_mass is None:
+            object.__setattr__(self, "wrist", dataclasses.replace(self.wrist, hand_mass=self.plant.M3))

@@ -11,44 +11,61 @@ The hand is the point mass M3, tied to the arm tip Lambda(q) (drivers/arm.py,
 eq 10) by the isotropic wrist spring Kw; its deflection in {H} is
 w = R(q1)^T (p - Lambda(q)).  One Lagrangian
 
-    L = 1/2 I1(q2) q1d^2 + 1/2 M2 q2d^2 + 1/2 M3 |pd|^2
+    L = 1/2 Ia(q2) q1d^2 + 1/2 M2 q2d^2 + 1/2 M3 |pd|^2
         - 1/2 Kw |p - Lambda(q)|^2 - 1/2 Kr max(delta, 0)^2,
 
 with delta = p . d - x_r(t) the penetration into the surface (sim_node/surface.py,
 eq 9), gives, with the friction B_i of eq (11) and actuator forces tau_i:
 
-    I1 q1dd = tau1 + B1 + J1(q) . Kw (p - Lambda) - I1'(q2) q1d q2d            (5)
-    M2 q2dd = tau2 + B2 + J2(q) . Kw (p - Lambda) + 1/2 I1'(q2) q1d^2          (6)
+    Ia q1dd = tau1 + B1 + J1(q) . Kw (p - Lambda) - Ia'(q2) q1d q2d            (5)
+    M2 q2dd = tau2 + B2 + J2(q) . Kw (p - Lambda) + 1/2 Ia'(q2) q1d^2          (6)
     M3 pdd  = -Kw (p - Lambda) - Kr max(delta, 0) d                          (7)-(8)
 
 J1, J2 are the columns of J = dLambda/dq.  Because p - Lambda = R w,
 J1 . R w = q2 w2 + l w1 and J2 . R w = w1: the coupling terms are exactly
-q2 Kw w2 + l Kw w1 of eq (5) and Kw w1 of eq (6).  The I1' terms are the
+q2 Kw w2 + l Kw w1 of eq (5) and Kw w1 of eq (6).  Ia is the arm's share of eq (5)'s
+I1 (below); with the hand's M3 (q2^2 + l^2) it is eq (5)'s I1.  The Ia' terms are the
 Coriolis/centrifugal terms of the configuration-dependent inertia, which the
 paper leaves out.  With the arm still (R, Lambda constant), M3 wdd = R^T M3 pdd
 gives M3 w1dd = -Kw w1 - f_x cos q1 and M3 w2dd = -Kw w2 + f_x sin q1 for the
 default surface (d = +X, f_x = Kr delta): eqs (7)-(8).  With the joints held
 and the hand in contact the hand oscillates at sqrt((Kr + Kw)/M3)/2pi: eq (18).
 
-Reading of the paper's parameters: I1(q2) = 3.98 - 5.25 q2 + 6.47 q2^2 is the
-arm WITHOUT the hand, and M2 is the prismatic inertia of the arm alone; the
-hand's M3 is carried by its own coordinates p, so with a rigid wrist the radial
-inertia becomes M2 + M3 as in eq (6).  M1 (14.7 kg) enters no equation and is
-not a parameter here.
+Reading of the paper's parameters: I1(q2) = 3.98 - 5.25 q2 + 6.47 q2^2 is, as eq (5)
+writes it, the WHOLE joint-1 inertia, the hand included.  The hand's M3 is carried by
+its own coordinates p, where it contributes M3 |d Lambda/d q1|^2 = M3 (q2^2 + l^2) to
+joint 1 (exactly, with a rigid wrist), so the arm's own share in the Lagrangian is
+
+    Ia(q2) = I1(q2) - M3 (q2^2 + l^2)  = (3.98 - M3 l^2) - 5.25 q2 + (6.47 - M3) q2^2
+
+(``PlantParams.arm_I1``); with the wrist stiff, joint 1 then feels eq (5)'s I1(q2).  In
+the same way M2 is the prismatic inertia of the arm alone and the hand rides along, so
+the radial inertia is eq (6)'s M2 + M3.  M1 (14.7 kg) enters no equation and is not a
+parameter here.
 
 Sensed force (common.md): the force the wrist applies to the hand, in {H}:
 ^H F = -Kw w = Kw R^T (Lambda - p).  In static contact it equals the push of the
 hand on the surface.
 
-Friction, eq (11), exact stick-slip (Karnopp): for each joint, with the net
-generalized force F_i = tau_i + J_i . Kw (p - Lambda) + (inertial I1' term):
-a stuck joint (velocity exactly 0) stays stuck while |F_i| <= tau_s,i; beyond
-that it breaks away and slides with Coulomb friction tau_c,i opposing F_i.  A
-sliding joint feels -sgn(qd_i) tau_c,i - b_i qd_i; if its velocity would cross
-zero within a step it stops (goes stuck) instead, and inside the band
-|hand speed| < stick_band (q1: stick_band / sqrt(q2^2 + l^2) rad/s, q2:
-stick_band m/s) it sticks as soon as |F_i| <= tau_s,i.  A joint with
-tau_s = tau_c = 0 is frictionless (viscous only).
+Friction, eq (11): B_i = -sgn(qd_i) min(tau_s,i, |tau_i|) for small qd_i, -sgn(qd_i) tau_c,i
+otherwise; "small" is the band |hand speed| < stick_band (q1: stick_band / sqrt(q2^2 + l^2)
+rad/s, q2: stick_band m/s).  With F_i the net generalized force on the joint without
+friction (tau_i + J_i . Kw (p - Lambda) + the Ia' term), per step (exact, Karnopp-style):
+
+- at rest (stuck, velocity exactly 0): the joint stays at rest while |tau| <= tau_s (the
+  friction is -F_i, bounded by tau_s and by the applied force: min(tau_s, |tau|)); this
+  holds at any step size.  Beyond, it breaks away with the static level tau_s opposing.
+- sliding inside the band: the friction is the static level tau_s against the motion;
+  outside the band the Coulomb level tau_c (plus the optional viscous b_i qd_i).
+- a sliding joint whose velocity would reach zero within the step comes to rest there
+  (the friction needed is at most its level); if then |tau| > tau_s it turns round for the
+  rest of the step, otherwise it sticks.  No step ever applies more friction than its
+  level: there is no impulsive stop.
+
+What |tau| reads (``FrictionParams.stick_force``): "net" (default) the net force F_i, so
+the friction is always within its level; "actuator" the actuator's tau_i alone (the
+paper's "tau = actuator torque"): then a stuck joint also holds any wrist load while its
+actuator is below tau_s.  A joint with tau_s = tau_c = 0 is frictionless (viscous only).
 
 Integration: fixed-step semi-implicit (symplectic) Euler at ``step_hz``
 (48 kHz: a whole number of steps in 1/60, 1/80, 1/120 and 1/1000 s).  Forces
@@ -85,7 +102,12 @@ class FrictionParams:
     viscous: tuple[float, ...] = (0.0, 0.0)
     """Viscous coefficient (N*m*s/rad, N*s/m), not in the paper."""
     stick_band: float = 1e-3
-    """Hand speed below which a joint counts as at rest, m/s (q1: divided by the radius)."""
+    """Hand speed of eq (11)'s "small qdot" band, m/s (q1: divided by the radius): inside it the
+    friction level is tau_s, outside tau_c."""
+    stick_force: str = "net"
+    """What eq (11)'s |tau| reads for the stick decision: "net" (the net generalized force on the
+    joint, actuator + wrist + inertial: friction never exceeds tau_s) or "actuator" (the
+    actuator's tau alone, the paper's word: a stuck joint also holds any wrist load)."""
 
     def __post_init__(self) -> None:
         for name in ("tau_c", "tau_s", "viscous"):
@@ -98,6 +120,8 @@ class FrictionParams:
             raise ValueError(f"tau_s: must be >= tau_c {self.tau_c!r}, got {self.tau_s!r}")
         if not (math.isfinite(self.stick_band) and self.stick_band >= 0.0):
             raise ValueError(f"stick_band: must be finite and >= 0, got {self.stick_band!r}")
+        if self.stick_force not in ("net", "actuator"):
+            raise ValueError(f"stick_force: must be 'net' or 'actuator', got {self.stick_force!r}")
 
 
 NO_FRICTION = FrictionParams(tau_c=(0.0, 0.0), tau_s=(0.0, 0.0))
@@ -110,11 +134,12 @@ class PlantParams:
     geometry: ArmGeometry = field(default_factory=ArmGeometry)
     """Link offset l (0.153 m): the simulator's truth."""
     I1_coeffs: tuple[float, ...] = (3.98, -5.25, 6.47)
-    """I1(q2) = c0 + c1 q2 + c2 q2^2, kg*m^2: joint-1 inertia of the arm without the hand."""
+    """I1(q2) = c0 + c1 q2 + c2 q2^2, kg*m^2: eq (5)'s whole joint-1 inertia, the hand included
+    (the arm's own share is I1 - M3 (q2^2 + l^2): ``arm_I1``)."""
     M2: float = 6.68
-    """Prismatic inertia of the arm without the hand, kg."""
+    """Prismatic inertia of the arm without the hand, kg (eq 6 divides by M2 + M3)."""
     M3: float = 0.58
-    """Hand mass, kg."""
+    """Hand mass, kg: the one value (the wrist's hand weight takes it, sim_node/config.py)."""
     Kw: float = 8e5
     """Wrist (force sensor) stiffness, N/m, isotropic in the plane."""
     Kr: float = 9e5
@@ -139,13 +164,31 @@ class PlantParams:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"{name}: must be finite and > 0, got {v!r}")
+        # the arm's own share I1 - M3 (q2^2 + l^2) must stay > 0 too (the hand cannot outweigh eq 5)
+        a0, a1, a2 = self.arm_I1_coeffs()
+        q2min = -a1 / (2.0 * a2) if a2 > 0.0 and a1 < 0.0 else 0.0
+        if a2 < 0.0 or (a2 == 0.0 and a1 < 0.0) or a0 + a1 * q2min + a2 * q2min * q2min <= 0.0:
+            raise ValueError(f"I1_coeffs: I1(q2) - M3 (q2^2 + l^2), the arm without the hand, must be > 0 "
+                             f"for q2 >= 0 (M3 = {self.M3!r}), got {self.I1_coeffs!r}")
         if not (math.isfinite(self.Kr) and self.Kr >= 0.0):
             raise ValueError(f"Kr: must be finite and >= 0, got {self.Kr!r}")
         if isinstance(self.step_hz, bool) or not isinstance(self.step_hz, int) or self.step_hz <= 0:
             raise ValueError(f"step_hz: must be a positive int, got {self.step_hz!r}")
 
     def I1(self, q2: float) -> float:
+        """Eq (5)'s I1(q2): the whole joint-1 inertia, the hand (as if rigid) included, kg*m^2."""
         c0, c1, c2 = self.I1_coeffs
+        return c0 + q2 * (c1 + c2 * q2)
+
+    def arm_I1_coeffs(self) -> tuple[float, float, float]:
+        """(c0, c1, c2) of the arm's own share I1(q2) - M3 (q2^2 + l^2)."""
+        c0, c1, c2 = self.I1_coeffs
+        l = self.geometry.link_offset
+        return (c0 - self.M3 * l * l, c1, c2 - self.M3)
+
+    def arm_I1(self, q2: float) -> float:
+        """The arm's own joint-1 inertia (the hand is carried by its own coordinates), kg*m^2."""
+        c0, c1, c2 = self.arm_I1_coeffs()
         return c0 + q2 * (c1 + c2 * q2)
 
 
@@ -186,25 +229,40 @@ class PlantOutputs(NamedTuple):
 # ---------------------------------------------------------------------------------- kernel
 # Layout of the parameter vector handed to the kernel.
 _P_C0, _P_C1, _P_C2, _P_M2, _P_M3, _P_KW, _P_KR, _P_L, _P_TC1, _P_TC2, _P_TS1, _P_TS2, \
-    _P_B1, _P_B2, _P_BAND = range(15)
+    _P_B1, _P_B2, _P_BAND, _P_STICK_ACT = range(16)
 
 
 @njit(cache=True)
-def _joint_velocity(v, stuck, f, m, h, tc, ts, b, band):
-    """One joint's velocity update under eq (11) stick-slip; returns (v_new, stuck_new)."""
+def _joint_velocity(v, stuck, f, fa, m, h, tc, ts, b, band):
+    """One joint's velocity update under eq (11) stick-slip; returns (v_new, stuck_new).
+
+    f: the net generalized force without friction; fa: the force the stick decision reads
+    (f itself, or the actuator's tau alone: FrictionParams.stick_force).  The friction
+    never exceeds its level (ts inside the band, tc outside) in any step.
+    """
     if ts <= 0.0 and tc <= 0.0:
         return v + h * (f - b * v) / m, False
-    if stuck or abs(v) < band:
-        if abs(f) <= ts:
-            return 0.0, True          # static friction holds the joint
-        if v == 0.0:                  # break away: Coulomb opposes the net force
-            fr = tc if f > 0.0 else -tc
-            return h * (f - fr) / m, False
-    fr = (tc if v > 0.0 else -tc) + b * v
-    vn = v + h * (f - fr) / m
-    if vn * v <= 0.0:                 # would cross zero within the step: stop
-        return 0.0, True
-    return vn, False
+    if stuck:
+        # at rest: static friction min(ts, |tau|) holds the joint exactly (any step size)
+        if abs(fa) <= ts or abs(f) <= ts:
+            return 0.0, True
+        # break away; inside the band the static level ts opposes the motion
+        fr = ts if f > 0.0 else -ts
+        return h * (f - fr) / m, False
+    # sliding: ts inside the band, tc outside, opposing the motion
+    sv = 1.0 if v > 0.0 else -1.0
+    av = v * sv
+    lvl = ts if av < band else tc
+    vn = v + h * (f - sv * (lvl + b * av)) / m
+    if vn * sv > 0.0:
+        return vn, False
+    # the bounded friction brings the joint to rest within this step, at h0 <= h ...
+    h0 = m * av / (lvl + b * av - sv * f)
+    if abs(fa) <= ts or abs(f) <= ts:
+        return 0.0, True              # ... and holds it there
+    # ... and the net force turns it round for the rest of the step (static level opposing)
+    fr = ts if f > 0.0 else -ts
+    return (h - h0) * (f - fr) / m, False
 
 
 @njit(cache=True)
@@ -218,6 +276,7 @@ def _integrate(n, h, x, stuck, tau1, tau2, p, s0, sv, dx, dy):
     m2 = p[_P_M2]; m3 = p[_P_M3]; kw = p[_P_KW]; kr = p[_P_KR]; l = p[_P_L]
     tc1 = p[_P_TC1]; tc2 = p[_P_TC2]; ts1 = p[_P_TS1]; ts2 = p[_P_TS2]
     b1 = p[_P_B1]; b2 = p[_P_B2]; band = p[_P_BAND]
+    act = p[_P_STICK_ACT] != 0.0
     hm3 = h / m3
     for k in range(n):
         c = math.cos(q1)
@@ -230,8 +289,9 @@ def _integrate(n, h, x, stuck, tau1, tau2, p, s0, sv, dx, dy):
         # Net generalized forces without friction: actuator + J^T (wrist) + inertial, eqs (5)-(6).
         f1 = tau1 + (l * c - q2 * s) * fx + (q2 * c + l * s) * fy - di1 * q1d * q2d
         f2 = tau2 + c * fx + s * fy + 0.5 * di1 * q1d * q1d
-        q1d, st1 = _joint_velocity(q1d, st1, f1, i1, h, tc1, ts1, b1, band / math.sqrt(q2 * q2 + l * l))
-        q2d, st2 = _joint_velocity(q2d, st2, f2, m2, h, tc2, ts2, b2, band)
+        q1d, st1 = _joint_velocity(q1d, st1, f1, tau1 if act else f1, i1, h, tc1, ts1, b1,
+                                   band / math.sqrt(q2 * q2 + l * l))
+        q2d, st2 = _joint_velocity(q2d, st2, f2, tau2 if act else f2, m2, h, tc2, ts2, b2, band)
         # Hand, eqs (7)-(9): wrist reaction and the unilateral contact spring.
         ax = -fx
         ay = -fy
@@ -272,10 +332,11 @@ class ArmPlant:
         self._params = params
         self._h = 1.0 / params.step_hz
         fr = params.friction
-        self._p = np.array([*params.I1_coeffs, params.M2, params.M3, params.Kw, params.Kr,
+        self._p = np.array([*params.arm_I1_coeffs(), params.M2, params.M3, params.Kw, params.Kr,
                             params.geometry.link_offset, fr.tau_c[0], fr.tau_c[1],
                             fr.tau_s[0], fr.tau_s[1], fr.viscous[0], fr.viscous[1],
-                            fr.stick_band], dtype=np.float64)
+                            fr.stick_band, 1.0 if fr.stick_force == "actuator" else 0.0],
+                           dtype=np.float64)
         self._has_friction = (fr.tau_s[0] > 0.0, fr.tau_s[1] > 0.0)
         self._x = np.zeros(8, dtype=np.float64)
         self._stuck = np.zeros(2, dtype=np.int64)
@@ -436,6 +497,6 @@ class ArmPlant:
         _, ex, ey, pen, _ = self._geometry()
         x = self._x
         p = self._params
-        kin = 0.5 * (p.I1(float(x[1])) * x[2] ** 2 + p.M2 * x[3] ** 2 + p.M3 * (x[6] ** 2 + x[7] ** 2))
+        kin = 0.5 * (p.arm_I1(float(x[1])) * x[2] ** 2 + p.M2 * x[3] ** 2 + p.M3 * (x[6] ** 2 + x[7] ** 2))
         pot = 0.5 * p.Kw * (ex * ex + ey * ey) + (0.5 * p.Kr * pen * pen if pen > 0.0 else 0.0)
         return float(kin + pot)

@@ -27,7 +27,7 @@ ramp_velocity; the defaults are Fig 8's 0.65 cm/s recession from 1 s to 3 s),
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 # Sinusoids are handed to the plant as chords (the integrator moves the surface
@@ -196,4 +196,22 @@ class SurfaceScenario:
 
     def is_fixed(self) -> bool:
         return not self._eff  # type: ignore[attr-defined]
+
+    def delayed(self, dt: float) -> "SurfaceScenario":
+        """The same motion dt seconds later: ``delayed(dt).position(t) == position(t - dt)`` for every t.
+
+        The one place that shifts a scenario in time (an experiment's surface is written in
+        experiment time, the plant runs in plant time = experiment time + settle + tare).
+        Every kind: fixed stays fixed, a ramp keeps its kind (its window shifted), a sinusoid
+        becomes a sequence of its one segment starting at dt, a sequence shifts every window.
+        """
+        if not math.isfinite(dt):
+            raise ValueError(f"dt: must be finite, got {dt!r}")
+        if dt == 0.0 or self.kind == "fixed":
+            return self
+        if self.kind == "ramp":
+            return replace(self, ramp_start=self.ramp_start + dt, ramp_end=self.ramp_end + dt)
+        segs = tuple(replace(seg, start=seg.start + dt, end=seg.end + dt)
+                     for seg in self._eff)  # type: ignore[attr-defined]
+        return replace(self, kind="sequence", segments=segs)
 

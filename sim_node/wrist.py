@@ -94,8 +94,9 @@ class WristParams:
     """Gaussian noise per gauge and sample, counts RMS (before quantization)."""
     hand_weight: bool = True
     """Add the hand's constant weight to every sensed wrench."""
-    hand_mass: float = 0.5
-    """Mass of the hand beyond the sensor, kg."""
+    hand_mass: float | None = None
+    """Mass of the hand beyond the sensor, kg.  None: the plant's hand M3 (PlantParams, the one
+    value); the rig's config (sim_node/config.py) sets it from its plant's M3."""
     hand_com: tuple[float, ...] = (0.004, -0.003, 0.06)
     """Hand's centre of mass in the sensor frame, m."""
     gravity_dir: tuple[float, ...] = (0.0, 0.0, -1.0)
@@ -114,6 +115,8 @@ class WristParams:
             raise ValueError(f"hub_radius: must be > 0, got {self.hub_radius}")
         for name in ("crosstalk", "gain_error", "bias_range", "noise_rms", "hand_mass", "gravity"):
             v = getattr(self, name)
+            if v is None and name == "hand_mass":
+                continue
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name}: must be finite and >= 0, got {v}")
         if self.gain_error >= 0.2:
@@ -175,12 +178,21 @@ def _true_parts(params: WristParams) -> tuple[np.ndarray, np.ndarray]:
     return s, bias
 
 
+def hand_mass(params: WristParams) -> float:
+    """The hand's mass, kg: ``params.hand_mass``, or the plant's M3 when None (one value)."""
+    if params.hand_mass is not None:
+        return float(params.hand_mass)
+    from hybrid_hil.sim_node.plant import PlantParams
+    return float(PlantParams.M3)
+
+
 def hand_wrench(params: WristParams) -> np.ndarray:
     """The hand weight's share of the sensed wrench: -(m g d, r x m g d); zeros if off."""
-    if not params.hand_weight or params.hand_mass == 0.0:
+    mass = hand_mass(params)
+    if not params.hand_weight or mass == 0.0:
         return np.zeros(6)
     d = np.asarray(params.gravity_dir, float)
-    f = params.hand_mass * params.gravity * d / np.linalg.norm(d)
+    f = mass * params.gravity * d / np.linalg.norm(d)
     m = np.cross(np.asarray(params.hand_com, float), f)
     return 0.0 - np.concatenate([f, m])     # 0.0 - x: no negative zeros
 

@@ -25,8 +25,13 @@ def test_overrides_and_derived_rig_config():
     assert exp.rate_hz == 120 and exp.sim.plant.Kr == 3e6
     sim = exp.sim_config()
     assert sim.node.rate_hz == 120
-    # the surface's times are experiment time; the rig's clock includes the settle phase
-    assert sim.surface.ramp_start == pytest.approx(exp.sim.surface.ramp_start + exp.settle_s)
+    # the surface's times are experiment time; the rig's clock includes the tare's ticks and the settle
+    assert exp.tare_enabled() and not exp.tare_enabled(external=True)
+    assert exp.plant_time_offset() == pytest.approx(exp.tare_samples / 120 + exp.settle_s)
+    assert sim.surface.ramp_start == pytest.approx(exp.sim.surface.ramp_start + exp.plant_time_offset())
+    assert exp.sim_config(external=True).surface.ramp_start == pytest.approx(exp.sim.surface.ramp_start + exp.settle_s)
+    off = load_experiment("fig8", ["tare_at_start=false"])
+    assert not off.tare_enabled() and off.plant_time_offset() == off.settle_s
     assert sim.start.c_y == pytest.approx(0.30)
     params = exp.controller_params()
     assert params.rate_hz == 120 and params.position.kp == (460.0, 1650.0)

@@ -124,12 +124,34 @@ def test_wrist_coupling_terms_of_eqs_5_to_8():
     plant.advance((1.5, -2.0), h)
     s = plant.state
     kw, l = params.Kw, 0.153
-    assert s.q1d / h == pytest.approx((1.5 + q2 * kw * w2 + l * kw * w1) / params.I1(q2), rel=1e-9)
+    # the arm's own share of eq (5)'s I1: the hand's M3 (q2^2 + l^2) is carried by its own coordinates
+    assert s.q1d / h == pytest.approx((1.5 + q2 * kw * w2 + l * kw * w1) / params.arm_I1(q2), rel=1e-9)
     assert s.q2d / h == pytest.approx((-2.0 + kw * w1) / params.M2, rel=1e-9)
     # Hand, eqs (7)-(8) with f_x = 0: M3 wdd = -Kw w  (in {B}: -Kw R w).
     c, sn = math.cos(q1), math.sin(q1)
     assert s.hand_vx / h == pytest.approx(-kw * (c * w1 - sn * w2) / params.M3, rel=1e-9)
     assert s.hand_vy / h == pytest.approx(-kw * (sn * w1 + c * w2) / params.M3, rel=1e-9)
+
+
+@pytest.mark.parametrize("q2", [0.45, 0.60, 0.90])
+def test_joint_1_feels_eq5_whole_inertia_and_joint_2_feels_m2_plus_m3(q2):
+    # Eq (5) divides by I1(q2), the whole joint-1 inertia with the hand; eq (6) by M2 + M3.
+    # A stiff wrist (the hand as good as rigid), no friction, free space, from rest.
+    params = PlantParams(friction=NO_FRICTION, Kw=1e8)
+    plant = ArmPlant(params, FAR)
+    plant.reset((0.3, q2))
+    T = 0.04
+    plant.advance((10.0, 0.0), T)
+    assert 2 * (plant.state.q1 - 0.3) / T ** 2 == pytest.approx(10.0 / params.I1(q2), rel=2e-3)
+    assert params.I1(q2) - params.arm_I1(q2) == pytest.approx(params.M3 * (q2 ** 2 + 0.153 ** 2), rel=1e-12)
+    plant.reset((0.3, q2))
+    plant.advance((0.0, 5.0), T)
+    assert 2 * (plant.state.q2 - q2) / T ** 2 == pytest.approx(5.0 / (params.M2 + params.M3), rel=2e-3)
+
+
+def test_arm_share_of_I1_must_stay_positive():
+    with pytest.raises(ValueError, match="without the hand"):
+        PlantParams(I1_coeffs=(0.05, 0.0, 0.1), M3=0.58)
 
 
 def test_centrifugal_term_pushes_a_spinning_arm_out():
@@ -140,16 +162,18 @@ def test_centrifugal_term_pushes_a_spinning_arm_out():
     plant.reset((0.0, 0.8), qd=(2.0, 0.0))
     h = 1.0 / params.step_hz
     plant.advance((0.0, 0.0), h)
-    di1 = params.I1_coeffs[1] + 2 * params.I1_coeffs[2] * 0.8
+    c = params.arm_I1_coeffs()
+    di1 = c[1] + 2 * c[2] * 0.8
     assert plant.state.q2d / h == pytest.approx(0.5 * di1 * 4.0 / params.M2, rel=1e-9)
+
     def ang_mom(s):
-        return params.I1(s.q2) * s.q1d + params.M3 * (s.hand_x * s.hand_vy - s.hand_y * s.hand_vx)
+        return params.arm_I1(s.q2) * s.q1d + params.M3 * (s.hand_x * s.hand_vy - s.hand_y * s.hand_vx)
 
     l0 = ang_mom(plant.state)
     plant.advance((0.0, 0.0), 0.5)
     s = plant.state
     assert ang_mom(s) == pytest.approx(l0, rel=1e-4)
-    assert params.I1(s.q2) * s.q1d < 0.99 * params.I1(0.8) * 2.0   # the hand took its share
+    assert params.arm_I1(s.q2) * s.q1d < 0.99 * params.arm_I1(0.8) * 2.0   # the hand took its share
     assert s.q2 > 0.8
 
 
@@ -215,17 +239,22 @@ def test_sliding_between_coulomb_and_static_keeps_sliding():
     assert plant.state.q2d > 0.01
 
 
-def test_breakaway_slides_with_coulomb_opposing_the_net_force():
+def test_breakaway_slides_with_the_static_level_inside_the_band_then_coulomb():
+    # Eq (11): for small qdot the friction is min(tau_s, |tau|) = tau_s once tau exceeds it;
+    # outside the band the Coulomb level tau_c.
     fr = FrictionParams()
     params = PlantParams()
     plant = ArmPlant(params, FAR)
     plant.reset((0.2, 0.6))
     h = 1.0 / params.step_hz
     plant.advance((0.0, -6.0), h)
-    assert plant.state.q2d == pytest.approx(h * (-6.0 + fr.tau_c[1]) / params.M2, rel=1e-12)
+    assert plant.state.q2d == pytest.approx(h * (-6.0 + fr.tau_s[1]) / params.M2, rel=1e-12)
     plant.reset((0.2, 0.6))
     plant.advance((7.0, 0.0), h)
-    assert plant.state.q1d == pytest.approx(h * (7.0 - fr.tau_c[0]) / params.I1(0.6), rel=1e-12)
+    assert plant.state.q1d == pytest.approx(h * (7.0 - fr.tau_s[0]) / params.arm_I1(0.6), rel=1e-12)
+    plant.reset((0.2, 0.6), qd=(0.0, -2e-3))     # outside the band: Coulomb
+    plant.advance((0.0, -6.0), h)
+    assert plant.state.q2d == pytest.approx(-2e-3 + h * (-6.0 + fr.tau_c[1]) / params.M2, rel=1e-12)
 
 
 def test_velocity_crossing_zero_stops_the_joint_exactly():
@@ -239,15 +268,101 @@ def test_velocity_crossing_zero_stops_the_joint_exactly():
     assert s.q2 == pytest.approx(0.6 + 0.05 ** 2 / (2 * 3.5 / params.M2), rel=0.02)
 
 
-def test_slow_joint_inside_the_stick_band_sticks_at_once():
+def test_slow_joint_inside_the_band_is_brought_to_rest_by_bounded_friction():
+    # No impulsive stop: inside the band the friction is tau_s, so a joint at 0.5 mm/s pushed
+    # on by 1 N decelerates at (tau_s - 1 N) / M2 and comes to rest after v M2 / (tau_s - 1 N).
     params = PlantParams()
+    fr = params.friction
     plant = ArmPlant(params, FAR)
-    plant.reset((0.2, 0.6), qd=(0.0, 5e-4))      # 0.5 mm/s < the 1 mm/s band
-    plant.advance((0.0, 1.0), 1.0 / params.step_hz)
+    v0 = 5e-4
+    plant.reset((0.2, 0.6), qd=(0.0, v0))        # 0.5 mm/s < the 1 mm/s band
+    h = 1.0 / params.step_hz
+    plant.advance((0.0, 1.0), h)
+    assert plant.state.q2d == pytest.approx(v0 - h * (fr.tau_s[1] - 1.0) / params.M2, rel=1e-12)
+    t_stop = v0 * params.M2 / (fr.tau_s[1] - 1.0)
+    n = 1
+    while not plant.state.stuck2:
+        plant.advance((0.0, 1.0), h)
+        n += 1
+    assert n * h == pytest.approx(t_stop, rel=0.05)   # (the hand, riding on the wrist spring, pulls a little)
+    assert plant.state.q2d == 0.0
+    plant.advance((0.0, 1.0), 0.05)              # and it stays at rest
     assert plant.state.q2d == 0.0 and plant.state.stuck2
     plant.reset((0.2, 0.6), qd=(0.0, 2e-3))      # outside the band: Coulomb deceleration only
-    plant.advance((0.0, 1.0), 1.0 / params.step_hz)
-    assert 0.0 < plant.state.q2d < 2e-3
+    plant.advance((0.0, 1.0), h)
+    assert plant.state.q2d == pytest.approx(2e-3 - h * (fr.tau_c[1] - 1.0) / params.M2, rel=1e-12)
+
+
+def _net_forces(params: PlantParams, s, tau) -> tuple[float, float]:
+    """The net generalized forces without friction at state s (eqs 5-6, the kernel's order)."""
+    l, kw = params.geometry.link_offset, params.Kw
+    c, sn = math.cos(s.q1), math.sin(s.q1)
+    fx = kw * (s.hand_x - (s.q2 * c + l * sn))
+    fy = kw * (s.hand_y - (s.q2 * sn - l * c))
+    a = params.arm_I1_coeffs()
+    di1 = a[1] + 2 * a[2] * s.q2
+    f1 = tau[0] + (l * c - s.q2 * sn) * fx + (s.q2 * c + l * sn) * fy - di1 * s.q1d * s.q2d
+    f2 = tau[1] + c * fx + sn * fy + 0.5 * di1 * s.q1d ** 2
+    return f1, f2
+
+
+def _check_friction_step(params: PlantParams, plant: ArmPlant, tau) -> tuple[float, float]:
+    """Advance one integration step; assert the friction it applied is within its level; return it."""
+    fr = params.friction
+    h = 1.0 / params.step_hz
+    s0 = plant.state
+    f = _net_forces(params, s0, tau)
+    plant.advance(tau, h)
+    s1 = plant.state
+    out = []
+    for i, (v0, v1, m) in enumerate(((s0.q1d, s1.q1d, params.arm_I1(s0.q2)), (s0.q2d, s1.q2d, params.M2))):
+        implied = m * (v1 - v0) / h - f[i]
+        band = fr.stick_band / math.hypot(s0.q2, params.geometry.link_offset) if i == 0 else fr.stick_band
+        coulomb = abs(v0) >= band and v0 * v1 > 0.0     # outside the band all step long
+        level = fr.tau_c[i] if coulomb else fr.tau_s[i]
+        assert abs(implied) <= level * (1 + 1e-9) + 1e-9, (i, v0, v1, f[i], implied, level)
+        out.append(implied)
+    return out[0], out[1]
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(-3e-3, 3e-3), st.floats(-3e-3, 3e-3), st.floats(-12.0, 12.0), st.floats(-10.0, 10.0),
+       st.floats(-3e-5, 3e-5), st.floats(-3e-5, 3e-5), st.booleans())
+def test_friction_never_exceeds_its_level_in_any_step(v1, v2, t1, t2, w1, w2, zero):
+    params = PlantParams()
+    plant = ArmPlant(params, FAR)
+    plant.reset((0.3, 0.6), qd=(0.0, 0.0) if zero else (v1, v2), hand_offset_H=(w1, w2))
+    for _ in range(3):
+        _check_friction_step(params, plant, (t1, t2))
+
+
+def test_friction_within_its_level_through_a_contact_transient():
+    # Pushed into the surface and let go: sliding, stopping, the wrist ringing, sticking.
+    params = PlantParams()
+    plant = ArmPlant(params)
+    tau = plant.place_touching(0.45, preload=2.0)
+    worst = [0.0, 0.0]
+    stops = 0
+    for k in range(4800):                                  # 0.1 s at 48 kHz
+        push = (tau[0] - 7.0, tau[1] + 9.0) if k < 1200 else tau
+        was = plant.state.stuck2
+        b = _check_friction_step(params, plant, push)
+        worst = [max(worst[0], abs(b[0])), max(worst[1], abs(b[1]))]
+        stops += plant.state.stuck2 and not was
+    assert stops >= 1 and worst[1] > params.friction.tau_c[1]   # it slid, and stuck again
+
+
+def test_actuator_reading_holds_the_wrist_load_at_rest():
+    # stick_force = "actuator": the paper's |tau| as the actuator torque alone.  A stuck joint
+    # with its actuator below tau_s holds a wrist load beyond tau_s; the net reading lets go.
+    for reading, moves in (("net", True), ("actuator", False)):
+        params = PlantParams(friction=FrictionParams(stick_force=reading))
+        plant = ArmPlant(params, FAR)
+        plant.reset((0.0, 0.6), hand_offset_H=(1e-5, 0.0))     # the wrist pulls joint 2 with 8 N
+        plant.advance((0.0, 0.0), 1.0 / params.step_hz)
+        assert (plant.state.q2d != 0.0) == moves
+    with pytest.raises(ValueError, match="stick_force"):
+        FrictionParams(stick_force="both")
 
 
 # ----------------------------------------------------------------------- convergence

@@ -201,3 +201,45 @@ def test_acceleration_time_is_validated():
         SurfaceScenario(kind="ramp", ramp_start=1.0, ramp_end=1.05, ramp_accel_time=0.05)
     with pytest.raises(ValueError, match="accel_time"):
         SurfaceScenario(kind="ramp", ramp_accel_time=-1.0)
+
+
+# ----------------------------------------------------------------------- the time shift (one function)
+_KINDS = {
+    "fixed": SurfaceScenario(offset=0.6),
+    "ramp": SurfaceScenario(kind="ramp", offset=0.6, ramp_start=0.4, ramp_end=1.2, ramp_velocity=0.01,
+                            ramp_accel_time=0.05),
+    "sinusoid": SurfaceScenario(kind="sinusoid", offset=0.6, sin_amplitude=0.01, sin_frequency=2.0,
+                                sin_phase=0.3),
+    "sequence": SurfaceScenario(kind="sequence", offset=0.6, segments=(
+        SurfaceSegment("ramp", 0.1, 0.5, velocity=-0.02),
+        SurfaceSegment("sinusoid", 0.3, 2.0, amplitude=0.005, frequency=1.5, phase=1.0))),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(_KINDS))
+@pytest.mark.parametrize("dt", [0.5, 0.25, 1.3])
+def test_delayed_is_the_same_motion_later_for_every_kind(kind, dt):
+    surf = _KINDS[kind]
+    later = surf.delayed(dt)
+    for t in [i * 0.01 for i in range(-50, 300)]:
+        assert later.position(t + dt) == pytest.approx(surf.position(t), abs=1e-12), t
+        assert later.velocity(t + dt) == pytest.approx(surf.velocity(t), abs=1e-12), t
+    assert later.position(0.0) == surf.position(0.0) == 0.6      # still where it was at t = 0
+    assert later.direction() == surf.direction()
+    assert all(b == pytest.approx(a + dt) for a, b in zip(surf.breakpoints(), later.breakpoints()))
+    assert surf.delayed(0.0) is surf
+    with pytest.raises(ValueError, match="dt"):
+        surf.delayed(float("nan"))
+
+
+def test_sinusoid_surface_under_hil_run_and_offline_agree():
+    # The bug this replaces: hil run's shift left the sinusoid unshifted (0.69 m vs 0.71 m at 0.25 s).
+    from hybrid_hil.hil.experiment import load_experiment
+    from hybrid_hil.sim_node.plant import ArmPlant
+    exp = load_experiment("fig9", ["sim.surface={kind: sinusoid, offset: 0.70, sin_amplitude: 0.01, "
+                                   "sin_frequency: 1.0}", "tare_at_start=false"])
+    rig = exp.sim_config().surface
+    assert rig.position(exp.settle_s + 0.25) == pytest.approx(0.71, abs=1e-12)
+    assert rig.position(0.25) == pytest.approx(0.70, abs=1e-12)      # still during the settle
+    plant = ArmPlant(surface=exp.sim.surface.delayed(exp.settle_s))    # what the offline harness hands
+    assert plant.surface.position(exp.settle_s + 0.25) == rig.position(exp.settle_s + 0.25)

@@ -5,6 +5,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
+from hybrid_hil.sim_node.config import SimConfig
+from hybrid_hil.sim_node.plant import PlantParams
 from hybrid_hil.sim_node.wrist import (AXES, SPARSITY, WristParams, WristSensor, hand_wrench, load_share,
                             nominal_sensitivity)
 
@@ -176,7 +178,7 @@ def test_true_matrices():
 def test_hand_weight_is_a_constant_sensed_wrench():
     p = WristParams(**QUIET)
     s = WristSensor(p)
-    m, g = p.hand_mass, p.gravity
+    m, g = PlantParams().M3, p.gravity        # one hand: the plant's M3 unless given
     rx, ry, _ = p.hand_com
     # gravity along -z: the wrist holds the hand up, Fz = +m g; the CoM offset gives Mx, My
     np.testing.assert_allclose(s.hand_wrench(), [0, 0, m * g, ry * m * g, -rx * m * g, 0], atol=1e-12)
@@ -186,3 +188,12 @@ def test_hand_weight_is_a_constant_sensed_wrench():
     off = WristSensor(WristParams(hand_weight=False, **QUIET))
     assert np.array_equal(hand_wrench(off.params), np.zeros(6))
     np.testing.assert_allclose(off.true_no_load_counts(), off.true_bias())
+
+
+def test_the_rig_weighs_the_plants_hand():
+    # One value of the hand mass: the rig's wrist takes the plant's M3, overrides included.
+    assert SimConfig().wrist.hand_mass == PlantParams().M3 == 0.58
+    sim = SimConfig(plant=PlantParams(M3=0.7))
+    assert sim.wrist.hand_mass == 0.7
+    assert WristSensor(sim.wrist).hand_wrench()[2] == pytest.approx(0.7 * 9.81)
+    assert SimConfig(wrist=WristParams(hand_mass=0.4)).wrist.hand_mass == 0.4
