@@ -189,10 +189,12 @@ def main(args) -> int:
             bus.shutdown()
         if recorder is not None:
             recorder.close()
+    windows: dict = {}
     summary = {
         "experiment": exp.name, "preset": exp.preset, "rate_hz": exp.rate_hz,
         "clock": "device" if external else exp.clock, "status": result.status, "cycles": result.cycles,
-        "metrics": run_metrics(exp, result.arrays, have_truth=not external),
+        "metrics": run_metrics(exp, result.arrays, have_truth=not external, windows=windows),
+        "windows": windows, "tare": exp.tare_enabled(external),
         "timing": timing_stats(result.arrays, 1.0 / exp.rate_hz, lockstep),
         "speed_x_realtime": (result.sim_s / result.wall_s) if lockstep and result.wall_s > 0 else None,
         "e2e": result.e2e, "counters": result.counters, "events": result.events,

@@ -32,7 +32,9 @@ def metric_family(exp: Experiment) -> tuple[str | None, dict[str, float]]:
     return None, {}
 
 
-def run_metrics(exp: Experiment, arrays: dict[str, np.ndarray], have_truth: bool) -> dict[str, float]:
+def run_metrics(exp: Experiment, arrays: dict[str, np.ndarray], have_truth: bool,
+                windows: dict | None = None) -> dict[str, float]:
+    """The run's acceptance metrics; ``windows`` (a dict) receives each metric's [t0, t1], experiment time."""
     t = arrays["t"]
     if t.size < 10:
         return {}
@@ -41,10 +43,12 @@ def run_metrics(exp: Experiment, arrays: dict[str, np.ndarray], have_truth: bool
                             pos_y=arrays["x"][:, -1], pos_y_d=arrays["x_d"][:, -1],
                             contact=arrays["contact"] if have_truth else None)
     if family is None:
+        if windows is not None:
+            windows.update(force_rms_err_N=[0.0, float(t[-1])], pos_rms_err_m=[0.0, float(t[-1])])
         return {"force_rms_err_N": metrics.tracking_rms(t, run.force_x, run.force_x_d, 0.0, None),
                 "pos_rms_err_m": metrics.tracking_rms(t, run.pos_y, run.pos_y_d, 0.0, None)}
     try:
-        return metrics.summarize(family, run, **params)
+        return metrics.summarize(family, run, windows=windows, **params)
     except metrics.MetricError as exc:
         return {"error": str(exc)}
 

@@ -11,7 +11,11 @@ Definitions (the project's, see also notes in each function):
   biquad run forward then backward: zero phase, magnitude |H|^2).
 - rise time: first crossing of 10 % to first crossing of 90 % of the way from y0 to y1.
 - overshoot: max excursion beyond y1 after the step, in % of |y1 - y0|.
-- steady-state max error: max |y - y1| over a window at the end of the record.
+- steady-state max error: max |y - y1| over the whole hold after the rise (the paper's
+  "maximum force error in the steady state"), from the end of the rise to the end of the
+  record.  The rise ends when y first reaches y1 (overshoot and limit cycles count); a
+  response that approaches y1 without reaching it ends its rise one rise time after its
+  90 % crossing (``hold_start``).  ``steady_state_max_error`` also takes any other window.
 - coupling: how much a step in one loop disturbs another signal's error e(t):
   max |e(t) - L(t)| for t in (t_step, t_step + 0.3 s], L the least-squares line
   fitted to e over [t_step - 0.2 s, t_step] and extrapolated.  Removing the
@@ -154,17 +158,40 @@ def overshoot_pct(t: Any, y: Any, y0: float, y1: float, t_step: float | None = N
     return max(0.0, float(excess.max())) / abs(y1 - y0) * 100.0
 
 
-def steady_state_max_error(t: Any, y: Any, setpoint: Any, window: float = 0.5,
-                           t_end: float | None = None) -> float:
-    """max |y - setpoint| over the last ``window`` seconds before ``t_end`` (end of record when None).
+def steady_state_max_error(t: Any, y: Any, setpoint: Any, window: float | None = 0.5,
+                           t_end: float | None = None, t_start: float | None = None) -> float:
+    """max |y - setpoint| over [t_start, t_end] (t_end: end of record when None).
 
+    Without ``t_start``: over the last ``window`` seconds before ``t_end``.
     ``setpoint`` is an array like y, or a scalar.
     """
     ta, ya = _arrays(t, y)
     sp = np.broadcast_to(np.asarray(setpoint, dtype=float), ya.shape)
     end = float(ta[-1]) if t_end is None else t_end
-    m = _window(ta, end - window, end)
+    start = t_start if t_start is not None else end - (window if window is not None else math.inf)
+    m = _window(ta, start, end)
     return float(np.abs(ya[m] - sp[m]).max())
+
+
+def hold_start(t: Any, y: Any, y0: float, y1: float, t_step: float | None = None) -> float:
+    """The end of the rise of y0 -> y1, where the hold begins, s (module docstring).
+
+    The first crossing of y1 at or after ``t_step``; when y never reaches y1, the 90 %
+    crossing plus one 10-90 % rise time.
+    """
+    ta, ya = _arrays(t, y)
+    if y1 == y0:
+        raise MetricError("y1 equals y0: no step")
+    if t_step is not None:
+        m = _window(ta, t_step, None)
+        ta, ya = ta[m], ya[m]
+    rising = y1 > y0
+    try:
+        return _first_crossing(ta, ya, y1, rising)
+    except MetricError:
+        t10 = _first_crossing(ta, ya, y0 + 0.1 * (y1 - y0), rising)
+        t90 = _first_crossing(ta, ya, y0 + 0.9 * (y1 - y0), rising)
+        return min(t90 + (t90 - t10), float(ta[-1]))
 
 
 # -- tracking ------------------------------------------------------------------------------
@@ -248,8 +275,12 @@ class RunArrays:
     surface_x: np.ndarray | None = None
 
 
-def summarize(experiment: str, run: RunArrays | Mapping[str, Any], **params: float) -> dict[str, float]:
+def summarize(experiment: str, run: RunArrays | Mapping[str, Any], windows: dict | None = None,
+              **params: float) -> dict[str, float]:
     """The acceptance metrics of one experiment, as a flat dict of floats.
+
+    ``windows``: a dict to fill with each metric's window, [t0, t1] in experiment time (s),
+    as the metric was taken (for --json output and the README's definitions).
 
     experiment: "fig7", "fig8", "fig9" or "fig10".  ``params`` may give
     ``step_at`` / ``amplitude`` (fig7), ``motion_start`` / ``motion_end`` (fig8),
@@ -257,7 +288,8 @@ def summarize(experiment: str, run: RunArrays | Mapping[str, Any], **params: flo
     after a step from which "settled" errors are counted, default 0.5 s).
 
     Metrics (force on the 12 Hz zero-phase low-pass):
-      fig7: rise_s, overshoot_pct, ss_max_err_N (last 0.5 s), contact_lost_s
+      fig7: rise_s, overshoot_pct (from step_at), ss_max_err_N (the whole hold after the
+            rise: from ``hold_start`` to the end), contact_lost_s
       fig8: max_err_moving_N (motion window less ``edge`` = 0.1 s at each end of
             the ramp, where the paper too excepts the accelerations: "Force errors
             do not exceed 1.75 Nt except at the ends of the ramp"),
@@ -283,20 +315,26 @@ def summarize(experiment: str, run: RunArrays | Mapping[str, Any], **params: flo
     t_first = float(t[first[0]]) if first.size else 0.0
     contact_lost = time_out_of_contact(t, contact=flag, t0=t_first)
     settle = params.get("settle", 0.5)
+    end = float(t[-1])
     out: dict[str, float] = {}
+    win: dict[str, list[float]] = {}
     if experiment == "fig7":
         t_step = params.get("step_at", 0.2)
         amp = params.get("amplitude", float(fxd[-1]))
         y0 = float(np.median(fxd[(t < t_step) & (t >= 0.0)])) if np.any((t < t_step) & (t >= 0)) else 0.0
         out["rise_s"] = rise_time_10_90(t, fx, y0, amp, t_step=t_step)
         out["overshoot_pct"] = overshoot_pct(t, fx, y0, amp, t_step=t_step)
-        out["ss_max_err_N"] = steady_state_max_error(t, fx, fxd, window=0.5)
+        hold = hold_start(t, fx, y0, amp, t_step=t_step)
+        out["ss_max_err_N"] = steady_state_max_error(t, fx, fxd, t_start=hold)
+        win.update(rise_s=[t_step, end], overshoot_pct=[t_step, end], ss_max_err_N=[hold, end])
     elif experiment == "fig8":
         m0, m1 = params.get("motion_start", 1.0), params.get("motion_end", 3.0)
         edge = params.get("edge", 0.1)
         out["max_err_moving_N"] = tracking_max(t, fx, fxd, m0 + edge, m1 - edge)
         out["max_err_moving_incl_edges_N"] = tracking_max(t, fx, fxd, m0, m1 + edge)
         out["max_err_after_N"] = tracking_max(t, fx, fxd, m1 + settle, None)
+        win.update(max_err_moving_N=[m0 + edge, m1 - edge], max_err_moving_incl_edges_N=[m0, m1 + edge],
+                   max_err_after_N=[m1 + settle, end])
     elif experiment == "fig9":
         t_step = params.get("step_at", 1.0)
         out["pos_rms_m"] = tracking_rms(t, run.pos_y, run.pos_y_d, 0.0, None)
@@ -304,11 +342,17 @@ def summarize(experiment: str, run: RunArrays | Mapping[str, Any], **params: flo
         e = np.asarray(run.pos_y, float) - np.asarray(run.pos_y_d, float)
         out["coupling_m"] = coupling(t, e, t_step)
         out["force_err_settled_N"] = tracking_max(t, fx, fxd, t_step + settle, None)
+        win.update(pos_rms_m=[0.0, end], pos_max_m=[0.0, end], coupling_m=[t_step - 0.2, t_step + 0.3],
+                   force_err_settled_N=[t_step + settle, end])
     elif experiment == "fig10":
         out["rms_err_N"] = tracking_rms(t, fx, fxd, 0.0, None)
         out["max_err_N"] = tracking_max(t, fx, fxd, 0.0, None)
+        win.update(rms_err_N=[0.0, end], max_err_N=[0.0, end])
     else:
         raise MetricError(f"experiment: {experiment!r} is not one of 'fig7', 'fig8', 'fig9', 'fig10'")
     out["contact_lost_s"] = contact_lost
+    win["contact_lost_s"] = [t_first, end]
+    if windows is not None:
+        windows.update({k: [float(a), float(b)] for k, (a, b) in win.items()})
     return out
 

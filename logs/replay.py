@@ -243,7 +243,9 @@ def run_metrics(rep: Replay) -> dict[str, Any]:
             out["force_rms_err_N"] = metrics.tracking_rms(t, run.force_x, run.force_x_d, 0.0 if m0.any() else None)
             out["pos_rms_err_m"] = metrics.tracking_rms(t, run.pos_y, run.pos_y_d, 0.0 if m0.any() else None)
         else:
-            out.update(metrics.summarize(family, run, **params))
+            windows: dict = {}
+            out.update(metrics.summarize(family, run, windows=windows, **params))
+            out["windows"] = windows
     except metrics.MetricError as exc:
         out["error"] = str(exc)
     return out

@@ -107,9 +107,33 @@ def test_summary_fig7_on_a_synthetic_run():
     fd = np.where(t >= 0.2, 5.0, 0.0)
     run = RunArrays(t=t, force_x=f, force_x_d=fd, pos_y=np.full_like(t, 0.3), pos_y_d=np.full_like(t, 0.3),
                     contact=np.ones_like(t, dtype=bool))
-    s = summarize("fig7", run, step_at=0.2, amplitude=5.0)
+    w = {}
+    s = summarize("fig7", run, windows=w, step_at=0.2, amplitude=5.0)
     # the 12 Hz zero-phase filter slows the 66 ms rise a little
     assert 0.066 < s["rise_s"] < 0.09
     assert s["overshoot_pct"] < 1.0
-    assert s["ss_max_err_N"] < 1e-3
+    # it never reaches 5 N: the hold starts one rise time after the 90 % crossing, where the
+    # exponential is still ~5 e^-4.5 = 0.06 N short
+    assert 0.02 < s["ss_max_err_N"] < 0.1
     assert s["contact_lost_s"] == 0.0
+    assert set(w) == set(s)
+    assert w["rise_s"] == [0.2, pytest.approx(t[-1])] and w["ss_max_err_N"][1] == pytest.approx(t[-1])
+    assert 0.2 + 0.066 + 0.066 < w["ss_max_err_N"][0] < 0.2 + 0.25
+
+
+def test_fig7_steady_state_error_is_over_the_whole_hold_after_the_rise():
+    # A step that overshoots by 0.6 N, then a +/-0.3 N limit cycle: the paper's "maximum force
+    # error in the steady state" counts the whole hold (0.6 N), not the last 0.5 s (0.3 N).
+    t = _t(2.2) - 0.2
+    tt = np.clip(t - 0.2, 0, None)
+    f = np.where(t >= 0.2, 5.0 * (1 - np.exp(-tt / 0.04)) + 0.6 * np.exp(-(tt - 0.15) / 0.3) * (tt > 0.15)
+                 + 0.3 * np.sin(2 * np.pi * 2.0 * tt) * (tt > 1.0), 0.0)
+    fd = np.where(t >= 0.2, 5.0, 0.0)
+    run = RunArrays(t=t, force_x=f, force_x_d=fd, pos_y=np.zeros_like(t), pos_y_d=np.zeros_like(t))
+    w = {}
+    s = summarize("fig7", run, windows=w, step_at=0.2, amplitude=5.0)
+    assert 0.45 < s["ss_max_err_N"] < 0.62
+    fx = lowpass_zero_phase(f, 1000.0, 12.0)
+    assert steady_state_max_error(t, fx, fd, window=0.5) < 0.35      # what the last 0.5 s would say
+    t_hold = w["ss_max_err_N"][0]
+    assert 0.2 < t_hold < 0.5 and fx[np.searchsorted(t, t_hold)] == pytest.approx(5.0, abs=0.05)
