@@ -160,8 +160,6 @@ def main(args) -> int:
                 if not args.json and not args.quiet:
                     print(f"hil: wrist calibrated on the rig's fixture in {time.perf_counter() - t_cal:.2f} s",
                           file=sys.stderr)
-        if recorder is not None:
-            recorder.add_attachment("calibration.yaml", cal_mod.dumps(calibration))
         port.wrist.calibration = calibration
         if exp.tare_enabled(external):
             # zero the wrist against the unloaded hand (at rest, just touching) before the run;
@@ -170,6 +168,9 @@ def main(args) -> int:
             calibration = cal_mod.tare(calibration, collect_no_load(port, idle, exp.tare_samples, lockstep,
                                                                     exp.rate_hz))
             port.wrist.calibration = calibration
+        if recorder is not None:
+            # the calibration the run used (after the tare): what `hil replay --rerun` rebuilds
+            recorder.add_attachment("calibration.yaml", cal_mod.dumps(calibration))
         controller = HybridController(exp.controller_params())
         loop = ControlLoop(port, controller, exp, lockstep=lockstep, recorder=recorder, idle=idle,
                            stop=stop, truth_contact=contact, frame_timeout_s=0.5 if lockstep else 0.0)
