@@ -53,9 +53,4 @@ def test_default_1khz_fig10_force_ramp(capsys):
     assert s["metrics"]["rms_err_N"] <= 0.35
 
 
-def test_paper_preset_60hz_fig7(capsys):
-    """As printed (Appendix A, 60 Hz): steady state within 1 N.  (Its rise time is reported, not
-    asserted: see the README, it is not the paper's 0.15 s on this plant.)"""
-    rc, s = hil_run(capsys, "fig7", "--preset", "paper", "--rate", "60")
-    assert rc == 0 and s["status"] == "completed"
-    assert s["metrics"]["ss_max_err_N"] < 1.0
+# The paper preset's Fig 7 (per wrist seed, noise off): tests/hil/test_rig.py (issue 11).
