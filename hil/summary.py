@@ -82,8 +82,10 @@ def format_table(summary: dict) -> str:
     rows = [("experiment", summary["experiment"]), ("preset", summary["preset"]),
             ("rate", f"{summary['rate_hz']:g} Hz ({summary['clock']})"), ("status", summary["status"]),
             ("cycles", str(summary["cycles"]))]
+    win = summary.get("windows") or {}
     for k, v in summary.get("metrics", {}).items():
-        rows.append((k, _fmt(v)))
+        at = f"  over [{win[k][0]:.4g}, {win[k][1]:.4g}] s" if k in win else ""
+        rows.append((k, _fmt(v) + at))
     for k, v in summary.get("timing", {}).items():
         rows.append((k, _fmt(v)))
     if summary.get("speed_x_realtime") is not None:

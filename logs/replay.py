@@ -314,9 +314,11 @@ def format_summary(s: dict[str, Any]) -> str:
         out.append(f"    {name:24s} {t['type']:38s} {t['count']:8d}  {t['rate_hz']:8.1f} Hz")
     if s["metrics"]:
         out.append(f"  metrics ({s['metrics'].get('family') or 'generic'}):")
+        win = s["metrics"].get("windows") or {}
         for k, v in s["metrics"].items():
-            if k != "family":
-                out.append(f"    {k:28s} {_fmt(v)}")
+            if k not in ("family", "windows"):
+                at = f"  over [{win[k][0]:.4g}, {win[k][1]:.4g}] s" if k in win else ""
+                out.append(f"    {k:28s} {_fmt(v)}{at}")
     if s["timing"]:
         tm = s["timing"]
         out.append(f"  timing ({tm['cycles']} cycles, missed frames {tm['missed_frames']}, "
