@@ -56,7 +56,10 @@ friction (tau_i + J_i . Kw (p - Lambda) + the Ia' term), per step (exact, Karnop
   friction is -F_i, bounded by tau_s and by the applied force: min(tau_s, |tau|)); this
   holds at any step size.  Beyond, it breaks away with the static level tau_s opposing.
 - sliding inside the band: the friction is the static level tau_s against the motion;
-  outside the band the Coulomb level tau_c (plus the optional viscous b_i qd_i).
+  outside the band the Coulomb level tau_c (plus the optional viscous b_i qd_i).  (Read
+  word for word, eq (11) would give min(tau_s, |tau|) here too: ``band_sliding =
+  "bounded"``; then a joint with no applied force coasts at its in-band speed, and the
+  paper preset's Fig 7 overshoots 47-87 % even noise-free: docs/rig.md.)
 - a sliding joint whose velocity would reach zero within the step comes to rest there
   (the friction needed is at most its level); if then |tau| > tau_s it turns round for the
   rest of the step, otherwise it sticks.  No step ever applies more friction than its
@@ -109,6 +112,10 @@ class FrictionParams:
     joint, actuator + wrist + inertial: friction never exceeds tau_s) or "actuator" (the
     actuator's tau alone, the paper's word: a stuck joint also holds any wrist load)."""
 
+    band_sliding: str = "static"
+    """The friction on a joint SLIDING inside the band: "static" (default) the level tau_s, or
+    "bounded" min(tau_s, |tau|) read literally (a joint with no applied force then coasts)."""
+
     def __post_init__(self) -> None:
         for name in ("tau_c", "tau_s", "viscous"):
             v = getattr(self, name)
@@ -120,6 +127,8 @@ class FrictionParams:
             raise ValueError(f"tau_s: must be >= tau_c {self.tau_c!r}, got {self.tau_s!r}")
         if not (math.isfinite(self.stick_band) and self.stick_band >= 0.0):
             raise ValueError(f"stick_band: must be finite and >= 0, got {self.stick_band!r}")
+        if self.band_sliding not in ("static", "bounded"):
+            raise ValueError(f"band_sliding: must be 'static' or 'bounded', got {self.band_sliding!r}")
         if self.stick_force not in ("net", "actuator"):
             raise ValueError(f"stick_force: must be 'net' or 'actuator', got {self.stick_force!r}")
 
@@ -229,11 +238,11 @@ class PlantOutputs(NamedTuple):
 # ---------------------------------------------------------------------------------- kernel
 # Layout of the parameter vector handed to the kernel.
 _P_C0, _P_C1, _P_C2, _P_M2, _P_M3, _P_KW, _P_KR, _P_L, _P_TC1, _P_TC2, _P_TS1, _P_TS2, \
-    _P_B1, _P_B2, _P_BAND, _P_STICK_ACT = range(16)
+    _P_B1, _P_B2, _P_BAND, _P_STICK_ACT, _P_BAND_BOUNDED = range(17)
 
 
 @njit(cache=True)
-def _joint_velocity(v, stuck, f, fa, m, h, tc, ts, b, band):
+def _joint_velocity(v, stuck, f, fa, m, h, tc, ts, b, band, bounded):
     """One joint's velocity update under eq (11) stick-slip; returns (v_new, stuck_new).
 
     f: the net generalized force without friction; fa: the force the stick decision reads
@@ -252,7 +261,7 @@ def _joint_velocity(v, stuck, f, fa, m, h, tc, ts, b, band):
     # sliding: ts inside the band, tc outside, opposing the motion
     sv = 1.0 if v > 0.0 else -1.0
     av = v * sv
-    lvl = ts if av < band else tc
+    lvl = (min(ts, abs(fa)) if bounded else ts) if av < band else tc
     vn = v + h * (f - sv * (lvl + b * av)) / m
     if vn * sv > 0.0:
         return vn, False
@@ -277,6 +286,7 @@ def _integrate(n, h, x, stuck, tau1, tau2, p, s0, sv, dx, dy):
     tc1 = p[_P_TC1]; tc2 = p[_P_TC2]; ts1 = p[_P_TS1]; ts2 = p[_P_TS2]
     b1 = p[_P_B1]; b2 = p[_P_B2]; band = p[_P_BAND]
     act = p[_P_STICK_ACT] != 0.0
+    bounded = p[_P_BAND_BOUNDED] != 0.0
     hm3 = h / m3
     for k in range(n):
         c = math.cos(q1)
@@ -290,8 +300,8 @@ def _integrate(n, h, x, stuck, tau1, tau2, p, s0, sv, dx, dy):
         f1 = tau1 + (l * c - q2 * s) * fx + (q2 * c + l * s) * fy - di1 * q1d * q2d
         f2 = tau2 + c * fx + s * fy + 0.5 * di1 * q1d * q1d
         q1d, st1 = _joint_velocity(q1d, st1, f1, tau1 if act else f1, i1, h, tc1, ts1, b1,
-                                   band / math.sqrt(q2 * q2 + l * l))
-        q2d, st2 = _joint_velocity(q2d, st2, f2, tau2 if act else f2, m2, h, tc2, ts2, b2, band)
+                                   band / math.sqrt(q2 * q2 + l * l), bounded)
+        q2d, st2 = _joint_velocity(q2d, st2, f2, tau2 if act else f2, m2, h, tc2, ts2, b2, band, bounded)
         # Hand, eqs (7)-(9): wrist reaction and the unilateral contact spring.
         ax = -fx
         ay = -fy
@@ -335,7 +345,8 @@ class ArmPlant:
         self._p = np.array([*params.arm_I1_coeffs(), params.M2, params.M3, params.Kw, params.Kr,
                             params.geometry.link_offset, fr.tau_c[0], fr.tau_c[1],
                             fr.tau_s[0], fr.tau_s[1], fr.viscous[0], fr.viscous[1],
-                            fr.stick_band, 1.0 if fr.stick_force == "actuator" else 0.0],
+                            fr.stick_band, 1.0 if fr.stick_force == "actuator" else 0.0,
+                            1.0 if fr.band_sliding == "bounded" else 0.0],
                            dtype=np.float64)
         self._has_friction = (fr.tau_s[0] > 0.0, fr.tau_s[1] > 0.0)
         self._x = np.zeros(8, dtype=np.float64)

@@ -352,6 +352,26 @@ def test_friction_within_its_level_through_a_contact_transient():
     assert stops >= 1 and worst[1] > params.friction.tau_c[1]   # it slid, and stuck again
 
 
+def test_bounded_band_sliding_reads_eq11_literally():
+    # band_sliding = "bounded": a joint sliding inside the band feels min(tau_s, |tau|), so with
+    # nothing applied it coasts; the default ("static") brings it to rest against tau_s.
+    h = 1.0 / 48000
+    for mode, coasts in (("static", False), ("bounded", True)):
+        params = PlantParams(friction=FrictionParams(band_sliding=mode))
+        plant = ArmPlant(params, FAR)
+        plant.reset((0.2, 0.6), qd=(0.0, 5e-4))
+        for _ in range(480):                    # 10 ms
+            _check_friction_step(params, plant, (0.0, 0.0))
+        assert (plant.state.q2d == pytest.approx(5e-4, rel=1e-3)) == coasts
+        assert (plant.state.q2d == 0.0) != coasts
+    plant = ArmPlant(PlantParams(friction=FrictionParams(band_sliding="bounded")), FAR)
+    plant.reset((0.2, 0.6), qd=(0.0, 5e-4))
+    plant.advance((0.0, -1.0), h)                 # against the motion: friction |tau| adds to it
+    assert plant.state.q2d == pytest.approx(5e-4 - h * 2.0 / PlantParams().M2, rel=1e-9)
+    with pytest.raises(ValueError, match="band_sliding"):
+        FrictionParams(band_sliding="literal")
+
+
 def test_actuator_reading_holds_the_wrist_load_at_rest():
     # stick_force = "actuator": the paper's |tau| as the actuator torque alone.  A stuck joint
     # with its actuator below tau_s holds a wrist load beyond tau_s; the net reading lets go.
