@@ -60,3 +60,18 @@ def test_unknown_experiment_lists_the_shipped_ones(tmp_path):
     bad.write_text("rate_hz: [1000\n")
     with pytest.raises(ConfigError, match="bad.yaml: line"):
         load_experiment(str(bad))
+
+
+def test_overrides_metadata_round_trip_keeps_values_with_spaces():
+    from hybrid_hil.hil.config import ConfigError
+    from hybrid_hil.hil.experiment import overrides_from_metadata, overrides_to_metadata
+    sets = ["sim.surface={kind: ramp, ramp_velocity: 0.01}", "frame.origin=[0.0, -0.1325]", "rate_hz=120"]
+    text = overrides_to_metadata(sets)
+    assert isinstance(text, str) and overrides_from_metadata(text) == sets
+    assert overrides_from_metadata("") == [] and overrides_to_metadata([]) == "[]"
+    assert overrides_from_metadata("rate_hz=120 preset=paper") == ["rate_hz=120", "preset=paper"]  # old files
+    exp = load_experiment("fig8", overrides_from_metadata(text))
+    assert exp.sim.surface.ramp_velocity == 0.01 and exp.frame.origin == (0.0, -0.1325)
+    for bad in ("[1, 2]", "[not json"):
+        with pytest.raises(ConfigError, match="overrides"):
+            overrides_from_metadata(bad)
