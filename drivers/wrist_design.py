@@ -48,8 +48,6 @@ class WristDesign:
     """R, the radius at which the webs carry the hub's load, m."""
     bias_range: float = 50.0
     """Largest gauge bias the gains leave room for, counts."""
-    hand_mass: float = 0.5
-    """Mass of the hand beyond the sensor, kg (placeholder until weighed)."""
     hand_com: tuple[float, ...] = (0.004, -0.003, 0.06)
     """Hand's centre of mass in the sensor frame, m (placeholder until measured)."""
 

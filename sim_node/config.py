@@ -5,6 +5,7 @@ this module only composes them into the ``sim`` section of an experiment.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Annotated, Literal
 
@@ -118,6 +119,9 @@ class SimConfig:
     fixture: FixtureParams = field(default_factory=FixtureParams)
 
     def __post_init__(self) -> None:
+        # One hand: the wrist weighs the plant's M3 unless a hand mass is given explicitly.
+        if self.wrist.hand_mass is None:
+            object.__setattr__(self, "wrist", dataclasses.replace(self.wrist, hand_mass=self.plant.M3))
         if not 0 <= self.faults.stuck_value <= self.wrist.counts_max:
             raise ValueError(f"faults.stuck_value: {self.faults.stuck_value} outside the wrist's ADC range "
                              f"0..{self.wrist.counts_max} (wrist.adc_bits = {self.wrist.adc_bits})")

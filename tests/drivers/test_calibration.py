@@ -489,7 +489,7 @@ def test_the_simulated_wrist_is_built_on_the_shared_design():
     """One source for the wrist's design (drivers/wrist_design.py): the simulator's defaults are its numbers."""
     from hybrid_hil.drivers.wrist_design import DESIGN
     p = WristParams()
-    for name in ("adc_bits", "full_scale", "range_use", "hub_radius", "bias_range", "hand_mass", "hand_com"):
+    for name in ("adc_bits", "full_scale", "range_use", "hub_radius", "bias_range", "hand_com"):
         assert getattr(p, name) == getattr(DESIGN, name), name
     assert nominal_calibration() == nominal_calibration(p)
     np.testing.assert_array_equal(nominal_sensitivity(DESIGN), nominal_sensitivity(p))
