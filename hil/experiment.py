@@ -15,6 +15,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
 
+from hybrid_hil.drivers.cia402 import Cia402Config, max_rate_hz as cia402_max_rate_hz
 from hybrid_hil.drivers.contract import load_contract
 from hybrid_hil.hil.config import ConfigError, apply_override, build, parse_yaml, to_plain
 from hybrid_hil.hil.controller import ConstraintFrame, ControllerParams, presets
@@ -100,14 +101,26 @@ class Experiment:
     """Wrist calibration YAML; empty: the wrist's nominal calibration."""
     tare_at_start: bool = False
     sim: SimConfig = field(default_factory=SimConfig)
+    device: Literal["hybrid_hil", "cia402"] = "hybrid_hil"
+    """The device profile the drivers speak: this project's DBC contract, or standard CANopen
+    (CiA 402 drives in cyclic synchronous torque, a CiA 401 wrist node; the ``cia402`` section)."""
+    cia402: Cia402Config = field(default_factory=Cia402Config)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and 10.0 <= self.rate_hz <= 5000.0):
             raise ValueError(f"rate_hz: {self.rate_hz} outside 10..5000 Hz")
-        top = load_contract().max_rate_hz(1_000_000, BUS_LOAD_LIMIT)
+        if self.device == "cia402":
+            top = cia402_max_rate_hz(self.cia402, 1_000_000, BUS_LOAD_LIMIT)
+            framing = "with CiA 402 framing "
+        else:
+            top = load_contract().max_rate_hz(1_000_000, BUS_LOAD_LIMIT)
+            framing = ""
         if self.rate_hz > top:
             raise ValueError(f"rate_hz: {self.rate_hz:g} Hz needs more than {BUS_LOAD_LIMIT:.0%} of a 1 Mbit/s "
-                             f"classic CAN bus (at most {top:.0f} Hz)")
+                             f"classic CAN bus {framing}(at most {top:.0f} Hz)")
+        if self.device == "cia402" and len(self.cia402.drives) != len(self.selection):
+            raise ValueError(f"cia402.drives: one drive per joint ({len(self.selection)}), "
+                             f"got {len(self.cia402.drives)}")
         if self.duration_s <= 0 or self.settle_s < 0:
             raise ValueError("duration_s: must be > 0 (and settle_s >= 0)")
         if not 1 <= len(self.selection) <= 6 or any(isinstance(s, bool) or s not in (0, 1) for s in self.selection):

@@ -57,3 +57,40 @@ class EmbeddedRig:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class EmbeddedCia402Rig:
+    """The embedded rig as CANopen nodes (``device: cia402``): CiA 402 drives and a CiA 401 wrist.
+
+    The CANopen nodes serve the bus from their own thread in both clocks (the host's SDO client
+    waits on them during start-up); in lockstep the physics still advances exactly one period per
+    SYNC and the host waits for every TPDO of a SYNC before it commands, so runs stay
+    deterministic.  The wrist is calibrated on the rig's fixture through the native contract of the
+    device behind the nodes (``calibration_port``): a calibration fixture is not a CANopen device.
+    """
+
+    def __init__(self, sim: SimConfig, cia402, truth=None) -> None:
+        from hybrid_hil.sim_node.cia402 import Cia402SimRig
+        channel = f"hil-rig-{uuid.uuid4().hex[:12]}"
+        self.controller_bus = InProcessBus(channel)
+        self._node_bus = InProcessBus(channel)
+        self.rig = Cia402SimRig(self._node_bus, sim, cia402, truth=truth)
+        self.lockstep = sim.node.clock == "lockstep"
+        sys.setswitchinterval(min(sys.getswitchinterval(), 0.0005))
+        self.calibration_port = self.rig.inner
+        self.calibration_idle = self.rig.native.pump
+        self.rig.start()
+
+    idle = None
+
+    def contact(self) -> bool:
+        out = self.rig.native.last_outputs
+        return bool(out is not None and out.in_contact)
+
+    def close(self) -> None:
+        self.rig.close()
+        for bus in (self.controller_bus, self._node_bus):
+            try:
+                bus.shutdown()
+            except can.CanError:
+                pass

@@ -96,6 +96,14 @@ def diagnostics(port: ControllerPort, recorder) -> tuple:
     return ((level, "hil/bus", "bus and E2E counters", "controller", tuple(values)),)
 
 
+def controller_port(exp: Experiment, bus, tap):
+    """The host's drivers of the experiment's device profile over `bus` (the loop sees one interface)."""
+    if exp.device == "cia402":
+        from hybrid_hil.drivers.cia402_port import Cia402ControllerPort
+        return Cia402ControllerPort(bus, exp.cia402, 1.0 / exp.rate_hz, tap=tap)
+    return ControllerPort(bus, tap=tap)
+
+
 def main(args) -> int:
     if args.list:
         for name, desc in shipped_experiments().items():
@@ -138,25 +146,35 @@ def main(args) -> int:
         tap = frame_tap(recorder, stamp) if recorder is not None else None
         if external:
             bus = open_bus(None, **bus_kwargs)
-            port = ControllerPort(bus, tap=tap)
+            port = controller_port(exp, bus, tap)
             idle, lockstep, contact = None, False, None
             if calibration is None:
                 calibration = cal_mod.nominal_calibration()
                 warn("no --calibration given: using the wrist's nominal calibration (run hil calibrate first)")
         else:
-            from hybrid_hil.hil.rig import EmbeddedRig
             sim = exp.sim_config()
-            rig = EmbeddedRig(sim, truth=truth_recorder(recorder, stamp) if recorder is not None else None)
-            port = ControllerPort(rig.controller_bus, tap=tap)
+            truth = truth_recorder(recorder, stamp) if recorder is not None else None
+            if exp.device == "cia402":
+                from hybrid_hil.hil.rig import EmbeddedCia402Rig
+                rig = EmbeddedCia402Rig(sim, exp.cia402, truth=truth)
+                port = controller_port(exp, rig.controller_bus, tap)
+                cal_port, cal_idle = rig.calibration_port, rig.calibration_idle
+            else:
+                from hybrid_hil.hil.rig import EmbeddedRig
+                rig = EmbeddedRig(sim, truth=truth)
+                port = ControllerPort(rig.controller_bus, tap=tap)
+                cal_port, cal_idle = port, rig.idle
             idle, lockstep, contact = rig.idle, rig.lockstep, rig.contact
             if calibration is None:
                 # the paper's automatic calibration before the session, against the rig's fixture
                 from hybrid_hil.hil.calibrate import calibrate_embedded
                 t_cal = time.perf_counter()
-                calibration = calibrate_embedded(sim, port, idle, exp.rate_hz, lockstep)
+                calibration = calibrate_embedded(sim, cal_port, cal_idle, exp.rate_hz, lockstep)
                 if not args.json and not args.quiet:
                     print(f"hil: wrist calibrated on the rig's fixture in {time.perf_counter() - t_cal:.2f} s",
                           file=sys.stderr)
+        if exp.device == "cia402":
+            port.configure()   # NMT + SDO: modes, period, torque factors, PDO mappings, heartbeats
         if recorder is not None:
             recorder.add_attachment("calibration.yaml", cal_mod.dumps(calibration))
         port.wrist.calibration = calibration
