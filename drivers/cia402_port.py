@@ -23,6 +23,7 @@ not know which profile runs.  Underneath (see ``drivers/cia402.py`` for the fram
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -121,7 +122,7 @@ class Cia402ControllerPort(Port):
         self.calib_ref = None   # a calibration fixture is not part of the CANopen profile
         self.drive_state = [PowerState.NOT_READY_TO_SWITCH_ON] * n
         self.nmt_state = {d.node_id: "" for d in config.drives} | {config.wrist_node_id: ""}
-        self._target = PowerState.SWITCH_ON_DISABLED
+        self._target: PowerState | None = None    # nothing asked yet: the host leaves the drives alone
         self._fault_reset = False
         self._last_word: list[int | None] = [None] * n
         self._word_tick = [0] * n
@@ -274,15 +275,7 @@ class Cia402ControllerPort(Port):
         """Configure every node over SDO, then start them (NMT OPERATIONAL).  Cia402Error names what failed."""
         import canopen
         cfg = self.config
-        net = self._network = _PortNetwork(self)
-        stop = threading.Event()
-
-        def listen() -> None:               # the SDO client waits on replies this thread dispatches
-            while not stop.is_set():
-                self.poll(0.002)
-        rx = threading.Thread(target=listen, name="cia402-config", daemon=True)
-        rx.start()
-        try:
+        with self._sdo_session() as net:
             for node_id, eds, required, what in (
                     [(d.node_id, EDS_DRIVE, REQUIRED_DRIVE_OBJECTS, f"drive node {d.node_id}") for d in cfg.drives]
                     + [(cfg.wrist_node_id, EDS_WRIST, REQUIRED_WRIST_OBJECTS, f"wrist node {cfg.wrist_node_id}")]):
@@ -291,18 +284,42 @@ class Cia402ControllerPort(Port):
                 node = net.add_node(canopen.RemoteNode(node_id, od))
                 node.sdo.RESPONSE_TIMEOUT = cfg.sdo_timeout_s
             net.nmt.send_command(NMT_CODE["PRE-OPERATIONAL"])
-            for i, d in enumerate(cfg.drives):
+            for d in cfg.drives:
                 self._configure_drive(net[d.node_id], d, f"drive node {d.node_id}")
             self._configure_wrist(net[cfg.wrist_node_id], f"wrist node {cfg.wrist_node_id}")
             net.nmt.send_command(NMT_CODE["OPERATIONAL"])
             # power stage on, no torque (Switched On): enabling the run is then one controlword
             self._walk_to(PowerState.SWITCHED_ON)
-        finally:
-            stop.set()
-            rx.join(timeout=1.0)
         # states heard before the start are stale: from now on every node must report OPERATIONAL
         self.nmt_state = dict.fromkeys(self.nmt_state, "")
         self.configured = True
+
+    @contextlib.contextmanager
+    def _sdo_session(self):
+        """canopen's network over this port, with a thread dispatching the replies the SDO client waits on."""
+        if self._network is None:
+            self._network = _PortNetwork(self)
+        stop = threading.Event()
+
+        def listen() -> None:
+            while not stop.is_set():
+                self.poll(0.002)
+        rx = threading.Thread(target=listen, name="cia402-sdo", daemon=True)
+        rx.start()
+        try:
+            yield self._network
+        finally:
+            stop.set()
+            rx.join(timeout=1.0)
+
+    def sdo_write(self, node_id: int, index: int, subindex: int | None, value) -> None:
+        """Write one object of a configured node (outside the cycle); Cia402Error names a refusal."""
+        with self._sdo_session() as net:
+            self._sdo(net[node_id], f"node {node_id}", index, subindex, value)
+
+    def sdo_read(self, node_id: int, index: int, subindex: int | None = None):
+        with self._sdo_session() as net:
+            return self._sdo(net[node_id], f"node {node_id}", index, subindex)
 
     def _walk_to(self, target: PowerState) -> None:
         """Start-up only: controlwords until every drive's statusword shows `target` (or Cia402Error)."""
@@ -405,6 +422,8 @@ class Cia402ControllerPort(Port):
         return ok
 
     def _drive_state_machine(self, tick: int) -> None:
+        if self._target is None:
+            return
         resend = max(1, round(0.02 / self.period_s))
         for i, state in enumerate(self.drive_state):
             if self._fault_reset and state in (PowerState.FAULT, PowerState.FAULT_REACTION_ACTIVE):

@@ -53,6 +53,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--realtime", action="store_true", help="SCHED_FIFO, frozen gc, locked memory where permitted")
     run.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
     run.add_argument("--quiet", action="store_true", help="no live status line")
+    run.add_argument("--device", choices=("hybrid_hil", "cia402"),
+                     help="device profile: this project's DBC contract (default) or CANopen CiA 402 drives "
+                          "(same as --set device=...)")
     add_bus_arguments(run)
 
     sim = sub.add_parser("sim", help="run the simulated device node as a peer on a bus")
@@ -63,6 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--duration", type=float, help="stop after this many seconds of wall time")
     sim.add_argument("--out", help="MCAP recording of the node's traffic and ground truth")
     sim.add_argument("--quiet", action="store_true")
+    sim.add_argument("--device", choices=("hybrid_hil", "cia402"), default="hybrid_hil",
+                     help="present the rig as this project's DBC device, or as CANopen nodes: a CiA 402 drive per "
+                          "joint (node IDs 1, 2) and a CiA 401 wrist (node 3)")
     add_bus_arguments(sim)
 
     cal = sub.add_parser("calibrate", help="fit the wrist calibration (8 gauge pairs -> 6-axis wrench)")

@@ -30,6 +30,8 @@ def _overrides(args) -> list[str]:
         sets.append(f"calibration={args.calibration}")
     if args.tare:
         sets.append("tare_at_start=true")
+    if getattr(args, "device", None):
+        sets.append(f"device={args.device}")
     return sets
 
 

@@ -193,8 +193,9 @@ class Cia402SimRig:
             subs = [e[1] for e in lay.entries]
             pdo["wrist"].append((lay.cob_id, lay.codec(), subs))
         self._pdo = pdo
-        for d in self.drives:
+        for d in self.drives:            # event-driven TPDOs go out once on entering OPERATIONAL
             d.status_dirty = True
+        self._send_status_changes()
 
     def _on_host_heartbeat(self, data: bytes, t: float) -> None:  # noqa: ARG002
         self._host_heard = True
@@ -297,6 +298,27 @@ class Cia402SimRig:
     def _heartbeats(self) -> None:
         for node in self.nodes:
             self.port.send_raw(COB_HEARTBEAT + node.id, bytes((node.nmt._state,)))
+
+    # -- what `hil sim` shows of the device behind the nodes ------------------------------------------
+    @property
+    def state(self):
+        return self.native.state
+
+    @property
+    def fault(self):
+        return self.native.fault
+
+    @property
+    def plant(self):
+        return self.native.plant
+
+    @property
+    def tau(self):
+        return self.native.tau
+
+    @property
+    def watchdog_trips(self):
+        return self.native.watchdog_trips
 
     # -- running -----------------------------------------------------------------------------------
     def service(self, timeout: float) -> bool:

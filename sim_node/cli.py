@@ -131,10 +131,15 @@ def main(args) -> int:
         bus = open_bus(None, **bus_kwargs)
         from hybrid_hil.sim_node.node import SimNode
         stamp = time.time_ns
+        truth = truth_recorder(recorder, stamp) if recorder is not None else None
+        tap = frame_tap(recorder, stamp) if recorder is not None else None
         try:
-            node = SimNode(bus, sim,
-                           truth=truth_recorder(recorder, stamp) if recorder is not None else None,
-                           tap=frame_tap(recorder, stamp) if recorder is not None else None)
+            if getattr(args, "device", None) == "cia402":
+                from hybrid_hil.drivers.cia402 import Cia402Config
+                from hybrid_hil.sim_node.cia402 import Cia402SimRig
+                node = Cia402SimRig(bus, sim, Cia402Config(), truth=truth, tap=tap)
+            else:
+                node = SimNode(bus, sim, truth=truth, tap=tap)
         except ValueError as exc:   # a config the models refuse (e.g. no start pose on that surface)
             raise ConfigError(f"{source}: sim: {str(exc).splitlines()[0]}") from None
         failure = _serve(node, sim, args.duration, stop, say, quiet, _where(bus_kwargs))
