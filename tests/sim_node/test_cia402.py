@@ -126,7 +126,8 @@ def test_a_drive_without_cst_or_a_refused_mode_is_one_line_naming_the_object(rig
     assert port.sdo_read(1, 0x6061) == 10
 
 
-def run_fig7(monkeypatch, capsys, inject=None, at=100, duration=0.3):
+def run_fig7(monkeypatch, capsys, inject=None, at=350, duration=0.3):
+    # at: SYNCs since the nodes came up: the run's tare takes the first 200, the loop enables just after
     if inject is not None:
         original = Cia402SimRig._on_sync
 
@@ -176,9 +177,11 @@ def test_each_cia402_fault_is_a_safe_stop(monkeypatch, capsys, inject, reason):
 
 def test_a_silent_host_trips_the_drives_consumer_heartbeat(monkeypatch, capsys):
     sent = Cia402ControllerPort.send_raw
+    syncs = [0]
 
     def no_host_heartbeat(self, fid, data):
-        if fid == 0x700 + self.config.host_node_id and self._tick > 100:
+        syncs[0] += fid == 0x080
+        if fid == 0x700 + self.config.host_node_id and syncs[0] > 350:
             return True
         return sent(self, fid, data)
     monkeypatch.setattr(Cia402ControllerPort, "send_raw", no_host_heartbeat)
