@@ -69,8 +69,10 @@ def collect_fixture(port: ControllerPort, idle=None, rate_hz: float = 1000.0, lo
         # sample is only ever filed under the reference of its own SYNC
         ref = port.calib_ref
         while ref.gauge_tick != (tick & 15) or ref.samples == 0:
-            if idle is not None and idle():
-                continue
+            if idle is not None:
+                if idle() or port.poll(0.0):
+                    continue
+                break   # the lockstep peer is idle and nothing is queued: no reference for this SYNC
             if not port.poll(max(0.0, min(0.05, deadline - clock()))) and clock() >= deadline:
                 break
         got = got and ref.gauge_tick == (tick & 15)
