@@ -14,28 +14,32 @@ plain tuples the runtime recorded (layouts in logs/topics.py).
 """
 from __future__ import annotations
 
+import io
 import mmap
 import os
 import struct
 import zlib
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Iterator, NamedTuple
+from typing import Any, BinaryIO, Iterable, Iterator, NamedTuple
 
 import zstandard
 
+from hybrid_hil.logs import mcap_format as fmt
 from hybrid_hil.logs import ros2
-from hybrid_hil.logs.topics import ATTACHMENT_CALIBRATION, ATTACHMENT_CONFIG, METADATA_NAME, TOPIC_BY_NAME
+from hybrid_hil.logs.mcap_format import MAGIC, FormatError, Opcode
+from hybrid_hil.logs.topics import ATTACHMENT_CALIBRATION, ATTACHMENT_CONFIG, METADATA_NAME, TOPIC_BY_NAME, TOPICS
 
-MAGIC = b"\x89MCAP0\r\n"
-_REC = struct.Struct("<BQ")
-_MSG = struct.Struct("<BQHIQQ")
-_CHUNK = struct.Struct("<QQQI")
-_U16 = struct.Struct("<H")
-_U32 = struct.Struct("<I")
+_REC = fmt.RECORD_PREFIX
+_MSG = fmt.MESSAGE_PREFIX
+_DATA = fmt.MESSAGE_DATA_OFFSET
 _U64 = struct.Struct("<Q")
 _CHUNK_MARKERS = (b"\x04\x00\x00\x00zstd", b"\x03\x00\x00\x00lz4", b"\x00\x00\x00\x00")
-_OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 1, 2, 3, 4, 5, 6
-_OP_ATTACHMENT, _OP_STATISTICS, _OP_METADATA, _OP_DATA_END = 9, 11, 12, 15
+_OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL = Opcode.HEADER, Opcode.FOOTER, Opcode.SCHEMA, Opcode.CHANNEL
+_OP_MESSAGE, _OP_CHUNK, _OP_ATTACHMENT = Opcode.MESSAGE, Opcode.CHUNK, Opcode.ATTACHMENT
+_OP_STATISTICS, _OP_METADATA, _OP_DATA_END = Opcode.STATISTICS, Opcode.METADATA, Opcode.DATA_END
+MAX_CHUNK_BYTES = 1 << 30
+"""A chunk that claims to decompress to more than this is damage (bounded memory)."""
+_READ_PIECE = 1 << 20
 
 
 class LogMessage(NamedTuple):
@@ -48,6 +52,8 @@ class LogMessage(NamedTuple):
     """Our topic key (logs/topics.py) or None for a foreign topic."""
     msg_type: str
     sequence: int
+    publish_time: int = 0
+    """ns, the message's publish time (our recorder writes the log time)."""
 
 
 @dataclass
@@ -85,18 +91,29 @@ class ReadReport:
     undecodable: int = 0
     orphans: int = 0
     """Messages on a channel whose channel record was lost."""
+    unknown_records: int = 0
+    """Private (0x80-0xFF) or unknown records skipped, as the MCAP spec asks."""
     first_time: int | None = None
     last_time: int | None = None
     expected_messages: int | None = None
     """Message count from the summary's statistics, if the file has one."""
+    filtered: bool = False
+    """Only some topics were read (the summary's count is then not comparable)."""
+    scanned: bool = False
+    """Chunks were not decompressed (``scan_info``): ``messages`` is the summary's count."""
+    recorder_dropped: int = 0
+    """Messages the recorder itself dropped during the run (its ``hil.close`` counters or overflow events)."""
+    recorder_encode_errors: int = 0
     problems: list[str] = field(default_factory=list)
 
     @property
     def complete(self) -> bool:
-        """Nothing lost: finished file, no damage, every message decoded."""
+        """Nothing lost: finished file, no damage, every message decoded, nothing dropped while recording."""
         return (self.footer and not self.skipped and not self.corrupt_chunks and not self.undecodable
-                and not self.orphans and not self.lost_tail_bytes
-                and (self.expected_messages is None or self.expected_messages == self.messages))
+                and not self.orphans and not self.lost_tail_bytes and not self.problems
+                and not self.recorder_dropped and not self.recorder_encode_errors
+                and (self.expected_messages is None or self.filtered or self.scanned
+                     or self.expected_messages == self.messages))
 
     @property
     def lost_bytes(self) -> int:
@@ -109,11 +126,18 @@ class ReadReport:
             lines.append(f"  time span {(self.last_time - self.first_time) / 1e9:.3f} s")
         if self.complete:
             lines.append("  complete (footer present, nothing lost)")
+            if self.unknown_records:
+                lines.append(f"  {self.unknown_records} private/unknown record(s) skipped (MCAP spec)")
             return "\n".join(lines)
         if not self.valid_magic:
             lines.append("  not an MCAP file (bad or missing magic): nothing readable")
         if not self.footer:
             lines.append("  no footer: the recording did not finish (killed or cut); read every complete chunk")
+        if self.recorder_dropped:
+            lines.append(f"  INCOMPLETE: the recorder dropped {self.recorder_dropped} message(s) during the run "
+                         "(queue overflow or write failure); they are not in the file")
+        if self.recorder_encode_errors:
+            lines.append(f"  the recorder could not encode {self.recorder_encode_errors} message(s)")
         if self.lost_tail_bytes:
             lines.append(f"  lost {self.lost_tail_bytes} bytes after offset {self.good_until} (incomplete record)")
         for s, e, why in self.skipped:
@@ -124,52 +148,67 @@ class ReadReport:
             lines.append(f"  {self.undecodable} message(s) could not be decoded")
         if self.orphans:
             lines.append(f"  {self.orphans} message(s) on channels whose definition was lost")
-        if self.expected_messages is not None and self.expected_messages != self.messages:
+        if self.unknown_records:
+            lines.append(f"  {self.unknown_records} private/unknown record(s) skipped (MCAP spec)")
+        if (self.expected_messages is not None and not self.filtered and not self.scanned
+                and self.expected_messages != self.messages):
             lines.append(f"  summary says {self.expected_messages} messages, read {self.messages}")
         lines.extend(f"  {p}" for p in self.problems)
         return "\n".join(lines)
 
 
-class _Bad(Exception):
-    """A record that does not parse."""
+_Bad = FormatError
 
 
-def _string(buf: Any, p: int) -> tuple[str, int]:
-    n = _U32.unpack_from(buf, p)[0]
-    p += 4
-    if p + n > len(buf):
-        raise _Bad("string runs past its record")
-    return bytes(buf[p:p + n]).decode(), p + n
+def _open_buffer(source: Any) -> tuple[Any, int, Any]:
+    """(buffer, size, closer) for a path or a binary file object: an mmap where the file has one."""
+    if isinstance(source, (str, os.PathLike)):
+        fh = open(source, "rb")
+        owned = True
+    else:
+        fh = source
+        owned = False
+    try:
+        fileno = fh.fileno()
+        size = os.fstat(fileno).st_size
+        base = fh.tell() if not owned else 0
+        if base == 0 and size > 0:
+            mm = mmap.mmap(fileno, 0, access=mmap.ACCESS_READ)
 
-
-def _map(buf: Any, p: int) -> tuple[dict[str, str], int]:
-    n = _U32.unpack_from(buf, p)[0]
-    p += 4
-    end = p + n
-    if end > len(buf):
-        raise _Bad("map runs past its record")
-    out: dict[str, str] = {}
-    while p < end:
-        k, p = _string(buf, p)
-        v, p = _string(buf, p)
-        out[k] = v
-    return out, p
+            def close_mm() -> None:
+                mm.close()
+                if owned:
+                    fh.close()
+            return mm, size, close_mm
+    except (AttributeError, OSError, io.UnsupportedOperation, ValueError):
+        pass
+    data = fh.read()
+    if isinstance(data, str):
+        if owned:
+            fh.close()
+        raise ValueError("file: an MCAP file must be opened in binary mode ('rb')")
+    if owned:
+        fh.close()
+    return data, len(data), (lambda: None)
 
 
 class LogReader:
     """Reads an MCAP recording in file order; iterate it for ``LogMessage``s.
 
+    ``path``: a path or a binary file object (read from where it stands).
     ``topics`` restricts to topic names or keys.  ``decode=False`` yields raw
     CDR bytes.  After iterating, ``report``, ``metadata`` (name -> dict),
     ``attachments`` (name -> bytes) and ``channels`` are filled in.
     """
 
-    def __init__(self, path: str | os.PathLike, topics: Iterable[str] | None = None, decode: bool = True,
-                 validate_crc: bool = True) -> None:
-        self.path = os.fspath(path)
+    def __init__(self, path: str | os.PathLike | BinaryIO, topics: Iterable[str] | None = None,
+                 decode: bool = True, validate_crc: bool = True, max_chunk_bytes: int = MAX_CHUNK_BYTES) -> None:
+        self._source = path
+        self.path = os.fspath(path) if isinstance(path, (str, os.PathLike)) else str(getattr(path, "name", "<file>"))
         self._want = None if topics is None else set(topics)
         self.decode = decode
         self.validate_crc = validate_crc
+        self.max_chunk_bytes = max_chunk_bytes
         self.report = ReadReport(self.path)
         self.metadata: dict[str, dict[str, str]] = {}
         self.attachments: dict[str, bytes] = {}
@@ -181,6 +220,9 @@ class LogReader:
         self._decoders: dict[int, Any] = {}
         self._wanted: dict[int, bool] = {}
         self._dctx = zstandard.ZstdDecompressor()
+        self._data_end_at = -1
+        self._data_crc = 0
+        self._event_drops = 0
 
     def __iter__(self) -> Iterator[LogMessage]:
         return self._scan(skip_chunks=False)
@@ -189,30 +231,37 @@ class LogReader:
         return self._scan(skip_chunks=False)
 
     def scan_info(self) -> "LogReader":
-        """Read only metadata, attachments, schemas and channels (chunks are skipped, not decompressed)."""
+        """Read only metadata, attachments, schemas and channels.
+
+        Chunks are skipped (not decompressed) when the file's summary lists the
+        channels; a file without one (cut, or a writer that defines channels
+        only inside chunks) has its chunks opened for their schema and channel
+        records, messages counted but not decoded."""
         for _ in self._scan(skip_chunks=True):
             pass
+        if self.report.chunks and (not self.report.footer or not self.channels):
+            for _ in self._scan(skip_chunks=False, count_only=True):
+                pass
         return self
 
     # -- records -----------------------------------------------------------
     def _on_schema(self, body: Any) -> None:
-        sid = _U16.unpack_from(body, 0)[0]
-        name, p = _string(body, 2)
-        enc, p = _string(body, p)
-        n = _U32.unpack_from(body, p)[0]
-        data = bytes(body[p + 4:p + 4 + n])
-        if len(data) != n:
-            raise _Bad("schema data runs past its record")
+        sid, name, enc, data = fmt.parse_schema(body)
         self.schemas[sid] = (name, enc, data)
 
     def _on_channel(self, body: Any) -> None:
-        cid, sid = struct.unpack_from("<HH", body, 0)
-        topic, p = _string(body, 4)
-        enc, p = _string(body, p)
-        meta, p = _map(body, p)
-        msg_type = self.schemas.get(sid, ("", "", b""))[0]
-        known = TOPIC_BY_NAME.get(topic)
-        key = meta.get("key") or (known.key if known is not None and known.msg_type == msg_type else None)
+        cid, sid, topic, enc, meta = fmt.parse_channel(body)
+        if cid in self.channels and self.channels[cid].topic == topic:
+            return  # the summary repeats the channels of the data section
+        schema = self.schemas.get(sid)
+        msg_type = schema[0] if schema is not None else ""
+        key = meta.get("key")
+        known = TOPICS.get(key) if key else TOPIC_BY_NAME.get(topic)
+        if schema is None and sid != 0 and known is not None and known.topic == topic:
+            # the schema record was lost (damaged): our own channels say their type by their key
+            msg_type = known.msg_type
+            self.report.problems.append(f"schema {sid} of {topic} lost: typed {msg_type} from the channel's key")
+        key = known.key if known is not None and known.msg_type == msg_type and known.topic == topic else None
         self.channels[cid] = ChannelInfo(cid, topic, msg_type, enc, meta, key)
         dec = ros2.DECODERS.get(msg_type) if (self.decode and enc == "cdr") else None
         self._decoders[cid] = dec
@@ -220,57 +269,67 @@ class LogReader:
         self._wanted[cid] = want is None or topic in want or (key is not None and key in want)
 
     def _on_attachment(self, body: Any) -> None:
-        p = 16
-        name, p = _string(body, p)
-        mt, p = _string(body, p)
-        n = _U64.unpack_from(body, p)[0]
-        p += 8
-        data = bytes(body[p:p + n])
-        if len(data) != n:
-            raise _Bad("attachment data runs past its record")
-        crc = _U32.unpack_from(body, p + n)[0]
-        if self.validate_crc and crc and zlib.crc32(body[:p + n]) != crc:
-            raise _Bad(f"attachment {name!r} fails its CRC")
+        _lt, _ct, name, mt, data, crc, computed = fmt.parse_attachment(body)
+        if self.validate_crc and crc and computed != crc:
+            raise FormatError(f"attachment {name!r} fails its CRC")
         self.attachments[name] = data
         self.attachment_types[name] = mt
 
     def _on_metadata(self, body: Any) -> None:
-        name, p = _string(body, 0)
-        data, _ = _map(body, p)
+        name, data = fmt.parse_metadata(body)
         self.metadata[name] = data
         if name == METADATA_NAME + ".close":
             self.report.clean_close = True
+            rep = self.report
+            for k, attr in (("dropped", "recorder_dropped"), ("encode_errors", "recorder_encode_errors")):
+                try:
+                    setattr(rep, attr, max(getattr(rep, attr), int(data.get(k, "0"))))
+                except ValueError:
+                    rep.problems.append(f"hil.close: {k} is not a number: {data.get(k)!r}")
+
+    def _decompress(self, comp: str, raw: Any, usize: int) -> bytes:
+        """The chunk's records, at most ``usize`` bytes read (never more memory than the real content)."""
+        if usize > self.max_chunk_bytes:
+            raise FormatError(f"chunk claims {usize} uncompressed bytes (over the {self.max_chunk_bytes} limit)")
+        if comp == "":
+            return bytes(raw)
+        if comp == "zstd":
+            try:
+                reader = self._dctx.stream_reader(bytes(raw), read_across_frames=True)
+                pieces = []
+                got = 0
+                while got <= usize:
+                    piece = reader.read(min(_READ_PIECE, usize + 1 - got))
+                    if not piece:
+                        break
+                    pieces.append(piece)
+                    got += len(piece)
+                return b"".join(pieces)
+            except zstandard.ZstdError as exc:
+                raise FormatError(f"chunk does not decompress: {exc}") from None
+        if comp == "lz4":
+            try:
+                import lz4.frame  # type: ignore
+            except ImportError:
+                raise FormatError("lz4 chunk and the lz4 package is not installed") from None
+            try:
+                d = lz4.frame.LZ4FrameDecompressor()
+                return d.decompress(bytes(raw), max_length=usize + 1)
+            except RuntimeError as exc:
+                raise FormatError(f"chunk does not decompress: {exc}") from None
+        raise FormatError(f"unknown chunk compression {comp!r}")
 
     def _chunk_records(self, body: Any) -> bytes:
-        start, end, usize, crc = _CHUNK.unpack_from(body, 0)
-        comp, p = _string(body, 28)
-        n = _U64.unpack_from(body, p)[0]
-        p += 8
-        raw = body[p:p + n]
-        if len(raw) != n:
-            raise _Bad("chunk data runs past its record")
-        try:
-            if comp == "zstd":
-                records = self._dctx.decompress(raw, max_output_size=usize)
-            elif comp == "":
-                records = bytes(raw)
-            elif comp == "lz4":
-                try:
-                    import lz4.frame  # type: ignore
-                except ImportError:
-                    raise _Bad("lz4 chunk and the lz4 package is not installed") from None
-                records = lz4.frame.decompress(bytes(raw))
-            else:
-                raise _Bad(f"unknown chunk compression {comp!r}")
-        except zstandard.ZstdError as exc:
-            raise _Bad(f"chunk does not decompress: {exc}") from None
+        _start, _end, usize, crc, comp, raw = fmt.parse_chunk(body)
+        records = self._decompress(comp, raw, usize)
         if len(records) != usize:
-            raise _Bad(f"chunk decompresses to {len(records)} bytes, header says {usize}")
+            raise FormatError(f"chunk decompresses to {len(records)}{'+' if len(records) > usize else ''} bytes, "
+                              f"header says {usize}")
         if self.validate_crc and crc and zlib.crc32(records) != crc:
-            raise _Bad("chunk fails its CRC")
+            raise FormatError("chunk fails its CRC")
         return records
 
-    def _message(self, cid: int, seq: int, t: int, data: bytes) -> LogMessage | None:
+    def _message(self, cid: int, seq: int, t: int, pub: int, data: bytes) -> LogMessage | None:
         ch = self.channels.get(cid)
         rep = self.report
         if ch is None:
@@ -285,6 +344,13 @@ class LogReader:
             except ros2.DecodeError:
                 rep.undecodable += 1
                 return None
+            if ch.key == "events" and payload[1] == "recorder" and payload[2].startswith("queue overflow: dropped "):
+                try:
+                    self._event_drops += int(payload[2].split()[3])
+                except (IndexError, ValueError):
+                    pass
+                if self._event_drops > rep.recorder_dropped:
+                    rep.recorder_dropped = self._event_drops
         else:
             payload = data
         rep.messages += 1
@@ -292,30 +358,38 @@ class LogReader:
             rep.first_time = t
         if rep.last_time is None or t > rep.last_time:
             rep.last_time = t
-        return LogMessage(ch.topic, t, payload, ch.key, ch.msg_type, seq)
+        return LogMessage(ch.topic, t, payload, ch.key, ch.msg_type, seq, pub)
 
-    def _inner(self, records: bytes) -> Iterator[LogMessage]:
+    def _inner(self, records: bytes, count_only: bool = False) -> Iterator[LogMessage]:
         p = 0
         n = len(records)
         unpack_msg = _MSG.unpack_from
         message = self._message
+        rep = self.report
         while p + 9 <= n:
             op, length = _REC.unpack_from(records, p)
             end = p + 9 + length
             if end > n:
-                raise _Bad("record runs past the end of its chunk")
+                raise FormatError("record runs past the end of its chunk")
             if op == _OP_MESSAGE:
-                _, _, cid, seq, t, _pub = unpack_msg(records, p)
-                m = message(cid, seq, t, records[p + 31:end])
-                if m is not None:
-                    yield m
+                if end < p + _DATA:
+                    raise FormatError("message record shorter than its header")
+                if count_only:
+                    rep.messages += 1
+                else:
+                    _, _, cid, seq, t, pub = unpack_msg(records, p)
+                    m = message(cid, seq, t, pub, records[p + _DATA:end])
+                    if m is not None:
+                        yield m
             elif op == _OP_SCHEMA:
                 self._on_schema(memoryview(records)[p + 9:end])
             elif op == _OP_CHANNEL:
                 self._on_channel(memoryview(records)[p + 9:end])
+            elif op >= fmt.PRIVATE_MIN or op > _OP_DATA_END:
+                rep.unknown_records += 1
             p = end
         if p != n:
-            raise _Bad("trailing bytes at the end of a chunk")
+            raise FormatError("trailing bytes at the end of a chunk")
 
     def _resync(self, buf: Any, start: int) -> int | None:
         """Offset of the first sound chunk record at or after ``start`` (CRC checked), or None."""
@@ -333,7 +407,7 @@ class LogReader:
                             self._chunk_records(view)
                             found.append(cand)
                             break
-                        except (_Bad, struct.error, ValueError, UnicodeDecodeError):
+                        except (FormatError, struct.error, ValueError, UnicodeDecodeError, MemoryError):
                             pass
                         finally:
                             view.release()
@@ -341,21 +415,21 @@ class LogReader:
         return min(found) if found else None
 
     # -- the scan ----------------------------------------------------------
-    def _scan(self, skip_chunks: bool) -> Iterator[LogMessage]:
-        rep = self.report = ReadReport(self.path)
-        with open(self.path, "rb") as fh:
-            size = os.fstat(fh.fileno()).st_size
-            rep.file_size = size
-            if size == 0:
-                rep.problems.append("empty file")
-                return
-            mm = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
-            try:
-                yield from self._walk(mm, size, skip_chunks)
-            finally:
-                mm.close()
+    def _scan(self, skip_chunks: bool, count_only: bool = False) -> Iterator[LogMessage]:
+        rep = self.report = ReadReport(self.path, filtered=self._want is not None)
+        self._event_drops = 0
+        buf, size, close = _open_buffer(self._source)
+        rep.file_size = size
+        if size == 0:
+            rep.problems.append("empty file")
+            close()
+            return
+        try:
+            yield from self._walk(buf, size, skip_chunks, count_only)
+        finally:
+            close()
 
-    def _walk(self, buf: Any, n: int, skip_chunks: bool) -> Iterator[LogMessage]:
+    def _walk(self, buf: Any, n: int, skip_chunks: bool, count_only: bool = False) -> Iterator[LogMessage]:
         rep = self.report
         if n < 8 or buf[:8] != MAGIC:
             rep.lost_tail_bytes = n
@@ -368,14 +442,19 @@ class LogReader:
                 break
             op, length = _REC.unpack_from(buf, pos)
             end = pos + 9 + length
-            if not 1 <= op <= 0x0F or end > n:
+            if op == 0 or end > n:
                 # A cut record at the end, or garbage: look for a later sound chunk.
                 nxt = self._resync(buf, pos + 1)
                 if nxt is None:
                     break
-                rep.skipped.append((pos, nxt, "unreadable record header" if end <= n or not 1 <= op <= 0x0F
-                                    else "record longer than the rest of the file"))
+                rep.skipped.append((pos, nxt, "unreadable record header" if end <= n
+                                    else f"record claims {length} bytes, more than the rest of the file"))
                 pos = nxt
+                continue
+            if op > _OP_DATA_END:
+                rep.unknown_records += 1  # private (0x80-0xFF) or a newer record: skip it, as the spec says
+                pos = end
+                rep.good_until = pos
                 continue
             body = memoryview(buf)[pos + 9:end]
             try:
@@ -386,12 +465,17 @@ class LogReader:
                             records = self._chunk_records(body)
                         finally:
                             body.release()
-                        yield from self._inner(records)
+                        yield from self._inner(records, count_only)
                 elif op == _OP_MESSAGE:
-                    _, _, cid, seq, t, _pub = _MSG.unpack_from(buf, pos)
-                    m = None if skip_chunks else self._message(cid, seq, t, bytes(buf[pos + 31:end]))
-                    if m is not None:
-                        yield m
+                    if end < pos + _DATA:
+                        raise FormatError("message record shorter than its header")
+                    if count_only:
+                        rep.messages += 1
+                    elif not skip_chunks:
+                        _, _, cid, seq, t, pub = _MSG.unpack_from(buf, pos)
+                        m = self._message(cid, seq, t, pub, bytes(buf[pos + _DATA:end]))
+                        if m is not None:
+                            yield m
                 elif op == _OP_SCHEMA:
                     self._on_schema(body)
                 elif op == _OP_CHANNEL:
@@ -401,27 +485,28 @@ class LogReader:
                 elif op == _OP_ATTACHMENT:
                     self._on_attachment(body)
                 elif op == _OP_HEADER:
-                    self.profile, p = _string(body, 0)
-                    self.library, _ = _string(body, p)
+                    self.profile, self.library = fmt.parse_header(body)
                     rep.header = True
                 elif op == _OP_STATISTICS:
-                    rep.expected_messages = _U64.unpack_from(body, 0)[0]
+                    rep.expected_messages = fmt.parse_statistics(body)
                 elif op == _OP_DATA_END:
                     rep.data_end = True
+                    self._data_end_at = pos
+                    self._data_crc = fmt.parse_data_end(body)
                 elif op == _OP_FOOTER:
                     if buf[end:end + 8] == MAGIC:
                         rep.footer = True
                         end += 8
                     else:
                         rep.problems.append("footer without the closing magic")
-            except (_Bad, struct.error, ValueError, UnicodeDecodeError) as exc:
+            except (FormatError, struct.error, ValueError, UnicodeDecodeError, MemoryError) as exc:
                 if op == _OP_CHUNK:
                     rep.corrupt_chunks += 1
                 # its length may be damaged too: go on at the next sound chunk if there is one
                 body.release()
                 nxt = self._resync(buf, pos + 1)
                 nxt = end if nxt is None or nxt > end else nxt
-                rep.skipped.append((pos, nxt, f"{_OPNAMES.get(op, op)} record: {exc}"))
+                rep.skipped.append((pos, nxt, f"{fmt.OPCODE_NAMES.get(op, op)} record: {exc}"))
                 pos = nxt
                 continue
             finally:
@@ -434,13 +519,12 @@ class LogReader:
             rep.lost_tail_bytes = n - pos
         elif rep.footer and pos < n:
             rep.problems.append(f"{n - pos} bytes after the footer ignored")
+        if (self.validate_crc and self._data_crc and self._data_end_at > 0 and not rep.skipped
+                and zlib.crc32(memoryview(buf)[:self._data_end_at]) != self._data_crc):
+            rep.problems.append("data section fails its CRC (data end record)")
         if skip_chunks:
-            rep.messages = 0
-
-
-_OPNAMES = {1: "header", 2: "footer", 3: "schema", 4: "channel", 5: "message", 6: "chunk", 7: "message index",
-            8: "chunk index", 9: "attachment", 10: "attachment index", 11: "statistics", 12: "metadata",
-            13: "metadata index", 14: "summary offset", 15: "data end"}
+            rep.scanned = True
+            rep.messages = rep.expected_messages or 0
 
 
 def read_messages(path: str | os.PathLike, topics: Iterable[str] | None = None,

@@ -1,11 +1,24 @@
-"""The MCAP recorder: everything the run does goes into one self-describing .mcap file.
+"""The recorder: everything the run does goes into one self-describing .mcap file, off the loop thread.
 
-The control loop must never wait on the disk, so ``Recorder.put`` only appends
+The control loop must not wait on the disk, so ``Recorder.put`` only appends
 ``(key, t_ns, payload)`` to a bounded queue (a deque with a capacity check:
-~0.2 us, thread-safe, never blocks); a writer thread encodes (logs/ros2.py)
-and writes.  If the queue is full the message is dropped and counted, and
-once the queue has room again the writer records an event saying how many
-messages of which topics were lost and when.
+~0.2 us, thread-safe); a writer thread encodes (logs/ros2.py) and hands the
+bytes to the file writer (logs/writer.py; the format itself: logs/mcap_format.py)
+and to any attached sinks (``add_sink``: the live view).
+
+When the queue is full:
+
+- ``backpressure=True`` (a lockstep run: the simulated clock can wait) makes
+  ``put`` wait until the writer has made room: nothing is dropped;
+- otherwise (wall clock) the message is dropped and counted in ``dropped``;
+  once the queue has room again the writer records an event saying how many
+  messages of which topics were lost and when, and ``complete`` is False.
+
+If the file cannot be written (disk full, ...), the recording stops: the
+writer calls ``on_error`` once with a one-line reason (default: a warning on
+stderr), every later message is counted as dropped, the caller's run goes
+on, and ``close()`` raises ``RecorderError`` (or ``close(strict=False)``
+returns quietly and ``error`` says why).
 
 File layout (MCAP profile "ros2", messages "cdr", schemas "ros2msg"):
 
@@ -19,59 +32,49 @@ File layout (MCAP profile "ros2", messages "cdr", schemas "ros2msg"):
   also closed when it is ``flush_interval_s`` (50 ms) old, and every chunk is
   written to the OS at once, so a SIGKILL loses at most ~50 ms of messages
   plus what was still queued (a few ms);
-- on ``close()``: a ``hil.close`` metadata record (counters), data end, the
-  summary (schemas, channels, statistics, chunk/attachment/metadata indexes,
-  summary offsets) and the footer.
+- on ``close()``: a ``hil.close`` metadata record (counters), data end (with
+  the data-section CRC), the summary (schemas, channels, statistics,
+  chunk/attachment/metadata indexes, summary offsets) and the footer.
 
-The writer is our own (on top of ``mcap.records`` for the rare records):
-mcap's ``Writer.add_message`` costs ~8 us a message in Python, ours ~1 us,
-which matters at ~12 messages per 1 kHz cycle.
+``path=None`` records no file (``--live --no-record``): messages are still
+encoded for the sinks.
 """
 from __future__ import annotations
 
 import atexit
 import os
 import platform
-import struct
 import subprocess
 import sys
 import threading
 import time
-import zlib
 from collections import deque
 from importlib import metadata as _importlib_metadata
-from typing import Any, Callable, Mapping
-
-import zstandard
-from mcap.data_stream import RecordBuilder
-from mcap.records import (
-    Attachment,
-    AttachmentIndex,
-    Channel,
-    ChunkIndex,
-    DataEnd,
-    Footer,
-    Header,
-    Metadata,
-    MetadataIndex,
-    Schema,
-    Statistics,
-    SummaryOffset,
-)
-from mcap.opcode import Opcode
+from typing import Any, BinaryIO, Callable, Mapping, Protocol
 
 from hybrid_hil.logs import ros2
 from hybrid_hil.logs.topics import ATTACHMENT_CALIBRATION, ATTACHMENT_CONFIG, METADATA_NAME, TOPICS, Topic
+from hybrid_hil.logs.writer import McapFile, RecorderError, media_type  # noqa: F401  (re-exported)
 
-MAGIC = b"\x89MCAP0\r\n"
 PROFILE = "ros2"
-_MSG_HDR = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
-_CHUNK_HDR = struct.Struct("<BQQQQI")  # opcode, length, start, end, uncompressed size, crc
-_MSG_FIXED = 2 + 4 + 8 + 8
+SCHEMA_ENCODING = "ros2msg"
+MESSAGE_ENCODING = "cdr"
 
 
-class RecorderError(RuntimeError):
-    """The recording file could not be written (the message says why in one line)."""
+class Sink(Protocol):
+    """Receives every recorded message after encoding, on the recorder thread (``Recorder.add_sink``)."""
+
+    def add_channel(self, topic: str, schema_name: str, schema_text: str, encoding: str) -> None: ...
+
+    def write(self, topic: str, log_time_ns: int, data: bytes) -> None: ...
+
+
+def _stderr_warning(msg: str) -> None:
+    try:
+        sys.stderr.write(f"hil: warning: {msg}\n")
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        pass
 
 
 def package_version() -> str:
@@ -131,246 +134,43 @@ def _dist_version(name: str) -> str:
         return "unknown"
 
 
-def media_type(name: str) -> str:
-    low = name.lower()
-    for suffix, mt in ((".yaml", "application/yaml"), (".yml", "application/yaml"), (".json", "application/json"),
-                       (".txt", "text/plain"), (".dbc", "text/plain"), (".csv", "text/csv"),
-                       (".png", "image/png")):
-        if low.endswith(suffix):
-            return mt
-    return "application/octet-stream"
-
-
-class McapFile:
-    """A minimal, fast, crash-tolerant MCAP writer (single thread; ``Recorder`` drives it).
-
-    Messages go into an in-memory chunk; ``add_message`` closes it when it
-    reaches ``chunk_size`` bytes, ``maybe_flush`` when it is older than
-    ``flush_interval_s``.  Every record is written to the OS as soon as it is
-    complete (no user-space buffering), so a killed process leaves every
-    complete chunk readable in file order.
-    """
-
-    def __init__(self, path: str, library: str, chunk_size: int = 64 * 1024, flush_interval_s: float = 0.05,
-                 zstd_level: int = 3) -> None:
-        if chunk_size < 1024:
-            raise ValueError(f"chunk_size: {chunk_size} below 1024 bytes")
-        if not flush_interval_s > 0:
-            raise ValueError(f"flush_interval_s: {flush_interval_s} must be > 0")
-        try:
-            self._f = open(path, "wb", buffering=0)
-        except OSError as exc:
-            raise RecorderError(f"cannot create {path}: {exc.strerror or exc}") from None
-        self.path = path
-        self.chunk_size = chunk_size
-        self.flush_interval_s = flush_interval_s
-        self._cctx = zstandard.ZstdCompressor(level=zstd_level)
-        self.offset = 0
-        self._schemas: list[Schema] = []
-        self._channels: list[Channel] = []
-        self._chunk_indexes: list[ChunkIndex] = []
-        self._attachment_indexes: list[AttachmentIndex] = []
-        self._metadata_indexes: list[MetadataIndex] = []
-        self.channel_counts: dict[int, int] = {}
-        self.message_count = 0
-        self.start_time: int | None = None
-        self.end_time = 0
-        self.chunk_count = 0
-        self._buf = bytearray()
-        self._idx: dict[int, list[int]] = {}
-        self._c_start = 0
-        self._c_end = 0
-        self._c_opened = 0.0
-        self._finished = False
-        self._write(MAGIC)
-        self._record(Header(profile=PROFILE, library=library))
-
-    # -- low level ---------------------------------------------------------
-    def _write(self, data: bytes) -> None:
-        view = memoryview(data)
-        try:
-            while view:
-                n = self._f.write(view)
-                view = view[n:]
-        except OSError as exc:
-            raise RecorderError(f"cannot write {self.path}: {exc.strerror or exc}") from None
-        self.offset += len(data)
-
-    def _record(self, rec: Any) -> int:
-        """Write one non-chunk record now; returns its (offset, length)."""
-        b = RecordBuilder()
-        rec.write(b)
-        data = b.end()
-        start = self.offset
-        self._write(data)
-        return start, len(data)
-
-    # -- records -----------------------------------------------------------
-    def add_schema(self, name: str, encoding: str, data: bytes) -> int:
-        sid = len(self._schemas) + 1
-        s = Schema(id=sid, name=name, encoding=encoding, data=data)
-        self._schemas.append(s)
-        self._record(s)
-        return sid
-
-    def add_channel(self, topic: str, message_encoding: str, schema_id: int, metadata: dict[str, str]) -> int:
-        cid = len(self._channels) + 1
-        c = Channel(id=cid, topic=topic, message_encoding=message_encoding, schema_id=schema_id,
-                    metadata=dict(metadata))
-        self._channels.append(c)
-        self._record(c)
-        self.channel_counts[cid] = 0
-        return cid
-
-    def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
-        off, length = self._record(Metadata(name=name, metadata={str(k): str(v) for k, v in data.items()}))
-        self._metadata_indexes.append(MetadataIndex(offset=off, length=length, name=name))
-
-    def add_attachment(self, name: str, data: bytes, log_time: int, media: str | None = None) -> None:
-        mt = media or media_type(name)
-        off, length = self._record(Attachment(create_time=log_time, log_time=log_time, name=name,
-                                              media_type=mt, data=data))
-        self._attachment_indexes.append(AttachmentIndex(offset=off, length=length, log_time=log_time,
-                                                        create_time=log_time, data_size=len(data), name=name,
-                                                        media_type=mt))
-
-    def add_message(self, cid: int, seq: int, t: int, data: bytes) -> None:
-        buf = self._buf
-        off = len(buf)
-        if off == 0:
-            self._c_start = self._c_end = t
-            self._c_opened = time.monotonic()
-        elif t < self._c_start:
-            self._c_start = t
-        elif t > self._c_end:
-            self._c_end = t
-        buf += _MSG_HDR.pack(5, _MSG_FIXED + len(data), cid, seq, t, t) + data
-        idx = self._idx.get(cid)
-        if idx is None:
-            self._idx[cid] = [t, off]
-        else:
-            idx += (t, off)
-        if len(buf) >= self.chunk_size:
-            self.close_chunk()
-
-    def maybe_flush(self, now: float) -> None:
-        if self._buf and now - self._c_opened >= self.flush_interval_s:
-            self.close_chunk()
-
-    def close_chunk(self) -> None:
-        """Compress the open chunk and write it and its message indexes in one write."""
-        buf = self._buf
-        if not buf:
-            return
-        records = bytes(buf)
-        comp = self._cctx.compress(records)
-        body_len = 8 + 8 + 8 + 4 + 4 + 4 + 8 + len(comp)
-        head = _CHUNK_HDR.pack(6, body_len, self._c_start, self._c_end, len(records), zlib.crc32(records))
-        chunk = b"".join((head, b"\x04\x00\x00\x00zstd", struct.pack("<Q", len(comp)), comp))
-        chunk_start = self.offset
-        index_offsets: dict[int, int] = {}
-        parts = [chunk]
-        pos = chunk_start + len(chunk)
-        for cid, entries in self._idx.items():
-            n = len(entries)
-            rec = struct.pack(f"<BQHI{n}Q", 7, 6 + 8 * n, cid, 8 * n, *entries)
-            index_offsets[cid] = pos
-            pos += len(rec)
-            parts.append(rec)
-            self.channel_counts[cid] += n // 2
-            self.message_count += n // 2
-        self._write(b"".join(parts))
-        self._chunk_indexes.append(ChunkIndex(
-            message_start_time=self._c_start, message_end_time=self._c_end, chunk_start_offset=chunk_start,
-            chunk_length=len(chunk), message_index_offsets=index_offsets,
-            message_index_length=pos - chunk_start - len(chunk), compression="zstd",
-            compressed_size=len(comp), uncompressed_size=len(records)))
-        if self.start_time is None or self._c_start < self.start_time:
-            self.start_time = self._c_start
-        self.end_time = max(self.end_time, self._c_end)
-        self.chunk_count += 1
-        self._buf = bytearray()
-        self._idx = {}
-
-    def finish(self) -> None:
-        """Close the chunk, write data end, summary and footer, close the file."""
-        if self._finished:
-            return
-        self._finished = True
-        try:
-            self.close_chunk()
-            self._record(DataEnd(data_section_crc=0))
-            summary_start = self.offset
-            b = RecordBuilder()
-            offsets: list[SummaryOffset] = []
-
-            def group(opcode: Opcode, records: list) -> None:
-                if not records:
-                    return
-                start = b.count
-                for r in records:
-                    r.write(b)
-                offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + start,
-                                             group_length=b.count - start))
-
-            group(Opcode.SCHEMA, self._schemas)
-            group(Opcode.CHANNEL, self._channels)
-            group(Opcode.STATISTICS, [Statistics(
-                message_count=self.message_count, schema_count=len(self._schemas),
-                channel_count=len(self._channels), attachment_count=len(self._attachment_indexes),
-                metadata_count=len(self._metadata_indexes), chunk_count=self.chunk_count,
-                message_start_time=self.start_time or 0, message_end_time=self.end_time,
-                channel_message_counts=dict(self.channel_counts))])
-            group(Opcode.CHUNK_INDEX, self._chunk_indexes)
-            group(Opcode.ATTACHMENT_INDEX, self._attachment_indexes)
-            group(Opcode.METADATA_INDEX, self._metadata_indexes)
-            summary_offset_start = summary_start + b.count
-            for o in offsets:
-                o.write(b)
-            summary = b.end()
-            footer_fields = struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start)
-            crc = zlib.crc32(footer_fields, zlib.crc32(summary))
-            self._write(summary)
-            self._record(Footer(summary_start=summary_start, summary_offset_start=summary_offset_start,
-                                summary_crc=crc))
-            self._write(MAGIC)
-        finally:
-            self._f.close()
-
-    def abandon(self) -> None:
-        """Close the file without a summary (what a crash leaves; for tests)."""
-        self._finished = True
-        self._f.close()
-
-
 class _Channel:
-    __slots__ = ("cid", "encode", "seq", "topic")
+    __slots__ = ("cid", "encode", "seq", "topic", "key")
 
-    def __init__(self, cid: int, encode: Callable[[int, tuple], bytes], topic: Topic) -> None:
+    def __init__(self, cid: int, encode: Callable[[int, tuple], bytes], topic: Topic, key: str) -> None:
         self.cid = cid
         self.encode = encode
         self.seq = 0
         self.topic = topic
+        self.key = key
 
 
 class Recorder:
-    """Records the run to ``path`` (MCAP, ros2 profile) without ever blocking the caller.
+    """Records the run to ``path`` (MCAP, ros2 profile), off the caller's thread.
 
+    ``path``: a file path (created exclusively; ``unique=True`` picks a free
+    ``NAME-2.mcap`` ... if it exists, ``overwrite=True`` truncates instead), a
+    binary file object, or None (no file: only the sinks get the messages).
     ``metadata`` goes into the ``hil`` metadata record and ``attachments``
     (name -> bytes or str) into attachments, both at the start of the file
     (see ``run_description`` for the standard set).  ``frame_ids`` overrides
     the header frame_id per topic key (e.g. ``{"can_rx": "vcan0"}``).
 
-    ``threaded=False`` encodes and writes inside ``put`` (tests, lockstep
-    simulation).  ``queue_size`` is in messages: the default holds ~5 s of a
-    1 kHz run at 12 messages a cycle.
+    ``threaded=False`` encodes and writes inside ``put`` (tests, python-can's
+    logger).  ``queue_size`` is in messages: the default holds ~5 s of a 1 kHz
+    run at 12 messages a cycle.  ``backpressure=True``: a full queue makes
+    ``put`` wait for the writer instead of dropping (for simulated clocks).
+    ``on_error(msg)`` is called once, on the writer thread, when the
+    recording stops for good (default: a warning on stderr).
     """
 
-    def __init__(self, path: str | os.PathLike, metadata: Mapping[str, Any] | None = None,
+    def __init__(self, path: str | os.PathLike | BinaryIO | None, metadata: Mapping[str, Any] | None = None,
                  attachments: Mapping[str, bytes | str] | None = None, *, threaded: bool = True,
                  queue_size: int = 65536, chunk_size: int = 64 * 1024, flush_interval_s: float = 0.05,
                  frame_ids: Mapping[str, str] | None = None, topics: Mapping[str, Topic] = TOPICS,
-                 batch: int = 256, poll_s: float = 0.005, zstd_level: int = 3) -> None:
+                 batch: int = 256, poll_s: float = 0.005, zstd_level: int = 3, backpressure: bool = False,
+                 unique: bool = False, overwrite: bool = False,
+                 on_error: Callable[[str], None] | None = _stderr_warning) -> None:
         if queue_size < 1:
             raise ValueError(f"queue_size: {queue_size} must be >= 1")
         if batch < 1:
@@ -378,7 +178,12 @@ class Recorder:
         for k in (frame_ids or {}):
             if k not in topics:
                 raise ValueError(f"frame_ids: unknown topic key {k!r}")
-        self.path = os.fspath(path)
+        if path is None or isinstance(path, (str, os.PathLike)):
+            self.path: str | None = None if path is None else os.fspath(path)
+            self._target: Any = self.path
+        else:
+            self._target = path
+            self.path = str(getattr(path, "name", "<file object>"))
         self.metadata = {str(k): str(v) for k, v in (metadata or {}).items()}
         self.attachments: dict[str, bytes] = {}
         for name, data in (attachments or {}).items():
@@ -387,45 +192,59 @@ class Recorder:
             self.attachments[str(name)] = data.encode() if isinstance(data, str) else bytes(data)
         self.threaded = threaded
         self.capacity = queue_size
+        self.backpressure = backpressure
+        self.on_error = on_error
         self._topics = dict(topics)
         self._frame_ids = {k: (frame_ids or {}).get(k, t.frame_id) for k, t in self._topics.items()}
         self._chunk_size = chunk_size
         self._flush_interval = flush_interval_s
         self._zstd_level = zstd_level
+        self._unique = unique
+        self._overwrite = overwrite
         self._batch = batch
         self._poll = poll_s
         self._q: deque = deque()
         self._ctrl: deque = deque()
         self._lock = threading.Lock()
         self._sync_lock = threading.Lock()  # threaded=False: one drainer at a time
+        self._room = threading.Event()      # set by the writer after it took messages off the queue
         self._file: McapFile | None = None
         self._thread: threading.Thread | None = None
         self._channels: dict[str, _Channel] = {}
         self._schema_ids: dict[str, int] = {}
+        self._sinks: list[Any] = []
         self._state = "new"  # new -> open -> closing -> closed
-        self._accepting = True  # put() queues (False once closing)
+        self._accepting = True  # put() queues (False once closing, or once the recording failed)
         self._sync = False  # put() drains at once (threaded=False and open)
         self.written = 0
         self.dropped = 0
         self.encode_errors = 0
+        self.sink_errors = 0
         self.queue_high_water = 0
+        self.waits = 0
+        """How many times ``put`` waited for room (backpressure)."""
+        self.wait_s = 0.0
         self._drops_pending: dict[str, int] = {}
         self._drop_t0 = 0
         self._drop_t1 = 0
         self._error_keys: set[str] = set()
         self._error: BaseException | None = None
+        self._notified = False
 
     # -- lifecycle ---------------------------------------------------------
     def start(self) -> "Recorder":
         if self._state != "new":
             raise RuntimeError("Recorder.start: already started")
-        f = McapFile(self.path, library=f"hybrid-hil {package_version()}", chunk_size=self._chunk_size,
-                     flush_interval_s=self._flush_interval, zstd_level=self._zstd_level)
-        self._file = f
-        now = time.time_ns()
-        f.add_metadata(METADATA_NAME, self.metadata)
-        for name, data in self.attachments.items():
-            f.add_attachment(name, data, now)
+        if self._target is not None:
+            f = McapFile(self._target, library=f"hybrid-hil {package_version()}", profile=PROFILE,
+                         chunk_size=self._chunk_size, flush_interval_s=self._flush_interval,
+                         zstd_level=self._zstd_level, unique=self._unique, overwrite=self._overwrite)
+            self._file = f
+            self.path = f.path
+            now = time.time_ns()
+            f.add_metadata(METADATA_NAME, self.metadata)
+            for name, data in self.attachments.items():
+                f.add_attachment(name, data, now)
         self._state = "open"
         self._sync = not self.threaded
         if self.threaded:
@@ -434,18 +253,48 @@ class Recorder:
         atexit.register(self._atexit)  # an interpreter that exits without close() still gets a footer
         return self
 
+    @property
+    def file(self) -> BinaryIO | None:
+        """The open file object the recording goes to (None without a file)."""
+        return None if self._file is None else self._file.file
+
+    @property
+    def error(self) -> str | None:
+        """Why the recording stopped early (one line), or None."""
+        return None if self._error is None else f"recording {self.path} failed: {self._error}"
+
+    @property
+    def complete(self) -> bool:
+        """Every message put was recorded: no drops, no encode errors, no write failure."""
+        return self._error is None and not self.dropped and not self.encode_errors
+
+    def incomplete_reason(self) -> str | None:
+        """One line saying what the recording lacks, or None when ``complete``."""
+        parts = []
+        if self._error is not None:
+            parts.append(f"stopped early ({self._error})")
+        if self.dropped:
+            parts.append(f"{self.dropped} messages dropped")
+        if self.encode_errors:
+            parts.append(f"{self.encode_errors} messages could not be encoded")
+        return None if not parts else f"recording {self.path or '(no file)'} incomplete: " + ", ".join(parts)
+
     def _atexit(self) -> None:
         try:
             self.close()
         except RecorderError:
             pass
 
-    def close(self) -> None:
-        """Drain the queue, write the summary and footer.  Idempotent."""
+    def close(self, strict: bool = True) -> None:
+        """Drain the queue, write the summary and footer.  Idempotent.
+
+        Raises ``RecorderError`` if the recording failed (``strict=False``: never
+        raises; see ``error``)."""
         if self._state in ("closing", "closed"):
             return
         self._accepting = False
         self._sync = False
+        self._room.set()
         if self._state == "new":
             self._state = "closed"
             return
@@ -455,25 +304,31 @@ class Recorder:
             self._thread.join()
         else:
             with self._sync_lock:
-                self._drain(unbounded=True)
+                try:
+                    self._drain(unbounded=True)
+                except Exception as exc:
+                    self._fail(exc)
         f = self._file
-        assert f is not None
         try:
-            self._report_drops(force=True)
-            f.add_metadata(METADATA_NAME + ".close", {
-                "written": str(self.written), "dropped": str(self.dropped),
-                "encode_errors": str(self.encode_errors), "queue_high_water": str(self.queue_high_water),
-                "queue_capacity": str(self.capacity),
-                "stop_time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
-            f.finish()
+            if self._error is None:
+                self._report_drops(force=True)
+            if f is not None and self._error is None:
+                f.add_metadata(METADATA_NAME + ".close", {
+                    "written": str(self.written), "dropped": str(self.dropped),
+                    "encode_errors": str(self.encode_errors), "queue_high_water": str(self.queue_high_water),
+                    "queue_capacity": str(self.capacity), "backpressure_waits": str(self.waits),
+                    "stop_time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+                f.finish()
         except Exception as exc:
-            f.abandon()
             if self._error is None:
                 self._error = exc
+                self._notify()
         finally:
+            if f is not None and not f.finished:
+                f.abandon()
             self._state = "closed"
-        if self._error is not None:
-            raise RecorderError(f"recording {self.path} failed: {self._error}") from None
+        if self._error is not None and strict:
+            raise RecorderError(self.error) from None
 
     def __enter__(self) -> "Recorder":
         if self._state == "new":
@@ -483,23 +338,75 @@ class Recorder:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    # -- sinks -------------------------------------------------------------
+    def add_sink(self, sink: Sink) -> None:
+        """Attach a sink: ``sink.add_channel(topic, schema_name, schema_text, encoding)`` once per topic
+        (for the topics already seen at once), then ``sink.write(topic, log_time_ns, data)`` for every
+        message after encoding, both on the recorder thread.  A sink that raises is detached (counted in
+        ``sink_errors``, an event recorded); it never stops the recording."""
+        def attach(_f: Any) -> None:
+            for ch in self._channels.values():
+                if not self._sink_call(sink, "add_channel", ch.topic.topic, ch.topic.msg_type,
+                                       ros2.definition(ch.topic.msg_type), MESSAGE_ENCODING):
+                    return
+            self._sinks.append(sink)
+        if self._state == "new":
+            self._sinks.append(sink)
+            return
+        self._ctrl.append(attach)
+        if self._sync:
+            with self._sync_lock:
+                self._drain(unbounded=True)
+
+    def _sink_call(self, sink: Any, method: str, *args: Any) -> bool:
+        try:
+            getattr(sink, method)(*args)
+            return True
+        except Exception as exc:
+            self.sink_errors += 1
+            if sink in self._sinks:
+                self._sinks.remove(sink)
+            self._write_event(args[1] if method == "write" else 0, ros2.ERROR,
+                              f"sink {type(sink).__name__} detached: {method} raised {type(exc).__name__}: {exc}")
+            return False
+
     # -- producer side -----------------------------------------------------
     def put(self, key: str, t_ns: int, payload: tuple) -> None:
-        """Queue one message (see logs/topics.py for ``key`` and ``payload``).  Never blocks.
+        """Queue one message (see logs/topics.py for ``key`` and ``payload``).
 
-        Raises ValueError for an unknown key; a full queue (or a closed
-        recorder) drops the message and counts it in ``dropped``.
+        Raises ValueError for an unknown key.  A full queue waits for the writer
+        (``backpressure``) or drops the message and counts it in ``dropped``; a
+        closed or failed recorder drops and counts.
         """
         if key not in self._topics:
             raise ValueError(f"key: unknown topic key {key!r} (see logs/topics.py)")
         q = self._q
-        if self._accepting and len(q) < self.capacity:
+        if self._accepting and (len(q) < self.capacity or (self.backpressure and self._wait_room())):
             q.append((key, t_ns, payload))
             if self._sync:
                 with self._sync_lock:
                     self._drain(unbounded=True)
         else:
             self._drop(key, t_ns)
+
+    def _wait_room(self) -> bool:
+        """Wait until the queue has room (backpressure); False if the recorder stopped accepting meanwhile."""
+        if self._thread is None or threading.current_thread() is self._thread:
+            return True  # synchronous, or the writer itself (a sink): never wait on ourselves
+        t0 = time.perf_counter()
+        self.waits += 1
+        q = self._q
+        room = self._room
+        while len(q) >= self.capacity:
+            room.clear()
+            if len(q) < self.capacity:
+                break
+            if not self._accepting or not self._thread.is_alive():
+                self.wait_s += time.perf_counter() - t0
+                return False
+            room.wait(0.01)
+        self.wait_s += time.perf_counter() - t0
+        return self._accepting
 
     def log_event(self, t_ns: int, level: int, name: str, msg: str) -> None:
         """An event or fault on /rosout (levels ros2.DEBUG..FATAL); events may exceed the capacity by 1024."""
@@ -516,14 +423,14 @@ class Recorder:
         """Attach a file later in the run (written by the writer thread, in order)."""
         raw = data.encode() if isinstance(data, str) else bytes(data)
         t = time.time_ns() if t_ns is None else t_ns
-        self._ctrl.append(lambda f: f.add_attachment(name, raw, t))
+        self._ctrl.append(lambda f: f.add_attachment(name, raw, t) if f is not None else None)
         if self._sync:
             with self._sync_lock:
                 self._drain(unbounded=True)
 
     def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
         d = {str(k): str(v) for k, v in data.items()}
-        self._ctrl.append(lambda f: f.add_metadata(name, d))
+        self._ctrl.append(lambda f: f.add_metadata(name, d) if f is not None else None)
         if self._sync:
             with self._sync_lock:
                 self._drain(unbounded=True)
@@ -544,22 +451,35 @@ class Recorder:
         """This recorder's diagnostic status tuple (appended to every /diagnostics message)."""
         level = 1 if (self.dropped or self.encode_errors) else 0
         return (level, "recorder", "dropping" if self.dropped else ("encode errors" if self.encode_errors else "ok"),
-                self.path, (("written", str(self.written)), ("dropped", str(self.dropped)),
-                            ("encode_errors", str(self.encode_errors)), ("queued", str(len(self._q))),
-                            ("queue_high_water", str(self.queue_high_water)), ("queue_capacity", str(self.capacity))))
+                self.path or "", (("written", str(self.written)), ("dropped", str(self.dropped)),
+                                  ("encode_errors", str(self.encode_errors)), ("queued", str(len(self._q))),
+                                  ("queue_high_water", str(self.queue_high_water)),
+                                  ("queue_capacity", str(self.capacity))))
 
     # -- writer side -------------------------------------------------------
     def _channel(self, key: str) -> _Channel:
         topic = self._topics[key]
         f = self._file
-        assert f is not None
-        sid = self._schema_ids.get(topic.msg_type)
-        if sid is None:
-            sid = self._schema_ids[topic.msg_type] = f.add_schema(
-                topic.msg_type, "ros2msg", ros2.definition(topic.msg_type).encode())
-        cid = f.add_channel(topic.topic, "cdr", sid, {"key": key})
-        ch = self._channels[key] = _Channel(cid, ros2.ENCODERS[topic.msg_type](self._frame_ids[key]), topic)
+        text = ros2.definition(topic.msg_type)
+        cid = 0
+        if f is not None:
+            sid = self._schema_ids.get(topic.msg_type)
+            if sid is None:
+                sid = self._schema_ids[topic.msg_type] = f.add_schema(topic.msg_type, SCHEMA_ENCODING, text.encode())
+            cid = f.add_channel(topic.topic, MESSAGE_ENCODING, sid, {"key": key})
+        ch = self._channels[key] = _Channel(cid, ros2.ENCODERS[topic.msg_type](self._frame_ids[key]), topic, key)
+        for sink in list(self._sinks):
+            self._sink_call(sink, "add_channel", topic.topic, topic.msg_type, text, MESSAGE_ENCODING)
         return ch
+
+    def _emit(self, ch: _Channel, t_ns: int, data: bytes) -> None:
+        if self._file is not None:
+            self._file.add_message(ch.cid, ch.seq, t_ns, data)
+        ch.seq += 1
+        self.written += 1
+        if self._sinks:
+            for sink in list(self._sinks):
+                self._sink_call(sink, "write", ch.topic.topic, t_ns, data)
 
     def _write_one(self, key: str, t_ns: int, payload: tuple) -> None:
         ch = self._channels.get(key)
@@ -577,15 +497,11 @@ class Recorder:
                 self._error_keys.add(key)
                 self._write_event(t_ns, ros2.ERROR, f"cannot encode {key} payload (first of possibly many): {exc}")
             return
-        self._file.add_message(ch.cid, ch.seq, t_ns, data)
-        ch.seq += 1
-        self.written += 1
+        self._emit(ch, t_ns, data)
 
     def _write_event(self, t_ns: int, level: int, msg: str) -> None:
         ch = self._channels.get("events") or self._channel("events")
-        self._file.add_message(ch.cid, ch.seq, t_ns, ch.encode(t_ns, (level, "recorder", msg)))
-        ch.seq += 1
-        self.written += 1
+        self._emit(ch, t_ns, ch.encode(t_ns, (level, "recorder", msg)))
 
     def _report_drops(self, force: bool = False) -> None:
         if not self._drops_pending or (not force and len(self._q) > self.capacity // 2):
@@ -620,10 +536,34 @@ class Recorder:
                 break
             write(key, t_ns, payload)
             done += 1
+        if done:
+            self._room.set()
         if self._drops_pending:
             self._report_drops()
-        f.maybe_flush(time.monotonic())
+        if f is not None:
+            f.maybe_flush(time.monotonic())
         return done
+
+    def _fail(self, exc: BaseException) -> None:
+        """The file cannot be written: stop recording (later messages are dropped and counted), say so once."""
+        self._error = exc
+        self._accepting = False
+        with self._lock:
+            self.dropped += len(self._q)
+            self._q.clear()
+        self._room.set()
+        if self._file is not None:
+            self._file.abandon()
+        self._notify()
+
+    def _notify(self) -> None:
+        if self._notified or self.on_error is None:
+            return
+        self._notified = True
+        try:
+            self.on_error(f"{self.error}; the run goes on without recording")
+        except Exception:
+            pass
 
     def _run(self) -> None:
         sleep = time.sleep
@@ -637,8 +577,4 @@ class Recorder:
                 else:
                     sleep(self._poll)
         except BaseException as exc:  # disk full, ...: stop recording, keep the loop running
-            self._error = exc
-            with self._lock:
-                self.dropped += len(self._q)
-                self._q.clear()
-            self._accepting = False  # close() still finishes (or abandons) the file and reports it
+            self._fail(exc)

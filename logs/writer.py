@@ -1,0 +1,293 @@
+"""The MCAP file writer: records in file order, zstd chunks, summary and footer (the format: logs/mcap_format.py).
+
+``McapFile`` is single-threaded and knows nothing of topics, queues or runs
+(``logs/recorder.py`` feeds it).  Messages go into an in-memory chunk;
+``add_message`` closes it when it reaches ``chunk_size`` bytes, ``maybe_flush``
+when it is older than ``flush_interval_s``.  Every record is handed to the OS
+as soon as it is complete (no user-space buffering), so a killed process
+leaves every complete chunk readable in file order.  The writer never seeks:
+it takes a path or any binary file object with ``write`` (a pipe too).
+
+A path is created exclusively (``open(path, "xb")``): an existing file is never
+truncated (``overwrite=True`` allows it; ``unique=True`` picks ``NAME-2.mcap``,
+``NAME-3.mcap``, ... atomically instead).  Every failure to create or write
+is a ``RecorderError`` with one line saying why.
+
+Our own writer rather than ``mcap.writer.Writer``: its ``add_message`` costs
+~8 us a message in Python, ours ~1 us, which matters at ~12 messages per 1 kHz
+cycle.  The bytes are the official writer's for the same records (the
+encoders in mcap_format.py are checked against ``mcap.records``), plus the
+data-section CRC, which the official Go/C++ writers write too.
+"""
+from __future__ import annotations
+
+import os
+import time
+import zlib
+from typing import Any, BinaryIO, Mapping
+
+import zstandard
+
+from hybrid_hil.drivers.errors import HilError
+from hybrid_hil.logs import mcap_format as fmt
+from hybrid_hil.logs.mcap_format import Opcode
+
+
+class RecorderError(HilError):
+    """The recording file could not be created or written (the message says why in one line)."""
+
+
+def media_type(name: str) -> str:
+    low = name.lower()
+    for suffix, mt in ((".yaml", "application/yaml"), (".yml", "application/yaml"), (".json", "application/json"),
+                       (".txt", "text/plain"), (".dbc", "text/plain"), (".csv", "text/csv"),
+                       (".png", "image/png")):
+        if low.endswith(suffix):
+            return mt
+    return "application/octet-stream"
+
+
+def create_exclusive(path: str, unique: bool = False, overwrite: bool = False) -> tuple[BinaryIO, str]:
+    """Open a new file for writing; never truncates one that exists unless ``overwrite``.
+
+    ``unique``: if ``path`` exists, try ``stem-2.ext``, ``stem-3.ext``, ... (each
+    with ``O_EXCL``, so two processes never get the same file).  Returns the
+    unbuffered file and the path actually created.
+    """
+    stem, ext = os.path.splitext(path)
+    for i in range(1, 10000):
+        cand = path if i == 1 else f"{stem}-{i}{ext}"
+        try:
+            return open(cand, "wb" if overwrite else "xb", buffering=0), cand
+        except FileExistsError:
+            if not unique:
+                raise RecorderError(f"cannot create {path}: the file exists (choose another name or remove it)") \
+                    from None
+        except OSError as exc:
+            raise RecorderError(f"cannot create {cand}: {exc.strerror or exc}") from None
+    raise RecorderError(f"cannot create {path}: 9999 files of that name exist")
+
+
+class McapFile:
+    """A minimal, fast, crash-tolerant MCAP writer (single thread; ``Recorder`` drives it).
+
+    ``target``: a path (created exclusively, see ``create_exclusive``) or a
+    binary file object (written from where it stands, never seeked; closed by
+    ``finish`` unless ``close_file=False``).
+    """
+
+    def __init__(self, target: str | os.PathLike | BinaryIO, library: str, profile: str = "",
+                 chunk_size: int = 64 * 1024, flush_interval_s: float = 0.05, zstd_level: int = 3,
+                 unique: bool = False, overwrite: bool = False, close_file: bool = True,
+                 data_crc: bool = True) -> None:
+        if chunk_size < 1024:
+            raise ValueError(f"chunk_size: {chunk_size} below 1024 bytes")
+        if not flush_interval_s > 0:
+            raise ValueError(f"flush_interval_s: {flush_interval_s} must be > 0")
+        if isinstance(target, (str, os.PathLike)):
+            self._f, self.path = create_exclusive(os.fspath(target), unique=unique, overwrite=overwrite)
+            self._close_file = True
+        else:
+            if not hasattr(target, "write"):
+                raise RecorderError(f"cannot write to a {type(target).__name__}: not a path or a binary file object")
+            if "b" not in getattr(target, "mode", "b"):
+                raise RecorderError("cannot write MCAP to a text-mode file: open it with 'wb'")
+            self._f = target
+            self.path = str(getattr(target, "name", "<file object>"))
+            self._close_file = close_file
+        self.chunk_size = chunk_size
+        self.flush_interval_s = flush_interval_s
+        self._cctx = zstandard.ZstdCompressor(level=zstd_level)
+        self._data_crc = 0 if data_crc else None
+        self.offset = 0
+        self._schemas: list[bytes] = []
+        self._channels: list[bytes] = []
+        self._chunk_indexes: list[bytes] = []
+        self._attachment_indexes: list[bytes] = []
+        self._metadata_indexes: list[bytes] = []
+        self.schema_count = 0
+        self.channel_counts: dict[int, int] = {}
+        self.message_count = 0
+        self.start_time: int | None = None
+        self.end_time = 0
+        self.chunk_count = 0
+        self._buf = bytearray()
+        self._idx: dict[int, list[int]] = {}
+        self._c_start = 0
+        self._c_end = 0
+        self._c_opened = 0.0
+        self.finished = False
+        self.closed = False
+        self._write(fmt.MAGIC)
+        self._write(fmt.header_record(profile, library))
+
+    @property
+    def file(self) -> BinaryIO:
+        return self._f
+
+    # -- low level ---------------------------------------------------------
+    def _write(self, data: bytes) -> None:
+        view = memoryview(data)
+        try:
+            while view:
+                n = self._f.write(view)
+                if n is None:  # a non-blocking raw stream that took nothing: try again
+                    continue
+                view = view[n:]
+        except OSError as exc:
+            raise RecorderError(f"cannot write {self.path}: {exc.strerror or exc}") from None
+        if self._data_crc is not None:
+            self._data_crc = zlib.crc32(data, self._data_crc)
+        self.offset += len(data)
+
+    def _record(self, data: bytes) -> tuple[int, int]:
+        """Write one non-chunk record now; returns its (offset, length)."""
+        start = self.offset
+        self._write(data)
+        return start, len(data)
+
+    # -- records -----------------------------------------------------------
+    def add_schema(self, name: str, encoding: str, data: bytes) -> int:
+        self.schema_count += 1
+        sid = self.schema_count
+        rec = fmt.schema_record(sid, name, encoding, data)
+        self._schemas.append(rec)
+        self._record(rec)
+        return sid
+
+    def add_channel(self, topic: str, message_encoding: str, schema_id: int, metadata: Mapping[str, str]) -> int:
+        cid = len(self._channels) + 1
+        rec = fmt.channel_record(cid, schema_id, topic, message_encoding, dict(metadata))
+        self._channels.append(rec)
+        self._record(rec)
+        self.channel_counts[cid] = 0
+        return cid
+
+    def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
+        off, length = self._record(fmt.metadata_record(name, {str(k): str(v) for k, v in data.items()}))
+        self._metadata_indexes.append(fmt.metadata_index_record(off, length, name))
+
+    def add_attachment(self, name: str, data: bytes, log_time: int, media: str | None = None) -> None:
+        mt = media or media_type(name)
+        off, length = self._record(fmt.attachment_record(log_time, log_time, name, mt, data))
+        self._attachment_indexes.append(fmt.attachment_index_record(off, length, log_time, log_time, len(data),
+                                                                    name, mt))
+
+    def add_message(self, cid: int, seq: int, t: int, data: bytes, publish_time: int | None = None) -> None:
+        buf = self._buf
+        off = len(buf)
+        if off == 0:
+            self._c_start = self._c_end = t
+            self._c_opened = time.monotonic()
+        elif t < self._c_start:
+            self._c_start = t
+        elif t > self._c_end:
+            self._c_end = t
+        buf += fmt.MESSAGE_PREFIX.pack(5, fmt.MESSAGE_FIXED + len(data), cid, seq, t,
+                                       t if publish_time is None else publish_time) + data
+        idx = self._idx.get(cid)
+        if idx is None:
+            self._idx[cid] = [t, off]
+        else:
+            idx += (t, off)
+        if len(buf) >= self.chunk_size:
+            self.close_chunk()
+
+    def maybe_flush(self, now: float) -> None:
+        if self._buf and now - self._c_opened >= self.flush_interval_s:
+            self.close_chunk()
+
+    def close_chunk(self) -> None:
+        """Compress the open chunk and write it and its message indexes in one write."""
+        buf = self._buf
+        if not buf:
+            return
+        records = bytes(buf)
+        comp = self._cctx.compress(records)
+        chunk = fmt.chunk_record(self._c_start, self._c_end, records, "zstd", comp)
+        chunk_start = self.offset
+        index_offsets: dict[int, int] = {}
+        parts = [chunk]
+        pos = chunk_start + len(chunk)
+        for cid, entries in self._idx.items():
+            rec = fmt.message_index_record(cid, entries)
+            index_offsets[cid] = pos
+            pos += len(rec)
+            parts.append(rec)
+            self.channel_counts[cid] += len(entries) // 2
+            self.message_count += len(entries) // 2
+        self._buf = bytearray()
+        self._idx = {}
+        self._write(b"".join(parts))
+        self._chunk_indexes.append(fmt.chunk_index_record(
+            self._c_start, self._c_end, chunk_start, len(chunk), index_offsets, pos - chunk_start - len(chunk),
+            "zstd", len(comp), len(records)))
+        if self.start_time is None or self._c_start < self.start_time:
+            self.start_time = self._c_start
+        self.end_time = max(self.end_time, self._c_end)
+        self.chunk_count += 1
+
+    def finish(self) -> None:
+        """Close the chunk, write data end, summary and footer, close the file (if ours)."""
+        if self.finished:
+            return
+        self.finished = True
+        try:
+            self.close_chunk()
+            self._record(fmt.data_end_record(self._data_crc or 0))
+            summary_start = self.offset
+            parts: list[bytes] = []
+            offsets: list[bytes] = []
+            count = 0
+
+            def group(opcode: Opcode, records: list[bytes]) -> None:
+                nonlocal count
+                if not records:
+                    return
+                start = count
+                for r in records:
+                    parts.append(r)
+                    count += len(r)
+                offsets.append(fmt.summary_offset_record(opcode, summary_start + start, count - start))
+
+            group(Opcode.SCHEMA, self._schemas)
+            group(Opcode.CHANNEL, self._channels)
+            group(Opcode.STATISTICS, [fmt.statistics_record(
+                self.message_count, self.schema_count, len(self._channels), len(self._attachment_indexes),
+                len(self._metadata_indexes), self.chunk_count, self.start_time or 0, self.end_time,
+                self.channel_counts)])
+            group(Opcode.CHUNK_INDEX, self._chunk_indexes)
+            group(Opcode.ATTACHMENT_INDEX, self._attachment_indexes)
+            group(Opcode.METADATA_INDEX, self._metadata_indexes)
+            summary_offset_start = summary_start + count
+            summary = b"".join(parts + offsets)
+            crc = zlib.crc32(fmt.footer_fields(summary_start, summary_offset_start), zlib.crc32(summary))
+            self._write(summary)
+            self._write(fmt.footer_record(summary_start, summary_offset_start, crc))
+            self._write(fmt.MAGIC)
+            flush = getattr(self._f, "flush", None)
+            if flush is not None:
+                try:
+                    flush()
+                except OSError as exc:
+                    raise RecorderError(f"cannot write {self.path}: {exc.strerror or exc}") from None
+        finally:
+            self._close()
+
+    def _close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        if self._close_file:
+            try:
+                self._f.close()
+            except OSError:
+                pass
+
+    def abandon(self) -> None:
+        """Close the file without a summary (what a crash or a full disk leaves)."""
+        self.finished = True
+        self._close()
+
+
+__all__ = ["McapFile", "RecorderError", "create_exclusive", "media_type"]
