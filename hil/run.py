@@ -33,7 +33,13 @@ def _overrides(args) -> list[str]:
     return sets
 
 
+EXIT_RECORDING_INCOMPLETE = 4
+"""``hil run``'s exit status when the run completed but its recording did not (messages dropped in a
+wall-clock run, or the file could not be written): 0 completed and recorded, 3 safe stop (wins over 4)."""
+
+
 def _default_out(exp: Experiment) -> str:
+    """``runs/NAME-YYYYmmdd-HHMMSS.mcap``; the recorder makes it unique (``-2``, ``-3``, ... created exclusively)."""
     return str(Path("runs") / f"{exp.name}-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
 
 
@@ -64,6 +70,14 @@ class StatusLine(threading.Thread):
         self.loop, self.port, self.recorder, self.quiet = loop, port, recorder, quiet
         self.done = threading.Event()
 
+    def _recording(self) -> str:
+        rec = self.recorder
+        if rec is None:
+            return ""
+        if rec.error is not None:
+            return "REC STOPPED  "
+        return f"rec dropped={rec.dropped}  " if rec.dropped else ""
+
     def run(self) -> None:
         last_diag = 0.0
         last_t, last_cycles = time.perf_counter(), 0
@@ -80,6 +94,7 @@ class StatusLine(threading.Thread):
                 sys.stderr.write(f"\r t={live['t']:7.3f} s  rate={rate:7.1f} Hz  late={live['late']}  "
                                  f"missed={live['missed']}  F_err={live['f_err']:+7.3f} N  "
                                  f"Y_err={live['x_err'] * 1e3:+7.3f} mm  e2e={self.port.rejected}  "
+                                 f"{self._recording()}"
                                  f"{('fault: ' + fault) if fault else ''}   ")
                 sys.stderr.flush()
             if self.recorder is not None and now - last_diag >= 1.0:
@@ -131,7 +146,11 @@ def main(args) -> int:
             meta, att = run_description(config_yaml=text, experiment=exp.name,
                                         extra={"overrides": " ".join(_overrides(args)), "preset": exp.preset,
                                                "rate_hz": exp.rate_hz, "clock": exp.clock if not external else "device"})
-            recorder = Recorder(out_path, meta, att).start()
+            # lockstep: the simulated clock waits for the recorder rather than drop (back-pressure);
+            # the default name is made unique, an explicit --out is never overwritten
+            recorder = Recorder(out_path, meta, att, backpressure=exp.clock == "lockstep" and not external,
+                                unique=not args.out, on_error=warn).start()
+            out_path = recorder.path
         # --- the bus and the device
         holder = {}
         stamp = lambda: holder["loop"].stamp_ns() if "loop" in holder else time.time_ns()  # noqa: E731
@@ -182,7 +201,10 @@ def main(args) -> int:
         if bus is not None:
             bus.shutdown()
         if recorder is not None:
-            recorder.close()
+            recorder.close(strict=False)   # a failed recording is reported below, the summary still printed
+    incomplete = recorder.incomplete_reason() if recorder is not None else None
+    if incomplete:
+        warn(incomplete)
     summary = {
         "experiment": exp.name, "preset": exp.preset, "rate_hz": exp.rate_hz,
         "clock": "device" if external else exp.clock, "status": result.status, "cycles": result.cycles,
@@ -191,10 +213,14 @@ def main(args) -> int:
         "speed_x_realtime": (result.sim_s / result.wall_s) if lockstep and result.wall_s > 0 else None,
         "e2e": result.e2e, "counters": result.counters, "events": result.events,
         "recording": out_path, "warnings": warnings,
-        "recorder": {"written": recorder.written, "dropped": recorder.dropped} if recorder is not None else None,
+        "recorder": {"written": recorder.written, "dropped": recorder.dropped, "complete": recorder.complete,
+                     "error": recorder.error, "backpressure_waits": recorder.waits}
+        if recorder is not None else None,
     }
     if args.json:
         print(json.dumps(summary, default=float))
     else:
         print(format_table(summary))
-    return 0 if result.status == "completed" else 3
+    if result.status != "completed":
+        return 3
+    return EXIT_RECORDING_INCOMPLETE if incomplete else 0

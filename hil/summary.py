@@ -87,6 +87,11 @@ def format_table(summary: dict) -> str:
     rows.append(("e2e rejected", str(summary.get("counters", {}).get("e2e_errors", 0))))
     if summary.get("recording"):
         rows.append(("recording", summary["recording"]))
+    rec = summary.get("recorder")
+    if rec:
+        state = "complete" if rec.get("complete", True) else "INCOMPLETE"
+        rows.append(("recorded", f"{rec.get('written')} messages, {rec.get('dropped')} dropped ({state})"
+                     + (f": {rec['error']}" if rec.get("error") else "")))
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)
 

@@ -355,8 +355,7 @@ class Recorder:
             return
         self._ctrl.append(attach)
         if self._sync:
-            with self._sync_lock:
-                self._drain(unbounded=True)
+            self._sync_drain()
 
     def _sink_call(self, sink: Any, method: str, *args: Any) -> bool:
         try:
@@ -384,10 +383,17 @@ class Recorder:
         if self._accepting and (len(q) < self.capacity or (self.backpressure and self._wait_room())):
             q.append((key, t_ns, payload))
             if self._sync:
-                with self._sync_lock:
-                    self._drain(unbounded=True)
+                self._sync_drain()
         else:
             self._drop(key, t_ns)
+
+    def _sync_drain(self) -> None:
+        """threaded=False: write what is queued now; a file that cannot be written stops the recording."""
+        with self._sync_lock:
+            try:
+                self._drain(unbounded=True)
+            except RecorderError as exc:
+                self._fail(exc)
 
     def _wait_room(self) -> bool:
         """Wait until the queue has room (backpressure); False if the recorder stopped accepting meanwhile."""
@@ -414,8 +420,7 @@ class Recorder:
         if self._accepting and len(q) < self.capacity + 1024:
             q.append(("events", t_ns, (int(level), str(name), str(msg))))
             if self._sync:
-                with self._sync_lock:
-                    self._drain(unbounded=True)
+                self._sync_drain()
         else:
             self._drop("events", t_ns)
 
@@ -425,15 +430,13 @@ class Recorder:
         t = time.time_ns() if t_ns is None else t_ns
         self._ctrl.append(lambda f: f.add_attachment(name, raw, t) if f is not None else None)
         if self._sync:
-            with self._sync_lock:
-                self._drain(unbounded=True)
+            self._sync_drain()
 
     def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
         d = {str(k): str(v) for k, v in data.items()}
         self._ctrl.append(lambda f: f.add_metadata(name, d) if f is not None else None)
         if self._sync:
-            with self._sync_lock:
-                self._drain(unbounded=True)
+            self._sync_drain()
 
     def _drop(self, key: str, t_ns: int) -> None:
         with self._lock:
@@ -516,6 +519,9 @@ class Recorder:
 
     def _drain(self, unbounded: bool = False) -> int:
         """Handle queued messages (at most ``batch`` unless unbounded); returns how many."""
+        if self._error is not None:  # the recording stopped: nothing more goes to the file
+            self._ctrl.clear()
+            return 0
         f = self._file
         ctrl = self._ctrl
         while ctrl:
