@@ -270,3 +270,68 @@ def test_chunk_claiming_2_to_the_40_bytes(tmp_path, capsys):
 
 def test_magic_constant_is_the_spec():
     assert MAGIC == b"\x89MCAP0\r\n"
+
+
+# -- sinks (the live view) and no file ------------------------------------------------
+
+class ListSink:
+    def __init__(self) -> None:
+        self.channels: list[tuple[str, str, str, str]] = []
+        self.messages: list[tuple[str, int, bytes]] = []
+        self.threads: set[str] = set()
+
+    def add_channel(self, topic: str, schema_name: str, schema_text: str, encoding: str) -> None:
+        self.channels.append((topic, schema_name, schema_text, encoding))
+
+    def write(self, topic: str, log_time_ns: int, data: bytes) -> None:
+        self.messages.append((topic, log_time_ns, data))
+        self.threads.add(threading.current_thread().name)
+
+
+@pytest.mark.parametrize("with_file", [True, False])
+def test_sinks_get_every_message_after_encoding_on_the_recorder_thread(tmp_path, with_file):
+    from hybrid_hil.logs import ros2
+    early, late = ListSink(), ListSink()
+    rec = Recorder(tmp_path / "s.mcap" if with_file else None)
+    rec.add_sink(early)
+    rec.start()
+    for i in range(100):
+        rec.put("timing", T0 + i, TIMING)
+    while rec.queued:
+        threading.Event().wait(0.005)
+    rec.add_sink(late)
+    for i in range(100, 150):
+        rec.put("wrench", T0 + i, (1.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+        rec.put("timing", T0 + i, TIMING)
+    rec.close()
+    assert rec.complete and rec.written == 200
+    assert [c[:2] for c in early.channels] == [("/loop/timing", "hil_msgs/msg/LoopTiming"),
+                                               ("/wrist/wrench", "geometry_msgs/msg/WrenchStamped")]
+    assert early.channels[0][2] == ros2.definition("hil_msgs/msg/LoopTiming") and early.channels[0][3] == "cdr"
+    assert len(early.messages) == 200 and {m[0] for m in late.messages} == {"/loop/timing", "/wrist/wrench"}
+    assert {c[0] for c in late.channels} == {"/loop/timing", "/wrist/wrench"} and len(late.messages) == 100
+    assert early.threads == {"hil-recorder"}
+    assert ros2.DECODERS["hil_msgs/msg/LoopTiming"](early.messages[0][2]) == TIMING
+    if with_file:
+        got = [(m.topic, m.log_time, bytes(m.data)) for m in LogReader(rec.path, decode=False)]
+        assert got == early.messages
+    else:
+        assert rec.path is None and not os.listdir(tmp_path)
+
+
+def test_a_failing_sink_is_detached_and_the_recording_goes_on(tmp_path):
+    class Bad(ListSink):
+        def write(self, topic, log_time_ns, data):
+            raise ConnectionError("client went away")
+
+    rec = Recorder(tmp_path / "b.mcap", threaded=False)
+    bad, good = Bad(), ListSink()
+    rec.add_sink(bad)
+    rec.add_sink(good)
+    rec.start()
+    for i in range(10):
+        rec.put("timing", T0 + i, TIMING)
+    rec.close()
+    assert rec.sink_errors == 1 and len(good.messages) >= 10
+    events = [m.data[2] for m in LogReader(rec.path) if m.key == "events"]
+    assert any("detached" in e and "client went away" in e for e in events)
