@@ -111,10 +111,7 @@ def main(argv: list[str] | None = None) -> int:
             from hybrid_hil.hil.calibrate import main as cal_main
             return cal_main(args)
         if args.command == "replay":
-            if args.rerun:
-                from hybrid_hil.hil.rerun import main as rerun_main
-                return rerun_main(args)
-            from hybrid_hil.logs.replay import main as replay_main
+            from hybrid_hil.hil.replay import main as replay_main
             return replay_main(args)
     except KeyboardInterrupt:
         print("hil: interrupted", file=sys.stderr)

@@ -18,6 +18,12 @@
 
 ``main(args)`` is the CLI (``hil replay`` or ``python -m hybrid_hil.logs.replay``);
 it exits 1 only when nothing at all could be read.
+
+This module knows recordings, not experiments: rebuilding the run's
+experiment from the attached config and choosing the paper's metric family
+are the application's (hil/replay.py passes them in as ``ReplayHooks``).
+Without hooks (``python -m hybrid_hil.logs.replay``) the summary has no
+experiment time and generic tracking metrics.
 """
 from __future__ import annotations
 
@@ -46,6 +52,19 @@ class ReplayError(ValueError):
     """A request replay cannot serve (one line)."""
 
 
+@dataclass(frozen=True)
+class ReplayHooks:
+    """What replay needs from the application, passed in from above (logs/ never imports hil).
+
+    ``experiment(config_text, file_name, overrides)`` rebuilds the run's
+    experiment (an object with ``name``, ``rate_hz``, ``settle_s``,
+    ``duration_s``, ``frame.origin``) or raises; ``metric_family(experiment)``
+    returns ``(family, params)`` for ``logs.metrics.summarize``."""
+
+    experiment: Callable[[str, str, list[str]], Any] | None = None
+    metric_family: Callable[[Any], tuple[str | None, dict[str, Any]]] | None = None
+
+
 @dataclass
 class Replay:
     """A recording loaded for analysis.  Times: ns as recorded; ``t0_ns`` is the first message."""
@@ -63,6 +82,7 @@ class Replay:
     """hil.experiment.Experiment rebuilt from the attached config, when that works."""
     experiment_error: str | None = None
     arrays: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+    hooks: ReplayHooks = field(default_factory=ReplayHooks)
 
     @property
     def run(self) -> dict[str, str]:
@@ -73,7 +93,7 @@ class Replay:
         return np.array([m[0] - self.t0_ns for m in self.messages.get(key, ())], dtype=np.int64) / 1e9
 
 
-def load(path: str | os.PathLike, topics: Iterable[str] | None = None) -> Replay:
+def load(path: str | os.PathLike, topics: Iterable[str] | None = None, hooks: ReplayHooks | None = None) -> Replay:
     r = LogReader(path, topics=topics)
     msgs: dict[str, list[tuple[int, Any]]] = {}
     types: dict[str, str] = {}
@@ -85,6 +105,7 @@ def load(path: str | os.PathLike, topics: Iterable[str] | None = None) -> Replay
         names[k] = m.topic
     rep = Replay(os.fspath(path), r.report, r.metadata, r.attachments, msgs, types, names,
                  t0_ns=r.report.first_time or 0)
+    rep.hooks = hooks or ReplayHooks()
     rep.experiment, rep.experiment_error = _experiment(rep)
     rep.arrays = _arrays(rep)
     return rep
@@ -95,10 +116,9 @@ def _experiment(rep: Replay) -> tuple[Any, str | None]:
     text = rep.attachments.get("config.yaml")
     if text is None:
         return None, "no config.yaml attachment"
-    try:
-        from hybrid_hil.hil.experiment import experiment_from_text
-    except ImportError as exc:  # pragma: no cover - the package always has it
-        return None, f"hil.experiment unavailable: {exc}"
+    experiment_from_text = rep.hooks.experiment
+    if experiment_from_text is None:
+        return None, "no experiment loader given (run as `hil replay` to rebuild the experiment)"
     run = rep.run
     overrides = [o for o in run.get("overrides", "").split(" ") if o]
     try:
@@ -230,12 +250,8 @@ def run_metrics(rep: Replay) -> dict[str, Any]:
     run = metrics.RunArrays(t=t, force_x=f[:, 0], force_x_d=fd[:, 0], pos_y=x[:, -1], pos_y_d=xd[:, -1],
                             contact=contact)
     family, params = (None, {})
-    if exp is not None:
-        try:
-            from hybrid_hil.hil.summary import metric_family
-            family, params = metric_family(exp)
-        except Exception:  # pragma: no cover - the lead's module changes shape
-            family, params = None, {}
+    if exp is not None and rep.hooks.metric_family is not None:
+        family, params = rep.hooks.metric_family(exp)
     out: dict[str, Any] = {"family": family}
     try:
         if family is None:
@@ -587,14 +603,14 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def main(args: argparse.Namespace | list[str] | None = None) -> int:
+def main(args: argparse.Namespace | list[str] | None = None, hooks: ReplayHooks | None = None) -> int:
     if args is None or isinstance(args, list):
         args = build_parser().parse_args(args)
     path = args.log
     if not os.path.isfile(path):
         print(f"hil replay: {path}: no such file", file=sys.stderr)
         return 1
-    rep = load(path)
+    rep = load(path, hooks=hooks)
     r = rep.report
     if r.messages == 0 and not rep.metadata:
         print(f"hil replay: nothing readable in {path}\n{r.text()}", file=sys.stderr)

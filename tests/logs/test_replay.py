@@ -14,6 +14,9 @@ can = pytest.importorskip("can")
 pytest.importorskip("hybrid_hil.hil.experiment")
 from hybrid_hil.drivers.contract import load_contract  # noqa: E402
 from hybrid_hil.hil.experiment import experiment_text  # noqa: E402
+from hybrid_hil.hil.replay import hooks  # noqa: E402
+
+HOOKS = hooks()
 
 T0 = 1_700_000_000_000_000_000
 RATE = 1000
@@ -57,7 +60,7 @@ def log(tmp_path_factory):
 
 
 def test_load_builds_arrays_in_experiment_time(log):
-    rep = replay.load(log)
+    rep = replay.load(log, hooks=HOOKS)
     assert rep.experiment is not None and rep.experiment.name == "fig7"
     c = rep.arrays["controller"]
     assert c["f"].shape == (CYCLES, 2) and c["t_exp"][0] == -0.5 and c["t_exp"][SETTLE] == 0.0
@@ -65,7 +68,7 @@ def test_load_builds_arrays_in_experiment_time(log):
 
 
 def test_summary(log):
-    s = replay.summarize(replay.load(log))
+    s = replay.summarize(replay.load(log, hooks=HOOKS))
     json.dumps(s)  # JSON-able as it is
     assert s["run"]["version"] == "0.0.test" and s["experiment"]["name"] == "fig7"
     assert s["duration_s"] == pytest.approx((CYCLES - 1) / RATE)
@@ -85,7 +88,7 @@ def test_summary(log):
 
 
 def test_metrics_are_logs_metrics_on_the_recorded_arrays(log):
-    m = replay.summarize(replay.load(log))["metrics"]
+    m = replay.summarize(replay.load(log, hooks=HOOKS))["metrics"]
     assert m["family"] == "fig7"
     t = (np.arange(CYCLES) - SETTLE) / RATE
     f = np.array([f_of(x) for x in t])
@@ -102,9 +105,9 @@ def test_metrics_are_logs_metrics_on_the_recorded_arrays(log):
 
 
 def test_text_summary_and_cli_json(log, capsys):
-    text = replay.format_summary(replay.summarize(replay.load(log)))
+    text = replay.format_summary(replay.summarize(replay.load(log, hooks=HOOKS)))
     assert "/controller/state" in text and "fig7" in text and "Sync: CRC mismatch" in text
-    assert replay.main([str(log), "--json"]) == 0
+    assert replay.main([str(log), "--json"], hooks=HOOKS) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["topics"]["/loop/timing"]["count"] == CYCLES
 
@@ -112,12 +115,12 @@ def test_text_summary_and_cli_json(log, capsys):
 def test_hil_cli_namespace_is_accepted(log, capsys):
     from hybrid_hil.hil.cli import build_parser
     args = build_parser().parse_args(["replay", str(log), "--json"])
-    assert replay.main(args) == 0
+    assert replay.main(args, hooks=HOOKS) == 0
     assert json.loads(capsys.readouterr().out)["metrics"]["family"] == "fig7"
 
 
 def test_csv(log, tmp_path):
-    rep = replay.load(log)
+    rep = replay.load(log, hooks=HOOKS)
     paths = replay.write_csv(rep, tmp_path)
     names = sorted(p.rsplit("/", 1)[-1] for p in paths)
     assert names == sorted(["can_tx.csv", "controller.csv", "timing.csv", "sim_truth.csv", "joint_states.csv",
@@ -142,7 +145,7 @@ def test_csv(log, tmp_path):
 
 
 def test_plots(log, tmp_path):
-    paths = replay.write_plots(replay.load(log), tmp_path)
+    paths = replay.write_plots(replay.load(log, hooks=HOOKS), tmp_path)
     assert sorted(p.rsplit("/", 1)[-1] for p in paths) == ["force.png", "position.png", "timing.png"]
     for p in paths:
         with open(p, "rb") as f:
