@@ -152,6 +152,17 @@ std_msgs/Header header
 string label
 geometry_msgs/Wrench wrench
 """,
+    "hil_msgs/msg/CanFdFrame": """\
+# A CAN FD frame (ros2_socketcan_msgs/FdFrame plus the FD flags); header.frame_id is the CAN channel.
+std_msgs/Header header
+uint32 id
+bool is_extended
+bool is_error
+bool brs  # bit rate switch: the data phase ran at the data bit rate
+bool esi  # error state indicator: the sender was error passive
+uint8 len  # data length in bytes (0..64)
+uint8[] data
+""",
 }
 
 _PRIMITIVES = {
@@ -313,8 +324,8 @@ def _frame_id(frame_id: str) -> tuple[int, bytes]:
     return len(b) + 1, b
 
 
-def enc_frame(frame_id: str) -> Encoder:
-    """can_msgs/msg/Frame from (id, is_rtr, is_extended, is_error, dlc, data)."""
+@lru_cache(maxsize=64)
+def _frame_packer(frame_id: str) -> tuple[Callable, int, bytes]:
     flen, fid = _frame_id(frame_id)
     lay = _Layout()
     lay.header(flen - 1)
@@ -324,13 +335,44 @@ def enc_frame(frame_id: str) -> Encoder:
     lay.prim("?", 1, 1)
     lay.prim("B", 1)
     lay.blob(8)
-    pack = lay.compile().pack
+    return lay.compile().pack, flen, fid
+
+
+def enc_frame(frame_id: str) -> Encoder:
+    """can_msgs/msg/Frame from (id, is_rtr, is_extended, is_error, dlc, data[, channel]).
+
+    ``channel`` (optional 7th item, str; None = absent) overrides the header
+    frame_id for that frame (python-can's ``msg.channel``)."""
+    pack, flen, fid = _frame_packer(frame_id)
     H = CDR_LE_HEADER
 
     def encode(t_ns: int, p: tuple) -> bytes:
         if len(p[5]) > 8:
             raise ValueError(f"data: {len(p[5])} bytes, can_msgs/Frame holds at most 8")
+        if len(p) > 6 and p[6] is not None:
+            pk, fl, fi = _frame_packer(str(p[6]))
+            return pk(H, t_ns // _NS, t_ns % _NS, fl, fi, p[0], p[1], p[2], p[3], p[4], p[5])
         return pack(H, t_ns // _NS, t_ns % _NS, flen, fid, p[0], p[1], p[2], p[3], p[4], p[5])
+
+    return encode
+
+
+def enc_fd_frame(frame_id: str) -> Encoder:
+    """hil_msgs/msg/CanFdFrame from (id, is_extended, is_error, brs, esi, data[, channel])."""
+
+    def encode(t_ns: int, p: tuple) -> bytes:
+        data = bytes(p[5])
+        if len(data) > 64:
+            raise ValueError(f"data: {len(data)} bytes, a CAN FD frame holds at most 64")
+        b = _Buf()
+        b.header(t_ns, frame_id if len(p) < 7 or p[6] is None else str(p[6]))
+        b.pack("I", 4, p[0])
+        for flag in (p[1], p[2], p[3], p[4]):
+            b.u8(1 if flag else 0)
+        b.u8(len(data))
+        b.pack("I", 4, len(data))
+        b.b += data
+        return bytes(b.b)
 
     return encode
 
@@ -618,6 +660,25 @@ def dec_frame(data: bytes) -> tuple:
     return (v[5], v[6], v[7], v[8], dlc, b"" if v[6] else v[10][:dlc])
 
 
+def dec_fd_frame(data: bytes) -> tuple:
+    r = _Rd(data)
+    r.header()
+    cid = r.prim("I", 4)[0]
+    ext, err, brs, esi, n = r.prim("B", 1, 5)
+    d = r.seq("B", 1)
+    return (cid, bool(ext), bool(err), bool(brs), bool(esi), bytes(d)[:n])
+
+
+def header_frame_id(data: bytes) -> str:
+    """The std_msgs/Header frame_id of a stamped message (CAN frames: the channel)."""
+    r = _Rd(data)
+    r.p += 8
+    try:
+        return r.string()
+    except (struct.error, UnicodeDecodeError) as exc:
+        raise DecodeError(f"header frame_id: {exc}") from None
+
+
 def dec_joint_state(data: bytes) -> tuple:
     r = _Rd(data)
     r.header()
@@ -688,6 +749,7 @@ def dec_diagnostic_array(data: bytes) -> tuple:
 
 ENCODERS: dict[str, Callable[[str], Encoder]] = {
     "can_msgs/msg/Frame": enc_frame,
+    "hil_msgs/msg/CanFdFrame": enc_fd_frame,
     "sensor_msgs/msg/JointState": enc_joint_state,
     "geometry_msgs/msg/WrenchStamped": enc_wrench_stamped,
     "hil_msgs/msg/GaugeCounts": enc_gauge_counts,
@@ -702,6 +764,7 @@ ENCODERS: dict[str, Callable[[str], Encoder]] = {
 
 DECODERS: dict[str, Decoder] = {
     "can_msgs/msg/Frame": _safe(dec_frame),
+    "hil_msgs/msg/CanFdFrame": _safe(dec_fd_frame),
     "sensor_msgs/msg/JointState": _safe(dec_joint_state),
     "geometry_msgs/msg/WrenchStamped": _safe(dec_wrench_stamped),
     "hil_msgs/msg/GaugeCounts": _safe(dec_gauge_counts),

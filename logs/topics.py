@@ -16,6 +16,8 @@ key            topic                        type                                
 =============  ===========================  =====================================  ============================================
 can_rx         /can/rx                      can_msgs/msg/Frame                     (id, is_rtr, is_extended, is_error, dlc, data)
 can_tx         /can/tx                      can_msgs/msg/Frame                     same; frames the controller (or node) sent
+canfd_rx       /can/fd/rx                   hil_msgs/msg/CanFdFrame                (id, is_extended, is_error, brs, esi, data)
+canfd_tx       /can/fd/tx                   hil_msgs/msg/CanFdFrame                same; CAN FD frames sent
 joint_states   /joint_states                sensor_msgs/msg/JointState             (names, position, velocity, effort)
 joint_commands /joint_commands              sensor_msgs/msg/JointState             (names, (), (), tau): commanded torques as effort
 wrench         /wrist/wrench                geometry_msgs/msg/WrenchStamped        (fx, fy, fz, mx, my, mz): sensed, sensor frame {H}
@@ -35,8 +37,15 @@ Details:
 
 - CAN frames: ``id`` the arbitration ID (int), flags bools, ``dlc`` int 0..8,
   ``data`` bytes/bytearray of at most 8 bytes (decoded back as ``bytes`` of
-  length ``dlc``; empty for remote frames).  Classic CAN only: can_msgs/Frame
-  has 8 data bytes.
+  length ``dlc``; empty for remote frames).  can_msgs/Frame has 8 data bytes:
+  CAN FD frames go to ``canfd_rx``/``canfd_tx`` (``brs`` bit rate switch,
+  ``esi`` error state indicator, ``data`` 0..64 bytes).  Both accept an
+  optional 7th item, the CAN channel (str), written as the header frame_id
+  of that frame; without it the recorder's frame_id for the topic is used.
+- Direction: ``*_rx`` are frames this recorder received from the bus
+  (whoever sent them: python-can marks frames of another process on the same
+  host ``is_rx=False``, they are still received here), ``*_tx`` frames this
+  process sent.
 - ControllerState: ``tick`` int; each other entry a length-N float sequence in
   {C} (S, x_d, f_d, x, f, x_e, f_e) or one per joint (tau_p, tau_f, tau).
   ``S`` is the diagonal of the compliance selection matrix (eq 15): 1 = force
@@ -69,6 +78,10 @@ TOPICS: dict[str, Topic] = {t.key: t for t in (
           "(id, is_rtr, is_extended, is_error, dlc, data)"),
     Topic("can_tx", "/can/tx", "can_msgs/msg/Frame", "can0",
           "(id, is_rtr, is_extended, is_error, dlc, data)"),
+    Topic("canfd_rx", "/can/fd/rx", "hil_msgs/msg/CanFdFrame", "can0",
+          "(id, is_extended, is_error, brs, esi, data)"),
+    Topic("canfd_tx", "/can/fd/tx", "hil_msgs/msg/CanFdFrame", "can0",
+          "(id, is_extended, is_error, brs, esi, data)"),
     Topic("joint_states", "/joint_states", "sensor_msgs/msg/JointState", "",
           "(names, position, velocity, effort)"),
     Topic("joint_commands", "/joint_commands", "sensor_msgs/msg/JointState", "",
@@ -96,6 +109,7 @@ TOPIC_BY_NAME: dict[str, Topic] = {t.topic: t for t in TOPICS.values()}
 # Field names of each payload tuple, for CSV columns and dict views (units in brackets).
 FIELDS: dict[str, tuple[str, ...]] = {
     "can_msgs/msg/Frame": ("id", "is_rtr", "is_extended", "is_error", "dlc", "data"),
+    "hil_msgs/msg/CanFdFrame": ("id", "is_extended", "is_error", "brs", "esi", "data"),
     "sensor_msgs/msg/JointState": ("name", "position", "velocity", "effort"),
     "geometry_msgs/msg/WrenchStamped": ("fx [N]", "fy [N]", "fz [N]", "mx [N*m]", "my [N*m]", "mz [N*m]"),
     "hil_msgs/msg/GaugeCounts": ("counts",),

@@ -242,8 +242,12 @@ def test_can_io_reader_yields_the_frames_written(tmp_path):
         canio.MCAPReader(p, direction="up")
     with pytest.raises(ValueError, match="append"):
         canio.MCAPWriter(tmp_path / "x.mcap", append=True)
+    # CAN FD frames have their own topic and type now (issue 17); a classic frame cannot hold 9 bytes
+    assert canio.to_payload(can.Message(arbitration_id=1, is_fd=True, data=bytes(12)))[0] == "canfd"
+    bad = can.Message(arbitration_id=1, data=bytes(8))
+    bad.data = bytearray(9)
     with pytest.raises(ValueError, match="data"):
-        canio.to_payload(can.Message(arbitration_id=1, is_fd=True, data=bytes(12)))
+        canio.to_payload(bad)
 
 
 def test_can_logger_and_logreader_dispatch_by_suffix(tmp_path, monkeypatch):

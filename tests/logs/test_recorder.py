@@ -24,6 +24,8 @@ T0 = 1_700_000_000_000_000_000
 SAMPLES = {
     "can_rx": (0x181, False, False, False, 8, bytes(range(1, 9))),
     "can_tx": (0x201, False, True, False, 3, b"\x01\x02\x03"),
+    "canfd_rx": (0x18FF_0001, True, False, True, False, bytes(range(64))),
+    "canfd_tx": (0x123, False, False, False, True, bytes(range(12))),
     "joint_states": (("q1", "q2"), (0.25, 0.5), (-0.1, 0.2), (1.5, -2.5)),
     "joint_commands": (("q1", "q2"), (), (), (3.0, -4.0)),
     "wrench": (1.0, -2.0, 0.0, 0.0, 0.0, 0.125),

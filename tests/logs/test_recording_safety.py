@@ -10,6 +10,7 @@ import struct
 import subprocess
 import sys
 import threading
+import time
 import tracemalloc
 
 import pytest
@@ -127,22 +128,24 @@ def test_without_backpressure_drops_are_counted_recorded_and_reported(tmp_path, 
 
 
 def test_a_killed_files_overflow_events_still_say_incomplete(tmp_path):
-    f = SlowFile(0.002)
-    rec = Recorder(f, queue_size=8, chunk_size=1024, batch=4).start()
+    """No hil.close record (SIGKILL): the recorder's overflow events alone make the file incomplete."""
+    f = SlowFile(0.001)
+    rec = Recorder(f, queue_size=8, chunk_size=1024, batch=4, flush_interval_s=0.01).start()
     for i in range(2000):
         rec.put("timing", T0 + i, TIMING)
-    rec._report_drops(force=True)
-    rec.put("timing", T0 + 5000, TIMING)
-    while rec.queued:
-        threading.Event().wait(0.01)
-    rec._file.close_chunk()
-    data = bytes(f.buf)   # no close(): what a SIGKILL leaves
-    rec._accepting = False
+    deadline = time.monotonic() + 20
+    while (rec.queued or rec._drops_pending) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    time.sleep(0.2)                      # the writer closes the open chunk after flush_interval_s
+    data = bytes(f.buf)                  # what a SIGKILL now would leave
+    rec.close()
+    assert rec.dropped > 0
     p = tmp_path / "killed.mcap"
     p.write_bytes(data)
     r = LogReader(p)
     list(r)
-    assert r.report.recorder_dropped > 0 and not r.report.complete
+    assert "hil.close" not in r.metadata
+    assert r.report.recorder_dropped == rec.dropped and not r.report.complete
 
 
 # -- disk full ----------------------------------------------------------------------
