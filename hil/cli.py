@@ -90,6 +90,9 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--export", metavar="FILE", help="write the CAN frames as .asc, .blf or .log")
     rep.add_argument("--rerun", action="store_true", help="feed the recorded sensor frames through the controller offline")
     rep.add_argument("--bus", action="store_true", help="replay the recorded frames onto the bus given by -i/-c/-b")
+    rep.add_argument("--direction", choices=("rx", "tx", "both"), default="rx",
+                     help="with --bus: the frames the recorder received (rx, default), sent (tx), or both")
+    rep.add_argument("--speed", type=float, default=1.0, help="with --bus: replay speed factor (default 1)")
     add_bus_arguments(rep)
     return parser
 

@@ -148,8 +148,11 @@ def main(args) -> int:
                                                "rate_hz": exp.rate_hz, "clock": exp.clock if not external else "device"})
             # lockstep: the simulated clock waits for the recorder rather than drop (back-pressure);
             # the default name is made unique, an explicit --out is never overwritten
+            # CAN frames are labelled with the bus's channel (the embedded rig's internal bus: "can0")
+            channel = str((bus_kwargs or {}).get("channel") or "can0")
             recorder = Recorder(out_path, meta, att, backpressure=exp.clock == "lockstep" and not external,
-                                unique=not args.out, on_error=warn).start()
+                                unique=not args.out, on_error=warn,
+                                frame_ids={"can_rx": channel, "can_tx": channel}).start()
             out_path = recorder.path
         # --- the bus and the device
         holder = {}

@@ -194,7 +194,7 @@ def e2e_from_frames(rep: Replay) -> dict[str, dict[str, dict[str, int]]]:
         return {}
     contract = load_contract()
     out: dict[str, dict[str, dict[str, int]]] = {}
-    for key in ("can_rx", "can_tx"):
+    for key in ("can_rx", "can_tx"):   # the bus contract is classic CAN (FD frames: not classified)
         receivers: dict[int, Any] = {}
         unknown = 0
         for _, (cid, rtr, ext, err, dlc, data) in rep.messages.get(key, ()):
@@ -456,18 +456,40 @@ def write_csv(rep: Replay, out_dir: str | os.PathLike) -> list[str]:
 
 # -- plots ----------------------------------------------------------------------
 
-def write_plots(rep: Replay, out_dir: str | os.PathLike) -> list[str]:
-    """PNGs: force.png and position.png against setpoints (Figs 7-10 style), timing.png histograms."""
+def write_plots(rep: Replay, out_dir: str | os.PathLike, figures: list | None = None) -> list[str]:
+    """PNGs: force.png and position.png against setpoints (Figs 7-10 style), timing.png histograms.
+
+    Sampled signals are drawn as steps (a value holds until the next sample:
+    at 10 Hz a setpoint step is a step, not a ramp).  The force's 12 Hz
+    zero-phase low-pass is drawn when the rate is above 24 Hz; at or below
+    it the sampled signal has nothing above 12 Hz and the line is the signal
+    itself (said in the legend).  In lockstep the wake-up lateness panel says
+    why it has nothing (the simulated clock starts every cycle on time) and
+    the per-cycle compute time is plotted against the cycle instead.
+    ``figures``: a list to receive the matplotlib figures, left open (tests).
+    """
     try:
         import matplotlib
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
+        from matplotlib.ticker import FuncFormatter, NullFormatter
     except ImportError:
         raise ReplayError("--plot needs matplotlib (pip install hybrid-hil[plot])") from None
     os.makedirs(out_dir, exist_ok=True)
     written: list[str] = []
+
+    def save(fig: Any, name: str) -> None:
+        p = os.path.join(os.fspath(out_dir), name)
+        fig.savefig(p, dpi=120)
+        if figures is None:
+            plt.close(fig)
+        else:
+            figures.append(fig)
+        written.append(p)
+
     c = rep.arrays.get("controller")
     name = rep.run.get("experiment", os.path.basename(rep.path))
+    steps = {"drawstyle": "steps-post"}
     if c is not None and c["tick"].size >= 2:
         t = c.get("t_exp", c["t"])
         xlabel = "t [s] (experiment time)" if "t_exp" in c else "t [s] from the first message"
@@ -475,42 +497,43 @@ def write_plots(rep: Replay, out_dir: str | os.PathLike) -> list[str]:
         sel = c["S"][-1] if c["S"].size else np.ones(n)
         fs = 1.0 / float(np.median(np.diff(t))) if t.size > 1 and np.median(np.diff(t)) > 0 else 0.0
         # force: the force-controlled axes (S = 1), raw and 12 Hz zero-phase low-pass, with F_d
-        fig, axs = plt.subplots(max(1, int(np.sum(sel > 0.5))) or 1, 1, figsize=(8, 3.2 * max(1, int(np.sum(sel > 0.5)))),
-                                squeeze=False)
+        nf = max(1, int(np.sum(sel > 0.5)))
+        fig, axs = plt.subplots(nf, 1, figsize=(8, 3.2 * nf), squeeze=False)
         row = 0
         for i in range(n):
             if sel[i] <= 0.5:
                 continue
             ax = axs[row][0]
             row += 1
-            ax.plot(t, c["f"][:, i], color="0.75", lw=0.6, label=f"sensed C-{_axes(n)[i]} force (raw)")
+            ax.plot(t, c["f"][:, i], color="0.75", lw=0.6, label=f"sensed C-{_axes(n)[i]} force (raw)", **steps)
             if fs > 24.0 and t.size > 12:
                 ax.plot(t, metrics.lowpass_zero_phase(c["f"][:, i], fs, 12.0), color="C0", lw=1.4,
                         label="sensed, 12 Hz zero-phase low-pass")
-            ax.plot(t, c["f_d"][:, i], color="k", lw=1.0, ls="--", label="setpoint F_d")
+            else:
+                ax.plot(t, c["f"][:, i], color="C0", lw=1.4, label=f"sensed; at {fs:.3g} Hz nothing above 12 Hz: "
+                                                                   "no low-pass needed", **steps)
+            ax.plot(t, c["f_d"][:, i], color="k", lw=1.0, ls="--", label="setpoint F_d", **steps)
             ax.set_ylabel(f"C-{_axes(n)[i]} force [N]")
             ax.grid(alpha=0.3)
             ax.legend(loc="best", fontsize=8)
         axs[-1][0].set_xlabel(xlabel)
         axs[0][0].set_title(f"{name}: force")
         fig.tight_layout()
-        p = os.path.join(os.fspath(out_dir), "force.png")
-        fig.savefig(p, dpi=120)
-        plt.close(fig)
-        written.append(p)
+        save(fig, "force.png")
         # position: every axis against its setpoint (position-controlled ones are the tracked ones)
         fig, axs = plt.subplots(n, 1, figsize=(8, 2.8 * n), squeeze=False, sharex=True)
         truth = rep.arrays.get("sim_truth")
         for i in range(n):
             ax = axs[i][0]
-            ax.plot(t, c["x"][:, i] * 1e3, color="C1", lw=1.2, label=f"C-{_axes(n)[i]} position")
+            ax.plot(t, c["x"][:, i] * 1e3, color="C1", lw=1.2, label=f"C-{_axes(n)[i]} position", **steps)
             if sel[i] <= 0.5:
-                ax.plot(t, c["x_d"][:, i] * 1e3, color="k", lw=1.0, ls="--", label="setpoint X_d")
+                ax.plot(t, c["x_d"][:, i] * 1e3, color="k", lw=1.0, ls="--", label="setpoint X_d", **steps)
             if i == 0 and truth is not None and truth["surface"].size and "t_exp" in c:
                 # the surface plane, base x -> {C} x (same orientation; origin x from the config)
                 ox = float(rep.experiment.frame.origin[0]) if rep.experiment is not None else 0.0
                 tt = _truth_time(rep, truth)
-                ax.plot(tt, (truth["surface"] - ox) * 1e3, color="C2", lw=0.8, ls=":", label="surface (truth)")
+                ax.plot(tt, (truth["surface"] - ox) * 1e3, color="C2", lw=0.8, ls=":", label="surface (truth)",
+                        **steps)
             ax.set_ylabel(f"C-{_axes(n)[i]} [mm]" + (" (force ctl)" if sel[i] > 0.5 else ""))
             ax.ticklabel_format(axis="y", useOffset=False)
             ax.grid(alpha=0.3)
@@ -518,28 +541,35 @@ def write_plots(rep: Replay, out_dir: str | os.PathLike) -> list[str]:
         axs[-1][0].set_xlabel(xlabel)
         axs[0][0].set_title(f"{name}: position")
         fig.tight_layout()
-        p = os.path.join(os.fspath(out_dir), "position.png")
-        fig.savefig(p, dpi=120)
-        plt.close(fig)
-        written.append(p)
+        save(fig, "position.png")
     ta = rep.arrays.get("timing")
     if ta is not None and ta["tick"].size >= 2:
+        lockstep = rep.run.get("clock") == "lockstep" or not np.any(ta["lateness_ns"])
+        counts = FuncFormatter(lambda v, _pos: f"{v:g}")   # 1, 10, 100: not 10^0 or 2x10^0
         fig, axs = plt.subplots(2, 2, figsize=(10, 6))
         for ax, (k, label) in zip(axs.flat, (("period_ns", "period"), ("lateness_ns", "wake-up lateness"),
                                              ("compute_ns", "compute (frames in -> command)"),
                                              ("sync_to_cmd_ns", "SYNC -> command"))):
+            if k == "lateness_ns" and lockstep:
+                v = ta["compute_ns"] / 1e3
+                ax.plot(ta["tick"], v, color="C0", lw=0.5, **steps)
+                ax.set_xlabel("cycle")
+                ax.set_ylabel("compute [us]")
+                ax.set_title("lockstep: no wake-up lateness (the simulated clock starts every cycle on time);\n"
+                             "compute time per cycle instead", fontsize=8)
+                continue
             v = ta[k][1:] / 1e3 if k == "period_ns" else ta[k] / 1e3
             ax.hist(v, bins=100, color="C0")
             ax.set_yscale("log")
+            ax.yaxis.set_major_formatter(counts)
+            ax.yaxis.set_minor_formatter(NullFormatter())
+            ax.set_ylabel("cycles")
             ax.set_xlabel(f"{label} [us]")
             ax.axvline(float(np.percentile(v, 99)), color="C3", lw=0.8, ls="--", label="p99")
             ax.legend(fontsize=8)
-        fig.suptitle(f"{name}: loop timing ({ta['tick'].size} cycles)")
+        fig.suptitle(f"{name}: loop timing ({ta['tick'].size} cycles{', lockstep' if lockstep else ''})")
         fig.tight_layout()
-        p = os.path.join(os.fspath(out_dir), "timing.png")
-        fig.savefig(p, dpi=120)
-        plt.close(fig)
-        written.append(p)
+        save(fig, "timing.png")
     return written
 
 
@@ -555,8 +585,11 @@ def _truth_time(rep: Replay, truth: dict[str, np.ndarray]) -> np.ndarray:
 def replay_to_bus(path: str | os.PathLike, bus: Any, direction: str = "rx", speed: float = 1.0,
                   should_stop: Callable[[], bool] | None = None, sleep: Callable[[float], None] = time.sleep,
                   clock: Callable[[], float] = time.perf_counter) -> int:
-    """Send the recorded frames (default: those the recorder saw arrive) at their recorded spacing."""
-    from hybrid_hil.logs.canio import FRAME_TYPE, to_message
+    """Send the recorded frames (default: those the recorder saw arrive) at their recorded spacing.
+
+    ``direction``: "rx" the frames the recorder received, "tx" those it sent,
+    "both".  CAN FD frames are sent as CAN FD frames."""
+    from hybrid_hil.logs.canio import FD_FRAME_TYPE, FRAME_TYPES, to_message
     if not speed > 0:
         raise ReplayError(f"speed: {speed} must be > 0")
     if direction not in ("rx", "tx", "both"):
@@ -565,7 +598,7 @@ def replay_to_bus(path: str | os.PathLike, bus: Any, direction: str = "rx", spee
     start = 0.0
     t_first = None
     for m in LogReader(path):
-        if m.msg_type != FRAME_TYPE:
+        if m.msg_type not in FRAME_TYPES or not isinstance(m.data, tuple):
             continue
         is_rx = not m.topic.endswith("/tx")
         if (direction == "rx" and not is_rx) or (direction == "tx" and is_rx):
@@ -578,7 +611,7 @@ def replay_to_bus(path: str | os.PathLike, bus: Any, direction: str = "rx", spee
         wait = due - clock()
         if wait > 0:
             sleep(wait)
-        bus.send(to_message(m.log_time, m.data, is_rx=is_rx))
+        bus.send(to_message(m.log_time, m.data, is_rx=is_rx, fd=m.msg_type == FD_FRAME_TYPE))
         n += 1
     return n
 

@@ -203,3 +203,54 @@ def test_nothing_readable_exits_non_zero(tmp_path, capsys):
     assert replay.main([str(bad)]) == 1
     assert "nothing readable" in capsys.readouterr().err
     assert replay.main([str(tmp_path / "missing.mcap")]) == 1
+
+
+def _slow_log(path, rate=10, clock="lockstep"):
+    text, _ = experiment_text("fig7")
+    settle = round(0.5 * rate)
+    with Recorder(path, {"experiment": "fig7", "overrides": f"rate_hz={rate}", "clock": clock},
+                  {"config.yaml": text}, threaded=False) as rec:
+        for k in range(settle + 3 * rate):
+            t = T0 + k * round(1e9 / rate)
+            te = (k - settle) / rate
+            fd = 5.0 if te >= 0.2 else 0.0
+            rec.put("controller", t, (k, (1.0, 0.0), (0.0, 0.30), (fd, 0.0), (0.7, 0.3), (0.9 * fd, 0.0),
+                                      (0.0, 0.0), (0.1 * fd, 0.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0)))
+            rec.put("timing", t, (k, round(1e9 / rate), 0 if clock == "lockstep" else 1000 + k, 40_000 + k,
+                                  90_000, 0, 0))
+    return path
+
+
+@pytest.mark.parametrize("rate", [10, 1000])
+def test_plots_draw_samples_as_steps_with_the_12_hz_line(tmp_path, rate):
+    rep = replay.load(_slow_log(tmp_path / "slow.mcap", rate=rate), hooks=HOOKS)
+    assert rep.experiment.rate_hz == rate
+    figs: list = []
+    replay.write_plots(rep, tmp_path / "plots", figures=figs)
+    force = figs[0].axes[0]
+    lines = {ln.get_label(): ln for ln in force.get_lines()}
+    assert lines["setpoint F_d"].get_drawstyle() == "steps-post"
+    twelve = [lb for lb in lines if "12 Hz" in lb]
+    assert len(twelve) == 1 and (("no low-pass" in twelve[0]) == (rate <= 24))
+    import matplotlib.pyplot as plt
+    for f in figs:
+        plt.close(f)
+
+
+@pytest.mark.parametrize("clock", ["lockstep", "wall"])
+def test_timing_plot_lateness_panel_and_count_labels(tmp_path, clock):
+    rep = replay.load(_slow_log(tmp_path / "t.mcap", rate=1000, clock=clock), hooks=HOOKS)
+    figs: list = []
+    replay.write_plots(rep, tmp_path / "plots", figures=figs)
+    timing = figs[-1]
+    lateness = timing.axes[1]
+    if clock == "lockstep":
+        assert "lockstep" in lateness.get_title() and lateness.get_lines()[0].get_ydata().size == 3500
+    else:
+        assert lateness.get_yscale() == "log" and lateness.get_xlabel().startswith("wake-up lateness")
+    period = timing.axes[0]
+    fmt = period.yaxis.get_major_formatter()
+    assert [fmt(v, 0) for v in (1, 2, 10, 100)] == ["1", "2", "10", "100"]
+    import matplotlib.pyplot as plt
+    for f in figs:
+        plt.close(f)
