@@ -205,8 +205,9 @@ def _recorder(args):
     path = args.record or str(Path("runs") / f"calibrate-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     meta, att = run_description(experiment="calibrate", extra={"session": "calibrate"})
-    args.record = path
-    return Recorder(path, meta, att).start()
+    rec = Recorder(path, meta, att, unique=not args.record).start()   # a default name is made unique
+    args.record = rec.path
+    return rec
 
 
 def _finish(args, cal: cal_mod.Calibration, t0: float) -> int:
