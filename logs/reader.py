@@ -223,6 +223,7 @@ class LogReader:
         self._data_end_at = -1
         self._data_crc = 0
         self._event_drops = 0
+        self._event_cids: set[int] = set()
 
     def __iter__(self) -> Iterator[LogMessage]:
         return self._scan(skip_chunks=False)
@@ -265,6 +266,8 @@ class LogReader:
         self.channels[cid] = ChannelInfo(cid, topic, msg_type, enc, meta, key)
         dec = ros2.DECODERS.get(msg_type) if (self.decode and enc == "cdr") else None
         self._decoders[cid] = dec
+        if key == "events":
+            self._event_cids.add(cid)
         want = self._want
         self._wanted[cid] = want is None or topic in want or (key is not None and key in want)
 
@@ -329,6 +332,16 @@ class LogReader:
             raise FormatError("chunk fails its CRC")
         return records
 
+    def _recorder_event(self, payload: tuple) -> None:
+        """The recorder's own overflow events: a file without hil.close still says what was dropped."""
+        if payload[1] == "recorder" and payload[2].startswith("queue overflow: dropped "):
+            try:
+                self._event_drops += int(payload[2].split()[3])
+            except (IndexError, ValueError):
+                return
+            if self._event_drops > self.report.recorder_dropped:
+                self.report.recorder_dropped = self._event_drops
+
     def _message(self, cid: int, seq: int, t: int, pub: int, data: bytes) -> LogMessage | None:
         ch = self.channels.get(cid)
         rep = self.report
@@ -344,13 +357,8 @@ class LogReader:
             except ros2.DecodeError:
                 rep.undecodable += 1
                 return None
-            if ch.key == "events" and payload[1] == "recorder" and payload[2].startswith("queue overflow: dropped "):
-                try:
-                    self._event_drops += int(payload[2].split()[3])
-                except (IndexError, ValueError):
-                    pass
-                if self._event_drops > rep.recorder_dropped:
-                    rep.recorder_dropped = self._event_drops
+            if cid in self._event_cids:
+                self._recorder_event(payload)
         else:
             payload = data
         rep.messages += 1
@@ -364,21 +372,23 @@ class LogReader:
         p = 0
         n = len(records)
         unpack_msg = _MSG.unpack_from
+        unpack_rec = _REC.unpack_from
         message = self._message
         rep = self.report
+        data_off = _DATA
         while p + 9 <= n:
-            op, length = _REC.unpack_from(records, p)
+            op, length = unpack_rec(records, p)
             end = p + 9 + length
             if end > n:
                 raise FormatError("record runs past the end of its chunk")
-            if op == _OP_MESSAGE:
-                if end < p + _DATA:
+            if op == 5:  # Opcode.MESSAGE
+                if length < 22:
                     raise FormatError("message record shorter than its header")
                 if count_only:
                     rep.messages += 1
                 else:
                     _, _, cid, seq, t, pub = unpack_msg(records, p)
-                    m = message(cid, seq, t, pub, records[p + _DATA:end])
+                    m = message(cid, seq, t, pub, records[p + data_off:end])
                     if m is not None:
                         yield m
             elif op == _OP_SCHEMA:
