@@ -34,8 +34,10 @@ How frames are filed:
 - a frame that cannot be recorded is counted (``unrecorded``) and reported
   through ``on_error`` (a logged warning): it never ends the recording.
 
-Appending to an MCAP file is refused (``append=True`` raises ValueError):
-the summary and footer at its end would have to be rewritten.
+``append=True`` continues a finished recording: its summary is read, the
+file is cut at its data end, new chunks follow, and a new summary lists old
+and new (the same channels go on, sequence numbers continue).  A file
+without a footer (killed, cut) cannot be appended to (ValueError, one line).
 
 ``export_frames(log, "run.asc")`` writes the recorded frames through
 python-can's own writers (.asc, .blf, .log, .csv, .trc, ...), channel included.
@@ -52,7 +54,7 @@ from can.io.generic import MessageReader, MessageWriter
 
 from hybrid_hil.logs import ros2
 from hybrid_hil.logs.reader import LogReader, ReadReport
-from hybrid_hil.logs.recorder import Recorder
+from hybrid_hil.logs.recorder import Recorder, RecorderError
 
 FRAME_TYPE = "can_msgs/msg/Frame"
 FD_FRAME_TYPE = "hil_msgs/msg/CanFdFrame"
@@ -119,19 +121,22 @@ class MCAPWriter(MessageWriter):
     for frames whose ``msg.channel`` is None (default: none).  ``use_is_rx``:
     file by ``msg.is_rx`` rather than as received (see the module docstring).
     Extra ``metadata`` (dict) goes into the file's ``hil`` record.
-    ``append=True`` is refused (ValueError).
+    ``append=True`` continues a finished file (see the module docstring).
     """
 
     def __init__(self, file: Any, append: bool = False, channel: Any = None,
                  metadata: dict[str, str] | None = None, use_is_rx: bool = False, **kwargs: Any) -> None:
-        if append:
-            raise ValueError("append: MCAP recordings cannot be appended to (the summary and footer "
-                             "at the end would have to be rewritten); write a new file")
+        if append and not isinstance(file, (str, os.PathLike)):
+            raise ValueError("append: appending needs a path (the summary at the end is read and rewritten)")
         if not isinstance(file, (str, os.PathLike)) and "b" not in getattr(file, "mode", "b"):
             raise ValueError("file: MCAP is binary: open the file with 'wb'")
         meta = {"writer": "hybrid_hil.logs.canio.MCAPWriter", **(metadata or {})}
-        self._rec = Recorder(file, meta, threaded=False, overwrite=True, on_error=self._recording_failed)
-        self._rec.start()
+        self._rec = Recorder(file, meta, threaded=False, overwrite=True, append=append,
+                             on_error=self._recording_failed)
+        try:
+            self._rec.start()
+        except RecorderError as exc:
+            raise ValueError(f"file: {exc}") from None
         self.path = self._rec.path
         self.file = self._rec.file
         self._default_channel = None if channel is None else channel_label(channel)

@@ -263,6 +263,21 @@ def parse_statistics(body: Any) -> int:
     return _u(_U64, body, 0, "statistics")[0]
 
 
+def parse_statistics_full(body: Any) -> tuple[int, int, int, int, int, int, int, int, dict[int, int]]:
+    """(message count, schema count, channel count, attachment count, metadata count, chunk count,
+    message start time, message end time, channel message counts)."""
+    st = struct.Struct("<QHIIIIQQ")
+    fields = _u(st, body, 0, "statistics")
+    (n,) = _u(_U32, body, st.size, "statistics channel counts")
+    p = st.size + 4
+    _need(body, p + n, "statistics channel counts")
+    counts: dict[int, int] = {}
+    for q in range(p, p + n - n % 10, 10):
+        cid, c = struct.unpack_from("<HQ", body, q)
+        counts[cid] = c
+    return (*fields, counts)
+
+
 def parse_data_end(body: Any) -> int:
     return _u(_U32, body, 0, "data end")[0]
 

@@ -149,7 +149,8 @@ class Recorder:
     """Records the run to ``path`` (MCAP, ros2 profile), off the caller's thread.
 
     ``path``: a file path (created exclusively; ``unique=True`` picks a free
-    ``NAME-2.mcap`` ... if it exists, ``overwrite=True`` truncates instead), a
+    ``NAME-2.mcap`` ... if it exists, ``overwrite=True`` truncates instead,
+    ``append=True`` continues a finished recording), a
     binary file object, or None (no file: only the sinks get the messages).
     ``metadata`` goes into the ``hil`` metadata record and ``attachments``
     (name -> bytes or str) into attachments, both at the start of the file
@@ -169,7 +170,7 @@ class Recorder:
                  queue_size: int = 65536, chunk_size: int = 64 * 1024, flush_interval_s: float = 0.05,
                  frame_ids: Mapping[str, str] | None = None, topics: Mapping[str, Topic] = TOPICS,
                  batch: int = 256, poll_s: float = 0.005, zstd_level: int = 3, backpressure: bool = False,
-                 unique: bool = False, overwrite: bool = False,
+                 unique: bool = False, overwrite: bool = False, append: bool = False,
                  on_error: Callable[[str], None] | None = _stderr_warning) -> None:
         if queue_size < 1:
             raise ValueError(f"queue_size: {queue_size} must be >= 1")
@@ -201,6 +202,7 @@ class Recorder:
         self._zstd_level = zstd_level
         self._unique = unique
         self._overwrite = overwrite
+        self._append = append
         self._batch = batch
         self._poll = poll_s
         self._q: deque = deque()
@@ -238,7 +240,8 @@ class Recorder:
         if self._target is not None:
             f = McapFile(self._target, library=f"hybrid-hil {package_version()}", profile=PROFILE,
                          chunk_size=self._chunk_size, flush_interval_s=self._flush_interval,
-                         zstd_level=self._zstd_level, unique=self._unique, overwrite=self._overwrite)
+                         zstd_level=self._zstd_level, unique=self._unique, overwrite=self._overwrite,
+                         append=self._append)
             self._file = f
             self.path = f.path
             now = time.time_ns()
@@ -471,6 +474,8 @@ class Recorder:
                 sid = self._schema_ids[topic.msg_type] = f.add_schema(topic.msg_type, SCHEMA_ENCODING, text.encode())
             cid = f.add_channel(topic.topic, MESSAGE_ENCODING, sid, {"key": key})
         ch = self._channels[key] = _Channel(cid, ros2.ENCODERS[topic.msg_type](self._frame_ids[key]), topic, key)
+        if f is not None:
+            ch.seq = f.channel_counts.get(cid, 0)   # 0, or where an appended-to file's channel left off
         for sink in list(self._sinks):
             self._sink_call(sink, "add_channel", topic.topic, topic.msg_type, text, MESSAGE_ENCODING)
         return ch

@@ -22,6 +22,7 @@ data-section CRC, which the official Go/C++ writers write too.
 from __future__ import annotations
 
 import os
+import struct
 import time
 import zlib
 from typing import Any, BinaryIO, Mapping
@@ -79,13 +80,22 @@ class McapFile:
     def __init__(self, target: str | os.PathLike | BinaryIO, library: str, profile: str = "",
                  chunk_size: int = 64 * 1024, flush_interval_s: float = 0.05, zstd_level: int = 3,
                  unique: bool = False, overwrite: bool = False, close_file: bool = True,
-                 data_crc: bool = True) -> None:
+                 data_crc: bool = True, append: bool = False) -> None:
         if chunk_size < 1024:
             raise ValueError(f"chunk_size: {chunk_size} below 1024 bytes")
         if not flush_interval_s > 0:
             raise ValueError(f"flush_interval_s: {flush_interval_s} must be > 0")
-        if isinstance(target, (str, os.PathLike)):
-            self._f, self.path = create_exclusive(os.fspath(target), unique=unique, overwrite=overwrite)
+        appending = append and isinstance(target, (str, os.PathLike)) and os.path.isfile(target) \
+            and os.path.getsize(target) > 0
+        if appending:
+            self.path = os.fspath(target)
+            try:
+                self._f = open(self.path, "r+b", buffering=0)
+            except OSError as exc:
+                raise RecorderError(f"cannot append to {self.path}: {exc.strerror or exc}") from None
+            self._close_file = True
+        elif isinstance(target, (str, os.PathLike)):
+            self._f, self.path = create_exclusive(os.fspath(target), unique=unique, overwrite=overwrite or append)
             self._close_file = True
         else:
             if not hasattr(target, "write"):
@@ -118,12 +128,80 @@ class McapFile:
         self._c_opened = 0.0
         self.finished = False
         self.closed = False
-        self._write(fmt.MAGIC)
-        self._write(fmt.header_record(profile, library))
+        self._schema_keys: dict[tuple[str, str, bytes], int] = {}
+        self._channel_keys: dict[tuple[str, str, int, tuple], int] = {}
+        if appending:
+            self._reopen()
+        else:
+            self._write(fmt.MAGIC)
+            self._write(fmt.header_record(profile, library))
 
     @property
     def file(self) -> BinaryIO:
         return self._f
+
+    def _reopen(self) -> None:
+        """Append: take the finished file's summary, cut it off at its data end, go on writing there.
+
+        Only a finished file (footer and summary) can be continued: its chunk,
+        attachment and metadata indexes, schemas, channels and counts come from
+        the summary; the new summary lists the old records and the new ones."""
+        f = self._f
+        where = f"cannot append to {self.path}"
+        try:
+            data = f.read()
+        except OSError as exc:
+            raise RecorderError(f"{where}: {exc.strerror or exc}") from None
+        tail = len(fmt.MAGIC) + fmt.PREFIX_SIZE + 20
+        if len(data) < 8 + tail or data[:8] != fmt.MAGIC or data[-8:] != fmt.MAGIC:
+            raise RecorderError(f"{where}: not a finished MCAP file (no footer); write a new file")
+        try:
+            footer = data[-tail:-8]
+            if footer[0] != fmt.Opcode.FOOTER:
+                raise fmt.FormatError("no footer record")
+            summary_start, summary_offset_start, _crc = fmt.parse_footer(footer[fmt.PREFIX_SIZE:])
+            data_end = summary_start - (fmt.PREFIX_SIZE + 4)
+            if summary_start == 0 or data_end < 8 or data[data_end] != fmt.Opcode.DATA_END:
+                raise fmt.FormatError("the file has no summary after its data end")
+            end = summary_offset_start or (len(data) - tail)
+            stats = None
+            for op, b0, b1 in fmt.iter_records(data, summary_start, end):
+                body = memoryview(data)[b0:b1]
+                raw = bytes(data[b0 - fmt.PREFIX_SIZE:b1])
+                if op == fmt.Opcode.SCHEMA:
+                    sid, name, enc, sdata = fmt.parse_schema(body)
+                    self._schemas.append(raw)
+                    self._schema_keys[(name, enc, sdata)] = sid
+                    self.schema_count = max(self.schema_count, sid)
+                elif op == fmt.Opcode.CHANNEL:
+                    cid, sid, topic, enc, meta = fmt.parse_channel(body)
+                    self._channels.append(raw)
+                    self._channel_keys[(topic, enc, sid, tuple(sorted(meta.items())))] = cid
+                    self.channel_counts.setdefault(cid, 0)
+                elif op == fmt.Opcode.STATISTICS:
+                    stats = fmt.parse_statistics_full(body)
+                elif op == fmt.Opcode.CHUNK_INDEX:
+                    self._chunk_indexes.append(raw)
+                elif op == fmt.Opcode.ATTACHMENT_INDEX:
+                    self._attachment_indexes.append(raw)
+                elif op == fmt.Opcode.METADATA_INDEX:
+                    self._metadata_indexes.append(raw)
+        except (fmt.FormatError, struct.error, IndexError) as exc:
+            raise RecorderError(f"{where}: its summary does not parse ({exc}); write a new file") from None
+        if stats is None:
+            raise RecorderError(f"{where}: its summary has no statistics; write a new file")
+        n, _sc, _cc, _ac, _mc, chunks, t0, t1, counts = stats
+        self.message_count, self.chunk_count = n, chunks
+        self.start_time, self.end_time = (t0, t1) if n else (None, 0)
+        self.channel_counts.update(counts)
+        try:
+            f.seek(data_end)
+            f.truncate()
+        except OSError as exc:
+            raise RecorderError(f"{where}: {exc.strerror or exc}") from None
+        self.offset = data_end
+        if self._data_crc is not None:
+            self._data_crc = zlib.crc32(memoryview(data)[:data_end])
 
     # -- low level ---------------------------------------------------------
     def _write(self, data: bytes) -> None:
@@ -148,6 +226,9 @@ class McapFile:
 
     # -- records -----------------------------------------------------------
     def add_schema(self, name: str, encoding: str, data: bytes) -> int:
+        known = self._schema_keys.get((name, encoding, bytes(data)))
+        if known is not None:   # a file we append to already has it
+            return known
         self.schema_count += 1
         sid = self.schema_count
         rec = fmt.schema_record(sid, name, encoding, data)
@@ -156,7 +237,10 @@ class McapFile:
         return sid
 
     def add_channel(self, topic: str, message_encoding: str, schema_id: int, metadata: Mapping[str, str]) -> int:
-        cid = len(self._channels) + 1
+        known = self._channel_keys.get((topic, message_encoding, schema_id, tuple(sorted(metadata.items()))))
+        if known is not None:   # a file we append to already has it: its messages go on in the same channel
+            return known
+        cid = max(self.channel_counts, default=0) + 1
         rec = fmt.channel_record(cid, schema_id, topic, message_encoding, dict(metadata))
         self._channels.append(rec)
         self._record(rec)

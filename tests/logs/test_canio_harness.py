@@ -4,8 +4,7 @@ Switches as for python-can's closest built-in format, BLF (binary, CAN FD),
 but stricter: the channel must be preserved.  Comments are checked by
 ``test_log_event_is_recorded`` (the harness looks for comments as literal text
 in the file, which a compressed binary format cannot pass; python-can's BLF
-test switches them off for the same reason).  Append is refused (tested below;
-the harness's append test is off, as for ASC).
+test switches them off for the same reason).  Append is on, as for BLF.
 """
 from __future__ import annotations
 
@@ -33,7 +32,7 @@ class TestMcapFileFormat(rw_harness.ReaderWriterTest):
             check_error_frames=True,
             check_fd=True,
             check_comments=False,
-            test_append=False,
+            test_append=True,
             allowed_timestamp_delta=0.0,
             preserves_channel=True,
         )
@@ -47,13 +46,36 @@ def test_the_harness_checks_what_we_claim():
     assert {0, 42, "vcan0", "awesome_channel"} <= {m.channel for m in t.original_messages}
 
 
-def test_append_is_refused(tmp_path):
+def test_append_continues_a_finished_file_and_refuses_a_cut_one(tmp_path):
+    from mcap.reader import make_reader
     p = tmp_path / "a.mcap"
     with MCAPWriter(p) as w:
-        w(can.Message(arbitration_id=1))
-    with pytest.raises(ValueError, match="append"):
-        MCAPWriter(p, append=True)
-    assert len(list(MCAPReader(p))) == 1
+        for i in range(300):
+            w(can.Message(timestamp=i * 1e-3, arbitration_id=1, data=[i & 255]))
+    with MCAPWriter(p, append=True) as w:
+        for i in range(300, 500):
+            w(can.Message(timestamp=i * 1e-3, arbitration_id=2, data=[i & 255], is_fd=i % 2 == 0))
+    got = list(MCAPReader(p))
+    assert [m.arbitration_id for m in got] == [1] * 300 + [2] * 200
+    r = LogReader(p)
+    msgs = [m for m in r]
+    assert r.report.complete and r.report.expected_messages == 500, r.report.text()
+    rx = [m.sequence for m in msgs if m.topic == "/can/rx"]
+    assert rx == list(range(len(rx)))                 # one channel, the sequence goes on
+    with open(p, "rb") as f:                          # the official reader agrees, summary and all
+        rd = make_reader(f, validate_crcs=True)
+        assert rd.get_summary().statistics.message_count == 500
+        assert sum(1 for _ in rd.iter_messages()) == 500
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(p.read_bytes()[:-100])
+    with pytest.raises(ValueError, match="no footer"):
+        MCAPWriter(cut, append=True)
+    with pytest.raises(ValueError, match="path"):
+        MCAPWriter(io.BytesIO(), append=True)
+    new = tmp_path / "new.mcap"                       # append to nothing: a new file
+    with MCAPWriter(new, append=True) as w:
+        w(can.Message(arbitration_id=7))
+    assert [m.arbitration_id for m in MCAPReader(new)] == [7]
 
 
 def test_log_event_is_recorded(tmp_path):

@@ -240,6 +240,7 @@ def test_can_io_reader_yields_the_frames_written(tmp_path):
     assert len(rx) == sum(m.is_rx for m in sent)
     with pytest.raises(ValueError, match="direction"):
         canio.MCAPReader(p, direction="up")
+    (tmp_path / "x.mcap").write_bytes(b"\x89MCAP0\r\n cut")   # append is implemented (issue 17): not to a cut file
     with pytest.raises(ValueError, match="append"):
         canio.MCAPWriter(tmp_path / "x.mcap", append=True)
     # CAN FD frames have their own topic and type now (issue 17); a classic frame cannot hold 9 bytes
