@@ -20,10 +20,11 @@ T0 = 1_700_000_000_000_000_000
 TIMING = ros2.ENCODERS["hil_msgs/msg/LoopTiming"]("")
 
 
-def _write(path, *, chunked=True, private=False, repeat=True, two_frames=False, n=600):
+def _write(path, *, chunked=True, private=False, repeat=True, n=600):
     stream = open(path, "wb")
     w = Writer(stream, chunk_size=2048 if chunked else 1024, use_chunking=chunked,
-               compression=CompressionType.ZSTD, repeat_channels=repeat, repeat_schemas=repeat)
+               compression=CompressionType.ZSTD, repeat_channels=repeat, repeat_schemas=repeat,
+               enable_data_crcs=not private)   # the official writer's data CRC checks too (private bytes: not in it)
     w.start(profile="ros2", library="official-test")
     sid = w.register_schema("hil_msgs/msg/LoopTiming", "ros2msg", ros2.definition("hil_msgs/msg/LoopTiming").encode())
     cid = w.register_channel("/loop/timing", "cdr", sid, {"key": "timing"})
