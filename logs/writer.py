@@ -25,7 +25,7 @@ import os
 import struct
 import time
 import zlib
-from typing import Any, BinaryIO, Mapping
+from typing import BinaryIO, Mapping
 
 import zstandard
 
