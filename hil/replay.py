@@ -13,9 +13,10 @@ from hybrid_hil.logs.replay import main as _logs_main
 
 
 def hooks() -> ReplayHooks:
-    from hybrid_hil.hil.experiment import experiment_from_text
+    from hybrid_hil.hil.experiment import experiment_from_text, overrides_from_metadata
     from hybrid_hil.hil.summary import metric_family
-    return ReplayHooks(experiment=experiment_from_text, metric_family=metric_family)
+    return ReplayHooks(experiment=experiment_from_text, metric_family=metric_family,
+                       overrides=overrides_from_metadata)
 
 
 def load_run(path, topics=None):
