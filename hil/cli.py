@@ -10,24 +10,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from hybrid_hil.drivers.errors import HilError, UsageError
 from hybrid_hil.hil import __version__
-
-
-class UsageError(Exception):
-    """A problem the user can fix; printed as one line."""
-
-
-def _known_errors() -> tuple[type[BaseException], ...]:
-    from hybrid_hil.drivers.bus import BusOpenError
-    from hybrid_hil.hil.config import ConfigError
-    from hybrid_hil.logs.recorder import RecorderError
-    errors: list[type[BaseException]] = [UsageError, ConfigError, BusOpenError, RecorderError, OSError]
-    try:
-        from hybrid_hil.drivers.calibration import CalibrationError
-        errors.append(CalibrationError)
-    except ImportError:  # pragma: no cover - calibration module always ships
-        pass
-    return tuple(errors)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -41,6 +25,8 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run an experiment: the controller against a bus, or the embedded simulated rig")
     run.add_argument("experiment", nargs="?", default=None, help="a shipped experiment name (see --list) or a YAML file")
     run.add_argument("--list", action="store_true", help="list the shipped experiments and exit")
+    run.add_argument("--schema", action="store_true",
+                     help="print the experiment file's JSON Schema (for editors) and exit")
     run.add_argument("--preset", choices=("paper", "default"), help="controller preset")
     run.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE", help="override a config key (repeatable)")
     run.add_argument("--rate", type=float, help="control rate, Hz (same as --set rate_hz=...)")
@@ -110,11 +96,14 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 0
     try:
+        _refuse_empty_paths(args)
+        if args.command == "run" and args.schema:
+            return _print_schema()
         if args.command == "run":
             from hybrid_hil.hil.run import main as run_main
             return run_main(args)
         if args.command == "sim":
-            from hybrid_hil.sim_node.cli import main as sim_main
+            from hybrid_hil.hil.sim import main as sim_main
             return sim_main(args)
         if args.command == "calibrate":
             from hybrid_hil.hil.calibrate import main as cal_main
@@ -130,11 +119,35 @@ def main(argv: list[str] | None = None) -> int:
         import os
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
-    except _known_errors() as exc:
-        text = str(exc).strip().splitlines()
-        print(f"hil: error: {text[0] if text else type(exc).__name__}", file=sys.stderr)
-        return 2
+    except HilError as exc:
+        return _one_line(exc)
+    except OSError as exc:   # a file or device the OS refused: its own message names it
+        return _one_line(exc)
     parser.error(f"unknown command {args.command}")
+    return 2
+
+
+PATH_OPTIONS = ("out", "record", "calibration", "config", "load_set", "from_log", "plot", "csv", "export")
+
+
+def _refuse_empty_paths(args: argparse.Namespace) -> None:
+    """An empty path (``--out ""``) is a mistake, not a request for the default."""
+    for name in PATH_OPTIONS:
+        if getattr(args, name, None) == "":
+            raise UsageError(f"--{name.replace('_', '-')}: empty path")
+
+
+def _print_schema() -> int:
+    import json
+    from hybrid_hil.drivers.config import json_schema
+    from hybrid_hil.hil.experiment import Experiment
+    print(json.dumps(json_schema(Experiment, "hybrid-hil experiment file"), indent=1))
+    return 0
+
+
+def _one_line(exc: BaseException) -> int:
+    text = str(exc).strip().splitlines()
+    print(f"hil: error: {text[0] if text else type(exc).__name__}", file=sys.stderr)
     return 2
 
 

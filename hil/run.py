@@ -15,15 +15,16 @@ from hybrid_hil.hil.experiment import (DEFAULT_EXPERIMENT, Experiment, experimen
                                       overrides_to_metadata, shipped_experiments)
 from hybrid_hil.hil.loop import ControlLoop, StopRequest, apply_realtime, install_signal_handlers
 from hybrid_hil.hil.summary import format_table, run_metrics, timing_stats
+from hybrid_hil.logs.taps import frame_tap, truth_recorder
 
 
 def _overrides(args) -> list[str]:
     sets = list(args.set)
     if args.preset:
         sets.append(f"preset={args.preset}")
-    if args.rate:
+    if args.rate is not None:
         sets.append(f"rate_hz={args.rate}")
-    if args.duration:
+    if args.duration is not None:
         sets.append(f"duration_s={args.duration}")
     if args.clock:
         sets.append(f"clock={args.clock}")
@@ -44,25 +45,6 @@ wall-clock run, or the file could not be written): 0 completed and recorded, 3 s
 def _default_out(exp: Experiment) -> str:
     """``runs/NAME-YYYYmmdd-HHMMSS.mcap``; the recorder makes it unique (``-2``, ``-3``, ... created exclusively)."""
     return str(Path("runs") / f"{exp.name}-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
-
-
-def frame_tap(recorder, stamp):
-    """Every CAN frame, both directions, raw, to the recorder (as can_msgs/Frame)."""
-    put = recorder.put
-
-    def tap(t: float, msg, is_rx: bool) -> None:
-        put("can_rx" if is_rx else "can_tx", stamp(),
-            (msg.arbitration_id, msg.is_remote_frame, msg.is_extended_id, msg.is_error_frame, msg.dlc, msg.data))
-    return tap
-
-
-def truth_recorder(recorder, stamp):
-    put = recorder.put
-
-    def truth(t, out, tau, node) -> None:
-        put("sim_truth", stamp(), ((out.wrist_force_Hx, out.wrist_force_Hy, 0.0, 0.0, 0.0, 0.0),
-                                   (out.q1, out.q2), (out.q1d, out.q2d), tau, out.surface_x, out.in_contact))
-    return truth
 
 
 class StatusLine(threading.Thread):
@@ -144,7 +126,7 @@ def main(args) -> int:
         apply_realtime(warn)
 
     recorder = None
-    out_path = None if args.no_record else (args.out or _default_out(exp))
+    out_path = None if args.no_record else (args.out if args.out is not None else _default_out(exp))
     calibration = cal_mod.load(exp.calibration) if exp.calibration else None
     stop = StopRequest()
     rig = None

@@ -34,7 +34,7 @@ from hybrid_hil.logs import mcap_format as fmt
 from hybrid_hil.logs.mcap_format import Opcode
 
 
-class RecorderError(HilError):
+class RecorderError(HilError, RuntimeError):
     """The recording file could not be created or written (the message says why in one line)."""
 
 

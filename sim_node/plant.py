@@ -84,11 +84,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Annotated, NamedTuple
 
 import numpy as np
 from numba import njit
 
+from hybrid_hil.drivers.config import NON_NEGATIVE, POSITIVE, Range, check_fields
 from hybrid_hil.drivers.arm import ArmGeometry, hand_position, inverse_kinematics, jacobian
 from hybrid_hil.sim_node.surface import SurfaceScenario
 
@@ -98,13 +99,13 @@ from hybrid_hil.sim_node.surface import SurfaceScenario
 class FrictionParams:
     """Joint friction of eq (11), per joint (q1 N*m, q2 N); Appendix A defaults."""
 
-    tau_c: tuple[float, ...] = (5.00, 3.5)
+    tau_c: Annotated[tuple[float, ...], Range(ge=0.0, n=2)] = (5.00, 3.5)
     """Coulomb (sliding) friction."""
-    tau_s: tuple[float, ...] = (5.75, 4.6)
+    tau_s: Annotated[tuple[float, ...], Range(ge=0.0, n=2)] = (5.75, 4.6)
     """Static (breakaway) friction, >= tau_c."""
-    viscous: tuple[float, ...] = (0.0, 0.0)
+    viscous: Annotated[tuple[float, ...], Range(ge=0.0, n=2)] = (0.0, 0.0)
     """Viscous coefficient (N*m*s/rad, N*s/m), not in the paper."""
-    stick_band: float = 1e-3
+    stick_band: Annotated[float, NON_NEGATIVE] = 1e-3
     """Hand speed of eq (11)'s "small qdot" band, m/s (q1: divided by the radius): inside it the
     friction level is tau_s, outside tau_c."""
     stick_force: str = "net"
@@ -117,16 +118,9 @@ class FrictionParams:
     "bounded" min(tau_s, |tau|) read literally (a joint with no applied force then coasts)."""
 
     def __post_init__(self) -> None:
-        for name in ("tau_c", "tau_s", "viscous"):
-            v = getattr(self, name)
-            if len(v) != 2:
-                raise ValueError(f"{name}: needs 2 values (q1, q2), got {len(v)}")
-            if not all(math.isfinite(x) and x >= 0.0 for x in v):
-                raise ValueError(f"{name}: values must be finite and >= 0, got {v!r}")
+        check_fields(self)
         if any(s < c for s, c in zip(self.tau_s, self.tau_c)):
             raise ValueError(f"tau_s: must be >= tau_c {self.tau_c!r}, got {self.tau_s!r}")
-        if not (math.isfinite(self.stick_band) and self.stick_band >= 0.0):
-            raise ValueError(f"stick_band: must be finite and >= 0, got {self.stick_band!r}")
         if self.band_sliding not in ("static", "bounded"):
             raise ValueError(f"band_sliding: must be 'static' or 'bounded', got {self.band_sliding!r}")
         if self.stick_force not in ("net", "actuator"):
@@ -142,26 +136,23 @@ class PlantParams:
 
     geometry: ArmGeometry = field(default_factory=ArmGeometry)
     """Link offset l (0.153 m): the simulator's truth."""
-    I1_coeffs: tuple[float, ...] = (3.98, -5.25, 6.47)
+    I1_coeffs: Annotated[tuple[float, ...], Range(n=3)] = (3.98, -5.25, 6.47)
     """I1(q2) = c0 + c1 q2 + c2 q2^2, kg*m^2: eq (5)'s whole joint-1 inertia, the hand included
     (the arm's own share is I1 - M3 (q2^2 + l^2): ``arm_I1``)."""
-    M2: float = 6.68
+    M2: Annotated[float, POSITIVE] = 6.68
     """Prismatic inertia of the arm without the hand, kg (eq 6 divides by M2 + M3)."""
-    M3: float = 0.58
+    M3: Annotated[float, POSITIVE] = 0.58
     """Hand mass, kg: the one value (the wrist's hand weight takes it, sim_node/config.py)."""
-    Kw: float = 8e5
+    Kw: Annotated[float, POSITIVE] = 8e5
     """Wrist (force sensor) stiffness, N/m, isotropic in the plane."""
-    Kr: float = 9e5
+    Kr: Annotated[float, NON_NEGATIVE] = 9e5
     """Reaction-surface stiffness, N/m (eq 9)."""
     friction: FrictionParams = field(default_factory=FrictionParams)
-    step_hz: int = 48000
+    step_hz: Annotated[int, POSITIVE] = 48000
     """Integration rate, Hz."""
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.geometry.link_offset) and self.geometry.link_offset >= 0.0):
-            raise ValueError(f"geometry: link_offset must be finite and >= 0, got {self.geometry.link_offset!r}")
-        if len(self.I1_coeffs) != 3 or not all(math.isfinite(c) for c in self.I1_coeffs):
-            raise ValueError(f"I1_coeffs: needs 3 finite values (c0, c1, c2), got {self.I1_coeffs!r}")
+        check_fields(self)
         c0, c1, c2 = self.I1_coeffs
         # I1 must stay > 0 for every extension q2 >= 0.
         if c2 < 0.0 or (c2 == 0.0 and c1 < 0.0):
@@ -169,20 +160,12 @@ class PlantParams:
         q2min = -c1 / (2.0 * c2) if c2 > 0.0 and c1 < 0.0 else 0.0
         if c0 + c1 * q2min + c2 * q2min * q2min <= 0.0:
             raise ValueError(f"I1_coeffs: I1(q2) must be > 0 for q2 >= 0, got {self.I1_coeffs!r}")
-        for name in ("M2", "M3", "Kw"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0.0):
-                raise ValueError(f"{name}: must be finite and > 0, got {v!r}")
         # the arm's own share I1 - M3 (q2^2 + l^2) must stay > 0 too (the hand cannot outweigh eq 5)
         a0, a1, a2 = self.arm_I1_coeffs()
         q2min = -a1 / (2.0 * a2) if a2 > 0.0 and a1 < 0.0 else 0.0
         if a2 < 0.0 or (a2 == 0.0 and a1 < 0.0) or a0 + a1 * q2min + a2 * q2min * q2min <= 0.0:
             raise ValueError(f"I1_coeffs: I1(q2) - M3 (q2^2 + l^2), the arm without the hand, must be > 0 "
                              f"for q2 >= 0 (M3 = {self.M3!r}), got {self.I1_coeffs!r}")
-        if not (math.isfinite(self.Kr) and self.Kr >= 0.0):
-            raise ValueError(f"Kr: must be finite and >= 0, got {self.Kr!r}")
-        if isinstance(self.step_hz, bool) or not isinstance(self.step_hz, int) or self.step_hz <= 0:
-            raise ValueError(f"step_hz: must be a positive int, got {self.step_hz!r}")
 
     def I1(self, q2: float) -> float:
         """Eq (5)'s I1(q2): the whole joint-1 inertia, the hand (as if rigid) included, kg*m^2."""

@@ -51,21 +51,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
 
-N_GAUGES = 8
-AXES = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
-
-# Craig's pattern of the calibration matrix (rows Fx..Mz, columns gauges 1..8).
-SPARSITY = np.array([
-    [0, 0, 1, 0, 0, 0, 1, 0],   # Fx: 3, 7
-    [1, 0, 0, 0, 1, 0, 0, 0],   # Fy: 1, 5
-    [0, 1, 0, 1, 0, 1, 0, 1],   # Fz: 2, 4, 6, 8
-    [0, 0, 0, 1, 0, 0, 0, 1],   # Mx: 4, 8
-    [0, 1, 0, 0, 0, 1, 0, 0],   # My: 2, 6
-    [1, 0, 1, 0, 1, 0, 1, 0],   # Mz: 1, 3, 5, 7
-], dtype=bool)
+from hybrid_hil.drivers.config import NON_NEGATIVE, POSITIVE, Range, check_fields
+from hybrid_hil.drivers.wrist_design import (AXES, DESIGN, N_GAUGES, SPARSITY,  # noqa: F401 - the design's
+                                           load_share, nominal_sensitivity)                # facts, shared
 
 _NOISE_BLOCK = 512          # samples of 8 gauges pre-drawn per refill
 
@@ -76,59 +68,41 @@ class WristParams:
 
     seed: int = 0
     """Seeds the true matrices (cross-talk, gain error, bias) and the noise."""
-    adc_bits: int = 12
+    adc_bits: Annotated[int, Range(ge=4, le=12)] = DESIGN.adc_bits
     """ADC width; counts are 0 .. 2**adc_bits - 1, midscale 2**(adc_bits-1).  <= 12 (bus frame)."""
-    full_scale: tuple[float, ...] = (100.0, 100.0, 100.0, 10.0, 10.0, 10.0)
+    full_scale: Annotated[tuple[float, ...], Range(gt=0, n=6)] = DESIGN.full_scale
     """Full scale per axis (Fx, Fy, Fz in N; Mx, My, Mz in N*m)."""
-    range_use: float = 0.7
+    range_use: Annotated[float, Range(gt=0, lt=1)] = DESIGN.range_use
     """Fraction of the half range used by the worst full-scale corner plus the largest bias."""
-    hub_radius: float = 0.04
+    hub_radius: Annotated[float, POSITIVE] = DESIGN.hub_radius
     """R, the radius at which the webs carry the hub's load, m (sets the force/moment mix)."""
-    crosstalk: float = 0.01
+    crosstalk: Annotated[float, NON_NEGATIVE] = 0.01
     """RMS of the off-diagonal gauge cross-talk X (fraction)."""
-    gain_error: float = 0.02
+    gain_error: Annotated[float, Range(ge=0, lt=0.2)] = 0.02
     """RMS of the per-gauge gain error e (fraction)."""
-    bias_range: float = 50.0
+    bias_range: Annotated[float, NON_NEGATIVE] = DESIGN.bias_range
     """Gauge bias drawn uniformly in +/- bias_range, counts."""
-    noise_rms: float = 1.5
+    noise_rms: Annotated[float, NON_NEGATIVE] = 1.5
     """Gaussian noise per gauge and sample, counts RMS (before quantization)."""
     hand_weight: bool = True
     """Add the hand's constant weight to every sensed wrench."""
-    hand_mass: float | None = None
+    hand_mass: Annotated[float | None, NON_NEGATIVE] = None
     """Mass of the hand beyond the sensor, kg.  None: the plant's hand M3 (PlantParams, the one
     value); the rig's config (sim_node/config.py) sets it from its plant's M3."""
-    hand_com: tuple[float, ...] = (0.004, -0.003, 0.06)
+    hand_com: Annotated[tuple[float, ...], Range(n=3)] = DESIGN.hand_com
     """Hand's centre of mass in the sensor frame, m."""
-    gravity_dir: tuple[float, ...] = (0.0, 0.0, -1.0)
+    gravity_dir: Annotated[tuple[float, ...], Range(n=3)] = (0.0, 0.0, -1.0)
     """Direction of gravity in the sensor frame (normalized here)."""
-    gravity: float = 9.81
+    gravity: Annotated[float, NON_NEGATIVE] = 9.81
     """g, m/s^2."""
 
     def __post_init__(self) -> None:
-        if not 4 <= self.adc_bits <= 12:
-            raise ValueError(f"adc_bits: must be 4..12 (the bus frame carries 12-bit counts), got {self.adc_bits}")
-        if len(self.full_scale) != 6 or not all(math.isfinite(v) and v > 0 for v in self.full_scale):
-            raise ValueError(f"full_scale: expected 6 positive finite numbers, got {self.full_scale}")
-        if not 0.0 < self.range_use < 1.0:
-            raise ValueError(f"range_use: must be in (0, 1), got {self.range_use}")
-        if not (math.isfinite(self.hub_radius) and self.hub_radius > 0):
-            raise ValueError(f"hub_radius: must be > 0, got {self.hub_radius}")
-        for name in ("crosstalk", "gain_error", "bias_range", "noise_rms", "hand_mass", "gravity"):
-            v = getattr(self, name)
-            if v is None and name == "hand_mass":
-                continue
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name}: must be finite and >= 0, got {v}")
-        if self.gain_error >= 0.2:
-            raise ValueError(f"gain_error: must be < 0.2, got {self.gain_error}")
+        check_fields(self)
         half = 2 ** (self.adc_bits - 1)
         if self.bias_range >= self.range_use * half:
             raise ValueError(f"bias_range: {self.bias_range} counts leaves no signal range "
                              f"(range_use * half range = {self.range_use * half})")
-        if len(self.hand_com) != 3 or not all(math.isfinite(v) for v in self.hand_com):
-            raise ValueError(f"hand_com: expected 3 finite numbers, got {self.hand_com}")
-        if len(self.gravity_dir) != 3 or not all(math.isfinite(v) for v in self.gravity_dir) \
-                or math.hypot(*self.gravity_dir) == 0.0:
+        if math.hypot(*self.gravity_dir) == 0.0:
             raise ValueError(f"gravity_dir: expected a non-zero 3-vector, got {self.gravity_dir}")
 
     @property
@@ -138,31 +112,6 @@ class WristParams:
     @property
     def midscale(self) -> int:
         return 2 ** (self.adc_bits - 1)
-
-
-def load_share(hub_radius: float) -> np.ndarray:
-    """A (8x6): web loads (N) per unit wrench; rows gauges 0..7, columns Fx..Mz."""
-    r = hub_radius
-    a = np.zeros((N_GAUGES, 6))
-    for i in range(4):
-        ang = 0.5 * math.pi * i
-        ux, uy = round(math.cos(ang)), round(math.sin(ang))
-        tx, ty = -uy, ux                                  # t = z x u
-        a[2 * i] = (tx / 2, ty / 2, 0, 0, 0, 1 / (4 * r))   # in-plane bending
-        a[2 * i + 1] = (0, 0, 0.25, uy / (2 * r), -ux / (2 * r), 0)   # out-of-plane bending
-    return a
-
-
-def nominal_sensitivity(params: WristParams = WristParams()) -> np.ndarray:
-    """S_nominal (8x6, counts per N or N*m): load share times one gain per bending plane."""
-    a = load_share(params.hub_radius)
-    fs = np.asarray(params.full_scale)
-    corner = np.abs(a) @ fs                    # worst full-scale corner per gauge, N of web load
-    budget = params.range_use * params.midscale - params.bias_range
-    # one gain per bending plane (in-plane: even indices, out-of-plane: odd): the pinv stays sparse
-    k_in, k_out = budget / corner[0::2].max(), budget / corner[1::2].max()
-    gains = np.array([k_in, k_out] * 4)
-    return gains[:, None] * a
 
 
 def _true_parts(params: WristParams) -> tuple[np.ndarray, np.ndarray]:

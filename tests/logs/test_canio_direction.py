@@ -65,3 +65,15 @@ def test_the_recorded_channel_goes_into_exports(tmp_path, suffix):
         assert {m.channel for m in back} == {"vcan3"}
     else:   # ASC/BLF number their channels: python-can maps "vcan3" to its number, not to its default 0/1
         assert {m.channel for m in back} == {3}
+
+
+def test_frame_tap_files_fd_frames_on_their_own_topic(tmp_path):
+    from hybrid_hil.logs.taps import frame_tap
+    p = tmp_path / "tap.mcap"
+    with Recorder(p, threaded=False) as rec:
+        tap = frame_tap(rec, lambda: T0)
+        tap(0.0, can.Message(arbitration_id=0x80, data=[1, 2]), True)
+        tap(0.0, can.Message(arbitration_id=0x81, is_fd=True, bitrate_switch=True, data=range(20)), False)
+    assert rec.complete and [m.topic for m in LogReader(p)] == ["/can/rx", "/can/fd/tx"]
+    fd = list(canio.MCAPReader(p, direction="tx"))[0]
+    assert fd.is_fd and fd.bitrate_switch and bytes(fd.data) == bytes(range(20))
