@@ -23,9 +23,9 @@ ROOT = Path(__file__).resolve().parents[1]
 LAYERS = ("hil", "drivers", "sim_node", "logs")
 FORBIDDEN = {"drivers": {"sim_node", "logs", "hil"}, "sim_node": {"hil"}, "logs": {"hil"}, "hil": set()}
 
-# Files another change is fixing at the same time (issue 18, the logs helper: logs/replay.py's hil imports
-# move out to hil/).  Listed, not hidden: test_known_exceptions_still_needed fails once they are clean.
-PENDING = {"logs/replay.py"}
+# Files another change is fixing at the same time.  Listed, not hidden: test_known_exceptions_still_needed
+# fails once they are clean.  (logs/replay.py left the list: its experiment tools come in from hil/replay.py.)
+PENDING: set[str] = set()
 
 
 def _modules() -> dict[str, Path]:
