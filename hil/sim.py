@@ -149,12 +149,16 @@ def main(args) -> int:
             except Exception:  # noqa: BLE001 - closing is best effort; the run is over
                 pass
         if recorder is not None:
-            recorder.close()
+            recorder.close(strict=False)   # a failed recording is reported below; the summary still printed
     if node is not None:
         say(_summary(node, stop["reason"] or failure or "duration reached", recorder, args.out))
     if failure:
         print(f"hil: error: {failure}", file=sys.stderr)
         return 2
+    incomplete = recorder.incomplete_reason() if recorder is not None else None
+    if incomplete:
+        print(f"hil: warning: {incomplete}", file=sys.stderr)
+        return 4   # as hil run: the node served its run, the recording is incomplete
     return 0
 
 

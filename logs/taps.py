@@ -9,10 +9,16 @@ from __future__ import annotations
 
 
 def frame_tap(recorder, stamp):
-    """Every CAN frame, both directions, raw, to the recorder (as can_msgs/Frame)."""
+    """Every CAN frame, both directions, raw, to the recorder (classic frames as can_msgs/Frame on
+    can_rx/can_tx, CAN FD frames as hil_msgs/CanFdFrame on canfd_rx/canfd_tx)."""
     put = recorder.put
 
     def tap(t: float, msg, is_rx: bool) -> None:
+        if msg.is_fd:
+            put("canfd_rx" if is_rx else "canfd_tx", stamp(),
+                (msg.arbitration_id, msg.is_extended_id, msg.is_error_frame, msg.bitrate_switch,
+                 msg.error_state_indicator, msg.data))
+            return
         put("can_rx" if is_rx else "can_tx", stamp(),
             (msg.arbitration_id, msg.is_remote_frame, msg.is_extended_id, msg.is_error_frame, msg.dlc, msg.data))
     return tap
