@@ -14,20 +14,22 @@ from hybrid_hil.drivers.bus import bus_kwargs_from_args, open_bus
 from hybrid_hil.drivers.errors import HilError
 from hybrid_hil.drivers.ports import ControllerPort, Request
 from hybrid_hil.hil.controller import HybridController
-from hybrid_hil.hil.experiment import DEFAULT_EXPERIMENT, Experiment, experiment_text, load_experiment, shipped_experiments
+from hybrid_hil.hil.experiment import (DEFAULT_EXPERIMENT, Experiment, experiment_text, load_experiment,
+                                      overrides_to_metadata, shipped_experiments)
 from hybrid_hil.hil.cyclelog import columns
 from hybrid_hil.hil.loop import (ControlLoop, LoopResult, StartupInterrupted, StopRequest, apply_realtime,
                                  install_signal_handlers)
 from hybrid_hil.hil.summary import format_table, run_metrics, timing_stats
+from hybrid_hil.logs.taps import frame_tap, truth_recorder
 
 
 def _overrides(args) -> list[str]:
     sets = list(args.set)
     if args.preset:
         sets.append(f"preset={args.preset}")
-    if args.rate:
+    if args.rate is not None:
         sets.append(f"rate_hz={args.rate}")
-    if args.duration:
+    if args.duration is not None:
         sets.append(f"duration_s={args.duration}")
     if args.clock:
         sets.append(f"clock={args.clock}")
@@ -35,30 +37,19 @@ def _overrides(args) -> list[str]:
         sets.append(f"calibration={args.calibration}")
     if args.tare:
         sets.append("tare_at_start=true")
+    if getattr(args, "device", None):
+        sets.append(f"device={args.device}")
     return sets
 
 
+EXIT_RECORDING_INCOMPLETE = 4
+"""``hil run``'s exit status when the run completed but its recording did not (messages dropped in a
+wall-clock run, or the file could not be written): 0 completed and recorded, 3 safe stop (wins over 4)."""
+
+
 def _default_out(exp: Experiment) -> str:
+    """``runs/NAME-YYYYmmdd-HHMMSS.mcap``; the recorder makes it unique (``-2``, ``-3``, ... created exclusively)."""
     return str(Path("runs") / f"{exp.name}-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
-
-
-def frame_tap(recorder, stamp):
-    """Every CAN frame, both directions, raw, to the recorder (as can_msgs/Frame)."""
-    put = recorder.put
-
-    def tap(t: float, msg, is_rx: bool) -> None:
-        put("can_rx" if is_rx else "can_tx", stamp(),
-            (msg.arbitration_id, msg.is_remote_frame, msg.is_extended_id, msg.is_error_frame, msg.dlc, msg.data))
-    return tap
-
-
-def truth_recorder(recorder, stamp):
-    put = recorder.put
-
-    def truth(t, out, tau, node) -> None:
-        put("sim_truth", stamp(), ((out.wrist_force_Hx, out.wrist_force_Hy, 0.0, 0.0, 0.0, 0.0),
-                                   (out.q1, out.q2), (out.q1d, out.q2d), tau, out.surface_x, out.in_contact))
-    return truth
 
 
 class StatusLine(threading.Thread):
@@ -68,6 +59,14 @@ class StatusLine(threading.Thread):
         super().__init__(name="hil-status", daemon=True)
         self.loop, self.port, self.recorder, self.quiet = loop, port, recorder, quiet
         self.done = threading.Event()
+
+    def _recording(self) -> str:
+        rec = self.recorder
+        if rec is None:
+            return ""
+        if rec.error is not None:
+            return "REC STOPPED  "
+        return f"rec dropped={rec.dropped}  " if rec.dropped else ""
 
     def run(self) -> None:
         last_diag = 0.0
@@ -85,6 +84,7 @@ class StatusLine(threading.Thread):
                 sys.stderr.write(f"\r t={live['t']:7.3f} s  rate={rate:7.1f} Hz  late={live['late']}  "
                                  f"missed={live['missed']}  F_err={live['f_err']:+7.3f} N  "
                                  f"Y_err={live['x_err'] * 1e3:+7.3f} mm  e2e={self.port.rejected}  "
+                                 f"{self._recording()}"
                                  f"{('fault: ' + fault) if fault else ''}   ")
                 sys.stderr.flush()
             if self.recorder is not None and now - last_diag >= 1.0:
@@ -102,6 +102,14 @@ def diagnostics(port: ControllerPort, recorder) -> tuple:
     values += [(k, str(v)) for k, v in port.counters().items()]
     level = 1 if port.rejected or port.send_errors or port.error_frames else 0
     return ((level, "hil/bus", "bus and E2E counters", "controller", tuple(values)),)
+
+
+def controller_port(exp: Experiment, bus, tap):
+    """The host's drivers of the experiment's device profile over `bus` (the loop sees one interface)."""
+    if exp.device == "cia402":
+        from hybrid_hil.drivers.cia402_port import Cia402ControllerPort
+        return Cia402ControllerPort(bus, exp.cia402, 1.0 / exp.rate_hz, tap=tap)
+    return ControllerPort(bus, tap=tap)
 
 
 def _user_errors() -> tuple[type[BaseException], ...]:
@@ -155,7 +163,7 @@ def _session(args, exp: Experiment, calibration, stop: StopRequest) -> int:
         apply_realtime(warn)
 
     recorder = None
-    out_path = None if args.no_record else (args.out or _default_out(exp))
+    out_path = None if args.no_record else (args.out if args.out is not None else _default_out(exp))
     rig = None
     bus = None
     port = None
@@ -174,26 +182,42 @@ def _session(args, exp: Experiment, calibration, stop: StopRequest) -> int:
             Path(out_path).parent.mkdir(parents=True, exist_ok=True)
             text, _ = experiment_text(args.experiment or DEFAULT_EXPERIMENT)
             meta, att = run_description(config_yaml=text, experiment=exp.name,
-                                        extra={"overrides": " ".join(_overrides(args)), "preset": exp.preset,
-                                               "rate_hz": exp.rate_hz, "clock": exp.clock if not external else "device"})
-            recorder = Recorder(out_path, meta, att).start()
+                                        extra={"overrides": overrides_to_metadata(_overrides(args)), "preset": exp.preset,
+                                               "rate_hz": exp.rate_hz, "clock": exp.clock if not external else "device",
+                                               "tare": (f"on ({exp.tare_samples} samples, unloaded hand, before the run)"
+                                                        if exp.tare_enabled(external) else "off")})
+            # lockstep: the simulated clock waits for the recorder rather than drop (back-pressure);
+            # the default name is made unique, an explicit --out is never overwritten
+            # CAN frames are labelled with the bus's channel (the embedded rig's internal bus: "can0")
+            channel = str((bus_kwargs or {}).get("channel") or "can0")
+            recorder = Recorder(out_path, meta, att, backpressure=exp.clock == "lockstep" and not external,
+                                unique=not args.out, on_error=warn,
+                                frame_ids={"can_rx": channel, "can_tx": channel}).start()
+            out_path = recorder.path
         _checkpoint(stop)
         # --- the bus and the device
         tap = frame_tap(recorder, stamp) if recorder is not None else None
         design = None
         if external:
             bus = open_bus(None, **bus_kwargs)
-            port = ControllerPort(bus, tap=tap)
+            port = controller_port(exp, bus, tap)
             idle, lockstep, contact = None, False, None
             if calibration is None:
                 calibration = cal_mod.nominal_calibration()
                 warn("no --calibration given: using the wrist's nominal calibration (run hil calibrate first)")
         else:
-            from hybrid_hil.hil.rig import EmbeddedRig
             sim = exp.sim_config()
-            rig = EmbeddedRig(sim, truth=truth_recorder(recorder, stamp) if recorder is not None else None,
-                              on_failure=device_failure)
-            port = ControllerPort(rig.controller_bus, tap=tap)
+            truth = truth_recorder(recorder, stamp) if recorder is not None else None
+            if exp.device == "cia402":
+                from hybrid_hil.hil.rig import EmbeddedCia402Rig
+                rig = EmbeddedCia402Rig(sim, exp.cia402, truth=truth)
+                port = controller_port(exp, rig.controller_bus, tap)
+                cal_port, cal_idle = rig.calibration_port, rig.calibration_idle
+            else:
+                from hybrid_hil.hil.rig import EmbeddedRig
+                rig = EmbeddedRig(sim, truth=truth, on_failure=device_failure)
+                port = ControllerPort(rig.controller_bus, tap=tap)
+                cal_port, cal_idle = port, rig.idle
             idle, lockstep, contact = rig.idle, rig.lockstep, rig.contact
             design = cal_mod.nominal_calibration(sim.wrist)
             _checkpoint(stop)
@@ -201,20 +225,25 @@ def _session(args, exp: Experiment, calibration, stop: StopRequest) -> int:
                 # the paper's automatic calibration before the session, against the rig's fixture
                 from hybrid_hil.hil.calibrate import calibrate_embedded
                 t_cal = time.perf_counter()
-                calibration = calibrate_embedded(sim, port, idle, exp.rate_hz, lockstep, stop=stop)
+                calibration = calibrate_embedded(sim, cal_port, cal_idle, exp.rate_hz, lockstep, stop=stop)
                 cal_mod.check_design(calibration, design)
                 if not args.json and not args.quiet:
                     print(f"hil: wrist calibrated on the rig's fixture in {time.perf_counter() - t_cal:.2f} s",
                           file=sys.stderr)
         _checkpoint(stop)
-        if recorder is not None:
-            recorder.add_attachment("calibration.yaml", cal_mod.dumps(calibration))
+        if exp.device == "cia402":
+            port.configure()   # NMT + SDO: modes, period, torque factors, PDO mappings, heartbeats
         port.wrist.calibration = calibration
-        if exp.tare_at_start:
+        if exp.tare_enabled(external):
+            # zero the wrist against the unloaded hand (at rest, just touching) before the run;
+            # on the embedded rig its ticks are plant time (Experiment.plant_time_offset)
             from hybrid_hil.hil.calibrate import collect_no_load
-            calibration = cal_mod.tare(calibration, collect_no_load(port, idle, 50, lockstep, exp.rate_hz, stop=stop),
-                                       design=design)
+            calibration = cal_mod.tare(calibration, collect_no_load(port, idle, exp.tare_samples, lockstep,
+                                                                    exp.rate_hz, stop=stop), design=design)
             port.wrist.calibration = calibration
+        if recorder is not None:
+            # the calibration the run used (after the tare): what `hil replay --rerun` rebuilds
+            recorder.add_attachment("calibration.yaml", cal_mod.dumps(calibration))
         _checkpoint(stop)
         controller = HybridController(exp.controller_params())
         loop = ControlLoop(port, controller, exp, lockstep=lockstep, recorder=recorder, idle=idle,
@@ -249,29 +278,36 @@ def _session(args, exp: Experiment, calibration, stop: StopRequest) -> int:
                     warn(f"closing {what}: {_first_line(exc)}")
         if recorder is not None:
             try:
-                recorder.close()
+                recorder.close(strict=False)   # a failed recording is reported below, the summary still printed
             except Exception as exc:   # noqa: BLE001 - the summary still comes, the exit says it
                 warn(f"the recording did not close cleanly: {_first_line(exc)}")
-                if result is not None and result.status == "completed":
-                    result.status = "completed, recording incomplete"
     if user_error is not None:
         raise user_error      # one line from the CLI, exit 2 (the device was zeroed and disabled first)
+    incomplete = recorder.incomplete_reason() if recorder is not None else None
+    if incomplete:
+        warn(incomplete)
+    windows: dict = {}
     summary = {
         "experiment": exp.name, "preset": exp.preset, "rate_hz": exp.rate_hz,
         "clock": "device" if external else exp.clock, "status": result.status, "cycles": result.cycles,
-        "metrics": run_metrics(exp, result.arrays, have_truth=not external),
+        "metrics": run_metrics(exp, result.arrays, have_truth=not external, windows=windows),
+        "windows": windows, "tare": exp.tare_enabled(external),
         "timing": timing_stats(result.arrays, 1.0 / exp.rate_hz, lockstep=not external and exp.clock == "lockstep"),
         "speed_x_realtime": (result.sim_s / result.wall_s) if not external and exp.clock == "lockstep"
         and result.wall_s > 0 else None,
         "e2e": result.e2e, "counters": result.counters, "events": result.events,
         "recording": out_path, "warnings": warnings,
-        "recorder": {"written": recorder.written, "dropped": recorder.dropped} if recorder is not None else None,
+        "recorder": {"written": recorder.written, "dropped": recorder.dropped, "complete": recorder.complete,
+                     "error": recorder.error, "backpressure_waits": recorder.waits}
+        if recorder is not None else None,
     }
     if args.json:
         print(json.dumps(summary, default=float))
     else:
         print(format_table(summary))
-    return 0 if result.status == "completed" else 3
+    if result.status != "completed":
+        return 3
+    return EXIT_RECORDING_INCOMPLETE if incomplete else 0
 
 
 def _startup_safe_stop(port, recorder, stamp, reason: str, detail: str, n_dof: int) -> LoopResult:

@@ -32,7 +32,9 @@ def metric_family(exp: Experiment) -> tuple[str | None, dict[str, float]]:
     return None, {}
 
 
-def run_metrics(exp: Experiment, arrays: dict[str, np.ndarray], have_truth: bool) -> dict[str, float]:
+def run_metrics(exp: Experiment, arrays: dict[str, np.ndarray], have_truth: bool,
+                windows: dict | None = None) -> dict[str, float]:
+    """The run's acceptance metrics; ``windows`` (a dict) receives each metric's [t0, t1], experiment time."""
     t = arrays["t"]
     if t.size < 10:
         return {}
@@ -41,10 +43,12 @@ def run_metrics(exp: Experiment, arrays: dict[str, np.ndarray], have_truth: bool
                             pos_y=arrays["x"][:, -1], pos_y_d=arrays["x_d"][:, -1],
                             contact=arrays["contact"] if have_truth else None)
     if family is None:
+        if windows is not None:
+            windows.update(force_rms_err_N=[0.0, float(t[-1])], pos_rms_err_m=[0.0, float(t[-1])])
         return {"force_rms_err_N": metrics.tracking_rms(t, run.force_x, run.force_x_d, 0.0, None),
                 "pos_rms_err_m": metrics.tracking_rms(t, run.pos_y, run.pos_y_d, 0.0, None)}
     try:
-        return metrics.summarize(family, run, **params)
+        return metrics.summarize(family, run, windows=windows, **params)
     except metrics.MetricError as exc:
         return {"error": str(exc)}
 
@@ -78,8 +82,10 @@ def format_table(summary: dict) -> str:
     rows = [("experiment", summary["experiment"]), ("preset", summary["preset"]),
             ("rate", f"{summary['rate_hz']:g} Hz ({summary['clock']})"), ("status", summary["status"]),
             ("cycles", str(summary["cycles"]))]
+    win = summary.get("windows") or {}
     for k, v in summary.get("metrics", {}).items():
-        rows.append((k, _fmt(v)))
+        at = f"  over [{win[k][0]:.4g}, {win[k][1]:.4g}] s" if k in win else ""
+        rows.append((k, _fmt(v) + at))
     for k, v in summary.get("timing", {}).items():
         rows.append((k, _fmt(v)))
     if summary.get("speed_x_realtime") is not None:
@@ -87,6 +93,11 @@ def format_table(summary: dict) -> str:
     rows.append(("e2e rejected", str(summary.get("counters", {}).get("e2e_errors", 0))))
     if summary.get("recording"):
         rows.append(("recording", summary["recording"]))
+    rec = summary.get("recorder")
+    if rec:
+        state = "complete" if rec.get("complete", True) else "INCOMPLETE"
+        rows.append(("recorded", f"{rec.get('written')} messages, {rec.get('dropped')} dropped ({state})"
+                     + (f": {rec['error']}" if rec.get("error") else "")))
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)
 
