@@ -20,7 +20,7 @@ stopped by a broken tap or recorder: each of its steps is tried on its own.
 Monitors that do not trust the calibration alone: a **stuck gauge** (one
 gauge's count unchanged for ``limits.stuck_gauge_ms``, at least
 ``STUCK_MIN_SAMPLES`` samples, while at least half of the others moved in
-each of them), and **wrench plausibility** (the planar force through the
+most of them: detected on the sample that completes the run), and **wrench plausibility** (the planar force through the
 calibration against the same counts through the wrist's nominal design, with
 the calibration's bias: they must agree within ``limits.plausibility_force_N``
 plus half the larger of the two; a matrix 1000x too small, all zeros or with
@@ -221,7 +221,8 @@ class ControlLoop:
         # monitors that do not trust the calibration alone (module docstring)
         wrist = port.wrist
         stuck_samples = max(STUCK_MIN_SAMPLES, math.ceil(lim.stuck_gauge_ms * 1e-3 * exp.rate_hz))
-        stuck_run = [0] * 8
+        stuck_run = [0] * 8            # samples each gauge's count has not changed
+        stuck_moving = [0] * 8         # ... of which at least half of the others moved
         prev_counts = None
         reference = None
         if wrist.calibration is not None:
@@ -293,12 +294,18 @@ class ControlLoop:
                 # ---- sensor monitors: a stuck gauge, and the wrench against the design
                 if prev_counts is not None:
                     same = [a == b for a, b in zip(counts, prev_counts)]
-                    if same.count(False) >= 4:           # at least half of the others moved
-                        for i, eq in enumerate(same):
-                            stuck_run[i] = stuck_run[i] + 1 if eq else 0
-                        worst = max(stuck_run)
-                        if worst >= stuck_samples:
-                            i = stuck_run.index(worst)
+                    moved = same.count(False) >= 4            # at least half of the others moved
+                    for i, eq in enumerate(same):
+                        if eq:
+                            stuck_run[i] += 1
+                            if moved:
+                                stuck_moving[i] += 1
+                        else:
+                            stuck_run[i] = stuck_moving[i] = 0
+                    worst = max(stuck_run)
+                    if worst >= stuck_samples:
+                        i = stuck_run.index(worst)
+                        if 2 * stuck_moving[i] >= worst:       # the others moved in most of those samples
                             reason = (f"sensor fault: gauge {i} stuck at {counts[i]} counts for {worst} samples "
                                       f"({worst * period * 1e3:.0f} ms) while the others moved")
                 prev_counts = counts

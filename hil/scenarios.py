@@ -681,7 +681,8 @@ def scenario_device_internal_fault() -> ScenarioResult:
 
 
 def scenario_stuck_gauge(gauge: int = 2) -> ScenarioResult:
-    """Gauge ``gauge`` freezes at its current count at t = 1 s: a sensor fault, safe stop."""
+    """Gauge ``gauge`` freezes at its last count at t = 1 s: a sensor fault, safe stop.  Detection
+    counts from its first stuck sample; the monitor trips on the ``stuck_gauge_ms``-th repeat."""
     h = Harness()
     at = h.fault_tick()
 
@@ -691,8 +692,9 @@ def scenario_stuck_gauge(gauge: int = 2) -> ScenarioResult:
     h.node_hooks.append(hook)
     r = h.run()
     stuck_ms = h.exp.limits.stuck_gauge_ms
+    # the hook runs after the node answered tick `at`: the first sample with the gauge stuck is at + 1
     return ScenarioResult(
-        f"gauge {gauge} stuck at its count", _ms(h.stop_tick - at, h.period),
+        f"gauge {gauge} stuck at its count", _ms(h.stop_tick - (at + 1), h.period),
         f"{r.status.split(' |')[0].split(' while')[0]} (limit {stuck_ms:g} ms); zero torque on the bus: "
         f"{_zero_on_bus(h)}",
         "nothing", {"status": r.status, "fault_tick": at, "stop_tick": h.stop_tick, "stuck_ms": stuck_ms,

@@ -229,7 +229,7 @@ def test_a_gauge_stuck_mid_run_is_a_sensor_fault_within_the_stated_time():
     r = scenario_stuck_gauge(2)
     f = r.figures
     assert f["status"].startswith("safe_stop: sensor fault: gauge 2 stuck")
-    assert 0 < r.detection_ms <= f["stuck_ms"] + 1.0 and f["zero_on_bus"]
+    assert 0 < r.detection_ms <= f["stuck_ms"] and f["zero_on_bus"]
 
 
 @pytest.mark.parametrize("gauge", [0, 3, 6])
