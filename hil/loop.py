@@ -19,8 +19,10 @@ stopped by a broken tap or recorder: each of its steps is tried on its own.
 
 Monitors that do not trust the calibration alone: a **stuck gauge** (one
 gauge's count unchanged for ``limits.stuck_gauge_ms``, at least
-``STUCK_MIN_SAMPLES`` samples, while at least half of the others moved in
-most of them: detected on the sample that completes the run), and **wrench plausibility** (the planar force through the
+``STUCK_MIN_SAMPLES`` samples, while at least half of the others moved: the
+counts are compared every ``stride`` samples (stride = samples // 20, so at
+least 20 comparisons; 2 at 1 kHz), detection within the limit plus one
+stride), and **wrench plausibility** (the planar force through the
 calibration against the same counts through the wrist's nominal design, with
 the calibration's bias: they must agree within ``limits.plausibility_force_N``
 plus half the larger of the two; a matrix 1000x too small, all zeros or with
@@ -221,13 +223,16 @@ class ControlLoop:
         # monitors that do not trust the calibration alone (module docstring)
         wrist = port.wrist
         stuck_samples = max(STUCK_MIN_SAMPLES, math.ceil(lim.stuck_gauge_ms * 1e-3 * exp.rate_hz))
-        stuck_run = [0] * 8            # samples each gauge's count has not changed
+        stuck_stride = max(1, stuck_samples // STUCK_MIN_SAMPLES)   # compare every stride-th sample (cost)
+        stuck_checks = math.ceil(stuck_samples / stuck_stride)
+        stuck_k = 0
+        stuck_run = [0] * 8            # checks in a row each gauge's count equalled the one a stride before
         stuck_moving = [0] * 8         # ... of which at least half of the others moved
-        prev_counts = None
-        reference = None
+        snap = None
+        ref_x = ref_y = None
+        ref_x0 = ref_y0 = 0.0
         if wrist.calibration is not None:
-            reference = cal_mod.design_reference(wrist.calibration, self.design)
-        ref_planar = reference.apply_planar if reference is not None else None
+            ref_x, ref_x0, ref_y, ref_y0 = _planar_terms(cal_mod.design_reference(wrist.calibration, self.design))
         plaus_abs = lim.plausibility_force_N
 
         log = cyc.add
@@ -292,28 +297,37 @@ class ControlLoop:
                 missed = 0
                 counts = wrist.counts
                 # ---- sensor monitors: a stuck gauge, and the wrench against the design
-                if prev_counts is not None:
-                    same = [a == b for a, b in zip(counts, prev_counts)]
-                    moved = same.count(False) >= 4            # at least half of the others moved
-                    for i, eq in enumerate(same):
-                        if eq:
-                            stuck_run[i] += 1
-                            if moved:
-                                stuck_moving[i] += 1
-                        else:
-                            stuck_run[i] = stuck_moving[i] = 0
-                    worst = max(stuck_run)
-                    if worst >= stuck_samples:
-                        i = stuck_run.index(worst)
-                        if 2 * stuck_moving[i] >= worst:       # the others moved in most of those samples
-                            reason = (f"sensor fault: gauge {i} stuck at {counts[i]} counts for {worst} samples "
-                                      f"({worst * period * 1e3:.0f} ms) while the others moved")
-                prev_counts = counts
-                if ref_planar is not None and not reason:
-                    rx, ry = ref_planar(counts)
-                    dev = math.hypot(rx - f_h[0], ry - f_h[1])
-                    big = max(math.hypot(rx, ry), math.hypot(*f_h))
-                    if dev > plaus_abs + PLAUSIBILITY_REL * big:
+                stuck_k += 1
+                if stuck_k >= stuck_stride:              # every stride-th sample, against the one a stride ago
+                    stuck_k = 0
+                    if snap is not None:
+                        same = [a == b for a, b in zip(counts, snap)]
+                        moved = same.count(False) >= 4   # at least half of the others moved
+                        for i, eq in enumerate(same):
+                            if eq:
+                                stuck_run[i] += 1
+                                if moved:
+                                    stuck_moving[i] += 1
+                            elif stuck_run[i]:
+                                stuck_run[i] = stuck_moving[i] = 0
+                        worst = max(stuck_run)
+                        if worst >= stuck_checks:
+                            i = stuck_run.index(worst)
+                            if 2 * stuck_moving[i] >= worst:   # the others moved in most of those checks
+                                reason = (f"sensor fault: gauge {i} stuck at {counts[i]} counts for "
+                                          f"{worst * stuck_stride} samples ({worst * stuck_stride * period * 1e3:.0f} ms)"
+                                          f" while the others moved")
+                    snap = counts
+                if ref_x is not None and not reason:
+                    rx, ry = ref_x0, ref_y0
+                    for i, c in ref_x:
+                        rx += c * counts[i]
+                    for i, c in ref_y:
+                        ry += c * counts[i]
+                    dx, dy = rx - f_h[0], ry - f_h[1]
+                    big = max(rx * rx + ry * ry, f_h[0] * f_h[0] + f_h[1] * f_h[1])
+                    lim_d = plaus_abs + PLAUSIBILITY_REL * math.sqrt(big)
+                    if dx * dx + dy * dy > lim_d * lim_d:
                         reason = (f"sensor fault: implausible wrench: the calibration gives "
                                   f"({f_h[0]:.1f}, {f_h[1]:.1f}) N, the wrist's design ({rx:.1f}, {ry:.1f}) N "
                                   f"from the same counts")
@@ -502,6 +516,18 @@ class ControlLoop:
                 self.recorder.log_event(self.stamp_ns(), level, "loop", msg)
             except Exception as exc:   # noqa: BLE001 - the event stays in the summary
                 self.events.append(f"the event could not be recorded: {type(exc).__name__}: {exc}")
+
+
+def _planar_terms(cal: "cal_mod.Calibration"):
+    """(Fx terms, Fx offset, Fy terms, Fy offset) of wrench = C (g - b), each term (gauge, coefficient),
+    zeros left out: the design's matrix is sparse (Fx from 2 gauges, Fy from 2), so this costs 4 products."""
+    c = cal.C
+    off = c @ cal.b
+
+    def terms(row):
+        big = float(np.max(np.abs(row)))
+        return tuple((i, float(v)) for i, v in enumerate(row) if abs(v) > 1e-9 * big)
+    return terms(c[0]), -float(off[0]), terms(c[1]), -float(off[1])
 
 
 def _columns(rows: list[tuple], n_dof: int) -> dict[str, np.ndarray]:

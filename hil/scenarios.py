@@ -723,10 +723,9 @@ def scenario_implausible_calibration(kind: str = "1000x too small") -> ScenarioR
     h = Harness(calibration=bad)
     r = h.run()
     peak = max(n.force for n in h.node_ticks)
-    # the calibrated force says ~nothing: the controller pushes; detection counts from when the true
-    # force first exceeds the monitor's floor (limits.plausibility_force_N)
-    floor = h.exp.limits.plausibility_force_N
-    first_contact_force = next((n.tick for n in h.node_ticks if n.force > floor), None)
+    # the calibrated force is wrong: the controller pushes on it; detection counts from when the true
+    # force first exceeds 1 N (the hand starts to push)
+    first_contact_force = next((n.tick for n in h.node_ticks if n.force > 1.0), None)
     return ScenarioResult(
         f"calibration {kind} (past the load check)",
         None if r.status == "completed" or first_contact_force is None
