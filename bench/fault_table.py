@@ -34,7 +34,7 @@ def _row(scenario: str, det, outcome: str, lost: str) -> dict:
     return {"scenario": scenario, "detection_ms": det, "outcome": outcome, "lost": lost}
 
 
-def in_process_rows(tmp: Path) -> list[dict]:
+def in_process_rows(tmp: Path, only: set[str] | None = None) -> list[dict]:
     rows = []
     for name, fn in (("random_loss", F.scenario_random_loss), ("sensor_blackout", F.scenario_sensor_blackout),
                      ("command_blackout", F.scenario_command_blackout), ("bit_flips", F.scenario_bit_flips),
@@ -52,8 +52,12 @@ def in_process_rows(tmp: Path) -> list[dict]:
                      ("calibration_1000x", F.scenario_implausible_calibration),
                      ("calibration_zero", lambda: F.scenario_implausible_calibration("all zeros")),
                      ("calibration_sign", lambda: F.scenario_implausible_calibration("Fx sign flipped"))):
+        if only is not None and name not in only:
+            continue
         r = fn()
         rows.append({**_row(r.scenario, r.detection_ms, r.outcome, r.lost), "key": name, "clock": "lockstep"})
+    if only is not None and "controller_silent" not in only:
+        return rows
     trips = [F.scenario_controller_silent().figures["trip_ms"] for _ in range(3)]
     r = F.scenario_controller_silent()
     trips.append(r.figures["trip_ms"])
@@ -180,15 +184,21 @@ def main() -> int:
     ap.add_argument("--no-process", action="store_true", help="skip the process-level scenarios")
     ap.add_argument("--process-only", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--repeat", type=int, default=3, help="wall-clock scenarios: runs per figure (median)")
+    ap.add_argument("--only", help="comma-separated row keys (e.g. stuck_gauge,device_internal,startup): "
+                                   "just those in-process rows, no ensemble, no timing, no process rows")
     args = ap.parse_args()
+    only = set(args.only.split(",")) if args.only else None
     out: dict = {}
     t0 = time.perf_counter()
     if not args.process_only:
         with tempfile.TemporaryDirectory() as tmp:
-            out["in_process"] = in_process_rows(Path(tmp)) + startup_signal_rows(Path(tmp))
-        out["loss_ensemble"] = loss_ensemble()
-        out["junk_timing"] = junk_timing(args.repeat)
-    if not args.no_process:
+            out["in_process"] = in_process_rows(Path(tmp), only)
+            if only is None or "startup" in only:
+                out["in_process"] += startup_signal_rows(Path(tmp))
+        if only is None:
+            out["loss_ensemble"] = loss_ensemble()
+            out["junk_timing"] = junk_timing(args.repeat)
+    if not args.no_process and only is None:
         out["process"] = process_rows(args.repeat)
     out["wall_s"] = time.perf_counter() - t0
     if args.json:

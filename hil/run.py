@@ -113,9 +113,8 @@ def controller_port(exp: Experiment, bus, tap):
 
 
 def _user_errors() -> tuple[type[BaseException], ...]:
-    """What the CLI prints as one line (HilError and the older user-error classes)."""
-    from hybrid_hil.hil.cli import _known_errors
-    return (HilError,) + tuple(_known_errors())
+    """What the CLI prints as one line: HilError, and OSError (a file or device the OS refused)."""
+    return (HilError, OSError)
 
 
 def _checkpoint(stop: StopRequest) -> None:
