@@ -1,14 +1,15 @@
 """Tuning aid for the ``default`` controller preset: runs the offline acceptance experiments.
 
-    .venv/bin/python bench/tune_default.py [--preset default] [--rate 1000] [--set force.kd=[0.01,0]] ...
+    .venv/bin/python bench/tune_default.py [--preset default] [--rate 1000] [--set force.kp=[2,2]] ...
 
 Prints every acceptance metric (hil/offline.py, logs/metrics.py) per experiment, with the
 stack's sensed-force noise (0.17 N RMS) unless --noise says otherwise; the acceptance figures
 themselves come from the stack (hil run ... --json, tests/hil/test_acceptance.py).
-The contact observer of hil/controller.py (additions 8-9, off in the preset) at 120 Hz:
+``--set`` paths are the controller's (ControllerParams: ``stages.damping.enabled=false`` ablates a
+stage).  The contact observer stage (hil/control/observer.py, off in the preset) at 120 Hz:
 
-    .venv/bin/python bench/tune_default.py --rate 120 --noise 0.18 --set low_rate.observer.enabled=true \
-        --set low_rate.force.ki=[0,0] --set low_rate.force.tau_max=[1,1]
+    .venv/bin/python bench/tune_default.py --rate 120 --noise 0.18 --set stages.observer.enabled=true \
+        --set stages.gain_set.force.tau_max=[1,1]
 """
 from __future__ import annotations
 
@@ -17,22 +18,15 @@ import json
 import sys
 import time
 
-import yaml
-
-from hybrid_hil.hil.config import build, to_plain
-from hybrid_hil.hil.controller import ControllerParams, presets
+from hybrid_hil.hil.config import apply_override, build, to_plain
+from hybrid_hil.hil.control import ControllerParams, presets
 from hybrid_hil.hil.offline import STACK_FORCE_NOISE, run_all
 
 
 def params_with(preset: str, sets: list[str]) -> ControllerParams:
     data = to_plain(presets()[preset])
     for s in sets:
-        key, val = s.split("=", 1)
-        node = data
-        parts = key.split(".")
-        for p in parts[:-1]:
-            node = node[p]
-        node[parts[-1]] = yaml.safe_load(val)
+        apply_override(data, s)
     return build(ControllerParams, data)
 
 
@@ -66,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def step_timing(params: ControllerParams, n: int = 20000) -> str:
     """Median and 99th percentile of one controller step, in microseconds."""
-    from hybrid_hil.hil.controller import HybridController
+    from hybrid_hil.hil.control import HybridController
     c = HybridController(params)
     q = (0.2204, 0.6831)
     c.reset(q, (0.0, 0.0))

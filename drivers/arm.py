@@ -37,15 +37,25 @@ def jacobian(q1: float, q2: float, link_offset: float) -> np.ndarray:
 
     Rows: base X, Y; columns: q1, q2.
     """
+    return np.array(jacobian_rows(q1, q2, link_offset))
+
+
+def jacobian_rows(q1: float, q2: float, link_offset: float) -> list[list[float]]:
+    """``jacobian`` as plain nested lists (the controller's per-cycle path: no numpy temporaries)."""
     c, s = math.cos(q1), math.sin(q1)
-    return np.array([[-q2 * s + link_offset * c, c],
-                     [q2 * c + link_offset * s, s]])
+    return [[-q2 * s + link_offset * c, c],
+            [q2 * c + link_offset * s, s]]
 
 
 def hand_rotation(q1: float) -> np.ndarray:
     """^B_H R, the rotation from {H} to the base frame (eq 12's ^C_H R with {C} = {B})."""
+    return np.array(hand_rotation_rows(q1))
+
+
+def hand_rotation_rows(q1: float) -> list[list[float]]:
+    """``hand_rotation`` as plain nested lists."""
     c, s = math.cos(q1), math.sin(q1)
-    return np.array([[c, -s], [s, c]])
+    return [[c, -s], [s, c]]
 
 
 def inverse_kinematics(x: float, y: float, link_offset: float) -> tuple[float, float]:

@@ -138,7 +138,7 @@ def _paths(node, prefix=()):
 
 
 FIG7_PATHS = [p for p in _paths(FIG7) if p]
-EXTRA_KEYS = ["controller.force.kp", "controller.contact_stiffness", "limits.force_max", "limits.workspace_x",
+EXTRA_KEYS = ["controller.force.kp", "controller.model.surface_stiffness", "controller.stages.damping.gain", "limits.force_max", "limits.workspace_x",
               "sim.node.rate_hz", "sim.faults.drop_rate", "sim.start.preload", "sim.wrist.adc_bits", "clock",
               "preset", "sim.plant.Kw", "sim.surface.ramp_velocity", "frame.angle", "bus.interface", "calibration"]
 

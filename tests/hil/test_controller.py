@@ -1,4 +1,5 @@
 import math
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -7,8 +8,8 @@ from hypothesis import given, strategies as st
 
 from hybrid_hil.drivers.arm import ArmGeometry, hand_position, hand_rotation, inverse_kinematics, jacobian
 from hybrid_hil.hil.config import build, to_plain
-from hybrid_hil.hil.controller import (ConstraintFrame, ContactObserverParams, ControllerParams, Fault, ForceGains,
-                            ForceHold, HybridController, LowRateGains, PositionGains, make_controller, presets)
+from hybrid_hil.hil.controller import (ConstraintFrame, ControllerParams, Fault, ForceGains, HybridController,
+                                       PositionGains, make_controller, presets)
 
 ORIGIN = (0.0, -0.30)
 
@@ -175,7 +176,7 @@ def test_torque_saturates_and_flags():
 
 def test_anti_windup_holds_the_integrators_while_saturated():
     def run(aw):
-        p = bare(tau_limit=(1.0, 2.0), anti_windup=aw,
+        p = bare(tau_limit=(1.0, 2.0), stages={"anti_windup": {}} if aw else {},
                  position=PositionGains(kp=(100.0, 200.0), ki=(100.0, 100.0), kd=(0.0, 0.0)))
         c = HybridController(p)
         q = q_at(0.7, 0.3)
@@ -221,9 +222,8 @@ class Cartesian3:
 def test_generic_n_dof_instance():
     p = ControllerParams(rate_hz=100.0, selection=(0, 1, 0), frame=ConstraintFrame(origin=(0.0, 0.0, 0.0)),
                          position=PositionGains(kp=(10.0, 20.0, 30.0), ki=(0.0,) * 3, kd=(0.0,) * 3),
-                         force=ForceGains(kp=(0.5, 0.5, 0.5), ki=(0.0,) * 3, tau_max=(1.0,) * 3, damping=(0.0,) * 3),
-                         tau_limit=(100.0,) * 3, integral_limit=(0.0,) * 3, position_integral_limit=(0.0,) * 3,
-                         friction_comp=(0.0,) * 3, friction_band=(1.0,) * 3)
+                         force=ForceGains(kp=(0.5, 0.5, 0.5), ki=(0.0,) * 3, tau_max=(1.0,) * 3),
+                         tau_limit=(100.0,) * 3)
     c = HybridController(p, kinematics=Cartesian3())
     c.reset((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     out = c.step((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.1, 0.2, 0.3), (0.0, 0.0, 0.0), (0.0, 3.0, 0.0))
@@ -240,10 +240,12 @@ def test_generic_n_dof_instance():
     (dict(tau_limit=(0.0, 1.0)), "tau_limit"),
     (dict(cond_max=0.5), "cond_max"),
     (dict(rate_hz=-1.0), "rate_hz"),
-    (dict(force_cutoff_hz=math.nan), "force_cutoff_hz"),
+    (dict(stages={"force_filter": {"cutoff_hz": math.nan}}), "stages.force_filter.cutoff_hz"),
+    (dict(stages={"damping": {"gain": [1.0]}}), "stages.damping.gain"),
+    (dict(stages={"spring": {}}), "stages.spring.kind"),
 ])
 def test_params_validation_names_the_field(kw, field):
-    with pytest.raises(ValueError, match=f"^{field}:"):
+    with pytest.raises(ValueError, match=f"^{re.escape(field)}:"):
         ControllerParams(**kw)
 
 
@@ -265,9 +267,9 @@ def test_paper_preset_is_appendix_a():
     assert p.force.tau_max == (0.004, 0.1)
     assert p.selection == (1, 0)
     assert p.geometry == ArmGeometry(0.153)
-    # no additions
-    assert p.force.damping == (0.0, 0.0) and p.force_cutoff_hz == 0.0 and p.velocity_cutoff_hz == 0.0
-    assert not p.anti_windup and p.friction_comp == (0.0, 0.0)
+    # no additions: the law alone
+    assert p.stages == {}
+    assert HybridController(p).stages == {}
 
 
 def test_presets_round_trip_through_the_config_loader():
@@ -365,21 +367,21 @@ def test_paper_preset_at_60hz_fig7():
 
 def test_default_at_120hz_stays_stable_with_its_low_rate_gains():
     c = make_controller("default", rate_hz=120.0)
-    assert c.gains_in_use == "low_rate"
+    assert "gain_set" in c.stages and c.kpp == [4400.0, 4400.0]
     s = run_offline("default", experiment("fig9"), 120.0).summary()
     assert s["coupling_m"] <= 0.001
     assert s["pos_rms_m"] <= 0.005
 
 
 # -- 120 Hz: the acceptance of the issue (default preset, simulated rig) ----------------------------
-# NOT met yet (module docstring of hil/controller.py, additions 7-9): strict xfails, so a fix shows up.
+# NOT met yet (docs/controller.md: gain_set, observer): strict xfails, so a fix shows up.
 
 @pytest.fixture(scope="module")
 def default_120():
     return {name: run_offline("default", experiment(name), 120.0).summary() for name in ("fig8", "fig9")}
 
 
-@pytest.mark.xfail(strict=True, reason="120 Hz: contact lost on Fig 8 (module docstring, addition 8)")
+@pytest.mark.xfail(strict=True, reason="120 Hz: contact lost on Fig 8 (docs/controller.md)")
 def test_acceptance_default_120hz_fig8(default_120):
     s = default_120["fig8"]
     assert s["contact_lost_s"] == 0.0
@@ -387,7 +389,7 @@ def test_acceptance_default_120hz_fig8(default_120):
     assert s["max_err_after_N"] <= 0.5
 
 
-@pytest.mark.xfail(strict=True, reason="120 Hz: contact lost on Fig 9 (module docstring, addition 8)")
+@pytest.mark.xfail(strict=True, reason="120 Hz: contact lost on Fig 9 (docs/controller.md)")
 def test_acceptance_default_120hz_fig9(default_120):
     s = default_120["fig9"]
     assert s["contact_lost_s"] == 0.0
@@ -399,150 +401,3 @@ def test_default_120hz_fig9_position_bounds_hold(default_120):
     s = default_120["fig9"]
     assert s["coupling_m"] <= 0.001
     assert s["pos_rms_m"] <= 0.005
-
-
-# -- the contact observer (addition 8; off in the preset) --------------------------------------------
-
-def observer_params(**obs) -> ControllerParams:
-    d = presets()["default"]
-    lr = replace(d.low_rate, force=replace(d.low_rate.force, kp=(0.0, 0.0), ki=(0.0, 0.0)),
-                 observer=ContactObserverParams(enabled=True, **obs))
-    return replace(d, low_rate=lr)
-
-
-def test_observer_is_off_in_the_preset_and_never_used_at_1khz():
-    assert not presets()["default"].low_rate.observer.enabled
-    assert make_controller("default", rate_hz=120.0).observer_design is None
-    c = HybridController(observer_params(), rate_hz=1000.0)
-    assert c.gains_in_use == "main" and c.observer_design is None
-
-
-def test_observer_design_sets_15b_gains_and_stabilizes_the_nominal_model():
-    c = HybridController(observer_params(), rate_hz=120.0)
-    des = c.observer_design
-    k = des.feedback
-    assert c._kfp == [pytest.approx(-k[0])] * 2 and c._kfi == [pytest.approx(-k[4])] * 2
-    assert -k[4] > 0.0                               # a positive integral gain on F_d - F
-    # closed loop of the nominal sampled model with the LQR gain: inside the unit circle
-    ad = np.array(des.ad)
-    aa = np.zeros((5, 5))
-    aa[:4, :4] = ad[:4, :4]
-    aa[4, 0], aa[4, 4] = -1.0 / 120.0, 1.0
-    ba = np.zeros((5, 1))
-    ba[:4, 0] = des.bd[:4]
-    assert np.abs(np.linalg.eigvals(aa - ba @ np.array([k]))).max() < 1.0
-    # the Kalman error dynamics (I - L C) A are stable too
-    lc = np.outer(des.gain, [1.0, 0.0, 0.0, 0.0, 0.0])
-    assert np.abs(np.linalg.eigvals((np.eye(5) - lc) @ ad)).max() < 1.0
-
-
-def test_observer_estimate_settles_on_a_constant_force():
-    c = HybridController(observer_params(), rate_hz=120.0)
-    q = q_at(0.70, 0.30)
-    c.reset(q, (0.0, 0.0))
-    f_h = tuple(hand_rotation(q[0]).T @ np.array([4.0, 0.0]))
-    for _ in range(240):
-        c.step(q, f_h, (0.0, 0.30), (0.0, 0.0), (4.0, 0.0))
-    assert c._ox[0][0] == pytest.approx(4.0, abs=0.05)   # the force estimate
-    assert abs(c._ox[0][1]) < 1e-3                       # no relative velocity
-
-
-def test_observer_params_validation():
-    with pytest.raises(ValueError, match="arm_mass"):
-        ContactObserverParams(arm_mass=0.0)
-    with pytest.raises(ValueError, match="joint_inertia"):
-        ContactObserverParams(joint_inertia=(3.5, -1.0))
-    with pytest.raises(ValueError, match="force"):
-        LowRateGains(below_hz=500.0, force=ForceGains(ki=(50.0, 50.0)), observer=ContactObserverParams(enabled=True))
-
-
-# -- addition 10: quiet force-hold gains ----------------------------------------------------------
-
-def hold_params(**hold) -> ControllerParams:
-    h = dict(kp=(0.5, 0.5), ki=(0.0, 0.0), error_band=0.6, velocity_band=0.002, release_s=0.02)
-    h.update(hold)
-    return bare(force=ForceGains(kp=(2.0, 2.0), ki=(0.0, 0.0), tau_max=(1.0, 1.0)), hold=ForceHold(**h))
-
-
-Q_HOLD = q_at(0.7, 0.3)
-JT_HOLD = np.array(jacobian(Q_HOLD[0], Q_HOLD[1], 0.153)).T
-
-
-def wrench_h(fx: float) -> tuple[float, float]:
-    """^H F that reads ^C F = (fx, 0) at Q_HOLD."""
-    return tuple(np.array(hand_rotation(Q_HOLD[0])).T @ np.array([fx, 0.0]))
-
-
-def _p_gain(c, f_meas, f_d, xd_y=0.0):
-    """The Kfp in use on joint 2, from tau_f = J^T F_d + Kfp J^T (F_d - F) (no I, no damping)."""
-    out = c.step(Q_HOLD, wrench_h(f_meas), (0.0, 0.3), (0.0, xd_y), (f_d, 0.0))
-    te = JT_HOLD @ np.array([f_d - f_meas, 0.0])
-    return float((np.array(out.tau_f) - JT_HOLD @ np.array([f_d, 0.0]))[1] / te[1])
-
-
-def test_hold_blends_gains_by_the_force_error():
-    c = HybridController(hold_params())
-    c.reset(Q_HOLD, wrench_h(4.9))
-    for _ in range(30):                     # from reset the blend releases from the main gains
-        _p_gain(c, 4.9, 5.0)
-    w = 0.1 / 0.6                           # 0.1 N error on the hold filter (seeded at 4.9 N)
-    assert _p_gain(c, 4.9, 5.0) == pytest.approx(w * 2.0 + (1 - w) * 0.5)
-    assert c.hold_weight == pytest.approx(w)
-    c.reset(Q_HOLD, wrench_h(3.0))
-    assert _p_gain(c, 3.0, 5.0) == pytest.approx(2.0)      # 2 N error: the main gains
-    assert c.hold_weight == 1.0
-
-
-def test_hold_gives_way_to_the_main_gains_while_the_trajectory_moves_and_releases_slowly():
-    c = HybridController(hold_params(error_band=100.0))
-    c.reset(Q_HOLD, wrench_h(4.99))          # the filters start settled on the measured force
-    for _ in range(30):
-        _p_gain(c, 4.99, 5.0)
-    assert c.hold_weight < 1e-3
-    assert _p_gain(c, 4.99, 5.0, xd_y=0.01) == pytest.approx(2.0)   # 10 mm/s along C-Y: main gains at once
-    # back at rest: the blend goes back to the hold gains by dt / release_s per cycle
-    _p_gain(c, 4.99, 5.0)
-    assert c.hold_weight == pytest.approx(1.0 - 0.001 / 0.02, abs=1e-3)
-    for _ in range(30):
-        _p_gain(c, 4.99, 5.0)
-    assert _p_gain(c, 4.99, 5.0) == pytest.approx(0.5, abs=1e-3)
-
-
-def test_hold_integral_is_kept_as_torque_so_a_gain_change_does_not_bump_it():
-    p = hold_params(ki=(10.0, 10.0))
-    p = replace(p, force=replace(p.force, ki=(200.0, 200.0)))
-    c = HybridController(p)
-    c.reset(Q_HOLD, wrench_h(4.9))
-    ff = JT_HOLD @ np.array([5.0, 0.0])
-    te = JT_HOLD @ np.array([0.1, 0.0])
-    prev = None
-    jumps = []
-    for k in range(60):
-        xd = 0.01 if k >= 40 else 0.0        # the main gains (Kfi x 20) come in at k = 40
-        out = c.step(Q_HOLD, wrench_h(4.9), (0.0, 0.3), (0.0, xd), (5.0, 0.0))
-        w = c.hold_weight
-        kfp, kfi = w * 2.0 + (1 - w) * 0.5, w * 200.0 + (1 - w) * 10.0
-        integ = (np.array(out.tau_f) - ff - kfp * te)[1]
-        if prev is not None:
-            jumps.append((k, integ - prev, kfi * te[1] * 0.001))
-        prev = integ
-    # each cycle adds exactly Kfi(w) tau'_e dt, before and after the switch (no rescaling jump)
-    for k, d, expect in jumps:
-        assert d == pytest.approx(expect, rel=1e-6), k
-
-
-def test_hold_in_the_default_preset_only_with_the_main_gains():
-    assert HybridController(presets()["default"])._hold
-    assert not make_controller("default", rate_hz=120.0)._hold
-    assert not HybridController(presets()["paper"])._hold
-
-
-@pytest.mark.parametrize("kw, field", [(dict(kp=(1.0,), ki=()), "ki"), (dict(error_band=0.0), "error_band"),
-                                       (dict(velocity_band=-1.0), "velocity_band"),
-                                       (dict(force_cutoff_hz=math.nan), "force_cutoff_hz"),
-                                       (dict(release_s=0.0), "release_s"), (dict(kp=(-1.0,), ki=(0.0,)), "kp")])
-def test_hold_params_validation(kw, field):
-    with pytest.raises(ValueError, match=f"^{field}:"):
-        ForceHold(**kw)
-    with pytest.raises(ValueError, match="^hold:"):
-        bare(hold=ForceHold(kp=(1.0, 1.0, 1.0), ki=(0.0, 0.0, 0.0)))

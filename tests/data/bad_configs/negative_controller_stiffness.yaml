@@ -1,6 +1,6 @@
-# expect: controller.contact_stiffness: must be finite and > 0
+# expect: controller.model.surface_stiffness: must be finite and > 0
 rate_hz: 1000
-controller: {contact_stiffness: -4.0e5}
+controller: {model: {surface_stiffness: -4.0e5}}
 description: "bad input corpus: one defect per file (see the comment)"
 duration_s: 0.2
 settle_s: 0.1

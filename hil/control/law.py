@@ -1,0 +1,417 @@
+"""The hybrid position/force control law of Raibert & Craig (1981), eqs (12)-(16): a pure model.
+
+No I/O, no clock: ``HybridController.step`` takes the measured joint positions, the sensed
+force in {H} and the artificial constraints of this cycle and returns the actuator forces.
+The servo period is the experiment's (``params.rate_hz``), fixed at construction; the joint
+velocity is the finite difference of consecutive position samples (the device sends only
+positions).
+
+Frames and signs.  {B} the base, {H} the hand (turns with joint 1), {C} the constraint frame:
+origin o and rotation R_BC (columns: the C axes in {B}), R_CB = R_BC^T.  The sensed force ^H F
+is the force the wrist applies to the hand; statically tau = J^T ^B F produces sensed force ^B F.
+
+One servo cycle, as ``step`` computes it:
+
+    ^C X  = R_CB (Lambda(q) - o),  J_C = R_CB J(q),  ^C F = R_CB R(q1) ^H F     (3a, 3b)
+    dX    = ^C X_d - ^C X                                                      (12a)
+    dXdot = ^C Xdot_d - J_C qdot                                               (12b)
+    dF    = ^C F_d - ^C F                                                      (12c)
+    X_e = (I - S) dX,  Xdot_e = (I - S) dXdot,  F_e = S dF                      (13a-c)
+    q_e = J_C^-1 X_e,  qdot_e = J_C^-1 Xdot_e,  tau_e = J_C^T F_e                (14a, 14b)
+    tau_p = Kpp q_e + Kpi int q_e dt + Kpd qdot_e                               (15a)
+    tau_f = J_C^T S F_d + Kfp tau_e + Kfi int tau'_e dt,
+            tau'_e = clip(tau_e, -tau_max, tau_max)                             (15b)
+    tau   = tau_p + tau_f                                                      (16)
+
+The feed-forward of (15b) is J^T ^C F_d; S F_d keeps it to the force-controlled DOFs.  The
+integral of (15b) is kept as its torque, Kfi int tau'_e dt, so a gain change does not bump it.
+
+Stages (hil/control/stages.py) hook into named points of this cycle and read or change the
+``Cycle`` record (fields below); with no stages (the ``paper`` preset) ``step`` is the equations
+above exactly.  The hook points, in order:
+
+    force        after (12c): may replace ``f``, the force 15b acts on (a filter, an observer)
+    schedule     before (13c): may set ``f_pi``, ``kfp``, ``kfi`` (a gain schedule)
+    task_force   before 15b's J_C^T: may add to ``f_ff`` (task space), set ``v_s``
+    integrals    after both integrals are stepped: may bound ``ip_new``, ``if_new``
+    joint_torque after (15a): may add to ``tau_p`` or ``tau_ff`` (joint space)
+    after        after (16): sees the final ``tau`` (an observer's input)
+
+Written for N task DOFs (N = number of joints <= 6) against a small kinematics protocol
+(``Kinematics``); ``PlanarArm`` is the paper's 2-DOF arm.  The per-cycle path is plain floats in
+lists (no numpy temporaries).
+
+Guards.  A non-finite value in any input, a non-finite internal state, or a Jacobian whose
+condition number exceeds ``cond_max`` gives a fault code and zero torque; the fault LATCHES until
+``reset(q, wrench_H)`` (the runtime's re-enable after a safe stop).  A torque beyond
+``tau_limit`` is clipped and flagged (``saturated``), not a fault.  The output is never NaN.
+"""
+from __future__ import annotations
+
+import math
+from enum import IntEnum
+from typing import NamedTuple, Protocol, Sequence
+
+from hybrid_hil.drivers.arm import ArmGeometry, hand_position, hand_rotation_rows, jacobian_rows
+from hybrid_hil.hil.control.params import ControllerParams
+
+
+class Fault(IntEnum):
+    """Why the controller output zero torque (0: it did not)."""
+
+    OK = 0
+    NONFINITE_INPUT = 1
+    """NaN or inf in q, wrench, or a setpoint."""
+    SINGULAR = 2
+    """J_C's condition number beyond cond_max (14a cannot be inverted reliably)."""
+    NONFINITE_STATE = 3
+    """An integrator, filter, stage or the kinematics produced NaN/inf."""
+
+
+class Kinematics(Protocol):
+    """What the controller needs of an arm with N joints and N task DOFs (all in {B})."""
+
+    n: int
+
+    def forward(self, q: Sequence[float]) -> Sequence[float]:
+        """Lambda(q): the hand's task coordinates in {B} (eq 3a)."""
+
+    def jacobian(self, q: Sequence[float]) -> Sequence[Sequence[float]]:
+        """d Lambda / d q, N x N (rows: task DOFs)."""
+
+    def force_rotation(self, q: Sequence[float]) -> Sequence[Sequence[float]]:
+        """Rotates a force in {H} into {B} (eq 3b's ^C_H T with {C} = {B}), N x N."""
+
+
+class PlanarArm:
+    """The paper's 2-DOF arm (Fig 3, 5): kinematics from drivers/arm.py only."""
+
+    n = 2
+
+    def __init__(self, geometry: ArmGeometry = ArmGeometry()) -> None:
+        self.geometry = geometry
+        self._l = geometry.link_offset
+
+    def forward(self, q: Sequence[float]) -> tuple[float, float]:
+        return hand_position(q[0], q[1], self._l)
+
+    def jacobian(self, q: Sequence[float]) -> list[list[float]]:
+        return jacobian_rows(q[0], q[1], self._l)
+
+    def force_rotation(self, q: Sequence[float]) -> list[list[float]]:
+        return hand_rotation_rows(q[0])
+
+
+class ControlOutput(NamedTuple):
+    """One servo cycle's result (vectors as tuples: joint space for tau*, {C} for the rest)."""
+
+    tau: tuple[float, ...]
+    """Actuator forces to send, eq (16), after the tau_limit clip (N*m, N)."""
+    tau_p: tuple[float, ...]
+    """Position subsystem's contribution, eq (15a) (+ the joint-torque stages' terms)."""
+    tau_f: tuple[float, ...]
+    """Force subsystem's contribution, eq (15b) (+ the task-force stages' terms)."""
+    x_C: tuple[float, ...]
+    """Hand position in {C}, ^C X (m)."""
+    f_C: tuple[float, ...]
+    """Sensed force in {C}, ^C F (N), unfiltered."""
+    x_err: tuple[float, ...]
+    """dX = ^C X_d - ^C X (12a), every task DOF."""
+    f_err: tuple[float, ...]
+    """dF = ^C F_d - ^C F (12c), every task DOF (unfiltered force)."""
+    fault: int
+    """Fault code (0: ok; see Fault)."""
+    saturated: bool
+    """Some joint's output was clipped at tau_limit this cycle."""
+
+
+class Cycle:
+    """What one servo cycle has computed so far: the record the stages read and change.
+
+    Task-space vectors are in {C} (one entry per task DOF), joint-space ones per joint.  The
+    law writes every field each cycle before the first hook that could read it; ``v_s`` is the
+    one field a stage keeps across cycles (None while no stage estimates it).
+    """
+
+    __slots__ = ("q", "x_c", "jc", "jinv", "f_c", "qd", "vel", "x_d", "xd_d", "f_d", "x_err", "f_err",
+                 "f", "f_pi", "kfp", "kfi", "f_ff", "v_s", "qe", "qde", "tau_e", "ip_new", "if_new",
+                 "tau_p", "tau_ff", "tau")
+
+    def __init__(self) -> None:
+        for name in self.__slots__:
+            setattr(self, name, None)
+
+
+def matvec(a: list[list[float]], x: list[float]) -> list[float]:
+    """A x (plain lists; the 2-DOF case written out: the per-cycle path)."""
+    if len(x) == 2:
+        r0, r1 = a
+        return [r0[0] * x[0] + r0[1] * x[1], r1[0] * x[0] + r1[1] * x[1]]
+    rn = range(len(x))
+    return [sum(row[j] * x[j] for j in rn) for row in a]
+
+
+def tmatvec(a: list[list[float]], x: list[float]) -> list[float]:
+    """A^T x (plain lists)."""
+    if len(x) == 2:
+        r0, r1 = a
+        return [r0[0] * x[0] + r1[0] * x[1], r0[1] * x[0] + r1[1] * x[1]]
+    rn = range(len(x))
+    return [sum(a[j][i] * x[j] for j in rn) for i in rn]
+
+
+def frobenius2(a: list[list[float]]) -> float:
+    """Sum of the squared entries."""
+    return sum(v * v for row in a for v in row)
+
+
+def invert(a: list[list[float]]) -> list[list[float]] | None:
+    """Inverse of a small square matrix (plain lists), None when singular."""
+    n = len(a)
+    if n == 1:
+        return None if a[0][0] == 0.0 else [[1.0 / a[0][0]]]
+    if n == 2:
+        (p, q), (r, s) = a
+        det = p * s - q * r
+        if det == 0.0:
+            return None
+        inv = 1.0 / det
+        return [[s * inv, -q * inv], [-r * inv, p * inv]]
+    m = [list(row) + [1.0 if i == j else 0.0 for j in range(n)] for i, row in enumerate(a)]
+    for col in range(n):
+        piv = max(range(col, n), key=lambda r: abs(m[r][col]))
+        if m[piv][col] == 0.0:
+            return None
+        m[col], m[piv] = m[piv], m[col]
+        inv = 1.0 / m[col][col]
+        m[col] = [x * inv for x in m[col]]
+        for r in range(n):
+            if r != col and m[r][col] != 0.0:
+                f = m[r][col]
+                m[r] = [x - f * y for x, y in zip(m[r], m[col])]
+    return [row[n:] for row in m]
+
+
+_HOOKS = ("force", "schedule", "task_force", "integrals", "joint_torque", "after")
+
+
+class HybridController:
+    """Eqs (12)-(16) plus the preset's stages.  Pure: step() only computes."""
+
+    def __init__(self, params: ControllerParams, rate_hz: float | None = None,
+                 kinematics: Kinematics | None = None) -> None:
+        if not isinstance(params, ControllerParams):
+            raise ValueError(f"params: must be ControllerParams, got {type(params).__name__}")
+        if rate_hz is not None:
+            # the caller passes the servo rate in; validated where the field is defined
+            from dataclasses import replace
+            params = replace(params, rate_hz=rate_hz)
+        kin = PlanarArm(params.geometry) if kinematics is None else kinematics
+        n = params.n
+        if getattr(kin, "n", None) != n:
+            raise ValueError(f"kinematics: has {getattr(kin, 'n', None)} DOFs, the selection has {n}")
+        self.params = params
+        self.rate_hz = float(params.rate_hz)
+        self.dt = 1.0 / self.rate_hz
+        self.kin = kin
+        self.n = n
+        p = params
+        self.s = [float(s) for s in p.selection]
+        self.ns = [1.0 - s for s in self.s]
+        self._o = [float(x) for x in p.frame.origin]
+        self._rcb = p.frame.r_cb()
+        self._rot_identity = all(self._rcb[i][j] == (1.0 if i == j else 0.0) for i in range(n) for j in range(n))
+        # the law's gains (a stage's bind() may replace them: a gain set for another rate, a design)
+        self.kpp, self.kpi, self.kpd = list(p.position.kp), list(p.position.ki), list(p.position.kd)
+        self.kfp, self.kfi, self.tau_max = list(p.force.kp), list(p.force.ki), list(p.force.tau_max)
+        self.tau_limit = list(p.tau_limit)
+        self.conditional_integration = False
+        """Hold both integrators on a cycle whose output is clipped at tau_limit (an anti-windup stage sets it)."""
+        self._cond2 = p.cond_max * p.cond_max
+        from hybrid_hil.hil.control.stages import make_stages
+        self.stages = make_stages(p, self.rate_hz)
+        """The stages active at this rate, in preset order (name -> stage)."""
+        for st in self.stages.values():
+            st.bind(self)
+        self._hooks = {h: tuple(getattr(st, h) for st in self.stages.values() if st.implements(h)) for h in _HOOKS}
+        self._h_force, self._h_schedule, self._h_task, self._h_int, self._h_joint, self._h_after = \
+            (self._hooks[h] for h in _HOOKS)
+        self.cycle = Cycle()
+        self._zero = tuple(0.0 for _ in range(n))
+        self._fault = Fault.OK
+        self.reset([0.0] * n, [0.0] * n)
+
+    # -- state ------------------------------------------------------------------------------
+    @property
+    def fault(self) -> Fault:
+        """The latched fault (OK until a guard trips; cleared by reset)."""
+        return self._fault
+
+    def reset(self, q: Sequence[float], wrench_H: Sequence[float]) -> None:
+        """Re-seed the state from the measured state (re-enable after a safe stop).
+
+        Integrators to zero, velocity estimate to zero with q as the previous sample, every
+        stage re-seeded from the measured q, ^C X and ^C F (no start-up transient), fault cleared.
+        """
+        n = self.n
+        if len(q) != n or len(wrench_H) != n:
+            raise ValueError(f"reset: q and wrench_H need {n} values each, got {len(q)} and {len(wrench_H)}")
+        vals = [float(x) for x in q] + [float(x) for x in wrench_H]
+        if not all(math.isfinite(x) for x in vals):
+            raise ValueError(f"reset: q and wrench_H must be finite, got {list(q)!r}, {list(wrench_H)!r}")
+        self._qprev = vals[:n]
+        self._qd = [0.0] * n
+        self._ip = [0.0] * n
+        self._if = [0.0] * n
+        f_c = self._force_c(self._qprev, vals[n:])
+        c = self.cycle
+        c.q = self._qprev
+        c.f_c = c.f = f_c if f_c is not None else [0.0] * n
+        try:
+            c.x_c = self._x_c(self.kin.forward(self._qprev))
+        except (ValueError, ArithmeticError):
+            c.x_c = [0.0] * n
+        c.v_s = None
+        for st in self.stages.values():
+            st.reset(c)
+        self._fault = Fault.OK
+
+    def _x_c(self, lam) -> list[float]:
+        """^C X = R_CB (Lambda - o) (3a)."""
+        n = self.n
+        d = [lam[i] - self._o[i] for i in range(n)]
+        return d if self._rot_identity else matvec(self._rcb, d)
+
+    def _force_c(self, q: list[float], f_h: list[float]) -> list[float] | None:
+        """^C F = R_CB R(q1) ^H F (3b)."""
+        try:
+            rbh = self.kin.force_rotation(q)
+        except (ValueError, ArithmeticError):
+            return None
+        fb = matvec(rbh, f_h)
+        return fb if self._rot_identity else matvec(self._rcb, fb)
+
+    def _faulted(self, code: Fault, x_c=None, f_c=None) -> ControlOutput:
+        self._fault = code
+        z = self._zero
+        return ControlOutput(z, z, z, tuple(x_c) if x_c else z, tuple(f_c) if f_c else z, z, z, int(code), False)
+
+    # -- one servo cycle -------------------------------------------------------------------------
+    def step(self, q: Sequence[float], wrench_H: Sequence[float], x_d: Sequence[float],
+             xd_d: Sequence[float], f_d: Sequence[float]) -> ControlOutput:
+        """One cycle of eqs (12)-(16) (module docstring).
+
+        q: joint positions (rad, m); wrench_H: the sensed force ^H F (N);
+        x_d, xd_d: ^C X_d and ^C Xdot_d (position DOFs); f_d: ^C F_d (force DOFs).
+        """
+        n = self.n
+        if self._fault:
+            return self._faulted(self._fault)
+        if not (len(q) == len(wrench_H) == len(x_d) == len(xd_d) == len(f_d) == n):
+            raise ValueError(f"step: every input needs {n} values")
+        isf = math.isfinite
+        if not (all(map(isf, q)) and all(map(isf, wrench_H)) and all(map(isf, x_d)) and all(map(isf, xd_d))
+                and all(map(isf, f_d))):
+            return self._faulted(Fault.NONFINITE_INPUT)
+        dt = self.dt
+        s, ns = self.s, self.ns
+        c = self.cycle
+        q = [float(x) for x in q]
+        rn = range(n)
+
+        # (3a) ^C X, J_C = R_CB J; (3b) ^C F
+        try:
+            lam = self.kin.forward(q)
+            jb = self.kin.jacobian(q)
+        except (ValueError, ArithmeticError):
+            return self._faulted(Fault.NONFINITE_STATE)
+        x_c = self._x_c(lam)
+        if self._rot_identity:
+            jc = [list(row) for row in jb]
+        else:
+            r = self._rcb
+            jc = [[sum(r[i][k] * jb[k][j] for k in rn) for j in rn] for i in rn]
+        f_c = self._force_c(q, list(wrench_H))
+        if f_c is None or not all(isf(x) for x in x_c) or not all(isf(x) for x in f_c):
+            return self._faulted(Fault.NONFINITE_STATE)
+
+        # singularity guard: Frobenius condition number of J_C
+        jinv = invert(jc)
+        if jinv is None:
+            return self._faulted(Fault.SINGULAR, x_c, f_c)
+        if not frobenius2(jc) * frobenius2(jinv) <= self._cond2:
+            return self._faulted(Fault.SINGULAR, x_c, f_c)
+
+        # qdot: finite difference over the servo period
+        qp = self._qprev
+        qd = [(q[i] - qp[i]) / dt for i in rn]
+        self._qprev = q
+
+        # (12a-c)
+        x_err = [x_d[i] - x_c[i] for i in rn]
+        vel = matvec(jc, qd)
+        f_err = [f_d[i] - f_c[i] for i in rn]
+        c.q, c.x_c, c.jc, c.jinv, c.f_c, c.qd, c.vel = q, x_c, jc, jinv, f_c, qd, vel
+        c.x_d, c.xd_d, c.f_d, c.x_err, c.f_err = x_d, xd_d, f_d, x_err, f_err
+        c.f = f_c
+        for h in self._h_force:
+            h(c)
+        c.f_pi, c.kfp, c.kfi = c.f, self.kfp, self.kfi
+        for h in self._h_schedule:
+            h(c)
+
+        # (13a-c) selection; (14a, 14b)
+        f_pi = c.f_pi
+        xe = [ns[i] * x_err[i] for i in rn]
+        xde = [ns[i] * (xd_d[i] - vel[i]) for i in rn]
+        fe = [s[i] * (f_d[i] - f_pi[i]) for i in rn]
+        c.qe = qe = matvec(jinv, xe)
+        c.qde = qde = matvec(jinv, xde)
+        c.tau_e = tau_e = tmatvec(jc, fe)
+
+        # 15b's feed-forward J_C^T S F_d (+ the task-force stages)
+        c.f_ff = [s[j] * f_d[j] for j in rn]
+        for h in self._h_task:
+            h(c)
+        fff = c.f_ff
+        c.tau_ff = tmatvec(jc, fff)
+
+        # the integrals of (15a) and (15b), stepped (committed below)
+        kfi, kfp, tmax = c.kfi, c.kfp, self.tau_max
+        c.ip_new = [self._ip[i] + qe[i] * dt for i in rn]
+        c.if_new = [self._if[i] + kfi[i] * max(-tmax[i], min(tmax[i], tau_e[i])) * dt for i in rn]
+        for h in self._h_int:
+            h(c)
+        ipn, ifn = c.ip_new, c.if_new
+
+        # (15a) (+ the joint-torque stages)
+        kpp, kpi, kpd = self.kpp, self.kpi, self.kpd
+        c.tau_p = [kpp[i] * qe[i] + kpi[i] * ipn[i] + kpd[i] * qde[i] for i in rn]
+        for h in self._h_joint:
+            h(c)
+        tau_p, tau_ff = c.tau_p, c.tau_ff
+
+        # (15b), (16), the actuator limit
+        lim = self.tau_limit
+        tau_f = [tau_ff[i] + kfp[i] * tau_e[i] + ifn[i] for i in rn]
+        tau = [0.0] * n
+        saturated = False
+        ip, if_ = self._ip, self._if
+        for i in rn:
+            t = tau_p[i] + tau_f[i]
+            if t > lim[i] or t < -lim[i]:
+                saturated = True
+                t = lim[i] if t > 0.0 else -lim[i]
+                if not self.conditional_integration:
+                    ip[i], if_[i] = ipn[i], ifn[i]
+            else:
+                ip[i], if_[i] = ipn[i], ifn[i]
+            tau[i] = t
+        if not all(isf(x) for x in tau) or not all(isf(x) for x in tau_p) or not all(isf(x) for x in tau_f):
+            return self._faulted(Fault.NONFINITE_STATE, x_c, f_c)
+        if self._h_after:
+            c.tau = tau
+            for h in self._h_after:
+                h(c)
+        return ControlOutput(tuple(tau), tuple(tau_p), tuple(tau_f), tuple(x_c), tuple(f_c),
+                             tuple(x_err), tuple(f_err), 0, saturated)

@@ -1,0 +1,480 @@
+"""The controller's stages: each addition to the law of hil/control/law.py, a small part of its own.
+
+A stage has its parameters (a frozen dataclass, built from the preset's YAML), its own state,
+``reset(cycle)`` (re-seed from the measured state in the ``Cycle`` record: q, x_c, f_c) and one
+method per hook point of the law it acts at (law.py's module docstring: ``force``, ``schedule``,
+``task_force``, ``integrals``, ``joint_torque``, ``after``), each one call per cycle that reads
+what it needs from the cycle record and adds its contribution.  ``bind(law)`` runs once at
+construction (a stage may replace the law's gains there).  A preset lists its stages in order as
+a mapping name -> parameters (``kind`` defaults to the name); every stage takes
+``enabled: false`` (ablation: ``--set controller.stages.damping.enabled=false``) and an active
+servo-rate range ``min_rate_hz <= rate < max_rate_hz`` (0: no bound).  Rig constants come from
+``params.model`` only.  Why each stage exists and what it measured: docs/controller.md.
+
+    force_filter  2nd-order Butterworth low-pass on ^C F for 15b            (hook force)
+    gain_set      another set of 15a / 15b gains (e.g. for slow servos)     (bind only)
+    hold          quiet force-hold gains near the setpoint, blended         (hook schedule)
+    damping       -J_C^T S D v_rel: damping in the force subspace           (hook task_force)
+    friction_ff   Coulomb friction fed forward along the asked joint rate   (hook joint_torque)
+    anti_windup   conditional integration + bounded integrals               (bind, hook integrals)
+    observer      contact observer + force loop designed on the sampled model (observer.py)
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+from hybrid_hil.hil.control.law import matvec
+from hybrid_hil.hil.control.params import ControllerParams, ForceGains, PositionGains, check_pos, check_vec
+
+
+# ------------------------------------------------------------------------------ filters
+
+class Biquad:
+    """2nd-order Butterworth low-pass (bilinear, pre-warped) for one channel."""
+
+    __slots__ = ("b0", "b1", "b2", "a1", "a2", "x1", "x2", "y1", "y2")
+
+    def __init__(self, fs: float, fc: float) -> None:
+        k = math.tan(math.pi * fc / fs)
+        q = 1.0 / math.sqrt(2.0)
+        norm = 1.0 / (1.0 + k / q + k * k)
+        self.b0 = k * k * norm
+        self.b1 = 2.0 * self.b0
+        self.b2 = self.b0
+        self.a1 = 2.0 * (k * k - 1.0) * norm
+        self.a2 = (1.0 - k / q + k * k) * norm
+        self.seed(0.0)
+
+    def seed(self, x: float) -> None:
+        self.x1 = self.x2 = self.y1 = self.y2 = x
+
+    def __call__(self, x: float) -> float:
+        y = self.b0 * x + self.b1 * self.x1 + self.b2 * self.x2 - self.a1 * self.y1 - self.a2 * self.y2
+        self.x2 = self.x1
+        self.x1 = x
+        self.y2 = self.y1
+        self.y1 = y
+        return y
+
+
+NYQUIST_FRACTION = 0.45
+"""A low-pass at or above this fraction of the servo rate could not act: it is left out."""
+
+
+def can_filter(cutoff_hz: float, rate_hz: float) -> bool:
+    return 0.0 < cutoff_hz < NYQUIST_FRACTION * rate_hz
+
+
+class _Pass:
+    """The identity, where a filter could not act."""
+
+    __slots__ = ()
+
+    def seed(self, x: float) -> None:
+        pass
+
+    def __call__(self, x: float) -> float:
+        return x
+
+
+def lowpass(cutoff_hz: float, rate_hz: float) -> Biquad | _Pass:
+    return Biquad(rate_hz, cutoff_hz) if can_filter(cutoff_hz, rate_hz) else _Pass()
+
+
+# ------------------------------------------------------------------------------ base
+
+@dataclass(frozen=True)
+class StageParams:
+    """What every stage takes."""
+
+    kind: str = ""
+    enabled: bool = True
+    min_rate_hz: float = 0.0
+    """Active from this servo rate up, Hz (0: no lower bound)."""
+    max_rate_hz: float = 0.0
+    """Active below this servo rate, Hz (0: no upper bound)."""
+
+    def __post_init__(self) -> None:
+        check_pos(self, "min_rate_hz", "max_rate_hz", zero_ok=True)
+
+    def check(self, n: int, model) -> None:
+        """Lengths against the N task DOFs / joints and the rig model it reads (ValueError naming the field)."""
+
+    def active_at(self, rate_hz: float) -> bool:
+        return self.enabled and rate_hz >= self.min_rate_hz and (self.max_rate_hz <= 0.0 or rate_hz < self.max_rate_hz)
+
+
+def _len(name: str, v: tuple, n: int) -> None:
+    if len(v) != n:
+        raise ValueError(f"{name}: needs {n} values (one per DOF), got {len(v)}")
+
+
+class Stage:
+    """A part of the controller with its own state; hooks are the methods a subclass defines."""
+
+    Params = StageParams
+
+    def __init__(self, name: str, p: StageParams, params: ControllerParams, rate_hz: float) -> None:
+        self.name = name
+        self.p = p
+        self.n = params.n
+        self.rate_hz = rate_hz
+        self.dt = 1.0 / rate_hz
+        self.model = params.model
+        self.law = None
+
+    @classmethod
+    def acts_at(cls, p: StageParams, rate_hz: float) -> bool:
+        """Whether the stage could act at this servo rate (beyond its min/max range)."""
+        return True
+
+    def bind(self, law) -> None:
+        """Once, at the law's construction (after the law's own gains are set)."""
+        self.law = law
+
+    def reset(self, c) -> None:
+        """Re-seed from the measured state (c.q, c.x_c, c.f_c)."""
+
+    def implements(self, hook: str) -> bool:
+        return callable(getattr(type(self), hook, None))
+
+
+# ------------------------------------------------------------------------------ force_filter
+
+@dataclass(frozen=True)
+class ForceFilterParams(StageParams):
+    cutoff_hz: float = 100.0
+    """Hz; the stage is left out at servo rates where it could not act (cutoff >= 0.45 x rate)."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_pos(self, "cutoff_hz")
+
+
+class ForceFilter(Stage):
+    """^C F through a 2nd-order Butterworth low-pass for 15b (and the stages after it)."""
+
+    Params = ForceFilterParams
+
+    @classmethod
+    def acts_at(cls, p, rate_hz):
+        return can_filter(p.cutoff_hz, rate_hz)
+
+    def __init__(self, *a) -> None:
+        super().__init__(*a)
+        self._flt = [Biquad(self.rate_hz, self.p.cutoff_hz) for _ in range(self.n)]
+
+    def reset(self, c) -> None:
+        for flt, x in zip(self._flt, c.f_c):
+            flt.seed(x)
+
+    def force(self, c) -> None:
+        c.f = [flt(x) for flt, x in zip(self._flt, c.f)]
+
+
+# ------------------------------------------------------------------------------ gain_set
+
+@dataclass(frozen=True)
+class GainSetParams(StageParams):
+    position: PositionGains = field(default_factory=PositionGains)
+    force: ForceGains = field(default_factory=ForceGains)
+
+    def check(self, n: int, model) -> None:
+        _len("position.kp", self.position.kp, n)
+        _len("force.kp", self.force.kp, n)
+
+
+class GainSet(Stage):
+    """Replaces the law's 15a / 15b gains (in its rate range): loop gains a 1 kHz servo supports
+    make a 120 Hz servo unstable."""
+
+    Params = GainSetParams
+
+    def bind(self, law) -> None:
+        super().bind(law)
+        g, f = self.p.position, self.p.force
+        law.kpp, law.kpi, law.kpd = list(g.kp), list(g.ki), list(g.kd)
+        law.kfp, law.kfi, law.tau_max = list(f.kp), list(f.ki), list(f.tau_max)
+
+
+# ------------------------------------------------------------------------------ hold
+
+@dataclass(frozen=True)
+class HoldParams(StageParams):
+    kp: tuple[float, ...] = (1.0, 1.0)
+    """15b's Kfp while holding, per joint."""
+    ki: tuple[float, ...] = (40.0, 40.0)
+    """15b's Kfi while holding, 1/s."""
+    cutoff_hz: float = 15.0
+    """2nd-order Butterworth low-pass on ^C F for the hold gains, Hz."""
+    error_band: float = 0.3
+    """|F_d - F| (on the hold filter's force), N, at which the main gains are fully in."""
+    velocity_band: float = 0.002
+    """|v_s| (the surface-velocity estimate) along force DOFs, or |Xdot_d| along position
+    DOFs, m/s, at which the main gains are fully in."""
+    release_s: float = 0.02
+    """Time for the blend to go back to the hold gains, s (it goes to the main gains at once)."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_vec("kp", self.kp, nonneg=True)
+        check_vec("ki", self.ki, nonneg=True)
+        if len(self.kp) != len(self.ki):
+            raise ValueError(f"ki: needs as many values as kp ({len(self.kp)}), got {len(self.ki)}")
+        check_pos(self, "cutoff_hz", "error_band", "velocity_band", "release_s")
+
+    def check(self, n: int, model) -> None:
+        _len("kp", self.kp, n)
+
+
+class Hold(Stage):
+    """Quiet force hold: near the setpoint with nothing moving, 15b's P and I act on a more
+    heavily filtered force with the hold gains; a force error, a surface-velocity estimate or a
+    trajectory speed brings the main gains back at once (blend w: 1 main, 0 hold; the largest
+    over the DOFs), and they go back over ``release_s``.  The integral is kept as its torque, so
+    the gain change does not bump it."""
+
+    Params = HoldParams
+
+    def __init__(self, *a) -> None:
+        super().__init__(*a)
+        p = self.p
+        self._kp, self._ki = list(p.kp), list(p.ki)
+        self._flt = [lowpass(p.cutoff_hz, self.rate_hz) for _ in range(self.n)]
+        self._eb, self._vb = 1.0 / p.error_band, 1.0 / p.velocity_band
+        self._rel = self.dt / p.release_s
+        self.weight = 1.0
+        """Last cycle's blend of the main gains (1) and the hold gains (0)."""
+
+    def reset(self, c) -> None:
+        for flt, x in zip(self._flt, c.f_c):
+            flt.seed(x)
+        self.weight = 1.0
+
+    def schedule(self, c) -> None:
+        n = self.n
+        s = self.law.s
+        f_d, xd_d, f_main = c.f_d, c.xd_d, c.f
+        fh = [flt(x) for flt, x in zip(self._flt, c.f_c)]
+        vs = c.v_s      # the surface-velocity estimate: last cycle's (None: no stage estimates it)
+        eb, vb = self._eb, self._vb
+        w = 0.0
+        for i in range(n):
+            if s[i]:
+                # the main filter's error (at twice the band: its noise) sees a sudden change first
+                w = max(w, abs(f_d[i] - fh[i]) * eb, abs(f_d[i] - f_main[i]) * 0.5 * eb,
+                        abs(vs[i] if vs is not None else 0.0) * vb)
+            else:
+                w = max(w, abs(xd_d[i]) * vb)     # the trajectory slides the joints
+        w = min(1.0, max(w, self.weight - self._rel))
+        wq = 1.0 - w
+        self.weight = w
+        kfp, kfi, hkp, hki = c.kfp, c.kfi, self._kp, self._ki
+        c.f_pi = [w * f_main[i] + wq * fh[i] for i in range(n)]
+        c.kfp = [w * kfp[i] + wq * hkp[i] for i in range(n)]
+        c.kfi = [w * kfi[i] + wq * hki[i] for i in range(n)]
+
+
+# ------------------------------------------------------------------------------ damping
+
+@dataclass(frozen=True)
+class DampingParams(StageParams):
+    gain: tuple[float, ...] = (3000.0, 0.0)
+    """Damping along each TASK DOF of {C} (used along force DOFs only), N*s/m."""
+    crossover_hz: float = 10.0
+    """Low-pass (2nd-order Butterworth) of the surface-velocity estimate, Hz."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_vec("gain", self.gain, nonneg=True)
+        check_pos(self, "crossover_hz", zero_ok=True)
+
+    def check(self, n: int, model) -> None:
+        _len("gain", self.gain, n)
+
+
+class Damping(Stage):
+    """Active damping in the force subspace: f_ff -= S D v_rel (so tau_f gains -J_C^T S D v_rel).
+
+    v_rel is the hand velocity RELATIVE to the surface, so the damping does not resist following
+    a moving surface: v_rel = v - LPF(v_s), v = J_C qdot, v_s = v - (d/dt F) / K_contact an
+    estimate of the surface velocity (K_contact from the rig model: the wrist and surface springs
+    in series), low-passed at ``crossover_hz``.  Sets ``c.v_s``."""
+
+    Params = DampingParams
+
+    def __init__(self, *a) -> None:
+        super().__init__(*a)
+        self._kfd = [0.0] * self.n
+        self._flt = [lowpass(self.p.crossover_hz, self.rate_hz) for _ in range(self.n)]
+        self._kci = (1.0 / self.model.contact_stiffness) / self.dt
+        self._fp = [0.0] * self.n
+
+    def bind(self, law) -> None:
+        super().bind(law)
+        self._kfd = [k * s for k, s in zip(self.p.gain, law.s)]
+
+    def reset(self, c) -> None:
+        self._fp = list(c.f_c)
+        for flt in self._flt:
+            flt.seed(0.0)
+
+    def task_force(self, c) -> None:
+        n = self.n
+        vel, f, fp, kci, kfd = c.vel, c.f, self._fp, self._kci, self._kfd
+        vs = [flt(vel[j] - (f[j] - fp[j]) * kci) for j, flt in zip(range(n), self._flt)]
+        ff = c.f_ff
+        c.f_ff = [ff[j] - kfd[j] * (vel[j] - vs[j]) for j in range(n)]
+        c.v_s = vs
+        self._fp = f
+
+
+# ------------------------------------------------------------------------------ friction_ff
+
+@dataclass(frozen=True)
+class FrictionParams(StageParams):
+    band: tuple[float, ...] = (0.01, 0.005)
+    """Joint speed (rad/s, m/s) at which the feed-forward is fully on (linear below)."""
+    scale: float = 1.0
+    """Fraction of the rig model's Coulomb friction fed forward."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_vec("band", self.band, positive=True)
+        check_pos(self, "scale", zero_ok=True)
+
+    def check(self, n: int, model) -> None:
+        _len("band", self.band, n)
+        _len("model.friction", model.friction, n)
+
+
+class FrictionFF(Stage):
+    """Coulomb friction (the rig model's) fed forward in the direction of the joint velocity the
+    constraints ask for, J_C^-1 ((I - S) Xdot_d + S v_s) (eq 14a applied to the rate; v_s the
+    surface-velocity estimate where a stage gives one), ramped in over ``band``; added to tau_p.
+    Without it the position servo lags by tau_c / Kpp whenever the trajectory moves a joint."""
+
+    Params = FrictionParams
+
+    def __init__(self, *a) -> None:
+        super().__init__(*a)
+        self._fc = [self.p.scale * x for x in self.model.friction] if self.p.scale != 1.0 else list(self.model.friction)
+        self._band = list(self.p.band)
+
+    def joint_torque(self, c) -> None:
+        n = self.n
+        rn = range(n)
+        s, ns = self.law.s, self.law.ns
+        xd_d, vs, jinv = c.xd_d, c.v_s, c.jinv
+        if vs is not None:
+            xdd = [ns[j] * xd_d[j] + s[j] * vs[j] for j in rn]
+        else:
+            xdd = [ns[j] * xd_d[j] for j in rn]
+        qdd = matvec(jinv, xdd)
+        fc, band, tp = self._fc, self._band, c.tau_p
+        c.tau_p = [tp[i] + fc[i] * max(-1.0, min(1.0, qdd[i] / band[i])) for i in rn]
+
+
+# ------------------------------------------------------------------------------ anti_windup
+
+@dataclass(frozen=True)
+class AntiWindupParams(StageParams):
+    integral_limit: tuple[float, ...] = (0.0, 0.0)
+    """Bound on each joint's force-integral torque |Kfi int tau'_e|, N*m / N (0: none)."""
+    position_integral_limit: tuple[float, ...] = (0.0, 0.0)
+    """Bound on each joint's |Kpi int q_e|, N*m / N (0: none)."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_vec("integral_limit", self.integral_limit, nonneg=True)
+        check_vec("position_integral_limit", self.position_integral_limit, nonneg=True)
+
+    def check(self, n: int, model) -> None:
+        _len("integral_limit", self.integral_limit, n)
+        _len("position_integral_limit", self.position_integral_limit, n)
+
+
+class AntiWindup(Stage):
+    """Conditional integration (neither integral moves on a cycle whose output is clipped at
+    tau_limit) and bounded integral terms."""
+
+    Params = AntiWindupParams
+
+    def __init__(self, *a) -> None:
+        super().__init__(*a)
+        self._fl = [x if x > 0.0 else math.inf for x in self.p.integral_limit]
+        self._pl = [x if x > 0.0 else math.inf for x in self.p.position_integral_limit]
+
+    def bind(self, law) -> None:
+        super().bind(law)
+        law.conditional_integration = True
+
+    def integrals(self, c) -> None:
+        kpi = self.law.kpi
+        ip, if_ = c.ip_new, c.if_new
+        for i in range(self.n):
+            pl = self._pl[i]
+            if kpi[i] > 0.0 and pl < math.inf:
+                b = pl / kpi[i]
+                ip[i] = max(-b, min(b, ip[i]))
+            fl = self._fl[i]
+            if fl < math.inf:
+                if_[i] = max(-fl, min(fl, if_[i]))
+
+
+# ------------------------------------------------------------------------------ registry
+
+def _registry() -> dict[str, type[Stage]]:
+    from hybrid_hil.hil.control.observer import ContactObserver
+    return {"force_filter": ForceFilter, "gain_set": GainSet, "hold": Hold, "damping": Damping,
+            "friction_ff": FrictionFF, "anti_windup": AntiWindup, "observer": ContactObserver}
+
+
+STAGE_KINDS: dict[str, type[Stage]] = {}
+
+
+def stage_kinds() -> dict[str, type[Stage]]:
+    """kind -> stage class."""
+    if not STAGE_KINDS:
+        STAGE_KINDS.update(_registry())
+    return STAGE_KINDS
+
+
+def build_stage_params(name: str, spec: Any, n: int, model) -> StageParams | None:
+    """One preset entry (a mapping, or built params) as its stage's parameters; None (YAML null): left out."""
+    from hybrid_hil.hil.config import ConfigError, build
+    if spec is None:
+        return None
+    kinds = stage_kinds()
+    if isinstance(spec, StageParams):
+        sp = spec
+    else:
+        if not isinstance(spec, Mapping):
+            raise ValueError(f"stages.{name}: expected a mapping of stage parameters, got {type(spec).__name__}")
+        kind = spec.get("kind", name)
+        if kind not in kinds:
+            raise ValueError(f"stages.{name}.kind: {kind!r} is not one of {', '.join(map(repr, kinds))}")
+        try:
+            sp = build(kinds[kind].Params, {**spec, "kind": kind}, f"stages.{name}")
+        except ConfigError as exc:
+            raise ValueError(str(exc)) from None
+    if sp.kind not in kinds or not isinstance(sp, kinds[sp.kind].Params):
+        raise ValueError(f"stages.{name}.kind: {sp.kind!r} does not match its parameters")
+    try:
+        sp.check(n, model)
+    except ValueError as exc:
+        raise ValueError(f"stages.{name}.{exc}") from None
+    return sp
+
+
+def make_stages(params: ControllerParams, rate_hz: float) -> dict[str, Stage]:
+    """The preset's stages that act at this servo rate, in order."""
+    kinds = stage_kinds()
+    out = {}
+    for name, sp in params.stages.items():
+        cls = kinds[sp.kind]
+        if sp.active_at(rate_hz) and cls.acts_at(sp, rate_hz):
+            out[name] = cls(name, sp, params, rate_hz)
+    return out
