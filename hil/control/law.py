@@ -30,7 +30,9 @@ Stages (hil/control/stages.py) hook into named points of this cycle and read or 
 ``Cycle`` record (fields below); with no stages (the ``paper`` preset) ``step`` is the equations
 above exactly.  The hook points, in order:
 
-    force        after (12c): may replace ``f``, the force 15b acts on (a filter, an observer)
+    reference    first: may replace ``x_d``, ``xd_d``, ``f_d`` (a reference prefilter)
+    measure      after (12c): may replace ``f``, the force 15b acts on (a filter, an observer),
+                 and ``vel``, the task velocity (12b) acts on (a velocity filter)
     schedule     before (13c): may set ``f_pi``, ``kfp``, ``kfi`` (a gain schedule)
     task_force   before 15b's J_C^T: may add to ``f_ff`` (task space), set ``v_s``
     integrals    after both integrals are stepped: may bound ``ip_new``, ``if_new``
@@ -192,7 +194,7 @@ def invert(a: list[list[float]]) -> list[list[float]] | None:
     return [row[n:] for row in m]
 
 
-_HOOKS = ("force", "schedule", "task_force", "integrals", "joint_torque", "after")
+_HOOKS = ("reference", "measure", "schedule", "task_force", "integrals", "joint_torque", "after")
 
 
 class HybridController:
@@ -234,7 +236,7 @@ class HybridController:
         for st in self.stages.values():
             st.bind(self)
         self._hooks = {h: tuple(getattr(st, h) for st in self.stages.values() if st.implements(h)) for h in _HOOKS}
-        self._h_force, self._h_schedule, self._h_task, self._h_int, self._h_joint, self._h_after = \
+        self._h_ref, self._h_measure, self._h_schedule, self._h_task, self._h_int, self._h_joint, self._h_after = \
             (self._hooks[h] for h in _HOOKS)
         self.cycle = Cycle()
         self._zero = tuple(0.0 for _ in range(n))
@@ -347,22 +349,31 @@ class HybridController:
         qd = [(q[i] - qp[i]) / dt for i in rn]
         self._qprev = q
 
-        # (12a-c)
+        # (12a-c); x_err, f_err are reported against the caller's references
         x_err = [x_d[i] - x_c[i] for i in rn]
         vel = matvec(jc, qd)
         f_err = [f_d[i] - f_c[i] for i in rn]
         c.q, c.x_c, c.jc, c.jinv, c.f_c, c.qd, c.vel = q, x_c, jc, jinv, f_c, qd, vel
         c.x_d, c.xd_d, c.f_d, c.x_err, c.f_err = x_d, xd_d, f_d, x_err, f_err
+        if self._h_ref:
+            for h in self._h_ref:
+                h(c)
+            x_d, xd_d, f_d = c.x_d, c.xd_d, c.f_d
+            x_err_law = [x_d[i] - x_c[i] for i in rn]
+        else:
+            x_err_law = x_err
         c.f = f_c
-        for h in self._h_force:
-            h(c)
+        if self._h_measure:
+            for h in self._h_measure:
+                h(c)
+            vel = c.vel
         c.f_pi, c.kfp, c.kfi = c.f, self.kfp, self.kfi
         for h in self._h_schedule:
             h(c)
 
         # (13a-c) selection; (14a, 14b)
         f_pi = c.f_pi
-        xe = [ns[i] * x_err[i] for i in rn]
+        xe = [ns[i] * x_err_law[i] for i in rn]
         xde = [ns[i] * (xd_d[i] - vel[i]) for i in rn]
         fe = [s[i] * (f_d[i] - f_pi[i]) for i in rn]
         c.qe = qe = matvec(jinv, xe)

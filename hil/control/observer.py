@@ -141,7 +141,7 @@ def design_contact_observer(obs: ObserverParams, model: RigModel, dt: float) -> 
 
 
 class ContactObserver(Stage):
-    """Hooks: force (estimate), task_force (state feedback, v_s), joint_torque (decoupling), after (input)."""
+    """Hooks: measure (estimate), task_force (state feedback, v_s), joint_torque (decoupling), after (input)."""
 
     Params = ObserverParams
 
@@ -168,7 +168,7 @@ class ContactObserver(Stage):
         for flt in self._vsflt:
             flt.seed(0.0)
 
-    def force(self, c) -> None:
+    def measure(self, c) -> None:
         # predict with last cycle's task force, correct with this sample's force
         s = self.law.s
         f_c = c.f_c

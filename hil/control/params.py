@@ -117,8 +117,11 @@ class RigModel:
     """M3, kg."""
     arm_mass: float = 6.5
     """The arm's inertia along a force DOF of {C}, kg (the 2-DOF arm in the experiments' workspace: 6 to 7 kg)."""
-    joint_inertia: tuple[float, ...] = (3.5, 6.68)
-    """Diagonal joint-inertia model, N*m*s^2/rad and kg."""
+    joint_inertia: tuple[float, ...] = (3.5, 7.26)
+    """Diagonal joint-inertia model, N*m*s^2/rad and kg (joint 2: M2 + M3, the hand rides along)."""
+    I1_coeffs: tuple[float, ...] = (3.98, -5.25, 6.47)
+    """Eq (5): I1(q2) = c0 + c1 q2 + c2 q2^2, the whole joint-1 inertia (hand included), kg*m^2
+    (2-DOF arm only; () for other arms)."""
     friction: tuple[float, ...] = (5.0, 3.5)
     """Coulomb friction per joint, N*m and N (eq 11's tau_c)."""
     static_friction: tuple[float, ...] = (5.75, 4.6)
@@ -128,6 +131,9 @@ class RigModel:
         check_pos(self, "wrist_stiffness", "surface_stiffness", "hand_mass", "arm_mass")
         check_vec("joint_inertia", self.joint_inertia, positive=True)
         check_vec("friction", self.friction, nonneg=True)
+        check_vec("I1_coeffs", self.I1_coeffs)
+        if self.I1_coeffs and len(self.I1_coeffs) != 3:
+            raise ValueError(f"I1_coeffs: needs 3 values (c0, c1, c2) or none, got {len(self.I1_coeffs)}")
         check_vec("static_friction", self.static_friction, nonneg=True)
 
     @property

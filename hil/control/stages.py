@@ -2,7 +2,7 @@
 
 A stage has its parameters (a frozen dataclass, built from the preset's YAML), its own state,
 ``reset(cycle)`` (re-seed from the measured state in the ``Cycle`` record: q, x_c, f_c) and one
-method per hook point of the law it acts at (law.py's module docstring: ``force``, ``schedule``,
+method per hook point of the law it acts at (law.py's module docstring: ``reference``, ``measure``, ``schedule``,
 ``task_force``, ``integrals``, ``joint_torque``, ``after``), each one call per cycle that reads
 what it needs from the cycle record and adds its contribution.  ``bind(law)`` runs once at
 construction (a stage may replace the law's gains there).  A preset lists its stages in order as
@@ -11,19 +11,23 @@ a mapping name -> parameters (``kind`` defaults to the name); every stage takes
 servo-rate range ``min_rate_hz <= rate < max_rate_hz`` (0: no bound).  Rig constants come from
 ``params.model`` only.  Why each stage exists and what it measured: docs/controller.md.
 
-    force_filter  2nd-order Butterworth low-pass on ^C F for 15b            (hook force)
+    force_filter  2nd-order Butterworth low-pass on ^C F for 15b            (hook measure)
+    velocity_filter  2nd-order low-pass on the task velocity for (12b)      (hook measure)
     gain_set      another set of 15a / 15b gains (e.g. for slow servos)     (bind only)
     hold          quiet force-hold gains near the setpoint, blended         (hook schedule)
     damping       -J_C^T S D v_rel: damping in the force subspace           (hook task_force)
     friction_ff   Coulomb friction fed forward along the asked joint rate   (hook joint_torque)
     anti_windup   conditional integration + bounded integrals               (bind, hook integrals)
     observer      contact observer + force loop designed on the sampled model (observer.py)
+    washout       damping along S on the encoder velocity through a washout  (hook task_force)
+    inertia_ff    the trajectory's joint accelerations times the model inertia (hook joint_torque)
+    prefilter     low-pass on the force reference                          (hook reference)
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any, Literal, Mapping
 
 from hybrid_hil.hil.control.law import matvec
 from hybrid_hil.hil.control.params import ControllerParams, ForceGains, PositionGains, check_pos, check_vec
@@ -170,8 +174,44 @@ class ForceFilter(Stage):
         for flt, x in zip(self._flt, c.f_c):
             flt.seed(x)
 
-    def force(self, c) -> None:
+    def measure(self, c) -> None:
         c.f = [flt(x) for flt, x in zip(self._flt, c.f)]
+
+
+# ------------------------------------------------------------------------------ velocity_filter
+
+@dataclass(frozen=True)
+class VelocityFilterParams(StageParams):
+    cutoff_hz: float = 60.0
+    """2nd-order Butterworth low-pass on the task velocity J_C qdot that (12b) acts on, Hz; the
+    stage is left out where it could not act (cutoff >= 0.45 x the servo rate)."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_pos(self, "cutoff_hz")
+
+
+class VelocityFilter(Stage):
+    """The finite-difference task velocity through a low-pass before (12b): keeps the position
+    loop's D term from pumping the wrist-hand mode across the position DOFs (~210-270 Hz, eq 18
+    without the surface), which a 250-600 Hz servo samples ~150 deg late."""
+
+    Params = VelocityFilterParams
+
+    @classmethod
+    def acts_at(cls, p, rate_hz):
+        return can_filter(p.cutoff_hz, rate_hz)
+
+    def __init__(self, *a) -> None:
+        super().__init__(*a)
+        self._flt = [Biquad(self.rate_hz, self.p.cutoff_hz) for _ in range(self.n)]
+
+    def reset(self, c) -> None:
+        for flt in self._flt:
+            flt.seed(0.0)
+
+    def measure(self, c) -> None:
+        c.vel = [flt(v) for flt, v in zip(self._flt, c.vel)]
 
 
 # ------------------------------------------------------------------------------ gain_set
@@ -424,12 +464,177 @@ class AntiWindup(Stage):
                 if_[i] = max(-fl, min(fl, if_[i]))
 
 
+# ------------------------------------------------------------------------------ washout
+
+@dataclass(frozen=True)
+class WashoutParams(StageParams):
+    gain: tuple[float, ...] = (300.0, 0.0)
+    """Gain along each TASK DOF of {C} (used along force DOFs only): N*s/m on the velocity, N/m
+    on the position.  Negative: the opposite sign (positive feedback), for sampled-loop phase."""
+    signal: Literal["velocity", "position"] = "velocity"
+    """What is washed out: J_C qdot, or ^C X (its change: the washout removes the offset)."""
+    washout_hz: float = 2.0
+    """Corner of each first-order washout (high-pass), Hz."""
+    order: int = 1
+    """Washouts in cascade: 2 also takes out a steady ramp (a surface at constant speed)."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_vec("gain", self.gain)
+        check_pos(self, "washout_hz")
+        if self.order not in (1, 2):
+            raise ValueError(f"order: must be 1 or 2, got {self.order!r}")
+
+    def check(self, n: int, model) -> None:
+        _len("gain", self.gain, n)
+
+
+class Washout(Stage):
+    """Feedback along S of the hand's velocity (or position) through a washout:
+    f_ff -= S D HPF(J_C qdot)  (or S K HPF(^C X)).
+
+    Needs no force rate (which the wrist mode aliases into at slow servos) and no contact
+    stiffness; the washout lets the hand follow a surface moving at a steady speed.  At slow
+    servos the ~1-sample lag of the sampled loop shifts the contact mode's phase by 80-150 deg,
+    where velocity feedback no longer damps it; the position through a washout, with a negative
+    gain (positive feedback), is then in damping phase over the whole 25-50 Hz band."""
+
+    Params = WashoutParams
+
+    def __init__(self, *a) -> None:
+        super().__init__(*a)
+        self._a = 1.0 - math.exp(-2.0 * math.pi * self.p.washout_hz * self.dt)
+        self._pos = self.p.signal == "position"
+        self._two = self.p.order == 2
+        self._kd = [0.0] * self.n
+
+    def bind(self, law) -> None:
+        super().bind(law)
+        self._kd = [k * s for k, s in zip(self.p.gain, law.s)]
+
+    def reset(self, c) -> None:
+        x0 = list(c.x_c) if self._pos else [0.0] * self.n
+        self._lp1 = list(x0)
+        self._lp2 = [0.0] * self.n
+
+    def task_force(self, c) -> None:
+        a, kd, ff = self._a, self._kd, c.f_ff
+        sig = c.x_c if self._pos else c.vel
+        lp1, lp2 = self._lp1, self._lp2
+        hp = [0.0] * self.n
+        for j in range(self.n):
+            lp1[j] += a * (sig[j] - lp1[j])
+            h = sig[j] - lp1[j]
+            if self._two:
+                lp2[j] += a * (h - lp2[j])
+                h -= lp2[j]
+            hp[j] = h
+        c.f_ff = [ff[j] - kd[j] * hp[j] for j in range(self.n)]
+
+
+# ------------------------------------------------------------------------------ inertia_ff
+
+@dataclass(frozen=True)
+class InertiaParams(StageParams):
+    scale: float = 1.0
+    """Fraction of the rig model's joint inertia fed forward."""
+    centripetal: bool = True
+    """Also the velocity-product terms of the polar arm (eq 5: I1(q2) = the model's I1_coeffs)."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_pos(self, "scale", zero_ok=True)
+
+    def check(self, n: int, model) -> None:
+        _len("model.joint_inertia", model.joint_inertia, n)
+
+
+class InertiaFF(Stage):
+    """The joint accelerations the position trajectory asks for, fed forward: tau_p += M qdd_d.
+
+    qdot_d = J_C^-1 (I - S) Xdot_d each cycle, qdd_d its backward difference over the servo
+    period (which carries the J-dot term of a curved path); M the rig model's diagonal joint
+    inertia (joint 1 from I1(q2) when the model gives I1_coeffs and N = 2).  With
+    ``centripetal`` (the 2-DOF polar arm of eq 5): + I1'(q2) q1dot q2dot on joint 1 and
+    - I1'(q2) q1dot^2 / 2 on joint 2, on the asked joint rates."""
+
+    Params = InertiaParams
+
+    def __init__(self, *a) -> None:
+        super().__init__(*a)
+        self._m = [self.p.scale * x for x in self.model.joint_inertia]
+        self._i1 = self.model.I1_coeffs if self.n == 2 else ()
+        self._qdp = None
+
+    def reset(self, c) -> None:
+        self._qdp = None
+
+    def joint_torque(self, c) -> None:
+        n = self.n
+        ns, xd_d = self.law.ns, c.xd_d
+        qdd_d = matvec(c.jinv, [ns[j] * xd_d[j] for j in range(n)])
+        prev = self._qdp
+        self._qdp = qdd_d
+        if prev is None:
+            return
+        m = self._m
+        k = self.p.scale
+        if self._i1:
+            c0, c1, c2 = self._i1
+            q2 = c.q[1]
+            m = [k * (c0 + q2 * (c1 + c2 * q2)), m[1]]
+        inv = 1.0 / self.dt
+        tp = c.tau_p
+        tau = [tp[i] + m[i] * (qdd_d[i] - prev[i]) * inv for i in range(n)]
+        if self._i1 and self.p.centripetal:
+            di1 = k * (self._i1[1] + 2.0 * self._i1[2] * c.q[1])
+            w1, w2 = qdd_d[0], qdd_d[1]
+            tau[0] += di1 * w1 * w2
+            tau[1] -= 0.5 * di1 * w1 * w1
+        c.tau_p = tau
+
+
+# ------------------------------------------------------------------------------ prefilter
+
+@dataclass(frozen=True)
+class PrefilterParams(StageParams):
+    cutoff_hz: float = 8.0
+    """2nd-order Butterworth low-pass on ^C F_d (force DOFs), Hz."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_pos(self, "cutoff_hz")
+
+
+class Prefilter(Stage):
+    """The force reference through a low-pass before the law (a step becomes a smooth rise the
+    force loop can follow without overshoot).  The reported f_err stays against the raw F_d."""
+
+    Params = PrefilterParams
+
+    def __init__(self, *a) -> None:
+        super().__init__(*a)
+        self._flt = [lowpass(self.p.cutoff_hz, self.rate_hz) for _ in range(self.n)]
+        self._seeded = False
+
+    def reset(self, c) -> None:
+        self._seeded = False
+
+    def reference(self, c) -> None:
+        if not self._seeded:
+            for flt, x in zip(self._flt, c.f_d):
+                flt.seed(x)
+            self._seeded = True
+        c.f_d = [flt(x) for flt, x in zip(self._flt, c.f_d)]
+
+
 # ------------------------------------------------------------------------------ registry
 
 def _registry() -> dict[str, type[Stage]]:
     from hybrid_hil.hil.control.observer import ContactObserver
     return {"force_filter": ForceFilter, "gain_set": GainSet, "hold": Hold, "damping": Damping,
-            "friction_ff": FrictionFF, "anti_windup": AntiWindup, "observer": ContactObserver}
+            "friction_ff": FrictionFF, "anti_windup": AntiWindup, "observer": ContactObserver,
+            "washout": Washout, "velocity_filter": VelocityFilter, "inertia_ff": InertiaFF, "prefilter": Prefilter}
 
 
 STAGE_KINDS: dict[str, type[Stage]] = {}

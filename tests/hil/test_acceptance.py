@@ -23,9 +23,16 @@ def test_default_1khz_fig7_steps(capsys, name, amplitude):
     m = s["metrics"]
     assert rc == 0 and s["status"] == "completed"
     assert m["rise_s"] <= 0.15
-    assert m["overshoot_pct"] <= 10.0
+    assert m["overshoot_pct"] <= (10.0 if amplitude == 1.0 else 5.0)    # issue 12: 5 %; 1 N: below
     assert m["ss_max_err_N"] <= 0.5
     assert m["contact_lost_s"] == 0.0
+
+
+@pytest.mark.xfail(strict=True, reason="1 N step overshoot 8.9 % on the stack (issue 12's 5 %: 0.05 N, at the "
+                                       "sensor's floor; docs/controller.md)")
+def test_default_1khz_fig7_1n_overshoot_5pct(capsys):
+    rc, s = hil_run(capsys, "fig7-1n")
+    assert s["metrics"]["overshoot_pct"] <= 5.0
 
 
 def test_default_1khz_fig8_receding_surface(capsys):
@@ -34,15 +41,22 @@ def test_default_1khz_fig8_receding_surface(capsys):
     assert rc == 0 and s["status"] == "completed"
     assert m["contact_lost_s"] == 0.0
     assert m["max_err_moving_N"] <= 1.75
-    assert m["max_err_after_N"] <= 0.5
+    assert m["max_err_after_N"] <= 0.25         # issue 12
+
+
+@pytest.mark.xfail(strict=True, reason="Fig 8 at 1 kHz: 1.10 N while moving (issue 12's 0.5 N): the start of "
+                                       "the table's motion; docs/controller.md")
+def test_default_1khz_fig8_moving_error_half_newton(capsys):
+    rc, s = hil_run(capsys, "fig8")
+    assert s["metrics"]["max_err_moving_N"] <= 0.5
 
 
 def test_default_1khz_fig9_sinusoid_and_force_step(capsys):
     rc, s = hil_run(capsys, "fig9")
     m = s["metrics"]
     assert rc == 0 and s["status"] == "completed"
-    assert m["pos_rms_m"] <= 0.005
-    assert m["coupling_m"] <= 0.001
+    assert m["pos_rms_m"] <= 0.0003             # issue 12: 0.3 mm
+    assert m["coupling_m"] <= 0.0001            # issue 12: 0.1 mm
     assert m["contact_lost_s"] == 0.0
     assert m["force_err_settled_N"] <= 2.0
 
@@ -50,7 +64,26 @@ def test_default_1khz_fig9_sinusoid_and_force_step(capsys):
 def test_default_1khz_fig10_force_ramp(capsys):
     rc, s = hil_run(capsys, "fig10")
     assert rc == 0 and s["status"] == "completed"
-    assert s["metrics"]["rms_err_N"] <= 0.35
+    assert s["metrics"]["rms_err_N"] <= 0.15    # issue 12
+
+
+def test_default_120hz_fig8_keeps_contact(capsys):
+    """Issue 12 at 120 Hz: contact kept, <= 1.0 N while the surface moves."""
+    rc, s = hil_run(capsys, "fig8", "--rate", "120")
+    m = s["metrics"]
+    assert rc == 0 and s["status"] == "completed"
+    assert m["contact_lost_s"] == 0.0
+    assert m["max_err_moving_N"] <= 1.0
+
+
+def test_default_120hz_fig9(capsys):
+    """Issue 12 at 120 Hz: C-Y RMS <= 0.5 mm, coupling <= 0.2 mm, contact kept."""
+    rc, s = hil_run(capsys, "fig9", "--rate", "120")
+    m = s["metrics"]
+    assert rc == 0 and s["status"] == "completed"
+    assert m["contact_lost_s"] == 0.0
+    assert m["pos_rms_m"] <= 0.0005
+    assert m["coupling_m"] <= 0.0002
 
 
 def test_paper_preset_60hz_fig7(capsys):

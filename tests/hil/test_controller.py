@@ -373,31 +373,31 @@ def test_default_at_120hz_stays_stable_with_its_low_rate_gains():
     assert s["pos_rms_m"] <= 0.005
 
 
-# -- 120 Hz: the acceptance of the issue (default preset, simulated rig) ----------------------------
-# NOT met yet (docs/controller.md: gain_set, observer): strict xfails, so a fix shows up.
+# -- 120 Hz (default preset, simulated rig, noise-free harness; the stack's figures: test_acceptance.py) -----
 
 @pytest.fixture(scope="module")
 def default_120():
-    return {name: run_offline("default", experiment(name), 120.0).summary() for name in ("fig8", "fig9")}
+    return {name: run_offline("default", experiment(name), 120.0) for name in ("fig8", "fig9")}
 
 
-@pytest.mark.xfail(strict=True, reason="120 Hz: contact lost on Fig 8 (docs/controller.md)")
+def test_default_120hz_fig8_keeps_contact(default_120):
+    run = default_120["fig8"]
+    assert run.summary()["contact_lost_s"] == 0.0
+    assert not run.fault.any()
+
+
+@pytest.mark.xfail(strict=True, reason="120 Hz Fig 8, issue 4's bounds: 1.78 N moving, 1.2 N after the stop "
+                                       "(noise-free harness; docs/controller.md)")
 def test_acceptance_default_120hz_fig8(default_120):
-    s = default_120["fig8"]
-    assert s["contact_lost_s"] == 0.0
+    s = default_120["fig8"].summary()
     assert s["max_err_moving_N"] <= 1.75
     assert s["max_err_after_N"] <= 0.5
 
 
-@pytest.mark.xfail(strict=True, reason="120 Hz: contact lost on Fig 9 (docs/controller.md)")
 def test_acceptance_default_120hz_fig9(default_120):
-    s = default_120["fig9"]
+    """Issue 12 at 120 Hz: C-Y RMS <= 0.5 mm, coupling <= 0.2 mm, contact kept."""
+    s = default_120["fig9"].summary()
     assert s["contact_lost_s"] == 0.0
-    assert s["coupling_m"] <= 0.001
+    assert s["pos_rms_m"] <= 0.0005
+    assert s["coupling_m"] <= 0.0002
     assert s["force_err_settled_N"] <= 2.0
-
-
-def test_default_120hz_fig9_position_bounds_hold(default_120):
-    s = default_120["fig9"]
-    assert s["coupling_m"] <= 0.001
-    assert s["pos_rms_m"] <= 0.005

@@ -39,14 +39,16 @@ def step(c, fx=0.0, f_d=0.0, x_d=(0.0, 0.3), xd=(0.0, 0.0), q=Q):
 def test_paper_preset_is_the_law_alone_and_default_lists_its_stages_in_order():
     p = presets()
     assert p["paper"].stages == {}
-    assert list(p["default"].stages) == ["force_filter", "gain_set", "observer", "hold", "damping", "friction_ff",
-                                         "anti_windup"]
+    assert list(p["default"].stages) == ["force_filter", "velocity_filter", "gain_set", "observer", "hold", "damping",
+                                         "washout", "washout_slow", "inertia_ff", "friction_ff", "anti_windup"]
     assert not p["default"].stages["observer"].enabled
-    assert list(make_controller("default").stages) == ["force_filter", "hold", "damping", "friction_ff", "anti_windup"]
-    # below 500 Hz: the slow-servo gain set; the force filter could not act at 120 Hz (100 Hz >= 0.45 x 120)
-    assert list(make_controller("default", rate_hz=120.0).stages) == ["gain_set", "friction_ff", "anti_windup"]
-    assert list(make_controller("default", rate_hz=250.0).stages) == ["force_filter", "gain_set", "friction_ff",
-                                                                      "anti_windup"]
+    # each stage in its servo-rate band; a filter is left out where it could not act (>= 0.45 x rate)
+    assert list(make_controller("default").stages) == ["force_filter", "hold", "damping", "inertia_ff", "friction_ff",
+                                                       "anti_windup"]
+    assert list(make_controller("default", rate_hz=250.0).stages) == [
+        "force_filter", "velocity_filter", "gain_set", "washout", "inertia_ff", "friction_ff", "anti_windup"]
+    assert list(make_controller("default", rate_hz=120.0).stages) == ["gain_set", "washout_slow", "inertia_ff",
+                                                                      "friction_ff", "anti_windup"]
 
 
 def test_presets_round_trip_and_a_stage_is_ablated_by_enabled_false():
@@ -63,8 +65,9 @@ def test_presets_round_trip_and_a_stage_is_ablated_by_enabled_false():
 def test_experiment_set_ablates_a_stage_and_the_rate_is_the_experiments():
     from hybrid_hil.hil.experiment import load_experiment
     exp = load_experiment("fig9", ["controller.stages.damping.enabled=false", "rate_hz=250"])
+    assert not exp.controller_params().stages["damping"].enabled
     p = exp.controller_params()
-    assert "damping" not in HybridController(p).stages and "hold" not in HybridController(p).stages
+    assert "washout" in HybridController(p).stages and "hold" not in HybridController(p).stages
     assert "hold" in HybridController(load_experiment("fig9", ["controller.stages.damping.enabled=false"])
                                       .controller_params()).stages
     assert p.rate_hz == 250.0 and HybridController(p).dt == pytest.approx(1 / 250.0)
@@ -298,3 +301,85 @@ def test_observer_params_validation():
         observer_params(force_noise=0.0)
     with pytest.raises(ValueError, match="joint_inertia"):
         RigModel(joint_inertia=(3.5, -1.0))
+
+
+# -- washout ----------------------------------------------------------------------------------
+
+def test_washout_damps_a_velocity_step_and_lets_a_steady_speed_through():
+    c = HybridController(bare({"washout": {"gain": [500.0, 0.0], "washout_hz": 2.0}}))
+    x = 0.7
+    c.reset(inverse_kinematics(ORIGIN[0] + x, ORIGIN[1] + 0.3, 0.153), wrench_h(5.0))
+    forces = []
+    for k in range(3000):          # the hand moves +C-X at 10 mm/s from the first cycle on
+        x += 1e-5
+        q = inverse_kinematics(ORIGIN[0] + x, ORIGIN[1] + 0.3, 0.153)
+        out = c.step(q, wrench_h(5.0), (0.0, 0.3), (0.0, 0.0), (5.0, 0.0))
+        jt = np.array(jacobian(*q, 0.153)).T
+        forces.append(np.linalg.solve(jt, np.array(out.tau_f))[0] - 5.0)
+    assert forces[1] == pytest.approx(-500.0 * 0.01, rel=0.05)      # at once: -D v along C-X
+    assert abs(forces[-1]) < 0.01 * 5.0                             # 1.5 s later (2 Hz washout): gone
+
+
+# -- inertia_ff -------------------------------------------------------------------------------
+
+def test_inertia_feed_forward_is_the_model_inertia_times_the_asked_joint_acceleration():
+    m = RigModel(joint_inertia=(2.0, 7.0), I1_coeffs=())
+    c = HybridController(bare({"inertia_ff": {}}, model=m))
+    c.reset(Q, (0.0, 0.0))
+    assert step(c, xd=(0.0, 0.0)).tau_p == pytest.approx((0.0, 0.0), abs=1e-12)
+    out = step(c, xd=(0.0, 0.01))            # C-Y speed from 0 to 10 mm/s in one cycle
+    qdd = np.linalg.solve(np.array(jacobian(*Q, 0.153)), np.array([0.0, 0.01])) / 0.001
+    assert out.tau_p == pytest.approx(tuple(np.array([2.0, 7.0]) * qdd), rel=1e-9)
+
+
+def test_inertia_feed_forward_of_the_polar_arm_uses_eq5_and_its_velocity_terms():
+    c = HybridController(bare({"inertia_ff": {}}))
+    c.reset(Q, (0.0, 0.0))
+    step(c, xd=(0.0, 0.2))
+    out = step(c, xd=(0.0, 0.2))             # steady C-Y speed: no joint acceleration to first order
+    w = np.linalg.solve(np.array(jacobian(*Q, 0.153)), np.array([0.0, 0.2]))
+    c0, c1, c2 = RigModel().I1_coeffs
+    di1 = c1 + 2 * c2 * Q[1]
+    assert out.tau_p == pytest.approx((di1 * w[0] * w[1], -0.5 * di1 * w[0] ** 2), rel=1e-6)
+
+
+# -- prefilter --------------------------------------------------------------------------------
+
+def test_prefilter_smooths_the_force_reference_and_reports_the_raw_error():
+    c = HybridController(bare({"prefilter": {"cutoff_hz": 5.0}}))
+    c.reset(Q, wrench_h(0.0))
+    step(c, fx=0.0, f_d=0.0)
+    out = step(c, fx=0.0, f_d=10.0)
+    assert out.f_err[0] == pytest.approx(10.0)
+    f_task = np.linalg.solve(JT, np.array(out.tau_f))[0]       # J^T S F_d: the filtered reference
+    assert 0.0 < f_task < 0.1
+
+
+def test_washout_of_the_position_in_two_stages_passes_a_steady_ramp():
+    c = HybridController(bare({"washout": {"gain": [-1000.0, 0.0], "signal": "position", "order": 2,
+                                           "washout_hz": 4.0}}))
+    x = 0.7
+    c.reset(inverse_kinematics(ORIGIN[0] + x, ORIGIN[1] + 0.3, 0.153), wrench_h(5.0))
+    forces = []
+    for k in range(3000):          # the hand recedes along C-X at 6.5 mm/s (Fig 8's table)
+        x += 6.5e-6
+        q = inverse_kinematics(ORIGIN[0] + x, ORIGIN[1] + 0.3, 0.153)
+        out = c.step(q, wrench_h(5.0), (0.0, 0.3), (0.0, 0.0), (5.0, 0.0))
+        forces.append(np.linalg.solve(np.array(jacobian(*q, 0.153)).T, np.array(out.tau_f))[0] - 5.0)
+    assert max(abs(f) for f in forces) < 1000.0 * 6.5e-3 / (2 * math.pi * 4.0)    # under one washout's offset
+    assert abs(forces[-1]) < 1e-3                   # and gone in steady state: +K x a step, not a ramp
+
+
+def test_velocity_filter_smooths_the_velocity_the_position_loop_damps():
+    p = bare({"velocity_filter": {"cutoff_hz": 50.0}},
+             position=PositionGains(kp=(0.0, 0.0), ki=(0.0, 0.0), kd=(100.0, 100.0)))
+    c = HybridController(p)
+    assert "velocity_filter" in c.stages
+    assert "velocity_filter" not in HybridController(p, rate_hz=100.0).stages    # 50 Hz >= 0.45 x 100
+    c.reset(Q, (0.0, 0.0))
+    q1 = inverse_kinematics(ORIGIN[0] + 0.7, ORIGIN[1] + 0.3 + 1e-5, 0.153)
+    raw = HybridController(bare(position=PositionGains(kp=(0.0, 0.0), ki=(0.0, 0.0), kd=(100.0, 100.0))))
+    raw.reset(Q, (0.0, 0.0))
+    a, b = c.step(q1, (0.0, 0.0), (0.0, 0.3), (0.0, 0.0), (0.0, 0.0)), \
+        raw.step(q1, (0.0, 0.0), (0.0, 0.3), (0.0, 0.0), (0.0, 0.0))
+    assert 0.0 < abs(a.tau_p[0]) < 0.1 * abs(b.tau_p[0])    # a 1-sample velocity spike, mostly filtered out

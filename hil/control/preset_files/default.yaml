@@ -1,7 +1,8 @@
 # The project's controller: the paper's law (same errors, selection, joint-space laws 15a/15b,
-# sum 16) at 1 kHz, with the stages below, in the order they act.  Why each one and what it
-# measured: docs/controller.md.  Ablate one with --set controller.stages.NAME.enabled=false.
-description: "the paper's law at 1 kHz with damping, force filtering, friction feed-forward, hold gains"
+# sum 16) with the stages below, in the order they act; each carries the servo-rate band it is
+# tuned for (min_rate_hz <= rate < max_rate_hz).  Why each one and what it measured:
+# docs/controller.md.  Ablate one with --set controller.stages.NAME.enabled=false.
+description: "the paper's law with damping, force filtering, friction and inertia feed-forward, hold gains"
 rate_hz: 1000
 # ~15 Hz joint-space position servo (paper: 460/1650, 1.3/1200, 30/250)
 position: {kp: [20000.0, 20000.0], ki: [1000.0, 1000.0], kd: [300.0, 300.0]}
@@ -10,15 +11,25 @@ position: {kp: [20000.0, 20000.0], ki: [1000.0, 1000.0], kd: [300.0, 300.0]}
 force: {kp: [3.0, 3.0], ki: [240.0, 220.0], tau_max: [0.02, 0.5]}
 stages:
   force_filter: {cutoff_hz: 100.0}
-  # below 500 Hz: the 1 kHz gains are unstable; ~6 Hz position servo, integral-only force loop
+  # 180-600 Hz: keeps the position loop's D term off the wrist-hand mode across C-Y (~210 Hz)
+  velocity_filter: {max_rate_hz: 600.0, cutoff_hz: 100.0}
+  # below 600 Hz the 1 kHz gains are unstable: ~6 Hz position servo, integral-only force loop
   gain_set:
-    max_rate_hz: 500.0
+    max_rate_hz: 600.0
     position: {kp: [4400.0, 4400.0], ki: [200.0, 200.0], kd: [170.0, 170.0]}
     force: {kp: [0.0, 0.0], ki: [50.0, 50.0], tau_max: [0.004, 0.1]}
-  # built, OFF: on the bus stack it still loses contact at 120 Hz and Fig 9 safe-stops
+  # built, OFF: on the bus stack it did not keep contact at 120 Hz and Fig 9 safe-stopped
   observer: {enabled: false, max_rate_hz: 500.0, weight_input: 10.0, disturbance_walk: 0.3, hand_walk: 1.0e-3}
-  hold: {min_rate_hz: 500.0, kp: [1.0, 1.0], ki: [40.0, 40.0], cutoff_hz: 15.0, error_band: 0.6,
+  hold: {min_rate_hz: 600.0, kp: [1.0, 1.0], ki: [40.0, 40.0], cutoff_hz: 15.0, error_band: 0.6,
          velocity_band: 0.002, release_s: 0.02}
-  damping: {min_rate_hz: 500.0, gain: [3000.0, 0.0], crossover_hz: 10.0}
+  damping: {min_rate_hz: 600.0, gain: [3000.0, 0.0], crossover_hz: 10.0}
+  # 180-600 Hz: damping along S on the encoder velocity through a washout
+  washout: {min_rate_hz: 180.0, max_rate_hz: 600.0, gain: [300.0, 0.0], washout_hz: 2.0}
+  # below 180 Hz the servo's ~1-sample lag puts the contact mode (25-50 Hz over Kr 3e5-3e6)
+  # 80-150 deg behind, where velocity feedback no longer damps it; the position along S through
+  # two washouts (a steady ramp passes), fed back positively, is in damping phase over that band
+  washout_slow: {kind: washout, max_rate_hz: 180.0, signal: position, order: 2, gain: [-20000.0, 0.0],
+                 washout_hz: 4.0}
+  inertia_ff: {}
   friction_ff: {band: [0.01, 0.005]}
   anti_windup: {integral_limit: [20.0, 50.0], position_integral_limit: [20.0, 50.0]}
