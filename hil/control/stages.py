@@ -13,6 +13,7 @@ servo-rate range ``min_rate_hz <= rate < max_rate_hz`` (0: no bound).  Rig const
 
     force_filter  2nd-order Butterworth low-pass on ^C F for 15b            (hook measure)
     velocity_filter  2nd-order low-pass on the task velocity for (12b)      (hook measure)
+    governor      scales 15b's Kfp down while the sensed force rings        (hook schedule)
     gain_set      another set of 15a / 15b gains (e.g. for slow servos)     (bind only)
     hold          quiet force-hold gains near the setpoint, blended         (hook schedule)
     damping       -J_C^T S D v_rel: damping in the force subspace           (hook task_force)
@@ -212,6 +213,98 @@ class VelocityFilter(Stage):
 
     def measure(self, c) -> None:
         c.vel = [flt(v) for flt, v in zip(self._flt, c.vel)]
+
+
+# ------------------------------------------------------------------------------ governor
+
+@dataclass(frozen=True)
+class GovernorParams(StageParams):
+    band_hz: float = 50.0
+    """The sensed force above this (F - its 2nd-order low-pass), Hz, is what the governor watches."""
+    window_hz: float = 5.0
+    """First-order smoothing of its mean square, Hz."""
+    level: float = 0.5
+    """RMS of that band, N, above which 15b's Kfp is scaled down by level / RMS (the sensor's
+    own noise there: ~0.16 N at 1 kHz)."""
+    min_scale: float = 0.33
+    """The smallest Kfp scale."""
+    recover_s: float = 2.0
+    """Time for the scale to climb from min_scale back to 1 once the band is quiet, s."""
+    reference_gate: float = 0.5
+    """No detuning while F_d is more than this away from its 2 Hz low-pass, N, and for
+    ``gate_hold_s`` after: a force step and the impact after it ring that band too, and the step
+    needs the full gain."""
+    gate_hold_s: float = 0.3
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_pos(self, "band_hz", "window_hz", "level", "min_scale", "recover_s", "reference_gate")
+        check_pos(self, "gate_hold_s", zero_ok=True)
+        if self.min_scale > 1.0:
+            raise ValueError(f"min_scale: must be <= 1, got {self.min_scale!r}")
+
+
+class Governor(Stage):
+    """Detunes 15b's proportional gain when the sensed force rings above ``band_hz``.
+
+    On a surface stiffer than the model (Kr 3e6 instead of 9e5) the wrist-hand mode of eq (18)
+    moves up (~400 Hz) and the force loop's P term, with the force filter's lag, drives a limit
+    cycle there (aliased ~310 Hz at 1 kHz) that bounces the hand off; with Kfp x 0.33 it is stable.
+    The governor measures that band and scales Kfp by level / RMS (at once), climbing back over
+    ``recover_s`` once it is quiet: gain scheduling on what the controller can see, not on a
+    stiffness it cannot know."""
+
+    Params = GovernorParams
+
+    @classmethod
+    def acts_at(cls, p, rate_hz):
+        return can_filter(p.band_hz, rate_hz)
+
+    def __init__(self, *a) -> None:
+        super().__init__(*a)
+        self._lp = [Biquad(self.rate_hz, self.p.band_hz) for _ in range(self.n)]
+        self._a = 1.0 - math.exp(-2.0 * math.pi * self.p.window_hz * self.dt)
+        self._rise = (1.0 - self.p.min_scale) * self.dt / self.p.recover_s
+        self._l2 = self.p.level * self.p.level
+        self.scale = 1.0
+        self._ms = [0.0] * self.n
+        self._hold_n = int(round(self.p.gate_hold_s / self.dt))
+        self._gate = 0
+        self._ra = 1.0 - math.exp(-2.0 * math.pi * 2.0 * self.dt)
+        self._ref = [0.0] * self.n
+
+    def reset(self, c) -> None:
+        for flt, x in zip(self._lp, c.f_c):
+            flt.seed(x)
+        self._ms = [0.0] * self.n
+        self.scale = 1.0
+        self._gate = 0
+        self._ref = None
+
+    def schedule(self, c) -> None:
+        s, f_c, f_d, a = self.law.s, c.f_c, c.f_d, self._a
+        ms = self._ms
+        if self._ref is None:
+            self._ref = list(f_d)
+        ref, ra = self._ref, self._ra
+        worst = 0.0
+        gated = False
+        for i in range(self.n):
+            h = f_c[i] - self._lp[i](f_c[i])
+            ms[i] += a * (h * h - ms[i])
+            ref[i] += ra * (f_d[i] - ref[i])
+            if s[i]:
+                worst = max(worst, ms[i])
+                gated = gated or abs(f_d[i] - ref[i]) > self.p.reference_gate
+        if gated:
+            self._gate = self._hold_n
+        elif self._gate:
+            self._gate -= 1
+        target = math.sqrt(self._l2 / worst) if worst > self._l2 and not self._gate else 1.0
+        scale = min(1.0, self.scale + self._rise)
+        self.scale = scale = max(self.p.min_scale, min(scale, target))
+        if scale < 1.0:
+            c.kfp = [k * scale for k in c.kfp]
 
 
 # ------------------------------------------------------------------------------ gain_set
@@ -634,7 +727,7 @@ def _registry() -> dict[str, type[Stage]]:
     from hybrid_hil.hil.control.observer import ContactObserver
     return {"force_filter": ForceFilter, "gain_set": GainSet, "hold": Hold, "damping": Damping,
             "friction_ff": FrictionFF, "anti_windup": AntiWindup, "observer": ContactObserver,
-            "washout": Washout, "velocity_filter": VelocityFilter, "inertia_ff": InertiaFF, "prefilter": Prefilter}
+            "washout": Washout, "velocity_filter": VelocityFilter, "governor": Governor, "inertia_ff": InertiaFF, "prefilter": Prefilter}
 
 
 STAGE_KINDS: dict[str, type[Stage]] = {}

@@ -39,14 +39,17 @@ def step(c, fx=0.0, f_d=0.0, x_d=(0.0, 0.3), xd=(0.0, 0.0), q=Q):
 def test_paper_preset_is_the_law_alone_and_default_lists_its_stages_in_order():
     p = presets()
     assert p["paper"].stages == {}
-    assert list(p["default"].stages) == ["force_filter", "velocity_filter", "gain_set", "observer", "hold", "damping",
-                                         "washout", "washout_slow", "inertia_ff", "friction_ff", "anti_windup"]
+    assert list(p["default"].stages) == ["force_filter", "velocity_filter", "gain_set", "observer", "governor", "hold",
+                                         "damping", "washout", "washout_slow", "inertia_ff", "friction_ff",
+                                         "anti_windup"]
+    assert not p["default"].stages["governor"].enabled
     assert not p["default"].stages["observer"].enabled
     # each stage in its servo-rate band; a filter is left out where it could not act (>= 0.45 x rate)
     assert list(make_controller("default").stages) == ["force_filter", "hold", "damping", "inertia_ff", "friction_ff",
                                                        "anti_windup"]
     assert list(make_controller("default", rate_hz=250.0).stages) == [
-        "force_filter", "velocity_filter", "gain_set", "washout", "inertia_ff", "friction_ff", "anti_windup"]
+        "force_filter", "gain_set", "washout", "inertia_ff", "friction_ff", "anti_windup"]
+    assert "velocity_filter" in make_controller("default", rate_hz=500.0).stages
     assert list(make_controller("default", rate_hz=120.0).stages) == ["gain_set", "washout_slow", "inertia_ff",
                                                                       "friction_ff", "anti_windup"]
 
@@ -383,3 +386,25 @@ def test_velocity_filter_smooths_the_velocity_the_position_loop_damps():
     a, b = c.step(q1, (0.0, 0.0), (0.0, 0.3), (0.0, 0.0), (0.0, 0.0)), \
         raw.step(q1, (0.0, 0.0), (0.0, 0.3), (0.0, 0.0), (0.0, 0.0))
     assert 0.0 < abs(a.tau_p[0]) < 0.1 * abs(b.tau_p[0])    # a 1-sample velocity spike, mostly filtered out
+
+
+# -- governor ---------------------------------------------------------------------------------
+
+def test_governor_scales_kfp_down_while_the_force_rings_and_not_on_a_reference_step():
+    g = {"governor": {"band_hz": 150.0, "level": 0.4, "min_scale": 0.33, "recover_s": 2.0}}
+    p = bare(g, force=ForceGains(kp=(3.0, 3.0), ki=(0.0, 0.0), tau_max=(1.0, 1.0)))
+    c = HybridController(p)
+    gov = c.stages["governor"]
+    c.reset(Q, wrench_h(10.0))
+    for k in range(300):                     # 10 N with a 3 N, 400 Hz ring (aliased at 1 kHz)
+        step(c, fx=10.0 + 3.0 * math.sin(2 * math.pi * 400.0 * k / 1000.0), f_d=10.0)
+    assert gov.scale == pytest.approx(0.33)
+    for k in range(3000):                    # quiet: back to 1 over recover_s
+        step(c, fx=10.0, f_d=10.0)
+    assert gov.scale == 1.0
+    c.reset(Q, wrench_h(10.0))
+    for k in range(10):
+        step(c, fx=10.0, f_d=10.0)
+    for k in range(300):                     # the same ring right after a 10 N reference step: gated
+        step(c, fx=10.0 + 3.0 * math.sin(2 * math.pi * 400.0 * k / 1000.0), f_d=20.0)
+    assert gov.scale == 1.0

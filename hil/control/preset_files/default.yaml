@@ -11,8 +11,8 @@ position: {kp: [20000.0, 20000.0], ki: [1000.0, 1000.0], kd: [300.0, 300.0]}
 force: {kp: [3.0, 3.0], ki: [240.0, 220.0], tau_max: [0.02, 0.5]}
 stages:
   force_filter: {cutoff_hz: 100.0}
-  # 180-600 Hz: keeps the position loop's D term off the wrist-hand mode across C-Y (~210 Hz)
-  velocity_filter: {max_rate_hz: 600.0, cutoff_hz: 100.0}
+  # 350-600 Hz: keeps the position loop's D term off the wrist-hand mode across C-Y (~210 Hz)
+  velocity_filter: {min_rate_hz: 350.0, max_rate_hz: 600.0, cutoff_hz: 100.0}
   # below 600 Hz the 1 kHz gains are unstable: ~6 Hz position servo, integral-only force loop
   gain_set:
     max_rate_hz: 600.0
@@ -20,6 +20,12 @@ stages:
     force: {kp: [0.0, 0.0], ki: [50.0, 50.0], tau_max: [0.004, 0.1]}
   # built, OFF: on the bus stack it did not keep contact at 120 Hz and Fig 9 safe-stopped
   observer: {enabled: false, max_rate_hz: 500.0, weight_input: 10.0, disturbance_walk: 0.3, hand_walk: 1.0e-3}
+  # >= 600 Hz: on a surface stiffer than the model the force loop's P drives the wrist-hand mode
+  # (~400 Hz at Kr 3e6) into a limit cycle: scale Kfp down while the force rings above 150 Hz.
+  # OFF: it keeps Fig 9 in contact at Kr 3e6 but costs the nominal Fig 8 its hold after the stop
+  # (0.31 N on the stack vs 0.13 N); for a stiff surface: --set controller.stages.governor.enabled=true
+  governor: {enabled: false, min_rate_hz: 600.0, band_hz: 150.0, level: 0.4, min_scale: 0.33, recover_s: 2.0,
+             reference_gate: 0.5, gate_hold_s: 0.3}
   hold: {min_rate_hz: 600.0, kp: [1.0, 1.0], ki: [40.0, 40.0], cutoff_hz: 15.0, error_band: 0.6,
          velocity_band: 0.002, release_s: 0.02}
   damping: {min_rate_hz: 600.0, gain: [3000.0, 0.0], crossover_hz: 10.0}
