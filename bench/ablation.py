@@ -14,7 +14,7 @@ import argparse
 
 import numpy as np
 
-from hybrid_hil.hil.config import apply_override, build, to_plain
+from hybrid_hil.drivers.config import apply_override, build, to_plain
 from hybrid_hil.hil.control import ControllerParams, HybridController, presets
 from hybrid_hil.hil.offline import STACK_FORCE_NOISE, experiment, run_offline
 

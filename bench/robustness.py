@@ -25,13 +25,12 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
-import sys
 import time
 from dataclasses import replace
 
 import numpy as np
 
-from hybrid_hil.hil.config import apply_override, build, to_plain
+from hybrid_hil.drivers.config import apply_override, build, to_plain
 from hybrid_hil.hil.control import ControllerParams, presets
 from hybrid_hil.hil.offline import STACK_FORCE_NOISE, experiment, run_offline
 from hybrid_hil.sim_node.plant import FrictionParams, PlantParams

@@ -18,7 +18,7 @@ import json
 import sys
 import time
 
-from hybrid_hil.hil.config import apply_override, build, to_plain
+from hybrid_hil.drivers.config import apply_override, build, to_plain
 from hybrid_hil.hil.control import ControllerParams, presets
 from hybrid_hil.hil.offline import STACK_FORCE_NOISE, run_all
 

@@ -15,6 +15,7 @@ The fit itself is drivers/calibration.py.
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 from dataclasses import dataclass
@@ -23,7 +24,7 @@ import numpy as np
 
 from hybrid_hil.drivers import calibration as cal_mod
 from hybrid_hil.drivers.ports import ControllerPort, DeviceState, Request
-from hybrid_hil.hil.cli import UsageError
+from hybrid_hil.drivers.errors import UsageError
 from hybrid_hil.sim_node.config import FixtureParams
 
 
@@ -69,8 +70,10 @@ def collect_fixture(port: ControllerPort, idle=None, rate_hz: float = 1000.0, lo
         # sample is only ever filed under the reference of its own SYNC
         ref = port.calib_ref
         while ref.gauge_tick != (tick & 15) or ref.samples == 0:
-            if idle is not None and idle():
-                continue
+            if idle is not None:
+                if idle() or port.poll(0.0):
+                    continue
+                break   # the lockstep peer is idle and nothing is queued: no reference for this SYNC
             if not port.poll(max(0.0, min(0.05, deadline - clock()))) and clock() >= deadline:
                 break
         got = got and ref.gauge_tick == (tick & 15)
@@ -160,6 +163,10 @@ def main(args) -> int:
     from hybrid_hil.hil.experiment import load_experiment
 
     t0 = time.perf_counter()
+    if args.samples < 1:
+        raise UsageError(f"--samples: must be >= 1, got {args.samples}")
+    if not (math.isfinite(args.threshold) and args.threshold > 0):
+        raise UsageError(f"--threshold: must be a positive % of full scale, got {args.threshold:g}")
     bus_kwargs = bus_kwargs_from_args(args)
     if args.tare:
         return _tare(args, bus_kwargs)
@@ -172,7 +179,7 @@ def main(args) -> int:
     recorder = _recorder(args)
     tap = None
     if recorder is not None:
-        from hybrid_hil.hil.run import frame_tap
+        from hybrid_hil.logs.taps import frame_tap
         tap = frame_tap(recorder, time.time_ns)
     try:
         if bus_kwargs is None or args.sim:

@@ -15,15 +15,16 @@ from hybrid_hil.hil.experiment import (DEFAULT_EXPERIMENT, Experiment, experimen
                                       overrides_to_metadata, shipped_experiments)
 from hybrid_hil.hil.loop import ControlLoop, StopRequest, apply_realtime, install_signal_handlers
 from hybrid_hil.hil.summary import format_table, run_metrics, timing_stats
+from hybrid_hil.logs.taps import frame_tap, truth_recorder
 
 
 def _overrides(args) -> list[str]:
     sets = list(args.set)
     if args.preset:
         sets.append(f"preset={args.preset}")
-    if args.rate:
+    if args.rate is not None:
         sets.append(f"rate_hz={args.rate}")
-    if args.duration:
+    if args.duration is not None:
         sets.append(f"duration_s={args.duration}")
     if args.clock:
         sets.append(f"clock={args.clock}")
@@ -31,30 +32,13 @@ def _overrides(args) -> list[str]:
         sets.append(f"calibration={args.calibration}")
     if args.tare:
         sets.append("tare_at_start=true")
+    if getattr(args, "device", None):
+        sets.append(f"device={args.device}")
     return sets
 
 
 def _default_out(exp: Experiment) -> str:
     return str(Path("runs") / f"{exp.name}-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
-
-
-def frame_tap(recorder, stamp):
-    """Every CAN frame, both directions, raw, to the recorder (as can_msgs/Frame)."""
-    put = recorder.put
-
-    def tap(t: float, msg, is_rx: bool) -> None:
-        put("can_rx" if is_rx else "can_tx", stamp(),
-            (msg.arbitration_id, msg.is_remote_frame, msg.is_extended_id, msg.is_error_frame, msg.dlc, msg.data))
-    return tap
-
-
-def truth_recorder(recorder, stamp):
-    put = recorder.put
-
-    def truth(t, out, tau, node) -> None:
-        put("sim_truth", stamp(), ((out.wrist_force_Hx, out.wrist_force_Hy, 0.0, 0.0, 0.0, 0.0),
-                                   (out.q1, out.q2), (out.q1d, out.q2d), tau, out.surface_x, out.in_contact))
-    return truth
 
 
 class StatusLine(threading.Thread):
@@ -97,6 +81,14 @@ def diagnostics(port: ControllerPort, recorder) -> tuple:
     return ((level, "hil/bus", "bus and E2E counters", "controller", tuple(values)),)
 
 
+def controller_port(exp: Experiment, bus, tap):
+    """The host's drivers of the experiment's device profile over `bus` (the loop sees one interface)."""
+    if exp.device == "cia402":
+        from hybrid_hil.drivers.cia402_port import Cia402ControllerPort
+        return Cia402ControllerPort(bus, exp.cia402, 1.0 / exp.rate_hz, tap=tap)
+    return ControllerPort(bus, tap=tap)
+
+
 def main(args) -> int:
     if args.list:
         for name, desc in shipped_experiments().items():
@@ -119,7 +111,7 @@ def main(args) -> int:
         apply_realtime(warn)
 
     recorder = None
-    out_path = None if args.no_record else (args.out or _default_out(exp))
+    out_path = None if args.no_record else (args.out if args.out is not None else _default_out(exp))
     calibration = cal_mod.load(exp.calibration) if exp.calibration else None
     stop = StopRequest()
     rig = None
@@ -141,27 +133,35 @@ def main(args) -> int:
         tap = frame_tap(recorder, stamp) if recorder is not None else None
         if external:
             bus = open_bus(None, **bus_kwargs)
-            port = ControllerPort(bus, tap=tap)
+            port = controller_port(exp, bus, tap)
             idle, lockstep, contact = None, False, None
             if calibration is None:
                 calibration = cal_mod.nominal_calibration()
                 warn("no --calibration given: using the wrist's nominal calibration (run hil calibrate first)")
         else:
-            from hybrid_hil.hil.rig import EmbeddedRig
             sim = exp.sim_config()
-            rig = EmbeddedRig(sim, truth=truth_recorder(recorder, stamp) if recorder is not None else None)
-            port = ControllerPort(rig.controller_bus, tap=tap)
+            truth = truth_recorder(recorder, stamp) if recorder is not None else None
+            if exp.device == "cia402":
+                from hybrid_hil.hil.rig import EmbeddedCia402Rig
+                rig = EmbeddedCia402Rig(sim, exp.cia402, truth=truth)
+                port = controller_port(exp, rig.controller_bus, tap)
+                cal_port, cal_idle = rig.calibration_port, rig.calibration_idle
+            else:
+                from hybrid_hil.hil.rig import EmbeddedRig
+                rig = EmbeddedRig(sim, truth=truth)
+                port = ControllerPort(rig.controller_bus, tap=tap)
+                cal_port, cal_idle = port, rig.idle
             idle, lockstep, contact = rig.idle, rig.lockstep, rig.contact
             if calibration is None:
                 # the paper's automatic calibration before the session, against the rig's fixture
                 from hybrid_hil.hil.calibrate import calibrate_embedded
                 t_cal = time.perf_counter()
-                calibration = calibrate_embedded(sim, port, idle, exp.rate_hz, lockstep)
+                calibration = calibrate_embedded(sim, cal_port, cal_idle, exp.rate_hz, lockstep)
                 if not args.json and not args.quiet:
                     print(f"hil: wrist calibrated on the rig's fixture in {time.perf_counter() - t_cal:.2f} s",
                           file=sys.stderr)
-        if recorder is not None:
-            recorder.add_attachment("calibration.yaml", cal_mod.dumps(calibration))
+        if exp.device == "cia402":
+            port.configure()   # NMT + SDO: modes, period, torque factors, PDO mappings, heartbeats
         port.wrist.calibration = calibration
         if exp.tare_enabled(external):
             # zero the wrist against the unloaded hand (at rest, just touching) before the run;
@@ -170,6 +170,9 @@ def main(args) -> int:
             calibration = cal_mod.tare(calibration, collect_no_load(port, idle, exp.tare_samples, lockstep,
                                                                     exp.rate_hz))
             port.wrist.calibration = calibration
+        if recorder is not None:
+            # the calibration the run used (after the tare): what `hil replay --rerun` rebuilds
+            recorder.add_attachment("calibration.yaml", cal_mod.dumps(calibration))
         controller = HybridController(exp.controller_params())
         loop = ControlLoop(port, controller, exp, lockstep=lockstep, recorder=recorder, idle=idle,
                            stop=stop, truth_contact=contact, frame_timeout_s=0.5 if lockstep else 0.0)

@@ -33,6 +33,7 @@ from typing import Any, Callable, Iterable
 
 import numpy as np
 
+from hybrid_hil.drivers.errors import HilError
 from hybrid_hil.logs import metrics, ros2
 from hybrid_hil.logs.reader import LogReader, ReadReport
 from hybrid_hil.logs.topics import FIELDS, METADATA_NAME, TOPICS
@@ -42,7 +43,7 @@ JOINT_UNITS = {"q1": ("rad", "rad/s", "N*m"), "q2": ("m", "m/s", "N")}
 """The arm of the experiments: q1 revolute, q2 prismatic (drivers/arm.py)."""
 
 
-class ReplayError(ValueError):
+class ReplayError(HilError, ValueError):
     """A request replay cannot serve (one line)."""
 
 
@@ -314,9 +315,11 @@ def format_summary(s: dict[str, Any]) -> str:
         out.append(f"    {name:24s} {t['type']:38s} {t['count']:8d}  {t['rate_hz']:8.1f} Hz")
     if s["metrics"]:
         out.append(f"  metrics ({s['metrics'].get('family') or 'generic'}):")
+        win = s["metrics"].get("windows") or {}
         for k, v in s["metrics"].items():
-            if k != "family":
-                out.append(f"    {k:28s} {_fmt(v)}")
+            if k not in ("family", "windows"):
+                at = f"  over [{win[k][0]:.4g}, {win[k][1]:.4g}] s" if k in win else ""
+                out.append(f"    {k:28s} {_fmt(v)}{at}")
     if s["timing"]:
         tm = s["timing"]
         out.append(f"  timing ({tm['cycles']} cycles, missed frames {tm['missed_frames']}, "

@@ -11,15 +11,16 @@ from functools import lru_cache
 from importlib import resources
 
 from hybrid_hil.hil.control.law import ControlOutput, Cycle, Fault, HybridController, Kinematics, PlanarArm
-from hybrid_hil.hil.control.params import ConstraintFrame, ControllerParams, ForceGains, PositionGains, RigModel
-from hybrid_hil.hil.control.stages import Stage, StageParams, stage_kinds
+from hybrid_hil.hil.control.configuration import ControllerParams, stage_kinds
+from hybrid_hil.hil.control.params import ConstraintFrame, ForceGains, PositionGains, RigModel
+from hybrid_hil.hil.control.stages import Stage, StageParams
 
 PRESETS_PACKAGE = "hybrid_hil.hil.control.preset_files"
 
 
 @lru_cache(maxsize=None)
 def _load_presets() -> tuple[tuple[str, ControllerParams, str], ...]:
-    from hybrid_hil.hil.config import ConfigError, build, parse_yaml
+    from hybrid_hil.drivers.config import ConfigError, build, parse_yaml
     out = []
     for entry in sorted(resources.files(PRESETS_PACKAGE).iterdir(), key=lambda e: e.name):
         if not entry.name.endswith(".yaml"):

@@ -55,7 +55,8 @@ from enum import IntEnum
 from typing import NamedTuple, Protocol, Sequence
 
 from hybrid_hil.drivers.arm import ArmGeometry, hand_position, hand_rotation_rows, jacobian_rows
-from hybrid_hil.hil.control.params import ControllerParams
+from hybrid_hil.hil.control.configuration import ControllerParams, make_stages
+from hybrid_hil.hil.control.linalg import frobenius2, invert, matvec, tmatvec
 
 
 class Fault(IntEnum):
@@ -144,56 +145,6 @@ class Cycle:
             setattr(self, name, None)
 
 
-def matvec(a: list[list[float]], x: list[float]) -> list[float]:
-    """A x (plain lists; the 2-DOF case written out: the per-cycle path)."""
-    if len(x) == 2:
-        r0, r1 = a
-        return [r0[0] * x[0] + r0[1] * x[1], r1[0] * x[0] + r1[1] * x[1]]
-    rn = range(len(x))
-    return [sum(row[j] * x[j] for j in rn) for row in a]
-
-
-def tmatvec(a: list[list[float]], x: list[float]) -> list[float]:
-    """A^T x (plain lists)."""
-    if len(x) == 2:
-        r0, r1 = a
-        return [r0[0] * x[0] + r1[0] * x[1], r0[1] * x[0] + r1[1] * x[1]]
-    rn = range(len(x))
-    return [sum(a[j][i] * x[j] for j in rn) for i in rn]
-
-
-def frobenius2(a: list[list[float]]) -> float:
-    """Sum of the squared entries."""
-    return sum(v * v for row in a for v in row)
-
-
-def invert(a: list[list[float]]) -> list[list[float]] | None:
-    """Inverse of a small square matrix (plain lists), None when singular."""
-    n = len(a)
-    if n == 1:
-        return None if a[0][0] == 0.0 else [[1.0 / a[0][0]]]
-    if n == 2:
-        (p, q), (r, s) = a
-        det = p * s - q * r
-        if det == 0.0:
-            return None
-        inv = 1.0 / det
-        return [[s * inv, -q * inv], [-r * inv, p * inv]]
-    m = [list(row) + [1.0 if i == j else 0.0 for j in range(n)] for i, row in enumerate(a)]
-    for col in range(n):
-        piv = max(range(col, n), key=lambda r: abs(m[r][col]))
-        if m[piv][col] == 0.0:
-            return None
-        m[col], m[piv] = m[piv], m[col]
-        inv = 1.0 / m[col][col]
-        m[col] = [x * inv for x in m[col]]
-        for r in range(n):
-            if r != col and m[r][col] != 0.0:
-                f = m[r][col]
-                m[r] = [x - f * y for x, y in zip(m[r], m[col])]
-    return [row[n:] for row in m]
-
-
 _HOOKS = ("reference", "measure", "schedule", "task_force", "integrals", "joint_torque", "after")
 
 
@@ -230,7 +181,6 @@ class HybridController:
         self.conditional_integration = False
         """Hold both integrators on a cycle whose output is clipped at tau_limit (an anti-windup stage sets it)."""
         self._cond2 = p.cond_max * p.cond_max
-        from hybrid_hil.hil.control.stages import make_stages
         self.stages = make_stages(p, self.rate_hz)
         """The stages active at this rate, in preset order (name -> stage)."""
         for st in self.stages.values():

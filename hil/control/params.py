@@ -1,20 +1,11 @@
-"""The controller's configuration: the law's parameters, the controller's model of the rig, the stages.
-
-One frozen tree, built from a preset's YAML (``hil/control/preset_files/*.yaml``) merged with an
-experiment's ``controller:`` overrides.  Each value is validated here, where it is defined;
-the servo rate is the experiment's (``Experiment.controller_params`` fills ``rate_hz``), the
-controller's picture of the rig is ``model`` (one named place: no stage carries a rig
-constant of its own), and ``stages`` is the ordered mapping name -> stage parameters that a
-preset composes on top of the law (``paper``: none).
+"""The parts of the controller's configuration that the law and the stages share: {C}, the gains
+of eqs (15a, 15b), the controller's model of the rig (``RigModel``: one named place, no stage
+carries a rig constant of its own), and the checks.  The whole tree: configuration.py.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Any, Mapping
-
-from hybrid_hil.drivers.arm import ArmGeometry
-
+from dataclasses import dataclass
 
 def check_vec(name: str, v: tuple, n: int | None = None, nonneg: bool = False, positive: bool = False) -> None:
     """A tuple of finite numbers (of length n, >= 0, > 0 when asked); ValueError naming ``name``."""
@@ -141,59 +132,3 @@ class RigModel:
         """The wrist and surface springs in series, Kw Kr / (Kw + Kr), N/m."""
         kw, kr = self.wrist_stiffness, self.surface_stiffness
         return kw * kr / (kw + kr)
-
-
-@dataclass(frozen=True)
-class ControllerParams:
-    """Everything the hybrid controller needs; one frozen tree (``presets()`` gives the shipped ones)."""
-
-    rate_hz: float = 60.0
-    """The servo rate, Hz: the experiment's (``Experiment.controller_params`` sets it; a preset's
-    value is only the rate it was written for, used where no experiment says)."""
-    selection: tuple[int, ...] = (1, 0)
-    """S of eq (13): 1 = force-controlled task DOF, 0 = position-controlled."""
-    frame: ConstraintFrame = field(default_factory=ConstraintFrame)
-    geometry: ArmGeometry = field(default_factory=ArmGeometry)
-    """The controller's model of the arm's kinematics (may differ from the simulator's truth)."""
-    position: PositionGains = field(default_factory=PositionGains)
-    force: ForceGains = field(default_factory=ForceGains)
-    tau_limit: tuple[float, ...] = (100.0, 200.0)
-    """Actuator limits, N*m and N (not in the paper; well inside the bus's +/-524)."""
-    cond_max: float = 100.0
-    """Largest condition number (Frobenius) of J_C accepted; beyond it: Fault.SINGULAR."""
-    model: RigModel = field(default_factory=RigModel)
-    """The controller's model of the rig (stages read it; the law does not)."""
-    stages: dict[str, Any] = field(default_factory=dict)
-    """name -> stage parameters, in order (hil/control/stages.py; ``kind`` defaults to the name).
-    Built into each stage's parameter class here; a stage with ``enabled: false`` is kept here
-    (its parameters stay visible) but not built; a null entry is dropped."""
-
-    def __post_init__(self) -> None:
-        n = len(self.selection)
-        if not 1 <= n <= 6:
-            raise ValueError(f"selection: needs 1 to 6 task DOFs, got {n}")
-        if any(isinstance(s, bool) or s not in (0, 1) for s in self.selection):
-            raise ValueError(f"selection: entries must be 0 or 1, got {self.selection!r}")
-        check_pos(self, "rate_hz")
-        if len(self.frame.origin) != n:
-            raise ValueError(f"frame: origin needs {n} values (one per task DOF), got {len(self.frame.origin)}")
-        for name, v in (("position.kp", self.position.kp), ("force.kp", self.force.kp),
-                        ("tau_limit", self.tau_limit)):
-            if len(v) != n:
-                raise ValueError(f"{name}: needs {n} values (one per DOF), got {len(v)}")
-        check_vec("tau_limit", self.tau_limit, positive=True)
-        if not (math.isfinite(self.cond_max) and self.cond_max > 1.0):
-            raise ValueError(f"cond_max: must be finite and > 1, got {self.cond_max!r}")
-        if not isinstance(self.stages, Mapping):
-            raise ValueError(f"stages: expected a mapping name -> stage parameters, got {type(self.stages).__name__}")
-        from hybrid_hil.hil.control.stages import build_stage_params
-        built = {}
-        for name, spec in self.stages.items():
-            sp = build_stage_params(str(name), spec, n, self.model)
-            if sp is not None:
-                built[str(name)] = sp
-        object.__setattr__(self, "stages", built)
-
-    @property
-    def n(self) -> int:
-        return len(self.selection)

@@ -28,10 +28,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Literal, Mapping
+from typing import Literal
 
-from hybrid_hil.hil.control.law import matvec
-from hybrid_hil.hil.control.params import ControllerParams, ForceGains, PositionGains, check_pos, check_vec
+from hybrid_hil.hil.control.linalg import matvec
+from hybrid_hil.hil.control.params import ForceGains, PositionGains, check_pos, check_vec
 
 
 # ------------------------------------------------------------------------------ filters
@@ -121,7 +121,8 @@ class Stage:
 
     Params = StageParams
 
-    def __init__(self, name: str, p: StageParams, params: ControllerParams, rate_hz: float) -> None:
+    def __init__(self, name: str, p: StageParams, params, rate_hz: float) -> None:
+        """params: the whole ControllerParams (for n and the rig model)."""
         self.name = name
         self.p = p
         self.n = params.n
@@ -719,60 +720,3 @@ class Prefilter(Stage):
                 flt.seed(x)
             self._seeded = True
         c.f_d = [flt(x) for flt, x in zip(self._flt, c.f_d)]
-
-
-# ------------------------------------------------------------------------------ registry
-
-def _registry() -> dict[str, type[Stage]]:
-    from hybrid_hil.hil.control.observer import ContactObserver
-    return {"force_filter": ForceFilter, "gain_set": GainSet, "hold": Hold, "damping": Damping,
-            "friction_ff": FrictionFF, "anti_windup": AntiWindup, "observer": ContactObserver,
-            "washout": Washout, "velocity_filter": VelocityFilter, "governor": Governor, "inertia_ff": InertiaFF, "prefilter": Prefilter}
-
-
-STAGE_KINDS: dict[str, type[Stage]] = {}
-
-
-def stage_kinds() -> dict[str, type[Stage]]:
-    """kind -> stage class."""
-    if not STAGE_KINDS:
-        STAGE_KINDS.update(_registry())
-    return STAGE_KINDS
-
-
-def build_stage_params(name: str, spec: Any, n: int, model) -> StageParams | None:
-    """One preset entry (a mapping, or built params) as its stage's parameters; None (YAML null): left out."""
-    from hybrid_hil.hil.config import ConfigError, build
-    if spec is None:
-        return None
-    kinds = stage_kinds()
-    if isinstance(spec, StageParams):
-        sp = spec
-    else:
-        if not isinstance(spec, Mapping):
-            raise ValueError(f"stages.{name}: expected a mapping of stage parameters, got {type(spec).__name__}")
-        kind = spec.get("kind", name)
-        if kind not in kinds:
-            raise ValueError(f"stages.{name}.kind: {kind!r} is not one of {', '.join(map(repr, kinds))}")
-        try:
-            sp = build(kinds[kind].Params, {**spec, "kind": kind}, f"stages.{name}")
-        except ConfigError as exc:
-            raise ValueError(str(exc)) from None
-    if sp.kind not in kinds or not isinstance(sp, kinds[sp.kind].Params):
-        raise ValueError(f"stages.{name}.kind: {sp.kind!r} does not match its parameters")
-    try:
-        sp.check(n, model)
-    except ValueError as exc:
-        raise ValueError(f"stages.{name}.{exc}") from None
-    return sp
-
-
-def make_stages(params: ControllerParams, rate_hz: float) -> dict[str, Stage]:
-    """The preset's stages that act at this servo rate, in order."""
-    kinds = stage_kinds()
-    out = {}
-    for name, sp in params.stages.items():
-        cls = kinds[sp.kind]
-        if sp.active_at(rate_hz) and cls.acts_at(sp, rate_hz):
-            out[name] = cls(name, sp, params, rate_hz)
-    return out

@@ -12,7 +12,8 @@ from hybrid_hil.drivers.calibration import (AXES, DEFAULT_FULL_SCALE, AxisErrors
                                  FitReport, check_load_set, check_quality, dumps, evaluate, fit, load,
                                  loads, nominal_calibration, save, tare, to_dict)
 from hybrid_hil.drivers.loadsets import default_load_set, load_load_set, weight_wrench
-from hybrid_hil.sim_node.wrist import SPARSITY, WristParams, WristSensor, nominal_sensitivity
+from hybrid_hil.drivers.wrist_design import SPARSITY, nominal_sensitivity
+from hybrid_hil.sim_node.wrist import WristParams, WristSensor
 
 FS = np.array(DEFAULT_FULL_SCALE)
 DATE = "2024-05-06T07:08:09+00:00"
@@ -404,7 +405,7 @@ def test_unreadable_and_invalid_yaml(tmp_path):
         load(tmp_path / "nope.yaml")
     p = tmp_path / "c.yaml"
     p.write_text("matrix: [1, 2\nbias: ]\n")
-    with pytest.raises(CalibrationError, match="not valid YAML") as ei:
+    with pytest.raises(CalibrationError, match="invalid YAML") as ei:
         load(p)
     assert "\n" not in str(ei.value)
     with pytest.raises(CalibrationError, match="expected a mapping"):
@@ -482,3 +483,13 @@ def test_bad_load_set_file(tmp_path, text, expect):
         load_load_set(p)
     msg = str(ei.value)
     assert "\n" not in msg and re.match(re.escape(str(p)) + ": " + expect, msg), msg
+
+
+def test_the_simulated_wrist_is_built_on_the_shared_design():
+    """One source for the wrist's design (drivers/wrist_design.py): the simulator's defaults are its numbers."""
+    from hybrid_hil.drivers.wrist_design import DESIGN
+    p = WristParams()
+    for name in ("adc_bits", "full_scale", "range_use", "hub_radius", "bias_range", "hand_com"):
+        assert getattr(p, name) == getattr(DESIGN, name), name
+    assert nominal_calibration() == nominal_calibration(p)
+    np.testing.assert_array_equal(nominal_sensitivity(DESIGN), nominal_sensitivity(p))

@@ -1,13 +1,12 @@
 import math
 import re
-from dataclasses import replace
 
 import numpy as np
 import pytest
 from hypothesis import given, strategies as st
 
 from hybrid_hil.drivers.arm import ArmGeometry, hand_position, hand_rotation, inverse_kinematics, jacobian
-from hybrid_hil.hil.config import build, to_plain
+from hybrid_hil.drivers.config import build, to_plain
 from hybrid_hil.hil.controller import (ConstraintFrame, ControllerParams, Fault, ForceGains, HybridController,
                                        PositionGains, make_controller, presets)
 

@@ -10,7 +10,7 @@ from hybrid_hil.drivers.arm import hand_rotation, inverse_kinematics, jacobian
 from hybrid_hil.hil.control import (ControllerParams, ForceGains, HybridController, PositionGains, RigModel,
                                     make_controller, presets, stage_kinds)
 from hybrid_hil.hil.control.stages import Biquad, can_filter
-from hybrid_hil.hil.config import build, to_plain
+from hybrid_hil.drivers.config import build, to_plain
 
 ORIGIN = (0.0, -0.30)
 Q = inverse_kinematics(ORIGIN[0] + 0.7, ORIGIN[1] + 0.3, 0.153)
