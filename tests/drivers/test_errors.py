@@ -17,6 +17,8 @@ from hybrid_hil.drivers.errors import HilError, UsageError
 ROOT = Path(__file__).resolve().parents[2]
 INTERNAL = {
     "hybrid_hil.logs.reader._Bad": "caught inside the reader; each damaged record is counted and reported",
+    "hybrid_hil.logs.mcap_format.FormatError": "caught inside the reader: a record that runs past its bounds is "
+                                               "counted and reported as damage, never raised to the user",
 }
 
 
@@ -37,7 +39,7 @@ ERRORS = dict(_error_classes())
 
 def test_the_tree_holds_the_layers_errors():
     for name in ("drivers.config.ConfigError", "drivers.calibration.CalibrationError", "drivers.bus.BusOpenError",
-                 "drivers.contract.EncodeError", "drivers.loadsets.LoadSetError", "logs.recorder.RecorderError",
+                 "drivers.contract.EncodeError", "drivers.loadsets.LoadSetError", "logs.writer.RecorderError",
                  "logs.replay.ReplayError"):
         assert f"hybrid_hil.{name}" in ERRORS, name
 
