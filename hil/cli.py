@@ -82,6 +82,9 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--export", metavar="FILE", help="write the CAN frames as .asc, .blf or .log")
     rep.add_argument("--rerun", action="store_true", help="feed the recorded sensor frames through the controller offline")
     rep.add_argument("--bus", action="store_true", help="replay the recorded frames onto the bus given by -i/-c/-b")
+    rep.add_argument("--direction", choices=("rx", "tx", "both"), default="rx",
+                     help="with --bus: the frames the recorder received (rx, default), sent (tx), or both")
+    rep.add_argument("--speed", type=float, default=1.0, help="with --bus: replay speed factor (default 1)")
     add_bus_arguments(rep)
     return parser
 
@@ -106,10 +109,7 @@ def main(argv: list[str] | None = None) -> int:
             from hybrid_hil.hil.calibrate import main as cal_main
             return cal_main(args)
         if args.command == "replay":
-            if args.rerun:
-                from hybrid_hil.hil.rerun import main as rerun_main
-                return rerun_main(args)
-            from hybrid_hil.logs.replay import main as replay_main
+            from hybrid_hil.hil.replay import main as replay_main
             return replay_main(args)
     except KeyboardInterrupt:
         print("hil: interrupted", file=sys.stderr)

@@ -114,7 +114,7 @@ def test_eq18_hand_mode_in_the_sensed_force_at_1khz(kr):
 
 # -- recording: overrides as a list, the tare, the metric windows -----------------------------------
 def test_overrides_with_spaces_replay_whole_and_the_tare_is_recorded(capsys, tmp_path):
-    from hybrid_hil.logs import replay
+    from hybrid_hil.hil.replay import load_run   # logs.replay with the experiment loader of hil (issue 18)
     from hybrid_hil.logs.reader import LogReader
     from hybrid_hil.hil.rerun import rerun
     out = tmp_path / "run.mcap"
@@ -129,7 +129,7 @@ def test_overrides_with_spaces_replay_whole_and_the_tare_is_recorded(capsys, tmp
     meta = reader.metadata["hil"]
     assert json.loads(meta["overrides"]) == [surface, "frame.origin=[0.0, -0.1325]", "duration_s=0.3"]
     assert meta["tare"].startswith("on (200 samples")
-    rep = replay.load(out)
+    rep = load_run(out)
     assert rep.experiment is not None, rep.experiment_error
     assert rep.experiment.sim.surface.offset == 0.5962 and rep.experiment.duration_s == 0.3
     r = rerun(str(out))
