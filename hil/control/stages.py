@@ -473,11 +473,16 @@ class FrictionParams(StageParams):
     """Joint speed (rad/s, m/s) at which the feed-forward is fully on (linear below)."""
     scale: float = 1.0
     """Fraction of the rig model's Coulomb friction fed forward."""
+    breakaway: float = 0.0
+    """While a joint is measured at rest (|qdot| below its band) feed this fraction of the
+    model's static-over-Coulomb excess forward on top (0: Coulomb only, 1: the static level)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
         check_vec("band", self.band, positive=True)
-        check_pos(self, "scale", zero_ok=True)
+        check_pos(self, "scale", "breakaway", zero_ok=True)
+        if self.breakaway > 1.0:
+            raise ValueError(f"breakaway: must be <= 1, got {self.breakaway!r}")
 
     def check(self, n: int, model) -> None:
         _len("band", self.band, n)
@@ -496,6 +501,9 @@ class FrictionFF(Stage):
         super().__init__(*a)
         self._fc = [self.p.scale * x for x in self.model.friction] if self.p.scale != 1.0 else list(self.model.friction)
         self._band = list(self.p.band)
+        b = self.p.breakaway
+        self._fs = [self.p.scale * (c + b * (s - c)) for c, s in zip(self.model.friction, self.model.static_friction)] \
+            if b > 0.0 else None
 
     def joint_torque(self, c) -> None:
         n = self.n
@@ -508,6 +516,9 @@ class FrictionFF(Stage):
             xdd = [ns[j] * xd_d[j] for j in rn]
         qdd = matvec(jinv, xdd)
         fc, band, tp = self._fc, self._band, c.tau_p
+        if self._fs is not None:
+            qd = c.qd
+            fc = [self._fs[i] if abs(qd[i]) < band[i] else fc[i] for i in rn]
         c.tau_p = [tp[i] + fc[i] * max(-1.0, min(1.0, qdd[i] / band[i])) for i in rn]
 
 

@@ -408,3 +408,13 @@ def test_governor_scales_kfp_down_while_the_force_rings_and_not_on_a_reference_s
     for k in range(300):                     # the same ring right after a 10 N reference step: gated
         step(c, fx=10.0 + 3.0 * math.sin(2 * math.pi * 400.0 * k / 1000.0), f_d=20.0)
     assert gov.scale == 1.0
+
+
+def test_friction_breakaway_feeds_part_of_the_static_excess_while_the_joint_is_at_rest():
+    m = RigModel(friction=(2.0, 3.0), static_friction=(4.0, 5.0))
+    c = HybridController(bare({"friction_ff": {"band": [0.01, 0.005], "breakaway": 0.5}}, model=m))
+    c.reset(Q, (0.0, 0.0))
+    out = step(c, xd=(0.0, 0.1))      # at rest (no measured motion), C-Y asked at 0.1 m/s
+    qdd = np.linalg.solve(np.array(jacobian(*Q, 0.153)), np.array([0.0, 0.1]))
+    level = np.array([3.0, 4.0])      # Coulomb + half the excess
+    assert out.tau_p == pytest.approx(tuple(level * np.clip(qdd / np.array([0.01, 0.005]), -1, 1)))
