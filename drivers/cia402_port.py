@@ -35,7 +35,7 @@ from hybrid_hil.drivers.cia402 import (COB_EMCY, COB_HEARTBEAT, COB_SDO_TX, COB_
                                        REQUIRED_DRIVE_OBJECTS, REQUIRED_WRIST_OBJECTS, EDS_DRIVE, EDS_WRIST,
                                        check_object_dictionary, command_towards, decode_statusword,
                                        drive_layouts, eds_path, wrist_layouts)
-from hybrid_hil.drivers.ports import DeviceState, EStopReason, FaultCode, Port, Request
+from hybrid_hil.drivers.ports import DeviceState, EStopReason, FaultCode, Port, Request, WristDriver
 
 EMCY_HEARTBEAT = 0x8130
 """EMCY error code: life guard / heartbeat error (the drive's consumer heartbeat timed out)."""
@@ -79,15 +79,9 @@ class _Wrist:
         self.samples = 0
         self.calibration = calibration
 
-    def planar_force(self) -> tuple[float, float]:
-        if self.calibration is None:
-            raise RuntimeError("wrist: no calibration loaded")
-        return self.calibration.apply_planar(self.counts)
-
-    def wrench(self):
-        if self.calibration is None:
-            raise RuntimeError("wrist: no calibration loaded")
-        return self.calibration.apply(self.counts)
+    # the same calibrated views as the native wrist driver (they read only counts and calibration)
+    planar_force = WristDriver.planar_force
+    wrench = WristDriver.wrench
 
 
 class _Status:
