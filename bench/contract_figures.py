@@ -26,17 +26,17 @@ def cycle_cost(repeats: int = 20000) -> tuple[list[float], list[float]]:
     clock = time.perf_counter_ns
     for i in range(repeats):
         t0 = clock()
-        sync.pack(i & 15, i)
+        sync.pack(i, i)
         for n, codec in (("enc", enc), ("ga", ga), ("gb", gb)):
             rx[n].classify(frames[n])
             codec.unpack(frames[n])
-        cmd.pack(i & 15, 1, i & 1023, 1.234, -5.678)
+        cmd.pack(i, 1, i & 1023, 1.234, -5.678)
         t1 = clock()
         rx["sync"].classify(frames["sync"])
         sync.unpack(frames["sync"])
-        enc.pack(i & 15, i & 1023, 0.12345, 0.654321)
-        ga.pack(i & 15, i & 15, 2000, 2001, 2002, 2003)
-        gb.pack(i & 15, i & 15, 2004, 2005, 2006, 2007)
+        enc.pack(i, i & 1023, 0.12345, 0.654321)
+        ga.pack(i, i & 15, 2000, 2001, 2002, 2003)
+        gb.pack(i, i & 15, 2004, 2005, 2006, 2007)
         rx["cmd"].classify(frames["cmd"])
         cmd.unpack(frames["cmd"])
         t2 = clock()

@@ -10,10 +10,12 @@ Layering follows cantools: ``Contract`` (the database) holds ``MessageCodec``s
 (messages), which hold the DBC's signals.  Nothing here does I/O beyond
 reading the DBC once.
 
-Every message starts with the E2E header (byte 0: ``CRC``, bits 8-11:
-``Counter``, see drivers/e2e.py).  ``pack`` takes the counter and the
-*payload* signals (every signal after CRC and Counter, in DBC order), and
-fills in the CRC.  ``unpack`` returns the payload signals in the same order,
+Every message starts with the E2E header of AUTOSAR E2E Profile 1, variant
+1A (byte 0: ``CRC``, bits 8-11: ``Counter`` 0..14; the DBC's ``E2EProfile``
+and ``E2EDataIDMode`` attributes say so per message, see drivers/e2e.py).
+``pack`` takes the counter (any integer: it is taken modulo 15, so a running
+frame count will do) and the *payload* signals (every signal after CRC and
+Counter, in DBC order), and fills in the CRC.  ``unpack`` returns the payload signals in the same order,
 in physical units; it does not check the CRC (the E2E receiver does).
 """
 from __future__ import annotations
@@ -62,6 +64,10 @@ class MessageCodec:
         if "E2EDataID" not in attrs:
             raise ValueError(f"DBC message {self.name}: no E2EDataID attribute")
         self.data_id: int = int(attrs["E2EDataID"].value)
+        self.e2e_profile, self.e2e_data_id_mode = _e2e_mode(message)
+        if (self.e2e_profile, self.e2e_data_id_mode) != (e2e.PROFILE, e2e.DATA_ID_MODE):
+            raise ValueError(f"DBC message {self.name}: E2E {self.e2e_profile} mode {self.e2e_data_id_mode} "
+                             f"is not implemented (only {e2e.PROFILE} mode {e2e.DATA_ID_MODE})")
         specs = []
         for sig in message.signals:
             if sig.byte_order != "little_endian":
@@ -91,7 +97,7 @@ class MessageCodec:
     # per-call loops, so a frame packs or unpacks in a couple of microseconds.
     def _compile_pack(self) -> Callable[..., bytes]:
         args = [f"v{i}" for i in range(len(self.payload))]
-        lines = [f"def pack(counter, {', '.join(args)}):", "    w = (counter & 15) << 8"]
+        lines = [f"def pack(counter, {', '.join(args)}):", "    w = (counter % 15) << 8"]
         env: dict = {"_isfinite": math.isfinite, "_round": round, "_crc": e2e.crc8_continue,
                      "_prefix": self._crc_table_prefix, "EncodeError": EncodeError}
         for i, s in enumerate(self.payload):
@@ -143,6 +149,21 @@ class MessageCodec:
     def bits_worst_case(self) -> int:
         """Bits on the wire for one classic CAN frame of this message, worst-case stuffing."""
         return frame_bits_worst_case(self.length)
+
+
+def _e2e_mode(message) -> tuple[str, str]:
+    """(profile, data-ID mode) of a message from its DBC attributes (absent: the DBC's defaults, P01 / BOTH)."""
+    attrs = message.dbc.attributes if message.dbc else {}
+
+    def value(name: str, default: str) -> str:
+        attr = attrs.get(name)
+        if attr is None:
+            return default
+        choices = getattr(attr.definition, "choices", None)
+        if isinstance(attr.value, int) and choices:     # an ENUM attribute is stored as its index
+            return str(choices[attr.value]) if 0 <= attr.value < len(choices) else str(attr.value)
+        return str(attr.value)
+    return value("E2EProfile", "P01"), value("E2EDataIDMode", "BOTH")
 
 
 def frame_bits_worst_case(dlc: int) -> int:

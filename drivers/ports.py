@@ -99,6 +99,7 @@ class Port:
         self.send_errors = 0
         self.error_frames = 0
         self.rejected = 0
+        self.repeated = 0
         self.echoes = 0
         self._sent_ids: set[int] = set()
         self.events: deque[BusEvent] = deque(maxlen=4096)
@@ -116,7 +117,9 @@ class Port:
             status = _rx.classify(data, t)
             if status == FrameStatus.OK:
                 _h(data, t)
-            elif status != FrameStatus.REPEATED:
+            elif status == FrameStatus.REPEATED:
+                self.repeated += 1       # no new data (a duplicate, or a frozen sender): not used
+            elif status != FrameStatus.SYNC:
                 self.rejected += 1
         self._handlers[codec.frame_id] = checked
         return receiver
@@ -202,7 +205,7 @@ class Port:
     def counters(self) -> dict[str, int]:
         return {"frames_received": self.frames_received, "frames_sent": self.frames_sent,
                 "unknown_frames": self.unknown_frames, "echoed_frames": self.echoes, "send_errors": self.send_errors,
-                "error_frames": self.error_frames, "e2e_errors": self.e2e_errors()}
+                "error_frames": self.error_frames, "e2e_errors": self.e2e_errors(), "e2e_repeated": self.repeated}
 
 
 # ---------------------------------------------------------------------------
@@ -394,13 +397,22 @@ class ControllerPort(Port):
         Frames from earlier ticks only overwrite the drivers' latest values,
         which costs a decode; nothing queues up behind a stall.  `idle`, when
         given, is called while nothing is queued: the embedded rig's peer runs
-        there (it returns how many frames it processed).
+        there (it returns how many frames it processed).  Such a cooperative
+        peer has no frames in flight: when it processed none and none is
+        queued, it has sent all it will send for this tick, and the tick is
+        missed at once rather than at `deadline` (so a peer whose frames are all
+        rejected, e.g. a frozen E2E counter, costs the lockstep loop no wall
+        time, and its sensor timeout, counted in ticks, trips in ticks).
         """
         enc, wrist = self.encoders, self.wrist
         while not (enc.has(tick) and wrist.has(tick)):
             if self.poll(0.0):
                 continue
-            if idle is not None and idle():
+            if idle is not None:
+                if idle():
+                    continue
+                if not self.poll(0.0):
+                    return False
                 continue
             remaining = deadline - clock()
             if remaining <= 0.0:

@@ -120,7 +120,7 @@ class SimNode:
         self._enc = port.contract["JointEncoders"]
         self._ga = port.contract["GaugesA"]
         self._gb = port.contract["GaugesB"]
-        self._counters = [15, 15, 15]
+        self._counters = [14, 14, 14]   # E2E Profile 1 counters: 0..14
         # boot-up message (CANopen style): one BOOT heartbeat, then READY (or ENABLED for bare peers)
         self.send_status()
         self.state = DeviceState.ENABLED if self.params.auto_enable else DeviceState.READY
@@ -294,7 +294,7 @@ class SimNode:
 
     def _next_counter(self, i: int) -> int:
         if not self.config.faults.freeze_counter:
-            self._counters[i] = (self._counters[i] + 1) & 15
+            self._counters[i] = (self._counters[i] + 1) % 15
         return self._counters[i]
 
     def _send_sensor_frames(self, tick: int, q1: float, q2: float, gauges) -> None:

@@ -25,7 +25,7 @@ def raw_strategy(spec):
 def message_values(draw, name):
     codec = CONTRACT[name]
     raws = [draw(raw_strategy(s)) for s in codec.payload]
-    return [r * s.scale + s.offset for r, s in zip(raws, codec.payload)], draw(st.integers(0, 15))
+    return [r * s.scale + s.offset for r, s in zip(raws, codec.payload)], draw(st.integers(0, 14))
 
 
 @pytest.mark.parametrize("name", NAMES)

@@ -42,7 +42,7 @@ class Peer:
     def send(self, name, *payload, counter=None):
         codec = C[name]
         if counter is None:
-            counter = self.counters[name] = (self.counters.get(name, -1) + 1) & 15
+            counter = self.counters[name] = (self.counters.get(name, -1) + 1) % 15   # Profile 1: 0..14
         self.bus.send(can.Message(arbitration_id=codec.frame_id, data=codec.pack(counter, *payload), is_extended_id=False))
 
     def cycle(self, tick, q1, q2, gauges):

@@ -41,7 +41,7 @@ def log(tmp_path_factory):
             fd = 5.0 if te >= 0.2 else 0.0
             f = f_of(te)
             y = 0.30 + 1e-4 * math.sin(7 * te)
-            data = sync.pack(k & 15, k)
+            data = sync.pack(k, k)   # the counter is taken modulo 15 (E2E Profile 1)
             if k == 1500:
                 data = bytes([data[0] ^ 0xFF]) + data[1:]  # a corrupt CRC
             rec.put("can_tx", t, (sync.frame_id, False, False, False, len(data), data))
