@@ -160,7 +160,11 @@ def main(args) -> int:
     from hybrid_hil.hil.experiment import load_experiment
 
     t0 = time.perf_counter()
-    bus_kwargs = bus_kwargs_from_args(args)
+    if args.sim or args.from_log:
+        bus_kwargs = bus_kwargs_from_args(args)
+    else:   # flags, else python-can's own configuration, said on stderr (drivers/bus.py)
+        from hybrid_hil.hil.run import select_bus
+        bus_kwargs = select_bus(args, fallback="the in-process simulated node", opt_out="--sim")
     if args.tare:
         return _tare(args, bus_kwargs)
     if args.from_log:

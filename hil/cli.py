@@ -53,16 +53,34 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--realtime", action="store_true", help="SCHED_FIFO, frozen gc, locked memory where permitted")
     run.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
     run.add_argument("--quiet", action="store_true", help="no live status line")
+    run.add_argument("--frame-deadline", type=float, metavar="FRACTION",
+                     help="wall clock: wait for a tick's sensor frames until this fraction of the period "
+                          "(0.05..0.95, default 0.8; same as --set limits.frame_wait_fraction=...)")
+    run.add_argument("--embedded", action="store_true",
+                     help="run against the embedded simulated rig even when python-can's configuration "
+                          "(CAN_INTERFACE, ~/can.conf, ...) or the experiment names a bus")
+    run.add_argument("--live", nargs="?", type=int, const=8765, default=None, metavar="PORT",
+                     help="serve the recording's topics live over the Foxglove WebSocket protocol on "
+                          "127.0.0.1:PORT (default 8765); open it in Foxglove: Open connection")
+    run.add_argument("--live-host", default="127.0.0.1", metavar="HOST",
+                     help="address --live listens on (default 127.0.0.1; 0.0.0.0 for every interface)")
     add_bus_arguments(run)
 
     sim = sub.add_parser("sim", help="run the simulated device node as a peer on a bus")
     sim.add_argument("--config", help="experiment or simulator YAML (its sim section is used)")
-    sim.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE")
-    sim.add_argument("--clock", choices=("lockstep", "wall"), default=None)
+    sim.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE",
+                     help="override a key of the --config file (repeatable), e.g. sim.faults.drop_rate=0.01")
+    sim.add_argument("--clock", choices=("lockstep", "wall"), default=None,
+                     help="lockstep: each SYNC advances the physics one period (default); "
+                          "wall: the physics follows real time")
     sim.add_argument("--rate", type=float, help="control rate the lockstep clock advances by, Hz")
     sim.add_argument("--duration", type=float, help="stop after this many seconds of wall time")
     sim.add_argument("--out", help="MCAP recording of the node's traffic and ground truth")
-    sim.add_argument("--quiet", action="store_true")
+    sim.add_argument("--quiet", action="store_true", help="no start-up line, live line or summary on stderr")
+    sim.add_argument("--live", nargs="?", type=int, const=8765, default=None, metavar="PORT",
+                     help="serve the node's topics live over the Foxglove WebSocket protocol on 127.0.0.1:PORT "
+                          "(default 8765)")
+    sim.add_argument("--live-host", default="127.0.0.1", metavar="HOST", help="address --live listens on")
     add_bus_arguments(sim)
 
     cal = sub.add_parser("calibrate", help="fit the wrist calibration (8 gauge pairs -> 6-axis wrench)")
@@ -98,8 +116,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:
-        parser.print_help()
-        return 0
+        parser.print_help(sys.stderr)
+        return 2
     try:
         if args.command == "run":
             from hybrid_hil.hil.run import main as run_main

@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from hybrid_hil.drivers import calibration as cal_mod
-from hybrid_hil.drivers.bus import bus_kwargs_from_args, open_bus
+from hybrid_hil.drivers.bus import bus_kwargs_from_args, choose_bus, ignored_config_note, open_bus
 from hybrid_hil.drivers.ports import ControllerPort
 from hybrid_hil.hil.controller import HybridController
 from hybrid_hil.hil.experiment import DEFAULT_EXPERIMENT, Experiment, experiment_text, load_experiment, shipped_experiments
@@ -30,7 +30,33 @@ def _overrides(args) -> list[str]:
         sets.append(f"calibration={args.calibration}")
     if args.tare:
         sets.append("tare_at_start=true")
+    if getattr(args, "frame_deadline", None) is not None:
+        sets.append(f"limits.frame_wait_fraction={args.frame_deadline}")
     return sets
+
+
+def select_bus(args, section=None, fallback: str = "the embedded simulated rig",
+               opt_out: str = "--embedded") -> dict | None:
+    """The bus of `hil run` / `hil calibrate` (drivers/bus.py: flags, experiment, python-can's config), or
+    None for the embedded rig; says on stderr where a bus not given with -i/-c came from."""
+    import dataclasses
+    if dataclasses.is_dataclass(section):
+        section = dataclasses.asdict(section)
+    if getattr(args, "embedded", False):
+        if bus_kwargs_from_args(args) is not None:
+            from hybrid_hil.hil.cli import UsageError
+            raise UsageError("--embedded runs the embedded simulated rig: it takes no -i/-c/-b/--fd/--bus-option")
+        ignored = ignored_config_note() or (f"interface={section['interface']} from the experiment file"
+                                            if section and section.get("interface") else "")
+        if ignored:
+            print(f"hil: --embedded: not using the CAN bus {ignored}; using {fallback}", file=sys.stderr)
+        return None
+    choice = choose_bus(args, section)
+    line = choice.announcement(fallback)
+    if line:
+        hint = f" ({opt_out} runs {fallback} instead)" if choice.kwargs is not None else ""
+        print(f"hil: {line}{hint}", file=sys.stderr)
+    return choice.kwargs
 
 
 def _default_out(exp: Experiment) -> str:
@@ -102,11 +128,7 @@ def main(args) -> int:
             print(f"{name:10s} {desc}")
         return 0
     exp = load_experiment(args.experiment, _overrides(args))
-    bus_kwargs = bus_kwargs_from_args(args)
-    if bus_kwargs is None and exp.bus.interface:
-        bus_kwargs = {k: v for k, v in (("interface", exp.bus.interface), ("channel", exp.bus.channel),
-                                        ("bitrate", exp.bus.bitrate)) if v is not None}
-        bus_kwargs.update(exp.bus.options)
+    bus_kwargs = select_bus(args, exp.bus)
     external = bus_kwargs is not None
     # The loop, the embedded node and the recorder are threads of one interpreter: a 0.5 ms
     # GIL switch interval (default 5 ms) keeps a busy recorder from delaying a cycle by 5 ms.

@@ -88,12 +88,17 @@ def _where(kwargs: dict) -> str:
 
 
 def main(args) -> int:
-    from hybrid_hil.drivers.bus import bus_kwargs_from_args, open_bus
+    from hybrid_hil.drivers.bus import choose_bus, open_bus
 
-    bus_kwargs = bus_kwargs_from_args(args)
+    choice = choose_bus(args)        # flags, else python-can's own configuration (drivers/bus.py)
+    bus_kwargs = choice.kwargs
     if bus_kwargs is None:
         raise UsageError("hil sim needs a bus (a standalone node is a peer): give -i/--interface and -c/--channel "
-                         "(e.g. -i socketcan -c vcan0); hil run without a bus embeds its own node")
+                         "(e.g. -i socketcan -c vcan0), or name one in python-can's configuration (CAN_INTERFACE "
+                         "and CAN_CHANNEL, or ~/can.conf); hil run without a bus embeds its own node"
+                         + (f" [{choice.note}]" if choice.note else ""))
+    if choice.origin != "command line":
+        print(f"hil: {choice.announcement('')}", file=sys.stderr)
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise UsageError(f"--duration: must be a positive number of seconds, got {args.duration:g}")
     sim, text, source = load_sim_config(args.config, args.set, args.clock, args.rate)
