@@ -40,7 +40,7 @@ def run_node(rate: float, sim_s: float) -> tuple[float, float]:
     sim = SimConfig(node=NodeParams(rate_hz=rate))
     channel = f"bench-{uuid.uuid4().hex}"
     cbus, nbus = InProcessBus(channel), InProcessBus(channel)
-    node = SimNode(nbus, sim)
+    node = SimNode(nbus, sim, heartbeat="sim")   # pumped in lockstep: heartbeat in simulated time
     port = ControllerPort(cbus)
     clock = time.perf_counter
     spent = [0.0]

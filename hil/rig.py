@@ -24,8 +24,11 @@ class EmbeddedRig:
         channel = f"hil-rig-{uuid.uuid4().hex[:12]}"
         self.controller_bus = InProcessBus(channel)
         self._node_bus = InProcessBus(channel)
-        self.node = SimNode(self._node_bus, sim, truth=truth, tap=node_tap)
         self.lockstep = sim.node.clock == "lockstep"
+        # lockstep: the node runs only inside the loop's cycles, so its heartbeat is defined in simulated
+        # time (every status_period_ms of it); on the wall clock it is a device, 100 Hz of wall time
+        self.node = SimNode(self._node_bus, sim, truth=truth, tap=node_tap,
+                            heartbeat="sim" if self.lockstep else "wall")
         if not self.lockstep:
             # the node thread and the loop share the GIL: hand it over within 0.5 ms, not 5
             sys.setswitchinterval(min(sys.getswitchinterval(), 0.0005))

@@ -71,7 +71,7 @@ class SimNode:
     """The device node on `bus`.  Call ``service()`` / ``pump()`` to process frames, or ``start()`` a thread."""
 
     def __init__(self, bus: can.BusABC, config: SimConfig = SimConfig(), truth: TruthHook | None = None,
-                 clock: Callable[[], float] = time.perf_counter, tap=None) -> None:
+                 clock: Callable[[], float] = time.perf_counter, tap=None, heartbeat: str = "wall") -> None:
         self.config = config
         self.params = config.node
         self.port = Port(bus, load_contract(), tap=tap)
@@ -99,6 +99,13 @@ class SimNode:
         self._epoch_offset = time.time() - self.clock()
         self._last_status = -math.inf
         self._status_every = max(1, round(self.params.status_period_ms * 1e-3 * self.params.rate_hz))
+        if heartbeat not in ("wall", "sim"):
+            raise ValueError(f"heartbeat: {heartbeat!r} is not 'wall' or 'sim'")
+        self.heartbeat = heartbeat
+        """The DeviceStatus cycle: "wall" (every status_period_ms of wall time whenever the node is up, in
+        either clock: a standalone node, as a device) or "sim" (every status_period_ms of simulated time,
+        i.e. every round(status_period_ms x rate) SYNCs: the embedded lockstep rig, where time stands still
+        between SYNCs)."""
         self._rng = random.Random(config.faults.seed)
         knobs = config.faults
         # the frame-level knobs go through _send_with_faults; without them frames go straight out
@@ -125,6 +132,7 @@ class SimNode:
         self.send_status()
         self.state = DeviceState.ENABLED if self.params.auto_enable else DeviceState.READY
         self.send_status()
+        self._last_status = self.clock()
 
     # -- the state machine --------------------------------------------------------------
     def _enter_fault(self, code: FaultCode) -> None:
@@ -272,7 +280,7 @@ class SimNode:
                 self.port.bus.send(can.Message(arbitration_id=0x004, is_error_frame=True, data=bytes(8)))
             except (can.CanError, OSError, ValueError):
                 pass
-        if self.syncs % self._status_every == 0:
+        if self.heartbeat == "sim" and self.syncs % self._status_every == 0:
             self.send_status()
         if self.truth is not None:
             self.truth(plant.time, out, self.tau, self)
@@ -353,16 +361,23 @@ class SimNode:
         if self.params.clock == "wall" and self.state == DeviceState.ENABLED:
             # wake up in time to trip the watchdog on its deadline, not a poll timeout later
             timeout = min(timeout, max(0.0, self._last_command_wall + self.params.watchdog_ms * 1e-3 - before))
+        wall_heartbeat = self.heartbeat == "wall"
+        if wall_heartbeat:
+            # and in time for the next heartbeat, in either clock
+            timeout = min(timeout, max(0.0, self._last_status + self.params.status_period_ms * 1e-3 - before))
         got = self.port.poll(timeout)
         if self.params.clock == "wall":
-            now = self.clock()
             # silence counts only up to when we started listening: a nothing that came back
             # after this thread was descheduled is not the controller's silence
             if not got and self.state == DeviceState.ENABLED \
                     and (before - self._last_command_wall) * 1e3 > self.params.watchdog_ms:
                 self._advance_wall(before)   # a silent controller trips the watchdog too, SYNCs or not
-            if (now - self._last_status) * 1e3 >= self.params.status_period_ms:
-                self._last_status = now
+        if wall_heartbeat:
+            now = self.clock()
+            period = self.params.status_period_ms * 1e-3
+            if now - self._last_status >= period:
+                # keep the cycle (no drift by the wake-up latency) unless a stall put us a period behind
+                self._last_status = self._last_status + period if now - self._last_status < 2 * period else now
                 self.send_status()
         return got
 

@@ -50,7 +50,7 @@ class Bench:
         self.nbus = InProcessBus(channel)
         self.truth = []          # (t, PlantOutputs, tau) per SYNC, from the node's truth hook
         self.rx = []             # (id, data) of every frame the controller received
-        kw = {} if clock is None else {"clock": clock}
+        kw = {"heartbeat": "sim"} if clock is None else {"clock": clock}   # pumped: heartbeat in simulated time
         self.node = SimNode(self.nbus, sim, truth=lambda t, out, tau, node: self.truth.append((t, out, tau)), **kw)
         self.port = ControllerPort(self.cbus, tap=self._tap)
         self.tick = 0
