@@ -21,7 +21,8 @@ def _known_errors() -> tuple[type[BaseException], ...]:
     from hybrid_hil.drivers.bus import BusOpenError
     from hybrid_hil.hil.config import ConfigError
     from hybrid_hil.logs.recorder import RecorderError
-    errors: list[type[BaseException]] = [UsageError, ConfigError, BusOpenError, RecorderError, OSError]
+    from hybrid_hil.drivers.errors import HilError
+    errors: list[type[BaseException]] = [HilError, UsageError, ConfigError, BusOpenError, RecorderError, OSError]
     try:
         from hybrid_hil.drivers.calibration import CalibrationError
         errors.append(CalibrationError)

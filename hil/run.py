@@ -59,6 +59,24 @@ def select_bus(args, section=None, fallback: str = "the embedded simulated rig",
     return choice.kwargs
 
 
+def start_live(args, recorder):
+    """`--live [PORT]`: the Foxglove WebSocket live view as a sink of `recorder` (logs/live.py), or None."""
+    port = getattr(args, "live", None)
+    if port is None:
+        return None
+    from hybrid_hil.logs.live import FoxgloveLive
+    live = FoxgloveLive(getattr(args, "live_host", "127.0.0.1"), port)
+    recorder.add_sink(live)
+    print(f"hil: live view on {live.url} (Foxglove: Open connection -> Foxglove WebSocket; "
+          f"layout: {live_layout_path()})", file=sys.stderr, flush=True)
+    return live
+
+
+def live_layout_path() -> str:
+    from importlib import resources
+    return str(resources.files("hybrid_hil.logs").joinpath("foxglove_layout.json"))
+
+
 def _default_out(exp: Experiment) -> str:
     return str(Path("runs") / f"{exp.name}-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
 
@@ -145,15 +163,20 @@ def main(args) -> int:
     stop = StopRequest()
     rig = None
     bus = None
+    live = None
+    live_port = getattr(args, "live", None)
     try:
-        if out_path:
+        if out_path or live_port is not None:
             from hybrid_hil.logs.recorder import Recorder, run_description
-            Path(out_path).parent.mkdir(parents=True, exist_ok=True)
+            if out_path:
+                Path(out_path).parent.mkdir(parents=True, exist_ok=True)
             text, _ = experiment_text(args.experiment or DEFAULT_EXPERIMENT)
             meta, att = run_description(config_yaml=text, experiment=exp.name,
                                         extra={"overrides": " ".join(_overrides(args)), "preset": exp.preset,
                                                "rate_hz": exp.rate_hz, "clock": exp.clock if not external else "device"})
-            recorder = Recorder(out_path, meta, att).start()
+            recorder = Recorder(out_path or None, meta, att)   # --live --no-record: no file, only the live view
+            live = start_live(args, recorder)
+            recorder.start()
         # --- the bus and the device
         holder = {}
         stamp = lambda: holder["loop"].stamp_ns() if "loop" in holder else time.time_ns()  # noqa: E731
@@ -205,6 +228,8 @@ def main(args) -> int:
             bus.shutdown()
         if recorder is not None:
             recorder.close()
+        if live is not None:
+            live.close()
     summary = {
         "experiment": exp.name, "preset": exp.preset, "rate_hz": exp.rate_hz,
         "clock": "device" if external else exp.clock, "status": result.status, "cycles": result.cycles,
@@ -214,6 +239,7 @@ def main(args) -> int:
         "e2e": result.e2e, "counters": result.counters, "events": result.events,
         "recording": out_path, "warnings": warnings,
         "recorder": {"written": recorder.written, "dropped": recorder.dropped} if recorder is not None else None,
+        "live": live.stats() if live is not None else None,
     }
     if args.json:
         print(json.dumps(summary, default=float))

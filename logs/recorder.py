@@ -343,6 +343,24 @@ class McapFile:
         self._f.close()
 
 
+class _NoFile:
+    """Stands in for McapFile when the recorder has no file (path None): the sinks get everything."""
+
+    def __init__(self) -> None:
+        self._ids = 0
+
+    def _next(self, *args, **kwargs) -> int:
+        self._ids += 1
+        return self._ids
+
+    add_schema = add_channel = _next
+
+    def _nothing(self, *args, **kwargs) -> None:
+        return None
+
+    add_metadata = add_attachment = add_message = maybe_flush = close_chunk = finish = abandon = _nothing
+
+
 class _Channel:
     __slots__ = ("cid", "encode", "seq", "topic")
 
@@ -366,7 +384,7 @@ class Recorder:
     1 kHz run at 12 messages a cycle.
     """
 
-    def __init__(self, path: str | os.PathLike, metadata: Mapping[str, Any] | None = None,
+    def __init__(self, path: str | os.PathLike | None, metadata: Mapping[str, Any] | None = None,
                  attachments: Mapping[str, bytes | str] | None = None, *, threaded: bool = True,
                  queue_size: int = 65536, chunk_size: int = 64 * 1024, flush_interval_s: float = 0.05,
                  frame_ids: Mapping[str, str] | None = None, topics: Mapping[str, Topic] = TOPICS,
@@ -378,7 +396,7 @@ class Recorder:
         for k in (frame_ids or {}):
             if k not in topics:
                 raise ValueError(f"frame_ids: unknown topic key {k!r}")
-        self.path = os.fspath(path)
+        self.path = os.fspath(path) if path is not None else None   # None: no file, only the sinks
         self.metadata = {str(k): str(v) for k, v in (metadata or {}).items()}
         self.attachments: dict[str, bytes] = {}
         for name, data in (attachments or {}).items():
@@ -414,13 +432,37 @@ class Recorder:
         self._drop_t1 = 0
         self._error_keys: set[str] = set()
         self._error: BaseException | None = None
+        self._sinks: list = []
+        self.sink_errors = 0
+
+    # -- sinks (the live view) ----------------------------------------------
+    def add_sink(self, sink) -> None:
+        """Attach a sink: ``sink.add_channel(topic, schema_name, schema_text, encoding)`` once per topic,
+        then ``sink.write(topic, log_time_ns, data)`` for every message after encoding, both on the
+        recorder's thread.  A sink that raises is detached and counted in ``sink_errors``."""
+        for ch in self._channels.values():
+            if not self._sink_call(sink, "add_channel", ch.topic.topic, ch.topic.msg_type,
+                                   ros2.definition(ch.topic.msg_type), "cdr"):
+                return
+        self._sinks.append(sink)
+
+    def _sink_call(self, sink, method: str, *args) -> bool:
+        try:
+            getattr(sink, method)(*args)
+            return True
+        except Exception:  # noqa: BLE001 - a sink never stops the recording
+            self.sink_errors += 1
+            if sink in self._sinks:
+                self._sinks.remove(sink)
+            return False
 
     # -- lifecycle ---------------------------------------------------------
     def start(self) -> "Recorder":
         if self._state != "new":
             raise RuntimeError("Recorder.start: already started")
-        f = McapFile(self.path, library=f"hybrid-hil {package_version()}", chunk_size=self._chunk_size,
-                     flush_interval_s=self._flush_interval, zstd_level=self._zstd_level)
+        f = _NoFile() if self.path is None else McapFile(
+            self.path, library=f"hybrid-hil {package_version()}", chunk_size=self._chunk_size,
+            flush_interval_s=self._flush_interval, zstd_level=self._zstd_level)
         self._file = f
         now = time.time_ns()
         f.add_metadata(METADATA_NAME, self.metadata)
@@ -559,6 +601,8 @@ class Recorder:
                 topic.msg_type, "ros2msg", ros2.definition(topic.msg_type).encode())
         cid = f.add_channel(topic.topic, "cdr", sid, {"key": key})
         ch = self._channels[key] = _Channel(cid, ros2.ENCODERS[topic.msg_type](self._frame_ids[key]), topic)
+        for sink in list(self._sinks):
+            self._sink_call(sink, "add_channel", topic.topic, topic.msg_type, ros2.definition(topic.msg_type), "cdr")
         return ch
 
     def _write_one(self, key: str, t_ns: int, payload: tuple) -> None:
@@ -580,12 +624,18 @@ class Recorder:
         self._file.add_message(ch.cid, ch.seq, t_ns, data)
         ch.seq += 1
         self.written += 1
+        if self._sinks:
+            for sink in list(self._sinks):
+                self._sink_call(sink, "write", ch.topic.topic, t_ns, data)
 
     def _write_event(self, t_ns: int, level: int, msg: str) -> None:
         ch = self._channels.get("events") or self._channel("events")
-        self._file.add_message(ch.cid, ch.seq, t_ns, ch.encode(t_ns, (level, "recorder", msg)))
+        data = ch.encode(t_ns, (level, "recorder", msg))
+        self._file.add_message(ch.cid, ch.seq, t_ns, data)
         ch.seq += 1
         self.written += 1
+        for sink in list(self._sinks):
+            self._sink_call(sink, "write", ch.topic.topic, t_ns, data)
 
     def _report_drops(self, force: bool = False) -> None:
         if not self._drops_pending or (not force and len(self._q) > self.capacity // 2):

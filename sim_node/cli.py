@@ -117,11 +117,13 @@ def main(args) -> int:
     recorder = None
     bus = None
     node = None
+    live = None
     try:
-        if args.out:
-            from hybrid_hil.hil.run import frame_tap, truth_recorder
+        if args.out or getattr(args, "live", None) is not None:
+            from hybrid_hil.hil.run import frame_tap, start_live, truth_recorder
             from hybrid_hil.logs.recorder import Recorder, RecorderError, run_description
-            Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+            if args.out:
+                Path(args.out).parent.mkdir(parents=True, exist_ok=True)
             effective = yaml.safe_dump(to_plain(sim), sort_keys=False)
             meta, att = run_description(
                 config_yaml=text if text is not None else effective,
@@ -130,7 +132,9 @@ def main(args) -> int:
             att["sim_config.yaml"] = effective.encode()
             channel = str(bus_kwargs.get("channel", "can0"))
             try:
-                recorder = Recorder(args.out, meta, att, frame_ids={"can_rx": channel, "can_tx": channel}).start()
+                recorder = Recorder(args.out or None, meta, att, frame_ids={"can_rx": channel, "can_tx": channel})
+                live = start_live(args, recorder)     # --live: the node's topics in Foxglove (logs/live.py)
+                recorder.start()
             except RecorderError as exc:
                 raise UsageError(str(exc)) from None
         bus = open_bus(None, **bus_kwargs)
@@ -153,8 +157,11 @@ def main(args) -> int:
                 pass
         if recorder is not None:
             recorder.close()
+        if live is not None:
+            live.close()
     if node is not None:
-        say(_summary(node, stop["reason"] or failure or "duration reached", recorder, args.out))
+        say(_summary(node, stop["reason"] or failure or "duration reached", recorder, args.out)
+            + (f"; live view: {live.sent} messages served, {live.dropped} dropped" if live is not None else ""))
     if failure:
         print(f"hil: error: {failure}", file=sys.stderr)
         return 2
@@ -210,7 +217,7 @@ def _summary(node, reason: str, recorder, out: str | None) -> str:
             f"state {node.state.name.lower()}, fault {node.fault.name.lower()}, "
             f"{node.watchdog_trips} watchdog trips, {p.frames_received} frames in, {p.frames_sent} out, "
             f"{p.rejected} rejected, {p.send_errors} send errors")
-    if recorder is not None:
+    if recorder is not None and out:
         text += f"; recorded {recorder.written} messages to {out}"
         if recorder.dropped:
             text += f" ({recorder.dropped} dropped)"

@@ -1,0 +1,131 @@
+"""The loop's cost of streaming the live view (``hil run --live``) at 1 kHz.
+
+    .venv/bin/python bench/live_cost.py [--runs 3] [--duration 3]
+
+Lockstep runs of fig7 at 1 kHz on the embedded rig, each recorded by a Recorder with no
+file (``path=None``): without a sink, and with the Foxglove live sink (logs/live.py) with one
+WebSocket client subscribed to every topic (so the server really encodes and sends).  Runs
+alternate (A B A B ...) so drift of this shared, loaded machine hits both alike; it quotes
+the median loop wall time per cycle of each and their ratio.  Lockstep waits for a recorder
+that falls behind, so any cost the sink puts on the recorder thread shows up here.  Also the
+sink's own ``write`` (what the recorder thread pays per message), median of many.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import struct
+import threading
+import time
+
+from hybrid_hil.drivers.ports import ControllerPort
+from hybrid_hil.hil.calibrate import calibrate_embedded
+from hybrid_hil.hil.controller import HybridController
+from hybrid_hil.hil.experiment import load_experiment
+from hybrid_hil.hil.loop import ControlLoop
+from hybrid_hil.hil.rig import EmbeddedRig
+from hybrid_hil.logs.live import FoxgloveLive
+from hybrid_hil.logs.recorder import Recorder
+
+
+def subscriber(url: str, stop: threading.Event, counts: dict) -> None:
+    from websockets.sync.client import connect
+    with connect(url, subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"], max_size=None) as ws:
+        subs = 0
+        while not stop.is_set():
+            try:
+                frame = ws.recv(timeout=0.2)
+            except TimeoutError:
+                continue
+            except Exception:  # noqa: BLE001 - server gone
+                return
+            if isinstance(frame, str):
+                msg = json.loads(frame)
+                if msg["op"] == "advertise":
+                    new = []
+                    for ch in msg["channels"]:
+                        subs += 1
+                        new.append({"id": subs, "channelId": ch["id"]})
+                    ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+            else:
+                counts["messages"] += 1
+                counts["bytes"] += len(frame)
+                struct.unpack_from("<IQ", frame, 1)
+
+
+def one_run(live: bool, duration: float, cal) -> dict:
+    exp = load_experiment("fig7", [f"duration_s={duration}"])
+    rig = EmbeddedRig(exp.sim_config())
+    recorder = Recorder(None, {"experiment": "bench"}, {})
+    sink = None
+    stop = threading.Event()
+    counts = {"messages": 0, "bytes": 0}
+    client = None
+    if live:
+        sink = FoxgloveLive("127.0.0.1", 0)
+        recorder.add_sink(sink)
+        client = threading.Thread(target=subscriber, args=(sink.url, stop, counts), daemon=True)
+        client.start()
+        time.sleep(0.3)
+    recorder.start()
+    try:
+        port = ControllerPort(rig.controller_bus)
+        port.wrist.calibration = cal
+        loop = ControlLoop(port, HybridController(exp.controller_params()), exp, lockstep=True, recorder=recorder,
+                           idle=rig.idle, frame_timeout_s=0.5, truth_contact=rig.contact)
+        result = loop.run()
+    finally:
+        rig.close()
+        recorder.close()
+        if sink is not None:
+            time.sleep(0.3)
+            sink.close()
+        stop.set()
+        if client is not None:
+            client.join(timeout=2.0)
+    return {"us_per_cycle": result.wall_s / result.cycles * 1e6, "status": result.status,
+            "written": recorder.written, "recorder_dropped": recorder.dropped,
+            "live": sink.stats() if sink is not None else None, "client": counts}
+
+
+def write_cost(n: int = 200_000) -> float:
+    sink = FoxgloveLive("127.0.0.1", 0, queue_size=n + 1, publish=False)
+    try:
+        sink.add_channel("/loop/timing", "hil_msgs/msg/LoopTiming", "uint64 tick\n", "cdr")
+        data = bytes(64)
+        w = sink.write
+        t = time.perf_counter_ns()
+        for i in range(n):
+            w("/loop/timing", i, data)
+        return (time.perf_counter_ns() - t) / n
+    finally:
+        sink.close()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--duration", type=float, default=3.0)
+    a = ap.parse_args()
+    exp = load_experiment("fig7", [])
+    with EmbeddedRig(exp.sim_config()) as rig:
+        port = ControllerPort(rig.controller_bus)
+        cal = calibrate_embedded(exp.sim_config(), port, rig.idle, exp.rate_hz, True)
+    base, live = [], []
+    for i in range(a.runs):
+        for flag, into in ((False, base), (True, live)):
+            r = one_run(flag, a.duration, cal)
+            into.append(r)
+            print(f"run {i} live={flag}: {r['us_per_cycle']:.1f} us/cycle, {r['status']}, written {r['written']}, "
+                  f"live {r['live']}, client got {r['client']['messages']} messages")
+    mb = statistics.median(r["us_per_cycle"] for r in base)
+    ml = statistics.median(r["us_per_cycle"] for r in live)
+    print(f"lockstep fig7 at 1 kHz, loop wall time per cycle (median of {a.runs}): "
+          f"no sink {mb:.1f} us, live sink + 1 client {ml:.1f} us, ratio {ml / mb:.3f}")
+    print(f"sink write(): {statistics.median(write_cost() for _ in range(5)):.0f} ns per message "
+          f"(median of 5 x 200k; the recorder thread pays this, the loop thread nothing)")
+
+
+if __name__ == "__main__":
+    main()
