@@ -1,6 +1,6 @@
 """The loop's cost of streaming the live view (``hil run --live``) at 1 kHz.
 
-    .venv/bin/python bench/live_cost.py [--runs 3] [--duration 3]
+    .venv/bin/python bench/live_cost.py [--runs 3] [--duration 3] [--clock lockstep|wall]
 
 Lockstep runs of fig7 at 1 kHz on the embedded rig, each recorded by a Recorder with no
 file (``path=None``): without a sink, and with the Foxglove live sink (logs/live.py) with one
@@ -9,11 +9,15 @@ alternate (A B A B ...) so drift of this shared, loaded machine hits both alike;
 the median loop wall time per cycle of each and their ratio.  Lockstep waits for a recorder
 that falls behind, so any cost the sink puts on the recorder thread shows up here.  Also the
 sink's own ``write`` (what the recorder thread pays per message), median of many.
+``--clock wall``: the same runs in real time at 1 kHz; it quotes the loop's own figures
+(compute and SYNC -> command p50/p99, cycles started more than 10 % late, missed cycles).
 """
 from __future__ import annotations
 
 import argparse
 import json
+
+import numpy as np
 import statistics
 import struct
 import threading
@@ -54,8 +58,8 @@ def subscriber(url: str, stop: threading.Event, counts: dict) -> None:
                 struct.unpack_from("<IQ", frame, 1)
 
 
-def one_run(live: bool, duration: float, cal) -> dict:
-    exp = load_experiment("fig7", [f"duration_s={duration}"])
+def one_run(live: bool, duration: float, cal, clock: str = "lockstep") -> dict:
+    exp = load_experiment("fig7", [f"duration_s={duration}", f"clock={clock}"])
     rig = EmbeddedRig(exp.sim_config())
     recorder = Recorder(None, {"experiment": "bench"}, {})
     sink = None
@@ -72,8 +76,9 @@ def one_run(live: bool, duration: float, cal) -> dict:
     try:
         port = ControllerPort(rig.controller_bus)
         port.wrist.calibration = cal
-        loop = ControlLoop(port, HybridController(exp.controller_params()), exp, lockstep=True, recorder=recorder,
-                           idle=rig.idle, frame_timeout_s=0.5, truth_contact=rig.contact)
+        loop = ControlLoop(port, HybridController(exp.controller_params()), exp, lockstep=rig.lockstep,
+                           recorder=recorder, idle=rig.idle, frame_timeout_s=0.5 if rig.lockstep else 0.0,
+                           truth_contact=rig.contact)
         result = loop.run()
     finally:
         rig.close()
@@ -84,7 +89,13 @@ def one_run(live: bool, duration: float, cal) -> dict:
         stop.set()
         if client is not None:
             client.join(timeout=2.0)
+    arr = result.arrays
+    pc = lambda a, q: float(np.percentile(a, q)) / 1e3 if len(a) else float("nan")  # noqa: E731
     return {"us_per_cycle": result.wall_s / result.cycles * 1e6, "status": result.status,
+            "compute_us": (pc(arr["compute_ns"], 50), pc(arr["compute_ns"], 99)),
+            "latency_us": (pc(arr["latency_ns"], 50), pc(arr["latency_ns"], 99)),
+            "late_pct": 100.0 * float(np.mean(arr["lateness_ns"] > 100_000)) if len(arr["lateness_ns"]) else 0.0,
+            "missed": int(np.sum(arr["missed"])),
             "written": recorder.written, "recorder_dropped": recorder.dropped,
             "live": sink.stats() if sink is not None else None, "client": counts}
 
@@ -107,22 +118,32 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--duration", type=float, default=3.0)
+    ap.add_argument("--clock", choices=("lockstep", "wall"), default="lockstep")
     a = ap.parse_args()
     exp = load_experiment("fig7", [])
     with EmbeddedRig(exp.sim_config()) as rig:
         port = ControllerPort(rig.controller_bus)
         cal = calibrate_embedded(exp.sim_config(), port, rig.idle, exp.rate_hz, True)
+
     base, live = [], []
     for i in range(a.runs):
         for flag, into in ((False, base), (True, live)):
-            r = one_run(flag, a.duration, cal)
+            r = one_run(flag, a.duration, cal, a.clock)
             into.append(r)
             print(f"run {i} live={flag}: {r['us_per_cycle']:.1f} us/cycle, {r['status']}, written {r['written']}, "
-                  f"live {r['live']}, client got {r['client']['messages']} messages")
+                  f"live {r['live']}, client got {r['client']['messages']} messages; compute p50/p99 "
+                  f"{r['compute_us'][0]:.0f}/{r['compute_us'][1]:.0f} us, SYNC->cmd p50/p99 "
+                  f"{r['latency_us'][0]:.0f}/{r['latency_us'][1]:.0f} us, late {r['late_pct']:.1f} %, "
+                  f"missed {r['missed']}")
     mb = statistics.median(r["us_per_cycle"] for r in base)
     ml = statistics.median(r["us_per_cycle"] for r in live)
-    print(f"lockstep fig7 at 1 kHz, loop wall time per cycle (median of {a.runs}): "
+    print(f"{a.clock} fig7 at 1 kHz, loop wall time per cycle (median of {a.runs}): "
           f"no sink {mb:.1f} us, live sink + 1 client {ml:.1f} us, ratio {ml / mb:.3f}")
+    for name, runs in (("no sink", base), ("live", live)):
+        print(f"  {name}: compute p99 median {statistics.median(r['compute_us'][1] for r in runs):.0f} us, "
+              f"SYNC->cmd p99 median {statistics.median(r['latency_us'][1] for r in runs):.0f} us, "
+              f"late {statistics.median(r['late_pct'] for r in runs):.1f} %, "
+              f"missed {statistics.median(r['missed'] for r in runs):.0f}")
     print(f"sink write(): {statistics.median(write_cost() for _ in range(5)):.0f} ns per message "
           f"(median of 5 x 200k; the recorder thread pays this, the loop thread nothing)")
 

@@ -117,6 +117,8 @@ class FoxgloveLive:
                     continue
             ch.log(data if data.__class__ is bytes else bytes(data), log_time=t_ns)
             n += 1
+            if not n & 63:
+                time.sleep(0)   # hand the GIL back now and then: the control loop shares this interpreter
         self.sent += n
         return n
 

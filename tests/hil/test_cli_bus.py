@@ -82,3 +82,12 @@ def test_frame_deadline_sets_the_wait_fraction(capsys, value, ok):
     else:
         rc, _, err = run_cli(capsys, "run", "fig7", "--frame-deadline", value, "--no-record")
         assert rc == 2 and "frame_wait_fraction" in err
+
+
+def test_sim_live_serves_without_a_file(capsys, tmp_path, monkeypatch):
+    pytest.importorskip("foxglove")
+    monkeypatch.chdir(tmp_path)
+    rc, _, err = run_cli(capsys, "sim", "-i", "virtual", "-c", "hil-test-sim-live", "--live", "0", "--duration", "0.3")
+    assert rc == 0 and "live view on ws://127.0.0.1:" in err
+    assert "messages served, 0 dropped" in err and "recorded" not in err
+    assert list(tmp_path.iterdir()) == []           # --live alone writes no recording
