@@ -60,6 +60,15 @@ def main() -> None:
     print(f"frames per cycle: {len(C.CYCLE)}, bits per cycle: {bits}; heartbeat adds {bg:.0f} bit/s")
     print(f"highest control rate at 70 % of 1 Mbit/s classic CAN: {C.max_rate_hz():.0f} Hz")
     print(f"bus load at 1 kHz: {(bits * 1000 + bg) / 1e6:.1%}")
+    print("CAN FD (--fd; 1 Mbit/s nominal, bit-rate switch):")
+    for name in C.cycle(fd=True):
+        m = C[name]
+        print(f"  {name:15s} {m.length:2d}   {C.frame_time_s(name, fd=True) * 1e6:.1f} us at 5 Mbit/s data")
+    for data in (2_000_000, 5_000_000, 8_000_000):
+        print(f"  data phase {data / 1e6:.0f} Mbit/s: {len(C.cycle(fd=True))} frames, cycle "
+              f"{C.cycle_time_s(True, data_bitrate=data) * 1e6:.1f} us (classic {C.cycle_time_s() * 1e6:.1f} us), "
+              f"highest rate at 70 %: {C.max_rate_hz(fd=True, data_bitrate=data):.0f} Hz, load at 1 kHz "
+              f"{1000 * C.cycle_time_s(True, data_bitrate=data) + C.background_load(True, data_bitrate=data):.1%}")
     host, dev = cycle_cost()
     print(f"codec cost per cycle, controller side (pack 2, unpack+E2E 3): median {statistics.median(host):.2f} us, "
           f"p99 {pct(host, 99):.2f} us")

@@ -174,8 +174,13 @@ class BusChoice:
 def choose_bus(args: argparse.Namespace | None, section: Mapping[str, Any] | None = None) -> BusChoice:
     """The bus for a command: flags, then the experiment's bus section, then python-can's configuration."""
     kwargs = bus_kwargs_from_args(args) if args is not None else None
-    if kwargs is not None:
+    fd = bool(kwargs and kwargs.get("fd"))
+    if kwargs is not None and set(kwargs) - {"fd"}:
         return BusChoice(kwargs, "command line")
+    if fd:      # --fd alone picks no bus: it says the bus (whichever is chosen below) is CAN FD
+        choice = choose_bus(None, section)
+        return BusChoice(dict(choice.kwargs, fd=True) if choice.kwargs is not None else None,
+                         choice.origin, choice.note)
     if section and section.get("interface"):
         kw = {k: section[k] for k in ("interface", "channel", "bitrate") if section.get(k) is not None}
         if section.get("fd"):

@@ -147,7 +147,10 @@ class MessageCodec:
         return e2e.crc8_continue(self._crc_table_prefix, data, 1) == data[0]
 
     def bits_worst_case(self) -> int:
-        """Bits on the wire for one classic CAN frame of this message, worst-case stuffing."""
+        """Bits on the wire for one classic CAN frame of this message, worst-case stuffing
+        (an FD-only message: its FD bits, nominal and data phase together)."""
+        if self.length > 8:
+            return sum(fd_frame_bits_worst_case(self.length))
         return frame_bits_worst_case(self.length)
 
 
@@ -164,6 +167,26 @@ def _e2e_mode(message) -> tuple[str, str]:
             return str(choices[attr.value]) if 0 <= attr.value < len(choices) else str(attr.value)
         return str(attr.value)
     return value("E2EProfile", "P01"), value("E2EDataIDMode", "BOTH")
+
+
+FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
+FD_DATA_BITRATE = 5_000_000
+"""The data-phase bit rate assumed for the FD budget when none is given (1 Mbit/s nominal, 5 Mbit/s data)."""
+
+
+def fd_frame_bits_worst_case(length: int) -> tuple[int, int]:
+    """CAN FD, 11-bit ID, bit-rate switch: (bits at the nominal rate, bits at the data rate), worst case.
+
+    Nominal phase: SOF, 11 ID bits, RRS, IDE, FDF, res, BRS (17 bits, plus a dynamic stuff bit every
+    4 after the first: 4), and after the CRC: its delimiter, ACK, ACK delimiter, 7 EOF and 3 IFS
+    (13): 34 bits.  Data phase: ESI, 4 DLC bits and the 8n data bits, dynamically stuffed (one per 4
+    bits), the 4-bit stuff count and the CRC (17 bits up to 16 data bytes, else 21) with their fixed
+    stuff bits (one per 4 bits, and one before: ceil((4 + crc) / 4))."""
+    if length not in FD_LENGTHS:
+        raise ValueError(f"{length} bytes is not a CAN FD frame length {FD_LENGTHS}")
+    crc = 17 if length <= 16 else 21
+    body = 5 + 8 * length
+    return 17 + (17 - 1) // 4 + 13, body + body // 4 + 4 + crc + -(-(4 + crc) // 4)
 
 
 def frame_bits_worst_case(dlc: int) -> int:
@@ -185,6 +208,13 @@ class Contract:
 
     # Frames of one control cycle: SYNC, the encoders, both gauge frames, the command.
     CYCLE = ("Sync", "JointEncoders", "GaugesA", "GaugesB", "ActuatorCommand")
+    # On a CAN FD bus: SYNC, all sensors in one frame, the command (every frame FD, with bit-rate switch).
+    CYCLE_FD = ("Sync", "SensorsFD", "ActuatorCommand")
+    SENSOR_FRAMES = ("JointEncoders", "GaugesA", "GaugesB")
+    SENSOR_FRAMES_FD = ("SensorsFD",)
+
+    def cycle(self, fd: bool = False) -> tuple[str, ...]:
+        return self.CYCLE_FD if fd else self.CYCLE
 
     def bits_per_cycle(self) -> int:
         return sum(self.messages[n].bits_worst_case() for n in self.CYCLE)
@@ -194,9 +224,32 @@ class Contract:
         return sum(c.bits_worst_case() * 1000.0 / c.cycle_time_ms
                    for c in self.messages.values() if c.cycle_time_ms)
 
-    def max_rate_hz(self, bitrate: float = 1_000_000, load: float = 0.70) -> float:
-        """Highest control rate whose worst-case bus load stays at `load`."""
-        return (bitrate * load - self.background_bits_per_second()) / self.bits_per_cycle()
+    def frame_time_s(self, name: str, fd: bool = False, bitrate: float = 1_000_000,
+                     data_bitrate: float | None = None) -> float:
+        """Worst-case time one frame of `name` occupies the bus (classic, or FD with bit-rate switch)."""
+        length = self.messages[name].length
+        if not fd:
+            return frame_bits_worst_case(length) / bitrate
+        nominal, data = fd_frame_bits_worst_case(min(n for n in FD_LENGTHS if n >= length))
+        return nominal / bitrate + data / (data_bitrate or FD_DATA_BITRATE)
+
+    def cycle_time_s(self, fd: bool = False, bitrate: float = 1_000_000, data_bitrate: float | None = None) -> float:
+        return sum(self.frame_time_s(n, fd, bitrate, data_bitrate) for n in self.cycle(fd))
+
+    def background_load(self, fd: bool = False, bitrate: float = 1_000_000,
+                        data_bitrate: float | None = None) -> float:
+        """Fraction of the bus the frames with their own cycle time take (the heartbeat)."""
+        return sum(self.frame_time_s(c.name, fd, bitrate, data_bitrate) * 1000.0 / c.cycle_time_ms
+                   for c in self.messages.values() if c.cycle_time_ms)
+
+    def max_rate_hz(self, bitrate: float = 1_000_000, load: float = 0.70, fd: bool = False,
+                    data_bitrate: float | None = None) -> float:
+        """Highest control rate whose worst-case bus load stays at `load` (classic CAN, or CAN FD with the
+        FD cycle at `data_bitrate`, default FD_DATA_BITRATE)."""
+        if not fd:
+            return (bitrate * load - self.background_bits_per_second()) / self.bits_per_cycle()
+        return (load - self.background_load(True, bitrate, data_bitrate)) / self.cycle_time_s(True, bitrate,
+                                                                                              data_bitrate)
 
 
 @lru_cache(maxsize=1)

@@ -89,10 +89,13 @@ Tap = Callable[[float, can.Message, bool], None]
 class Port:
     """A bus, the drivers that listen on it, and the bookkeeping common to both sides."""
 
-    def __init__(self, bus: can.BusABC, contract: Contract | None = None, tap: Tap | None = None) -> None:
+    def __init__(self, bus: can.BusABC, contract: Contract | None = None, tap: Tap | None = None,
+                 fd: bool = False) -> None:
         self.bus = bus
         self.contract = contract or load_contract()
         self.tap = tap
+        self.fd = fd
+        """CAN FD: every frame goes out as an FD frame with bit-rate switch, and the FD cycle is used."""
         self.unknown_frames = 0
         self.frames_received = 0
         self.frames_sent = 0
@@ -187,7 +190,8 @@ class Port:
         return self.send_raw(codec.frame_id, data)
 
     def send_raw(self, frame_id: int, data: bytes) -> bool:
-        msg = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False)
+        msg = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, is_fd=self.fd,
+                          bitrate_switch=self.fd)
         try:
             self.bus.send(msg)
         except (can.CanError, OSError, ValueError) as exc:
@@ -233,6 +237,12 @@ class EncoderDriver:
     def has(self, tick: int) -> bool:
         return self.tick == (tick & TICK_MASK_ENCODER)
 
+    def set_sample(self, tick: int, q1: float, q2: float, t: float) -> None:
+        """A sample that came in another frame (SensorsFD on CAN FD)."""
+        self.tick, self.q1, self.q2 = tick, q1, q2
+        self.t = t
+        self.samples += 1
+
 
 class WristDriver:
     """Wrist strain gauges: the 8 raw counts of the latest complete tick, and the wrench through a calibration.
@@ -274,6 +284,19 @@ class WristDriver:
 
     def has(self, tick: int) -> bool:
         return self.tick == (tick & TICK_MASK_GAUGE)
+
+    def new_cycle(self) -> None:
+        """A SYNC went out: the held sample and halves are of earlier ticks (their 4-bit tick may alias)."""
+        self.tick = -1
+        self._half_a = (-1,)
+        self._half_b = (-2,)
+
+    def set_sample(self, tick: int, counts: tuple, t: float) -> None:
+        """A complete sample that came in one frame (SensorsFD on CAN FD); `tick` is the SYNC's, any width."""
+        self.tick = tick & TICK_MASK_GAUGE
+        self.counts = counts
+        self.t = t
+        self.samples += 1
 
     def planar_force(self) -> tuple[float, float]:
         """(Fx, Fy) in {H}, N, through the calibration (the controller's per-cycle input)."""
@@ -369,14 +392,33 @@ class StatusDriver:
 class ControllerPort(Port):
     """The controller's side: SYNC master, command sender, and the sensor drivers."""
 
-    def __init__(self, bus: can.BusABC, contract: Contract | None = None, calibration=None, tap: Tap | None = None) -> None:
-        super().__init__(bus, contract, tap)
+    def __init__(self, bus: can.BusABC, contract: Contract | None = None, calibration=None, tap: Tap | None = None,
+                 fd: bool = False) -> None:
+        super().__init__(bus, contract, tap, fd)
         self.encoders = EncoderDriver(self)
         self.wrist = WristDriver(self, calibration)
         self.status = StatusDriver(self)
         self.calib_ref = CalibrationRefDriver(self, self.wrist)
+        if fd:
+            self._unpack_fd = self.contract["SensorsFD"].unpack
+            self.listen("SensorsFD", self._on_sensors_fd)
+
+    def _on_sensors_fd(self, data: bytes, t: float) -> None:
+        """CAN FD: the encoders and all eight gauges of one SYNC in one frame."""
+        tick, q1, q2, *counts = self._unpack_fd(data)
+        self.encoders.set_sample(tick, q1, q2, t)
+        self.wrist.set_sample(tick, tuple(counts), t)
+
+    def new_cycle(self) -> None:
+        """A SYNC went out: the samples held are of earlier SYNCs.  Without this a sample of a SYNC 16
+        (gauges) or 1024 (encoders) ticks back aliases this tick's (e.g. the calibration's last SYNC as
+        the run's tick 0, or half of it), and the loop takes it before this tick's frames are in.
+        The values stay (held on a missed tick); only their tick is forgotten."""
+        self.encoders.tick = -1
+        self.wrist.new_cycle()
 
     def send_sync(self, tick: int) -> bool:
+        self.new_cycle()
         return self.send("Sync", tick & 0xFFFFFFFF)
 
     def send_command(self, tick: int, tau1: float, tau2: float, enable: bool) -> bool:

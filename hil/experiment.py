@@ -104,10 +104,12 @@ class Experiment:
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and 10.0 <= self.rate_hz <= 5000.0):
             raise ValueError(f"rate_hz: {self.rate_hz} outside 10..5000 Hz")
-        top = load_contract().max_rate_hz(1_000_000, BUS_LOAD_LIMIT)
+        fd = bool(self.bus.fd)
+        top = load_contract().max_rate_hz(1_000_000, BUS_LOAD_LIMIT, fd=fd)
         if self.rate_hz > top:
+            kind = "CAN FD bus (5 Mbit/s data phase)" if fd else "classic CAN bus"
             raise ValueError(f"rate_hz: {self.rate_hz:g} Hz needs more than {BUS_LOAD_LIMIT:.0%} of a 1 Mbit/s "
-                             f"classic CAN bus (at most {top:.0f} Hz)")
+                             f"{kind} (at most {top:.0f} Hz)" + ("" if fd else "; on CAN FD (--fd) more"))
         if self.duration_s <= 0 or self.settle_s < 0:
             raise ValueError("duration_s: must be > 0 (and settle_s >= 0)")
         if not 1 <= len(self.selection) <= 6 or any(isinstance(s, bool) or s not in (0, 1) for s in self.selection):

@@ -68,6 +68,7 @@ def rerun(path: str) -> dict:
             continue
         if fid == sync_id:
             (tick,) = unpack_sync(data)
+            port.new_cycle()        # as send_sync does in the run
             continue
         if fid != cmd_id or tick is None:
             continue

@@ -20,7 +20,7 @@ from hybrid_hil.sim_node.node import SimNode
 
 
 class EmbeddedRig:
-    def __init__(self, sim: SimConfig, truth=None, node_tap=None) -> None:
+    def __init__(self, sim: SimConfig, truth=None, node_tap=None, fd: bool = False) -> None:
         channel = f"hil-rig-{uuid.uuid4().hex[:12]}"
         self.controller_bus = InProcessBus(channel)
         self._node_bus = InProcessBus(channel)
@@ -28,7 +28,8 @@ class EmbeddedRig:
         # lockstep: the node runs only inside the loop's cycles, so its heartbeat is defined in simulated
         # time (every status_period_ms of it); on the wall clock it is a device, 100 Hz of wall time
         self.node = SimNode(self._node_bus, sim, truth=truth, tap=node_tap,
-                            heartbeat="sim" if self.lockstep else "wall")
+                            heartbeat="sim" if self.lockstep else "wall", fd=fd)
+        self.fd = fd
         if not self.lockstep:
             # the node thread and the loop share the GIL: hand it over within 0.5 ms, not 5
             sys.setswitchinterval(min(sys.getswitchinterval(), 0.0005))

@@ -30,6 +30,8 @@ def _overrides(args) -> list[str]:
         sets.append(f"calibration={args.calibration}")
     if args.tare:
         sets.append("tare_at_start=true")
+    if getattr(args, "fd", None):
+        sets.append("bus.fd=true")      # the FD cycle and the FD bus budget (drivers/contract.py)
     if getattr(args, "frame_deadline", None) is not None:
         sets.append(f"limits.frame_wait_fraction={args.frame_deadline}")
     return sets
@@ -43,9 +45,9 @@ def select_bus(args, section=None, fallback: str = "the embedded simulated rig",
     if dataclasses.is_dataclass(section):
         section = dataclasses.asdict(section)
     if getattr(args, "embedded", False):
-        if bus_kwargs_from_args(args) is not None:
+        if set(bus_kwargs_from_args(args) or {}) - {"fd"}:
             from hybrid_hil.hil.cli import UsageError
-            raise UsageError("--embedded runs the embedded simulated rig: it takes no -i/-c/-b/--fd/--bus-option")
+            raise UsageError("--embedded runs the embedded simulated rig: it takes no -i/-c/-b/--bus-option")
         ignored = ignored_config_note() or (f"interface={section['interface']} from the experiment file"
                                             if section and section.get("interface") else "")
         if ignored:
@@ -148,6 +150,7 @@ def main(args) -> int:
     exp = load_experiment(args.experiment, _overrides(args))
     bus_kwargs = select_bus(args, exp.bus)
     external = bus_kwargs is not None
+    fd = bool(exp.bus.fd or (bus_kwargs or {}).get("fd"))   # CAN FD: the 3-frame cycle (drivers/contract.py)
     # The loop, the embedded node and the recorder are threads of one interpreter: a 0.5 ms
     # GIL switch interval (default 5 ms) keeps a busy recorder from delaying a cycle by 5 ms.
     if exp.clock == "wall" or external:
@@ -183,7 +186,7 @@ def main(args) -> int:
         tap = frame_tap(recorder, stamp) if recorder is not None else None
         if external:
             bus = open_bus(None, **bus_kwargs)
-            port = ControllerPort(bus, tap=tap)
+            port = ControllerPort(bus, tap=tap, fd=fd)
             idle, lockstep, contact = None, False, None
             if calibration is None:
                 calibration = cal_mod.nominal_calibration()
@@ -191,8 +194,8 @@ def main(args) -> int:
         else:
             from hybrid_hil.hil.rig import EmbeddedRig
             sim = exp.sim_config()
-            rig = EmbeddedRig(sim, truth=truth_recorder(recorder, stamp) if recorder is not None else None)
-            port = ControllerPort(rig.controller_bus, tap=tap)
+            rig = EmbeddedRig(sim, truth=truth_recorder(recorder, stamp) if recorder is not None else None, fd=fd)
+            port = ControllerPort(rig.controller_bus, tap=tap, fd=fd)
             idle, lockstep, contact = rig.idle, rig.lockstep, rig.contact
             if calibration is None:
                 # the paper's automatic calibration before the session, against the rig's fixture

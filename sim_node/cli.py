@@ -141,7 +141,7 @@ def main(args) -> int:
         from hybrid_hil.sim_node.node import SimNode
         stamp = time.time_ns
         try:
-            node = SimNode(bus, sim,
+            node = SimNode(bus, sim, fd=bool(bus_kwargs.get("fd")),
                            truth=truth_recorder(recorder, stamp) if recorder is not None else None,
                            tap=frame_tap(recorder, stamp) if recorder is not None else None)
         except ValueError as exc:   # a config the models refuse (e.g. no start pose on that surface)

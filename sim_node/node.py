@@ -71,10 +71,13 @@ class SimNode:
     """The device node on `bus`.  Call ``service()`` / ``pump()`` to process frames, or ``start()`` a thread."""
 
     def __init__(self, bus: can.BusABC, config: SimConfig = SimConfig(), truth: TruthHook | None = None,
-                 clock: Callable[[], float] = time.perf_counter, tap=None, heartbeat: str = "wall") -> None:
+                 clock: Callable[[], float] = time.perf_counter, tap=None, heartbeat: str = "wall",
+                 fd: bool = False) -> None:
         self.config = config
         self.params = config.node
-        self.port = Port(bus, load_contract(), tap=tap)
+        self.port = Port(bus, load_contract(), tap=tap, fd=fd)
+        self.fd = fd
+        """CAN FD: the sensors answer each SYNC in one SensorsFD frame instead of three classic ones."""
         # compile (or load from numba's cache) the plant's kernel now, not at the first SYNC
         ArmPlant(config.plant, config.surface).advance((0.0, 0.0), 1.0 / config.plant.step_hz)
         self.plant = ArmPlant(config.plant, config.surface)
@@ -127,6 +130,7 @@ class SimNode:
         self._enc = port.contract["JointEncoders"]
         self._ga = port.contract["GaugesA"]
         self._gb = port.contract["GaugesB"]
+        self._sfd = port.contract["SensorsFD"]
         self._counters = [14, 14, 14]   # E2E Profile 1 counters: 0..14
         # boot-up message (CANopen style): one BOOT heartbeat, then READY (or ENABLED for bare peers)
         self.send_status()
@@ -306,6 +310,14 @@ class SimNode:
         return self._counters[i]
 
     def _send_sensor_frames(self, tick: int, q1: float, q2: float, gauges) -> None:
+        if self.fd:
+            frames = ((self._sfd.frame_id, self._sfd.pack(self._next_counter(0), tick & TICK_MASK_ENCODER, q1, q2,
+                                                           *gauges)),)
+            if not self._faults_active:
+                self.port.send_raw(*frames[0])
+                return
+            self._send_with_faults(frames)
+            return
         frames = (
             (self._enc.frame_id, self._enc.pack(self._next_counter(0), tick & TICK_MASK_ENCODER, q1, q2)),
             (self._ga.frame_id, self._ga.pack(self._next_counter(1), tick & TICK_MASK_GAUGE, *gauges[:4])),

@@ -31,7 +31,7 @@ def test_the_dbc_states_profile_and_data_id_mode():
 
 
 @pytest.mark.parametrize("name", NAMES)
-@given(body=st.binary(min_size=8, max_size=8), counter=st.integers(0, 14))
+@given(body=st.binary(min_size=64, max_size=64), counter=st.integers(0, 14))
 def test_every_frame_we_send_passes_the_independent_profile1_check(name, body, counter):
     """Our CRC equals autosar-e2e's e2e_p01_protect (DATAID_BOTH), and its check accepts our frames."""
     codec = CONTRACT[name]
