@@ -65,6 +65,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "127.0.0.1:PORT (default 8765); open it in Foxglove: Open connection")
     run.add_argument("--live-host", default="127.0.0.1", metavar="HOST",
                      help="address --live listens on (default 127.0.0.1; 0.0.0.0 for every interface)")
+    run.add_argument("--device", choices=("hybrid_hil", "cia402"),
+                     help="device profile: this project's DBC contract (default) or CANopen CiA 402 drives "
+                          "(same as --set device=...)")
     add_bus_arguments(run)
 
     sim = sub.add_parser("sim", help="run the simulated device node as a peer on a bus")
@@ -82,6 +85,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="serve the node's topics live over the Foxglove WebSocket protocol on 127.0.0.1:PORT "
                           "(default 8765)")
     sim.add_argument("--live-host", default="127.0.0.1", metavar="HOST", help="address --live listens on")
+    sim.add_argument("--device", choices=("hybrid_hil", "cia402"), default="hybrid_hil",
+                     help="present the rig as this project's DBC device, or as CANopen nodes: a CiA 402 drive per "
+                          "joint (node IDs 1, 2) and a CiA 401 wrist (node 3)")
     add_bus_arguments(sim)
 
     cal = sub.add_parser("calibrate", help="fit the wrist calibration (8 gauge pairs -> 6-axis wrench)")

@@ -11,7 +11,8 @@ from hybrid_hil.drivers import calibration as cal_mod
 from hybrid_hil.drivers.bus import bus_kwargs_from_args, choose_bus, ignored_config_note, open_bus
 from hybrid_hil.drivers.ports import ControllerPort
 from hybrid_hil.hil.controller import HybridController
-from hybrid_hil.hil.experiment import DEFAULT_EXPERIMENT, Experiment, experiment_text, load_experiment, shipped_experiments
+from hybrid_hil.hil.experiment import (DEFAULT_EXPERIMENT, Experiment, experiment_text, load_experiment,
+                                      overrides_to_metadata, shipped_experiments)
 from hybrid_hil.hil.loop import ControlLoop, StopRequest, apply_realtime, install_signal_handlers
 from hybrid_hil.hil.summary import format_table, run_metrics, timing_stats
 
@@ -34,6 +35,8 @@ def _overrides(args) -> list[str]:
         sets.append("bus.fd=true")      # the FD cycle and the FD bus budget (drivers/contract.py)
     if getattr(args, "frame_deadline", None) is not None:
         sets.append(f"limits.frame_wait_fraction={args.frame_deadline}")
+    if getattr(args, "device", None):
+        sets.append(f"device={args.device}")
     return sets
 
 
@@ -142,6 +145,14 @@ def diagnostics(port: ControllerPort, recorder) -> tuple:
     return ((level, "hil/bus", "bus and E2E counters", "controller", tuple(values)),)
 
 
+def controller_port(exp: Experiment, bus, tap, fd: bool = False):
+    """The host's drivers of the experiment's device profile over `bus` (the loop sees one interface)."""
+    if exp.device == "cia402":
+        from hybrid_hil.drivers.cia402_port import Cia402ControllerPort
+        return Cia402ControllerPort(bus, exp.cia402, 1.0 / exp.rate_hz, tap=tap)
+    return ControllerPort(bus, tap=tap, fd=fd)
+
+
 def main(args) -> int:
     if args.list:
         for name, desc in shipped_experiments().items():
@@ -175,8 +186,10 @@ def main(args) -> int:
                 Path(out_path).parent.mkdir(parents=True, exist_ok=True)
             text, _ = experiment_text(args.experiment or DEFAULT_EXPERIMENT)
             meta, att = run_description(config_yaml=text, experiment=exp.name,
-                                        extra={"overrides": " ".join(_overrides(args)), "preset": exp.preset,
-                                               "rate_hz": exp.rate_hz, "clock": exp.clock if not external else "device"})
+                                        extra={"overrides": overrides_to_metadata(_overrides(args)), "preset": exp.preset,
+                                               "rate_hz": exp.rate_hz, "clock": exp.clock if not external else "device",
+                                               "tare": (f"on ({exp.tare_samples} samples, unloaded hand, before the run)"
+                                                        if exp.tare_enabled(external) else "off")})
             recorder = Recorder(out_path or None, meta, att)   # --live --no-record: no file, only the live view
             live = start_live(args, recorder)
             recorder.start()
@@ -186,32 +199,46 @@ def main(args) -> int:
         tap = frame_tap(recorder, stamp) if recorder is not None else None
         if external:
             bus = open_bus(None, **bus_kwargs)
-            port = ControllerPort(bus, tap=tap, fd=fd)
+            port = controller_port(exp, bus, tap, fd)
             idle, lockstep, contact = None, False, None
             if calibration is None:
                 calibration = cal_mod.nominal_calibration()
                 warn("no --calibration given: using the wrist's nominal calibration (run hil calibrate first)")
         else:
-            from hybrid_hil.hil.rig import EmbeddedRig
             sim = exp.sim_config()
-            rig = EmbeddedRig(sim, truth=truth_recorder(recorder, stamp) if recorder is not None else None, fd=fd)
-            port = ControllerPort(rig.controller_bus, tap=tap, fd=fd)
+            truth = truth_recorder(recorder, stamp) if recorder is not None else None
+            if exp.device == "cia402":
+                from hybrid_hil.hil.rig import EmbeddedCia402Rig
+                rig = EmbeddedCia402Rig(sim, exp.cia402, truth=truth)
+                port = controller_port(exp, rig.controller_bus, tap)
+                cal_port, cal_idle = rig.calibration_port, rig.calibration_idle
+            else:
+                from hybrid_hil.hil.rig import EmbeddedRig
+                rig = EmbeddedRig(sim, truth=truth, fd=fd)
+                port = ControllerPort(rig.controller_bus, tap=tap, fd=fd)
+                cal_port, cal_idle = port, rig.idle
             idle, lockstep, contact = rig.idle, rig.lockstep, rig.contact
             if calibration is None:
                 # the paper's automatic calibration before the session, against the rig's fixture
                 from hybrid_hil.hil.calibrate import calibrate_embedded
                 t_cal = time.perf_counter()
-                calibration = calibrate_embedded(sim, port, idle, exp.rate_hz, lockstep)
+                calibration = calibrate_embedded(sim, cal_port, cal_idle, exp.rate_hz, lockstep)
                 if not args.json and not args.quiet:
                     print(f"hil: wrist calibrated on the rig's fixture in {time.perf_counter() - t_cal:.2f} s",
                           file=sys.stderr)
-        if recorder is not None:
-            recorder.add_attachment("calibration.yaml", cal_mod.dumps(calibration))
+        if exp.device == "cia402":
+            port.configure()   # NMT + SDO: modes, period, torque factors, PDO mappings, heartbeats
         port.wrist.calibration = calibration
-        if exp.tare_at_start:
+        if exp.tare_enabled(external):
+            # zero the wrist against the unloaded hand (at rest, just touching) before the run;
+            # on the embedded rig its ticks are plant time (Experiment.plant_time_offset)
             from hybrid_hil.hil.calibrate import collect_no_load
-            calibration = cal_mod.tare(calibration, collect_no_load(port, idle, 50, lockstep, exp.rate_hz))
+            calibration = cal_mod.tare(calibration, collect_no_load(port, idle, exp.tare_samples, lockstep,
+                                                                    exp.rate_hz))
             port.wrist.calibration = calibration
+        if recorder is not None:
+            # the calibration the run used (after the tare): what `hil replay --rerun` rebuilds
+            recorder.add_attachment("calibration.yaml", cal_mod.dumps(calibration))
         controller = HybridController(exp.controller_params())
         loop = ControlLoop(port, controller, exp, lockstep=lockstep, recorder=recorder, idle=idle,
                            stop=stop, truth_contact=contact, frame_timeout_s=0.5 if lockstep else 0.0)
@@ -233,10 +260,12 @@ def main(args) -> int:
             recorder.close()
         if live is not None:
             live.close()
+    windows: dict = {}
     summary = {
         "experiment": exp.name, "preset": exp.preset, "rate_hz": exp.rate_hz,
         "clock": "device" if external else exp.clock, "status": result.status, "cycles": result.cycles,
-        "metrics": run_metrics(exp, result.arrays, have_truth=not external),
+        "metrics": run_metrics(exp, result.arrays, have_truth=not external, windows=windows),
+        "windows": windows, "tare": exp.tare_enabled(external),
         "timing": timing_stats(result.arrays, 1.0 / exp.rate_hz, lockstep),
         "speed_x_realtime": (result.sim_s / result.wall_s) if lockstep and result.wall_s > 0 else None,
         "e2e": result.e2e, "counters": result.counters, "events": result.events,

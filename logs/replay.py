@@ -96,12 +96,12 @@ def _experiment(rep: Replay) -> tuple[Any, str | None]:
     if text is None:
         return None, "no config.yaml attachment"
     try:
-        from hybrid_hil.hil.experiment import experiment_from_text
+        from hybrid_hil.hil.experiment import experiment_from_text, overrides_from_metadata
     except ImportError as exc:  # pragma: no cover - the package always has it
         return None, f"hil.experiment unavailable: {exc}"
     run = rep.run
-    overrides = [o for o in run.get("overrides", "").split(" ") if o]
     try:
+        overrides = overrides_from_metadata(run.get("overrides", ""))
         return experiment_from_text(text.decode(), f"{run.get('experiment', 'experiment')}.yaml", overrides), None
     except Exception as exc:  # a config this version cannot read: replay without it
         return None, f"attached config does not load: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
@@ -243,7 +243,9 @@ def run_metrics(rep: Replay) -> dict[str, Any]:
             out["force_rms_err_N"] = metrics.tracking_rms(t, run.force_x, run.force_x_d, 0.0 if m0.any() else None)
             out["pos_rms_err_m"] = metrics.tracking_rms(t, run.pos_y, run.pos_y_d, 0.0 if m0.any() else None)
         else:
-            out.update(metrics.summarize(family, run, **params))
+            windows: dict = {}
+            out.update(metrics.summarize(family, run, windows=windows, **params))
+            out["windows"] = windows
     except metrics.MetricError as exc:
         out["error"] = str(exc)
     return out
@@ -312,9 +314,11 @@ def format_summary(s: dict[str, Any]) -> str:
         out.append(f"    {name:24s} {t['type']:38s} {t['count']:8d}  {t['rate_hz']:8.1f} Hz")
     if s["metrics"]:
         out.append(f"  metrics ({s['metrics'].get('family') or 'generic'}):")
+        win = s["metrics"].get("windows") or {}
         for k, v in s["metrics"].items():
-            if k != "family":
-                out.append(f"    {k:28s} {_fmt(v)}")
+            if k not in ("family", "windows"):
+                at = f"  over [{win[k][0]:.4g}, {win[k][1]:.4g}] s" if k in win else ""
+                out.append(f"    {k:28s} {_fmt(v)}{at}")
     if s["timing"]:
         tm = s["timing"]
         out.append(f"  timing ({tm['cycles']} cycles, missed frames {tm['missed_frames']}, "
