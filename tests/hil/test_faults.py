@@ -790,11 +790,12 @@ def test_random_loss_holds_the_last_values():
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "not met for every seed: with the loop holding the last command on a missed tick, seeds 1, 3, 4 and 11 stay "
-    "within 20 % on every Fig 7 metric, seed 2 does not (overshoot +34 %, ss_max_err +40 %, i.e. +0.036 N on a "
-    "0.09 N baseline): on this stick-slip plant one lost gauge frame moves a max-type metric that much"))
+    "not met for every seed: with the loop holding the last command on a missed tick (and the first tick's "
+    "sample fresh, not aliased from the calibration's last SYNC), seeds 1-5, 8, 11, 12 stay within 20 % on every "
+    "Fig 7 metric, seeds 6, 7, 9, 10 do not (overshoot and ss_max_err +22 % to +31 %): on this stick-slip "
+    "plant one lost gauge frame moves a max-type metric that much"))
 def test_random_loss_keeps_fig7_metrics_within_20pct_for_every_seed():
-    for seed in (1, 2, 3, 4):
+    for seed in range(1, 11):
         f = scenario_random_loss(seed=seed).figures
         assert all(v <= 0.20 for v in f["relative_change"].values()), (seed, f["relative_change"])
 
