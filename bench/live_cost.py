@@ -4,7 +4,8 @@
 
 Lockstep runs of fig7 at 1 kHz on the embedded rig, each recorded by a Recorder with no
 file (``path=None``): without a sink, and with the Foxglove live sink (logs/live.py) with one
-WebSocket client subscribed to every topic (so the server really encodes and sends).  Runs
+WebSocket client, in a process of its own as Foxglove is, subscribed to every topic (so the server
+really sends); ``--live-rate`` sets the sink's per-topic cap (0: every message, ``hil run``'s default 250).  Runs
 alternate (A B A B ...) so drift of this shared, loaded machine hits both alike; it quotes
 the median loop wall time per cycle of each and their ratio.  Lockstep waits for a recorder
 that falls behind, so any cost the sink puts on the recorder thread shows up here.  Also the
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing as mp
 
 import numpy as np
 import statistics
@@ -33,7 +35,17 @@ from hybrid_hil.logs.live import FoxgloveLive
 from hybrid_hil.logs.recorder import Recorder
 
 
-def subscriber(url: str, stop: threading.Event, counts: dict) -> None:
+def subscriber_process(url: str, stop, messages) -> None:
+    """The client in a process of its own, as Foxglove is: it costs the run's interpreter nothing."""
+    counts = {"messages": 0, "bytes": 0}
+    t = threading.Thread(target=subscriber, args=(url, stop, counts), daemon=True)
+    t.start()
+    while t.is_alive():
+        t.join(0.1)
+        messages.value = counts["messages"]
+
+
+def subscriber(url: str, stop, counts: dict) -> None:
     from websockets.sync.client import connect
     with connect(url, subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"], max_size=None) as ws:
         subs = 0
@@ -58,20 +70,21 @@ def subscriber(url: str, stop: threading.Event, counts: dict) -> None:
                 struct.unpack_from("<IQ", frame, 1)
 
 
-def one_run(live: bool, duration: float, cal, clock: str = "lockstep") -> dict:
+def one_run(live: bool, duration: float, cal, clock: str = "lockstep", rate_hz: float = 0.0) -> dict:
     exp = load_experiment("fig7", [f"duration_s={duration}", f"clock={clock}"])
     rig = EmbeddedRig(exp.sim_config())
     recorder = Recorder(None, {"experiment": "bench"}, {})
     sink = None
-    stop = threading.Event()
-    counts = {"messages": 0, "bytes": 0}
+    ctx = mp.get_context("spawn")
+    stop = ctx.Event()
+    got = ctx.Value("q", 0)
     client = None
     if live:
-        sink = FoxgloveLive("127.0.0.1", 0)
+        sink = FoxgloveLive("127.0.0.1", 0, max_rate_hz=rate_hz)
         recorder.add_sink(sink)
-        client = threading.Thread(target=subscriber, args=(sink.url, stop, counts), daemon=True)
+        client = ctx.Process(target=subscriber_process, args=(sink.url, stop, got), daemon=True)
         client.start()
-        time.sleep(0.3)
+        time.sleep(1.0)
     recorder.start()
     try:
         port = ControllerPort(rig.controller_bus)
@@ -88,7 +101,8 @@ def one_run(live: bool, duration: float, cal, clock: str = "lockstep") -> dict:
             sink.close()
         stop.set()
         if client is not None:
-            client.join(timeout=2.0)
+            client.join(timeout=5.0)
+    counts = {"messages": got.value}
     arr = result.arrays
     pc = lambda a, q: float(np.percentile(a, q)) / 1e3 if len(a) else float("nan")  # noqa: E731
     return {"us_per_cycle": result.wall_s / result.cycles * 1e6, "status": result.status,
@@ -119,6 +133,7 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--duration", type=float, default=3.0)
     ap.add_argument("--clock", choices=("lockstep", "wall"), default="lockstep")
+    ap.add_argument("--live-rate", type=float, default=0.0, help="the sink's per-topic cap, Hz (0: every message)")
     a = ap.parse_args()
     exp = load_experiment("fig7", [])
     with EmbeddedRig(exp.sim_config()) as rig:
@@ -128,7 +143,7 @@ def main() -> None:
     base, live = [], []
     for i in range(a.runs):
         for flag, into in ((False, base), (True, live)):
-            r = one_run(flag, a.duration, cal, a.clock)
+            r = one_run(flag, a.duration, cal, a.clock, a.live_rate)
             into.append(r)
             print(f"run {i} live={flag}: {r['us_per_cycle']:.1f} us/cycle, {r['status']}, written {r['written']}, "
                   f"live {r['live']}, client got {r['client']['messages']} messages; compute p50/p99 "
@@ -137,7 +152,7 @@ def main() -> None:
                   f"missed {r['missed']}")
     mb = statistics.median(r["us_per_cycle"] for r in base)
     ml = statistics.median(r["us_per_cycle"] for r in live)
-    print(f"{a.clock} fig7 at 1 kHz, loop wall time per cycle (median of {a.runs}): "
+    print(f"{a.clock} fig7 at 1 kHz, live rate cap {a.live_rate:g} Hz/topic, loop wall time per cycle (median of {a.runs}): "
           f"no sink {mb:.1f} us, live sink + 1 client {ml:.1f} us, ratio {ml / mb:.3f}")
     for name, runs in (("no sink", base), ("live", live)):
         print(f"  {name}: compute p99 median {statistics.median(r['compute_us'][1] for r in runs):.0f} us, "

@@ -65,6 +65,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "127.0.0.1:PORT (default 8765); open it in Foxglove: Open connection")
     run.add_argument("--live-host", default="127.0.0.1", metavar="HOST",
                      help="address --live listens on (default 127.0.0.1; 0.0.0.0 for every interface)")
+    run.add_argument("--live-rate", type=float, default=250.0, metavar="HZ",
+                     help="--live: at most this many messages a second per topic (default 250; 0: every "
+                          "message; the recording keeps them all)")
     run.add_argument("--device", choices=("hybrid_hil", "cia402"),
                      help="device profile: this project's DBC contract (default) or CANopen CiA 402 drives "
                           "(same as --set device=...)")
@@ -85,6 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="serve the node's topics live over the Foxglove WebSocket protocol on 127.0.0.1:PORT "
                           "(default 8765)")
     sim.add_argument("--live-host", default="127.0.0.1", metavar="HOST", help="address --live listens on")
+    sim.add_argument("--live-rate", type=float, default=250.0, metavar="HZ",
+                     help="--live: at most this many messages a second per topic (default 250; 0: all)")
     sim.add_argument("--device", choices=("hybrid_hil", "cia402"), default="hybrid_hil",
                      help="present the rig as this project's DBC device, or as CANopen nodes: a CiA 402 drive per "
                           "joint (node IDs 1, 2) and a CiA 401 wrist (node 3)")

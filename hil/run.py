@@ -70,7 +70,11 @@ def start_live(args, recorder):
     if port is None:
         return None
     from hybrid_hil.logs.live import FoxgloveLive
-    live = FoxgloveLive(getattr(args, "live_host", "127.0.0.1"), port)
+    rate = getattr(args, "live_rate", 0.0) or 0.0
+    if not (rate >= 0.0):
+        from hybrid_hil.hil.cli import UsageError
+        raise UsageError(f"--live-rate: must be >= 0 messages a second, got {rate:g}")
+    live = FoxgloveLive(getattr(args, "live_host", "127.0.0.1"), port, max_rate_hz=rate)
     recorder.add_sink(live)
     print(f"hil: live view on {live.url} (Foxglove: Open connection -> Foxglove WebSocket; "
           f"layout: {live_layout_path()})", file=sys.stderr, flush=True)

@@ -15,7 +15,9 @@ lockstep the loop waits for a recorder that falls behind): ``write`` only
 appends to a bounded queue, or drops the message and counts it in
 ``dropped`` when the queue is full; a publisher thread of its own hands the
 queue to the SDK, whose server keeps a bounded backlog per client and drops
-the oldest message for a slow client.  ``channels`` are never dropped.
+the oldest message for a slow client.  ``channels`` are never dropped.  ``max_rate_hz`` caps each
+topic's rate (by log time; events and diagnostics are exempt), skipping and counting the rest in
+``decimated``: the recording keeps every message, the live view need not.
 """
 from __future__ import annotations
 
@@ -26,6 +28,10 @@ from collections import deque
 from hybrid_hil.drivers.errors import HilError
 
 DEFAULT_PORT = 8765
+DEFAULT_RATE_HZ = 250.0
+"""Default cap on each topic's live rate (``--live-rate``): a 1 kHz loop records ~7000 messages a second,
+more than a plot needs and enough to cost a wall-clock loop on a small host (bench/live_cost.py)."""
+UNDECIMATED = frozenset(("/rosout", "/diagnostics"))
 
 
 class LiveError(HilError):
@@ -42,7 +48,7 @@ class FoxgloveLive:
 
     def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_PORT, *, queue_size: int = 4096,
                  backlog: int = 4096, name: str = "hybrid-hil", poll_s: float = 0.005,
-                 publish: bool = True) -> None:
+                 publish: bool = True, max_rate_hz: float = 0.0) -> None:
         try:
             import foxglove
         except ImportError:
@@ -61,6 +67,11 @@ class FoxgloveLive:
         self.capacity = queue_size
         self.sent = 0
         self.dropped = 0
+        self.decimated = 0
+        self._min_gap_ns = round(1e9 / max_rate_hz) if max_rate_hz and max_rate_hz > 0 else 0
+        """A topic's messages closer than this (log time) to its last one served are skipped and counted in
+        ``decimated`` (0: every message); events and diagnostics are never skipped."""
+        self._next_ns: dict[str, int] = {}
         self._q: deque = deque()
         self._ctrl: deque = deque()
         self._channels: dict[str, object] = {}
@@ -85,6 +96,13 @@ class FoxgloveLive:
         self._ctrl.append((topic, schema_name, schema_text, encoding))
 
     def write(self, topic: str, log_time_ns: int, data: bytes) -> None:
+        gap = self._min_gap_ns
+        if gap and topic not in UNDECIMATED:
+            nxt = self._next_ns.get(topic, 0)
+            if log_time_ns < nxt:
+                self.decimated += 1
+                return
+            self._next_ns[topic] = nxt + gap if log_time_ns - nxt < gap else log_time_ns + gap   # keep the cadence
         q = self._q
         if len(q) < self.capacity and not self._closing:
             q.append((topic, log_time_ns, data))
@@ -144,4 +162,4 @@ class FoxgloveLive:
             pass
 
     def stats(self) -> dict[str, int]:
-        return {"sent": self.sent, "dropped": self.dropped, "queued": len(self._q)}
+        return {"sent": self.sent, "dropped": self.dropped, "decimated": self.decimated, "queued": len(self._q)}

@@ -155,7 +155,8 @@ def test_a_running_hil_run_serves_the_recording_live(tmp_path):
     for log_time, payload, _ in client.messages["/controller/state"]:
         assert by_time[log_time] == payload
     live = summary["live"]
-    assert live["sent"] + live["dropped"] == summary["recorder"]["written"]
+    assert live["sent"] + live["dropped"] + live["decimated"] == summary["recorder"]["written"]
+    assert live["decimated"] > 0            # 250 Hz a topic of a 1 kHz loop (--live-rate)
 
 
 def test_the_sink_drops_and_counts_rather_than_blocking():
@@ -164,8 +165,20 @@ def test_the_sink_drops_and_counts_rather_than_blocking():
         live.add_channel("/loop/timing", "hil_msgs/msg/LoopTiming", "uint64 tick\n", "cdr")
         for i in range(1000):
             live.write("/loop/timing", i, b"x" * 16)
-        assert live.stats() == {"sent": 0, "dropped": 990, "queued": 10}
+        assert live.stats() == {"sent": 0, "dropped": 990, "decimated": 0, "queued": 10}
         assert live.topics == {"/loop/timing": "hil_msgs/msg/LoopTiming"}
+    finally:
+        live.close()
+
+
+def test_the_rate_cap_skips_by_log_time_and_never_events():
+    live = FoxgloveLive("127.0.0.1", 0, queue_size=100_000, publish=False, max_rate_hz=250.0)
+    try:
+        for i in range(1000):                       # 1 s of a 1 kHz topic, and of events
+            live.write("/loop/timing", i * 1_000_000, b"t")
+            live.write("/rosout", i * 1_000_000, b"e")
+        s = live.stats()
+        assert s["queued"] == 250 + 1000 and s["decimated"] == 750 and s["dropped"] == 0
     finally:
         live.close()
 
