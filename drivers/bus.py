@@ -35,7 +35,7 @@ import can.util
 from hybrid_hil.drivers.errors import HilError
 
 
-class BusOpenError(HilError):
+class BusOpenError(HilError, RuntimeError):
     """The bus could not be opened; the message says why in one line."""
 
 

@@ -91,7 +91,7 @@ def test_bus_budget_for_the_cia402_framing():
 
 
 def test_experiment_refuses_a_rate_the_cia402_framing_cannot_carry():
-    from hybrid_hil.hil.config import ConfigError
+    from hybrid_hil.drivers.config import ConfigError
     from hybrid_hil.hil.experiment import load_experiment
     assert load_experiment("fig7", ["device=cia402", "rate_hz=1000"]).device == "cia402"
     with pytest.raises(ConfigError, match="CiA 402 framing"):
