@@ -170,7 +170,7 @@ def main(args) -> int:
     if args.sim or args.from_log:
         bus_kwargs = bus_kwargs_from_args(args)
     else:   # flags, else python-can's own configuration, said on stderr (drivers/bus.py)
-        from hybrid_hil.hil.run import select_bus
+        from hybrid_hil.hil.session import select_bus
         bus_kwargs = select_bus(args, fallback="the in-process simulated node", opt_out="--sim")
     if args.tare:
         return _tare(args, bus_kwargs)

@@ -120,7 +120,7 @@ def main(args) -> int:
     live = None
     try:
         if args.out or getattr(args, "live", None) is not None:
-            from hybrid_hil.hil.run import start_live
+            from hybrid_hil.hil.session import start_live
             from hybrid_hil.logs.taps import frame_tap, truth_recorder
             from hybrid_hil.logs.recorder import Recorder, run_description
             if args.out:

@@ -11,6 +11,7 @@ import math
 
 import pytest
 
+from hybrid_hil.drivers.contract import load_contract
 from hybrid_hil.drivers.ports import ControllerPort
 from hybrid_hil.hil.calibrate import calibrate_embedded
 from hybrid_hil.hil.controller import HybridController
@@ -26,19 +27,24 @@ def run_with_freeze(clock: str):
     settle = round(exp.settle_s * exp.rate_hz)
     freeze_tick = settle + round(FREEZE_AT_S * exp.rate_hz)
     seen = {"armed": False, "frozen_at": None, "enabled_at_freeze": None}
-    holder = {}
 
     def truth(t, out, tau, node) -> None:
         if seen["armed"] and seen["frozen_at"] is None and node.tick >= freeze_tick:
             seen["frozen_at"] = node.tick
             seen["enabled_at_freeze"] = node.state.name
-            seen["samples_at_freeze"] = holder["port"].encoders.samples
             node.config = dataclasses.replace(node.config,
                                               faults=dataclasses.replace(node.config.faults, freeze_counter=True))
 
-    rig = EmbeddedRig(exp.sim_config(), truth=truth)
+    enc_id = load_contract()["JointEncoders"].frame_id
+    seen["enc_sent_before_freeze"] = 0
+
+    def node_tap(t, msg, is_rx) -> None:
+        if not is_rx and msg.arbitration_id == enc_id and seen["frozen_at"] is None:
+            seen["enc_sent_before_freeze"] += 1
+
+    rig = EmbeddedRig(exp.sim_config(), truth=truth, node_tap=node_tap)
     try:
-        port = holder["port"] = ControllerPort(rig.controller_bus)
+        port = ControllerPort(rig.controller_bus)
         port.wrist.calibration = calibrate_embedded(exp.sim_config(), port, rig.idle, exp.rate_hz, rig.lockstep)
         seen["armed"] = True              # after the fixture calibration: the run's ticks start at 0
         loop = ControlLoop(port, HybridController(exp.controller_params()), exp, lockstep=rig.lockstep,
@@ -60,8 +66,8 @@ def test_a_frozen_counter_is_a_sensor_fault_within_the_sensor_timeout(clock):
     if clock == "wall" and seen["frozen_at"] is None:
         pytest.skip(f"the wall-clock run ended before the freeze (a host stall): {result.status}")
     assert seen["frozen_at"] is not None and seen["enabled_at_freeze"] == "ENABLED"
-    # no fresh sample after the freeze (the freeze tick's own frames may still be in flight)
-    assert port.encoders.samples - seen["samples_at_freeze"] <= 1
+    # no frame sent after the freeze was used (the controller may still have been behind at the freeze)
+    assert port.e2e_counts()["JointEncoders"]["ok"] <= seen["enc_sent_before_freeze"]
     detected = loop.tick - seen["frozen_at"]
     if clock == "lockstep":
         # exact in simulated time: the sensor monitor, at its timeout
