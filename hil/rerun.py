@@ -37,8 +37,9 @@ class _NoBus(can.BusABC):
 
 def rerun(path: str) -> dict:
     from hybrid_hil.logs.reader import LogReader
-    reader = LogReader(path, topics=["/can/rx", "/can/tx"])
+    reader = LogReader(path, topics=["/can/rx", "/can/tx", "/can/fd/rx", "/can/fd/tx"])
     frames = list(reader)
+    fd = any(m.topic.startswith("/can/fd/") for m in frames)   # the bus contract on CAN FD (--fd)
     att = reader.attachments
     meta = reader.metadata.get("hil", {})
     if "config.yaml" not in att or "calibration.yaml" not in att:
@@ -48,7 +49,7 @@ def rerun(path: str) -> dict:
     calibration = cal_mod.loads(att["calibration.yaml"].decode())
     contract = load_contract()
     bus = _NoBus()
-    port = ControllerPort(bus, calibration=calibration)
+    port = ControllerPort(bus, calibration=calibration, fd=fd)
     bus.shutdown()
     ctl = HybridController(exp.controller_params())
     sync_id, cmd_id = contract["Sync"].frame_id, contract["ActuatorCommand"].frame_id
@@ -61,10 +62,14 @@ def rerun(path: str) -> dict:
     compared = identical = 0
     max_diff = 0.0
     for m in frames:
-        fid, _rtr, _ext, is_error, _dlc, data = m.data
-        if m.topic == "/can/rx":
+        if m.topic.startswith("/can/fd/"):      # hil_msgs/CanFdFrame: (id, is_extended, is_error, brs, esi, data)
+            fid, _ext, is_error, brs, _esi, data = m.data
+        else:
+            fid, _rtr, _ext, is_error, _dlc, data = m.data
+        if m.topic in ("/can/rx", "/can/fd/rx"):
             port.dispatch(can.Message(arbitration_id=fid, data=data, is_extended_id=False,
-                                      is_error_frame=is_error, timestamp=m.log_time / 1e9))
+                                      is_error_frame=is_error, timestamp=m.log_time / 1e9,
+                                      is_fd=m.topic == "/can/fd/rx"))
             continue
         if fid == sync_id:
             (tick,) = unpack_sync(data)

@@ -91,3 +91,18 @@ def test_sim_live_serves_without_a_file(capsys, tmp_path, monkeypatch):
     assert rc == 0 and "live view on ws://127.0.0.1:" in err
     assert "messages served, 0 dropped" in err and "recorded" not in err
     assert list(tmp_path.iterdir()) == []           # --live alone writes no recording
+
+
+def test_an_fd_run_records_fd_frames_and_reruns_exactly(capsys, tmp_path):
+    """hil run --fd on the embedded rig: the 3-frame FD cycle, recorded on /can/fd/*, rerun bit for bit."""
+    log = tmp_path / "fd.mcap"
+    rc, out, _ = run_cli(capsys, "run", "fig7", "--fd", "--duration", "0.2", "--json", "--out", str(log))
+    assert rc == 0
+    summary = json.loads(out)
+    assert summary["e2e"]["SensorsFD"]["ok"] > 0 and summary["e2e"]["JointEncoders"]["ok"] == 0
+    rc, out, _ = run_cli(capsys, "replay", str(log), "--json")
+    topics = json.loads(out)["topics"]
+    assert topics["/can/fd/rx"]["count"] > 0 and "/can/rx" not in topics
+    rc, out, _ = run_cli(capsys, "replay", str(log), "--rerun", "--json")
+    r = json.loads(out)
+    assert rc == 0 and r["commands_compared"] > 100 and r["identical"] == r["commands_compared"]
