@@ -203,10 +203,14 @@ def e2e_from_frames(rep: Replay) -> dict[str, dict[str, dict[str, int]]]:
         return {}
     contract = load_contract()
     out: dict[str, dict[str, dict[str, int]]] = {}
-    for key in ("can_rx", "can_tx"):   # the bus contract is classic CAN (FD frames: not classified)
+    for direction in ("rx", "tx"):   # classic frames, and CAN FD frames (the contract's FD cycle, --fd)
         receivers: dict[int, Any] = {}
         unknown = 0
-        for _, (cid, rtr, ext, err, dlc, data) in rep.messages.get(key, ()):
+        frames = [(cid, rtr, ext, err, data) for _, (cid, rtr, ext, err, _dlc, data)
+                  in rep.messages.get(f"can_{direction}", ())]
+        frames += [(cid, False, ext, err, data) for _, (cid, ext, err, _brs, _esi, data)
+                   in rep.messages.get(f"canfd_{direction}", ())]
+        for cid, rtr, ext, err, data in frames:
             if rtr or err or ext:
                 continue
             codec = contract.by_id.get(cid)
@@ -221,7 +225,7 @@ def e2e_from_frames(rep: Replay) -> dict[str, dict[str, dict[str, int]]]:
             d = {contract.by_id[cid].name: r.as_dict() for cid, r in sorted(receivers.items())}
             if unknown:
                 d["unknown_ids"] = {"frames": unknown}
-            out[key[4:]] = d
+            out[direction] = d
     return out
 
 

@@ -101,8 +101,10 @@ def test_an_fd_run_records_fd_frames_and_reruns_exactly(capsys, tmp_path):
     summary = json.loads(out)
     assert summary["e2e"]["SensorsFD"]["ok"] > 0 and summary["e2e"]["JointEncoders"]["ok"] == 0
     rc, out, _ = run_cli(capsys, "replay", str(log), "--json")
-    topics = json.loads(out)["topics"]
+    rep = json.loads(out)
+    topics = rep["topics"]
     assert topics["/can/fd/rx"]["count"] > 0 and "/can/rx" not in topics
+    assert rep["e2e"]["from_frames"]["rx"]["SensorsFD"]["ok"] == summary["e2e"]["SensorsFD"]["ok"]
     rc, out, _ = run_cli(capsys, "replay", str(log), "--rerun", "--json")
     r = json.loads(out)
     assert rc == 0 and r["commands_compared"] > 100 and r["identical"] == r["commands_compared"]
