@@ -54,14 +54,15 @@ def test_paper_fig7_5n_with_the_wrist_noise_off(capsys):
     assert s["metrics"]["contact_lost_s"] == 0.0
 
 
-# Measured on the corrected rig (docs/rig.md, bench/fig7_seeds.py): every seed misses a bound
-# (seeds 1 and 5 by overshoot 15.5 / 15.4 %, the others by rise < 0.03 s and overshoot > 20 %).
+# Measured on the corrected rig (docs/rig.md, bench/fig7_seeds.py): seeds 0, 2, 3 and 4 miss a
+# bound (rise < 0.03 s and overshoot > 20 %); seeds 1 and 5 meet them since the tare averages only
+# fresh samples of its own SYNCs (they missed by overshoot 15.5 / 15.4 % before).
 # Reason: with the joints stuck before the step, the paper's force PI integrates the gauge
 # noise (0.2 N per sample, clipped at tau_max = 0.1 N) at Kfi = 220/s: a random walk of up to
 # 0.37 N per 60 Hz tick on joint 2's torque, ~2 N after the 0.7 s before the step.  Where it
 # walks up, the first tick of the step breaks joint 2 loose far beyond its stick; noise-free the
 # same run rises in 0.171 s with 8.9 % overshoot.  Strict xfails: a fix shows up.
-PAPER_FIG7_MISSES = {0, 1, 2, 3, 4, 5}
+PAPER_FIG7_MISSES = {0, 2, 3, 4}
 
 
 @pytest.mark.parametrize("seed", [pytest.param(s, marks=pytest.mark.xfail(
