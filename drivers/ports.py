@@ -89,16 +89,20 @@ Tap = Callable[[float, can.Message, bool], None]
 class Port:
     """A bus, the drivers that listen on it, and the bookkeeping common to both sides."""
 
-    def __init__(self, bus: can.BusABC, contract: Contract | None = None, tap: Tap | None = None) -> None:
+    def __init__(self, bus: can.BusABC, contract: Contract | None = None, tap: Tap | None = None,
+                 fd: bool = False) -> None:
         self.bus = bus
         self.contract = contract or load_contract()
         self.tap = tap
+        self.fd = fd
+        """CAN FD: every frame goes out as an FD frame with bit-rate switch, and the FD cycle is used."""
         self.unknown_frames = 0
         self.frames_received = 0
         self.frames_sent = 0
         self.send_errors = 0
         self.error_frames = 0
         self.rejected = 0
+        self.repeated = 0
         self.echoes = 0
         self._sent_ids: set[int] = set()
         self.events: deque[BusEvent] = deque(maxlen=4096)
@@ -116,7 +120,9 @@ class Port:
             status = _rx.classify(data, t)
             if status == FrameStatus.OK:
                 _h(data, t)
-            elif status != FrameStatus.REPEATED:
+            elif status == FrameStatus.REPEATED:
+                self.repeated += 1       # no new data (a duplicate, or a frozen sender): not used
+            elif status != FrameStatus.SYNC:
                 self.rejected += 1
         self._handlers[codec.frame_id] = checked
         return receiver
@@ -184,7 +190,8 @@ class Port:
         return self.send_raw(codec.frame_id, data)
 
     def send_raw(self, frame_id: int, data: bytes) -> bool:
-        msg = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False)
+        msg = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, is_fd=self.fd,
+                          bitrate_switch=self.fd)
         try:
             self.bus.send(msg)
         except (can.CanError, OSError, ValueError) as exc:
@@ -202,7 +209,7 @@ class Port:
     def counters(self) -> dict[str, int]:
         return {"frames_received": self.frames_received, "frames_sent": self.frames_sent,
                 "unknown_frames": self.unknown_frames, "echoed_frames": self.echoes, "send_errors": self.send_errors,
-                "error_frames": self.error_frames, "e2e_errors": self.e2e_errors()}
+                "error_frames": self.error_frames, "e2e_errors": self.e2e_errors(), "e2e_repeated": self.repeated}
 
 
 # ---------------------------------------------------------------------------
@@ -229,6 +236,12 @@ class EncoderDriver:
 
     def has(self, tick: int) -> bool:
         return self.tick == (tick & TICK_MASK_ENCODER)
+
+    def set_sample(self, tick: int, q1: float, q2: float, t: float) -> None:
+        """A sample that came in another frame (SensorsFD on CAN FD)."""
+        self.tick, self.q1, self.q2 = tick, q1, q2
+        self.t = t
+        self.samples += 1
 
 
 class WristDriver:
@@ -271,6 +284,19 @@ class WristDriver:
 
     def has(self, tick: int) -> bool:
         return self.tick == (tick & TICK_MASK_GAUGE)
+
+    def new_cycle(self) -> None:
+        """A SYNC went out: the held sample and halves are of earlier ticks (their 4-bit tick may alias)."""
+        self.tick = -1
+        self._half_a = (-1,)
+        self._half_b = (-2,)
+
+    def set_sample(self, tick: int, counts: tuple, t: float) -> None:
+        """A complete sample that came in one frame (SensorsFD on CAN FD); `tick` is the SYNC's, any width."""
+        self.tick = tick & TICK_MASK_GAUGE
+        self.counts = counts
+        self.t = t
+        self.samples += 1
 
     def planar_force(self) -> tuple[float, float]:
         """(Fx, Fy) in {H}, N, through the calibration (the controller's per-cycle input)."""
@@ -366,14 +392,33 @@ class StatusDriver:
 class ControllerPort(Port):
     """The controller's side: SYNC master, command sender, and the sensor drivers."""
 
-    def __init__(self, bus: can.BusABC, contract: Contract | None = None, calibration=None, tap: Tap | None = None) -> None:
-        super().__init__(bus, contract, tap)
+    def __init__(self, bus: can.BusABC, contract: Contract | None = None, calibration=None, tap: Tap | None = None,
+                 fd: bool = False) -> None:
+        super().__init__(bus, contract, tap, fd)
         self.encoders = EncoderDriver(self)
         self.wrist = WristDriver(self, calibration)
         self.status = StatusDriver(self)
         self.calib_ref = CalibrationRefDriver(self, self.wrist)
+        if fd:
+            self._unpack_fd = self.contract["SensorsFD"].unpack
+            self.listen("SensorsFD", self._on_sensors_fd)
+
+    def _on_sensors_fd(self, data: bytes, t: float) -> None:
+        """CAN FD: the encoders and all eight gauges of one SYNC in one frame."""
+        tick, q1, q2, *counts = self._unpack_fd(data)
+        self.encoders.set_sample(tick, q1, q2, t)
+        self.wrist.set_sample(tick, tuple(counts), t)
+
+    def new_cycle(self) -> None:
+        """A SYNC went out: the samples held are of earlier SYNCs.  Without this a sample of a SYNC 16
+        (gauges) or 1024 (encoders) ticks back aliases this tick's (e.g. the calibration's last SYNC as
+        the run's tick 0, or half of it), and the loop takes it before this tick's frames are in.
+        The values stay (held on a missed tick); only their tick is forgotten."""
+        self.encoders.tick = -1
+        self.wrist.new_cycle()
 
     def send_sync(self, tick: int) -> bool:
+        self.new_cycle()
         return self.send("Sync", tick & 0xFFFFFFFF)
 
     def send_command(self, tick: int, tau1: float, tau2: float, enable: bool) -> bool:
@@ -394,13 +439,22 @@ class ControllerPort(Port):
         Frames from earlier ticks only overwrite the drivers' latest values,
         which costs a decode; nothing queues up behind a stall.  `idle`, when
         given, is called while nothing is queued: the embedded rig's peer runs
-        there (it returns how many frames it processed).
+        there (it returns how many frames it processed).  Such a cooperative
+        peer has no frames in flight: when it processed none and none is
+        queued, it has sent all it will send for this tick, and the tick is
+        missed at once rather than at `deadline` (so a peer whose frames are all
+        rejected, e.g. a frozen E2E counter, costs the lockstep loop no wall
+        time, and its sensor timeout, counted in ticks, trips in ticks).
         """
         enc, wrist = self.encoders, self.wrist
         while not (enc.has(tick) and wrist.has(tick)):
             if self.poll(0.0):
                 continue
-            if idle is not None and idle():
+            if idle is not None:
+                if idle():
+                    continue
+                if not self.poll(0.0):
+                    return False
                 continue
             remaining = deadline - clock()
             if remaining <= 0.0:

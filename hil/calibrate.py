@@ -172,7 +172,11 @@ def main(args) -> int:
         raise UsageError(f"--samples: must be >= 1, got {args.samples}")
     if not (math.isfinite(args.threshold) and args.threshold > 0):
         raise UsageError(f"--threshold: must be a positive % of full scale, got {args.threshold:g}")
-    bus_kwargs = bus_kwargs_from_args(args)
+    if args.sim or args.from_log:
+        bus_kwargs = bus_kwargs_from_args(args)
+    else:   # flags, else python-can's own configuration, said on stderr (drivers/bus.py)
+        from hybrid_hil.hil.session import select_bus
+        bus_kwargs = select_bus(args, fallback="the in-process simulated node", opt_out="--sim")
     if args.tare:
         return _tare(args, bus_kwargs)
     if args.from_log:

@@ -84,12 +84,17 @@ def _where(kwargs: dict) -> str:
 
 
 def main(args) -> int:
-    from hybrid_hil.drivers.bus import bus_kwargs_from_args, open_bus
+    from hybrid_hil.drivers.bus import choose_bus, open_bus
 
-    bus_kwargs = bus_kwargs_from_args(args)
+    choice = choose_bus(args)        # flags, else python-can's own configuration (drivers/bus.py)
+    bus_kwargs = choice.kwargs
     if bus_kwargs is None:
         raise UsageError("hil sim needs a bus (a standalone node is a peer): give -i/--interface and -c/--channel "
-                         "(e.g. -i socketcan -c vcan0); hil run without a bus embeds its own node")
+                         "(e.g. -i socketcan -c vcan0), or name one in python-can's configuration (CAN_INTERFACE "
+                         "and CAN_CHANNEL, or ~/can.conf); hil run without a bus embeds its own node"
+                         + (f" [{choice.note}]" if choice.note else ""))
+    if choice.origin != "command line":
+        print(f"hil: {choice.announcement('')}", file=sys.stderr)
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise UsageError(f"--duration: must be a positive number of seconds, got {args.duration:g}")
     sim, text, source = load_sim_config(args.config, args.set, args.clock, args.rate)
@@ -108,11 +113,14 @@ def main(args) -> int:
     recorder = None
     bus = None
     node = None
+    live = None
     try:
-        if args.out:
+        if args.out or getattr(args, "live", None) is not None:
+            from hybrid_hil.hil.session import start_live
             from hybrid_hil.logs.taps import frame_tap, truth_recorder
             from hybrid_hil.logs.recorder import Recorder, run_description
-            Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+            if args.out:
+                Path(args.out).parent.mkdir(parents=True, exist_ok=True)
             effective = yaml.safe_dump(to_plain(sim), sort_keys=False)
             meta, att = run_description(
                 config_yaml=text if text is not None else effective,
@@ -120,7 +128,9 @@ def main(args) -> int:
                        "clock": sim.node.clock, "rate_hz": sim.node.rate_hz, "bus": _where(bus_kwargs)})
             att["sim_config.yaml"] = effective.encode()
             channel = str(bus_kwargs.get("channel", "can0"))
-            recorder = Recorder(args.out, meta, att, frame_ids={"can_rx": channel, "can_tx": channel}).start()
+            recorder = Recorder(args.out or None, meta, att, frame_ids={"can_rx": channel, "can_tx": channel})
+            live = start_live(args, recorder)     # --live: the node's topics in Foxglove (logs/live.py)
+            recorder.start()
         bus = open_bus(None, **bus_kwargs)
         from hybrid_hil.sim_node.node import SimNode
         stamp = time.time_ns
@@ -132,7 +142,7 @@ def main(args) -> int:
                 from hybrid_hil.sim_node.cia402 import Cia402SimRig
                 node = Cia402SimRig(bus, sim, Cia402Config(), truth=truth, tap=tap)
             else:
-                node = SimNode(bus, sim, truth=truth, tap=tap)
+                node = SimNode(bus, sim, truth=truth, tap=tap, fd=bool(bus_kwargs.get("fd")))
         except ValueError as exc:   # a config the models refuse (e.g. no start pose on that surface)
             raise ConfigError(f"{source}: sim: {str(exc).splitlines()[0]}") from None
         failure = _serve(node, sim, args.duration, stop, say, quiet, _where(bus_kwargs))
@@ -146,8 +156,11 @@ def main(args) -> int:
                 pass
         if recorder is not None:
             recorder.close(strict=False)   # a failed recording is reported below; the summary still printed
+        if live is not None:
+            live.close()
     if node is not None:
-        say(_summary(node, stop["reason"] or failure or "duration reached", recorder, args.out))
+        say(_summary(node, stop["reason"] or failure or "duration reached", recorder, args.out)
+            + (f"; live view: {live.sent} messages served, {live.dropped} dropped" if live is not None else ""))
     if failure:
         print(f"hil: error: {failure}", file=sys.stderr)
         return 2
@@ -207,7 +220,7 @@ def _summary(node, reason: str, recorder, out: str | None) -> str:
             f"state {node.state.name.lower()}, fault {node.fault.name.lower()}, "
             f"{node.watchdog_trips} watchdog trips, {p.frames_received} frames in, {p.frames_sent} out, "
             f"{p.rejected} rejected, {p.send_errors} send errors")
-    if recorder is not None:
+    if recorder is not None and out:
         text += f"; recorded {recorder.written} messages to {out}"
         if recorder.dropped:
             text += f" ({recorder.dropped} dropped)"
