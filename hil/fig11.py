@@ -1,0 +1,365 @@
+"""Fig 11 offline: the peg-in-hole task with the hybrid controller at N = 3 (plant + controller, no bus).
+
+Raibert & Craig (1981), Fig 11: a peg of 15.9 mm diameter into a hole with 0.025 mm
+clearance and no chamfer, planar (X, Y, theta) motion, "using a high-level strategy
+first developed by Inoue".  This module is the task file (``PegTask``, YAML in
+hil/tasks/fig11.yaml), the harness that runs it (``run_task``) in the offline
+harness's lockstep order (hil/offline.py), and the per-run metrics.
+
+Per servo tick k (1 kHz):
+
+    o       = plant.outputs()                               (sim_node/plant3.py, truth at t_k)
+    q       = encoder-quantized joints (1e-5 rad, 1e-6 m, 1e-5 rad)
+    ^H w    = calibration (wrist.counts(Fx, Fy, 0, 0, 0, Mz))[Fx, Fy, Mz]   (the 6-axis wrist, eq 3b)
+    phase, x_d, xdot_d, f_d = strategy.step(t, ^C X, ^C F)   (hil/strategy.py)
+    tau     = HybridController(S of the phase).step(q, ^H w, x_d, xdot_d, f_d)   (eqs 12-16, N = 3)
+    plant.advance(tau, 1 ms)
+
+The controller is rebuilt (and re-seeded from the measured state, ``reset``) only where S
+changes; within one S its integrators carry over.  Safe stops: a phase past its timeout,
+|^C F_xy| above ``limits.force_max``, a controller fault; the run then ends with zero
+torque and the stop's reason names the phase.
+
+The hole's true pose is the plant's (``sim.peg.block_*``); the controller's {C} is the
+nominal hole (``frame.origin``).  The study (bench/fig11_study.py) draws the difference:
+a lateral offset and a tilt of the hole against {C}, which is the peg's unknown initial
+offset and tilt relative to the hole.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hybrid_hil.drivers.arm3 import Arm3Geometry, Arm3Kinematics
+from hybrid_hil.drivers.calibration import Calibration
+from hybrid_hil.hil.config import ConfigError, apply_override, build, parse_yaml, to_plain
+from hybrid_hil.hil.controller import ConstraintFrame, ControllerParams, HybridController
+from hybrid_hil.hil.strategy import Strategy, StrategyRunner
+from hybrid_hil.sim_node.plant3 import Arm3Plant, Arm3PlantParams
+from hybrid_hil.sim_node.wrist import WristParams, WristSensor
+
+TASKS_PACKAGE = "hybrid_hil.hil.tasks"
+
+
+@dataclass(frozen=True)
+class TaskLimits:
+    force_max: float = 60.0
+    """N: |^C F_xy| above this -> safe stop (the 2-DOF experiments' limit)."""
+    moment_max: float = 5.0
+    """N m: |^C M| above this -> safe stop."""
+
+    def __post_init__(self) -> None:
+        if not (self.force_max > 0 and self.moment_max > 0):
+            raise ValueError("force_max, moment_max: must be > 0")
+
+
+@dataclass(frozen=True)
+class Start:
+    """Where the peg's tip starts, in {C} (the nominal hole frame), at rest."""
+
+    pose: tuple[float, float, float] = (-0.004, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Study:
+    """The seeded study of the acceptance (bench/fig11_study.py)."""
+
+    runs: int = 50
+    seed: int = 11
+    offset_max: float = 0.002
+    """Largest lateral offset of the hole from {C}, m (uniform in +-)."""
+    tilt_max: float = 0.017453292519943295
+    """Largest tilt of the hole's axis from C-X, rad (uniform in +-; 1 deg)."""
+    jam_limit_s: float = 1.0
+    success_rate: float = 0.95
+
+
+@dataclass(frozen=True)
+class PegTask:
+    """The Fig 11 task file (hil/tasks/fig11.yaml)."""
+
+    name: str = "fig11"
+    description: str = ""
+    rate_hz: float = 1000.0
+    duration_s: float = 20.0
+    """Hard end of a run, s (the phases' timeouts come first)."""
+    depth_goal: float = 0.010
+    """Insertion depth that counts as success, m (true tip depth along the hole's axis)."""
+    frame: ConstraintFrame = field(default_factory=lambda: ConstraintFrame(origin=(0.80, 0.0, 0.0)))
+    model_geometry: Arm3Geometry = field(default_factory=Arm3Geometry)
+    """The controller's kinematic model (drivers/arm3.py)."""
+    controller: ControllerParams = field(default_factory=lambda: ControllerParams(
+        selection=(0, 0, 0), frame=ConstraintFrame(origin=(0.8, 0.0, 0.0))))
+    """Everything but S and {C}, which the phases and ``frame`` set."""
+    start: Start = field(default_factory=Start)
+    strategy: Strategy = field(default_factory=lambda: Strategy(phases=(), force_filter_hz=20.0))
+    limits: TaskLimits = field(default_factory=TaskLimits)
+    sim: Arm3PlantParams = field(default_factory=Arm3PlantParams)
+    wrist: WristParams = field(default_factory=WristParams)
+    encoder_resolution: tuple[float, float, float] = (1e-5, 1e-6, 1e-5)
+    study: Study = field(default_factory=Study)
+
+    def __post_init__(self) -> None:
+        if not (10.0 <= self.rate_hz <= 5000.0):
+            raise ValueError(f"rate_hz: {self.rate_hz} outside 10..5000 Hz")
+        if self.strategy.n != 3:
+            raise ValueError(f"strategy: the peg task has 3 task DOFs (X, Y, theta), got {self.strategy.n}")
+        if len(self.frame.origin) != 3:
+            raise ValueError("frame: origin needs 3 values (X, Y, theta)")
+        if any(not (math.isfinite(r) and r > 0.0) for r in self.encoder_resolution):
+            raise ValueError(f"encoder_resolution: values must be > 0, got {self.encoder_resolution!r}")
+
+    def controller_params(self, selection, overrides: dict | None = None) -> ControllerParams:
+        """The controller for one phase: the task's parameters, the phase's S and overrides, {C}."""
+        base = dataclasses.replace(self.controller, selection=tuple(selection), frame=self.frame,
+                                   rate_hz=self.rate_hz)
+        if not overrides:
+            return base
+        merged = _deep_merge(to_plain(base), overrides)
+        return build(ControllerParams, merged, "controller")
+
+    def with_hole(self, offset: float, tilt: float) -> "PegTask":
+        """The same task with the true hole moved by ``offset`` across and tilted by ``tilt`` in {C}."""
+        o = self.frame.origin
+        ca, sa = math.cos(self.frame.angle), math.sin(self.frame.angle)
+        peg = dataclasses.replace(self.sim.peg, block_x=o[0] - sa * offset, block_y=o[1] + ca * offset,
+                                  block_angle=self.frame.angle + o[2] + tilt)
+        return dataclasses.replace(self, sim=dataclasses.replace(self.sim, peg=peg))
+
+
+def _deep_merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def load_task(name_or_path: str = "fig11", overrides=()) -> PegTask:
+    """A shipped task (hil/tasks/NAME.yaml) or a file; ``overrides``: KEY.PATH=VALUE."""
+    shipped = resources.files(TASKS_PACKAGE).joinpath(f"{name_or_path}.yaml")
+    if "/" not in name_or_path and not name_or_path.endswith((".yaml", ".yml")) and shipped.is_file():
+        text, source = shipped.read_text(), f"{name_or_path}.yaml"
+    else:
+        path = Path(name_or_path)
+        if not path.is_file():
+            raise ConfigError(f"{name_or_path}: no such task file or shipped task")
+        text, source = path.read_text(), path.name
+    data = parse_yaml(text, source)
+    for a in overrides:
+        apply_override(data, a)
+    ctl = data.get("controller")
+    if isinstance(ctl, dict):
+        ctl = dict(ctl)
+        ctl.setdefault("selection", [0, 0, 0])
+        ctl.setdefault("frame", data.get("frame", {"origin": [0.8, 0.0, 0.0]}))
+        data = dict(data, controller=ctl)
+    try:
+        task = build(PegTask, data)
+        for ph in task.strategy.phases:
+            try:
+                HybridController(task.controller_params(ph.selection, ph.controller),
+                                 kinematics=Arm3Kinematics(task.model_geometry))
+            except ConfigError as exc:
+                raise ConfigError(f"strategy.phases.{ph.name}.{exc}") from None
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+    except ValueError as exc:
+        raise ConfigError(f"{source}: controller: {str(exc).splitlines()[0]}") from None
+    return task
+
+
+# ------------------------------------------------------------------------------ the run
+
+@dataclass
+class PegRun:
+    """One run's per-tick arrays (t: task time, s) and outcome."""
+
+    t: np.ndarray
+    phase: np.ndarray
+    x_C: np.ndarray
+    """Measured pose in {C} (from the encoders), m, m, rad."""
+    f_C: np.ndarray
+    """Sensed wrench in {C} (Fx, Fy N; M about the tip N m)."""
+    x_d: np.ndarray
+    f_d: np.ndarray
+    tau: np.ndarray
+    depth: np.ndarray
+    """True tip depth along the hole's axis, m."""
+    lateral: np.ndarray
+    tilt: np.ndarray
+    """True peg angle relative to the hole's axis, rad."""
+    contacts: np.ndarray
+    wall_pen: np.ndarray
+    """Largest wall/side penetration within each tick (every integration step), m."""
+    contact_force: np.ndarray
+    """Largest |contact force| within each tick, N."""
+    status: str
+    """"done", or "safe_stop: <reason>"."""
+    phases: list[tuple[float, str]]
+    phase_names: tuple[str, ...]
+    hole: tuple[float, float]
+    """(offset m, tilt rad) of the true hole against {C}."""
+
+    def metrics(self, depth_goal: float, jam_progress: float = 10e-6) -> dict[str, Any]:
+        """Success, times, jam, peaks, penetration (module docstring of bench/fig11_study.py)."""
+        done = self.status == "done"
+        final_depth = float(self.depth[-1])
+        success = done and final_depth >= depth_goal - 1e-4
+        names = self.phase_names
+        ins = names.index("insert") if "insert" in names else -1
+        t_found = next((t for t, n in self.phases if n == "insert"), math.nan)
+        t_goal = math.nan
+        reach = np.nonzero(self.depth >= depth_goal)[0]
+        if reach.size:
+            t_goal = float(self.t[reach[0]])
+        # jam: in the insert phase, the depth making less than `jam_progress` of progress
+        jam = 0.0
+        mask = self.phase == ins
+        if mask.any():
+            idx = np.nonzero(mask)[0]
+            best = -math.inf
+            since = self.t[idx[0]]
+            for i in idx:
+                if self.depth[i] > best + jam_progress:
+                    best = self.depth[i]
+                    since = self.t[i]
+                jam = max(jam, float(self.t[i] - since))
+        return {
+            "success": bool(success), "status": self.status, "final_depth_mm": final_depth * 1e3,
+            "time_to_depth_s": t_goal, "time_found_s": float(t_found),
+            "insert_time_s": float(t_goal - t_found) if math.isfinite(t_goal) and math.isfinite(t_found) else math.nan,
+            "longest_jam_s": jam, "peak_sensed_force_N": float(np.max(np.hypot(self.f_C[:, 0], self.f_C[:, 1]))),
+            "peak_sensed_moment_Nm": float(np.max(np.abs(self.f_C[:, 2]))),
+            "peak_contact_force_N": float(np.max(self.contact_force)),
+            "max_wall_pen_um": float(np.max(self.wall_pen)) * 1e6,
+            "hole_offset_mm": self.hole[0] * 1e3, "hole_tilt_deg": math.degrees(self.hole[1]),
+        }
+
+
+def _calibration(sensor: WristSensor) -> Calibration:
+    """The wrist's calibration: its true matrix and no-load reading (what a good fit finds)."""
+    return Calibration.from_arrays(sensor.true_calibration(), sensor.true_no_load_counts(), sensor_id="fig11")
+
+
+def run_task(task: PegTask, offset: float = 0.0, tilt: float = 0.0, seed: int = 0,
+             calibration: Calibration | None = None, probe=None) -> PegRun:
+    """One insertion with the true hole at ``offset`` (m) across and ``tilt`` (rad) from {C}.
+
+    ``probe(t, plant, cmd, control_output)``, when given, is called every tick (diagnostics)."""
+    task_h = task.with_hole(offset, tilt)
+    kin = Arm3Kinematics(task.model_geometry)
+    rate = task.rate_hz
+    dt = 1.0 / rate
+    plant = Arm3Plant(task_h.sim)
+    o = task.frame.origin
+    ca, sa = math.cos(task.frame.angle), math.sin(task.frame.angle)
+    sx, sy, sth = task.start.pose
+    plant.reset_tip(o[0] + ca * sx - sa * sy, o[1] + sa * sx + ca * sy, task.frame.angle + o[2] + sth)
+    wrist = WristSensor(dataclasses.replace(task.wrist, seed=task.wrist.seed))
+    wrist.reseed(seed)
+    cal = calibration or _calibration(wrist)
+    res = task.encoder_resolution
+    runner = StrategyRunner(task.strategy, dt)
+    n_max = int(round(task.duration_s * rate)) + 1
+    cols = {k: np.zeros((n_max, 3)) for k in ("x_C", "f_C", "x_d", "f_d", "tau")}
+    scal = {k: np.zeros(n_max) for k in ("t", "depth", "lateral", "tilt", "wall_pen", "contact_force")}
+    phase = np.zeros(n_max, dtype=np.int64)
+    contacts = np.zeros(n_max, dtype=np.int64)
+    blk = task_h.sim.peg.block_angle
+    ctl = None
+    sel = None
+    status = "safe_stop: duration_s reached before the task ended"
+    k = 0
+    for k in range(n_max):
+        t = k * dt
+        out = plant.outputs()
+        q = tuple(round(v / r) * r for v, r in zip(out.q, res))
+        g = wrist.counts((out.wrench_H[0], out.wrench_H[1], 0.0, 0.0, 0.0, out.wrench_H[2]))
+        w6 = cal.apply(g)
+        wh = (float(w6[0]), float(w6[1]), float(w6[5]))
+        if ctl is None:
+            p0 = task.strategy.phases[0]
+            ctl = HybridController(task.controller_params(p0.selection, p0.controller), kinematics=kin)
+            sel = (p0.selection, p0.controller)
+            ctl.reset(q, wh)
+        # the measured pose and wrench in {C}, for the strategy (the controller computes the same)
+        x_c = _pose_c(kin, q, task.frame)
+        f_c = _wrench_c(kin, q, wh, task.frame)
+        cmd = runner.step(t, x_c, f_c)
+        p = task.strategy.phases[cmd.phase]
+        if cmd.changed and (p.selection, p.controller) != sel:
+            ctl = HybridController(task.controller_params(p.selection, p.controller), kinematics=kin)
+            ctl.reset(q, wh)
+            sel = (p.selection, p.controller)
+        reason = ""
+        if cmd.timed_out:
+            reason = f"phase {p.name} timed out after {p.timeout_s:g} s"
+        elif cmd.done:
+            status = "done"
+        co = ctl.step(q, wh, cmd.x_d, cmd.xd_d, cmd.f_d)
+        if not reason and not cmd.done:
+            if co.fault:
+                reason = f"controller fault {co.fault} in phase {p.name}"
+            elif math.hypot(co.f_C[0], co.f_C[1]) > task.limits.force_max:
+                reason = (f"contact force {math.hypot(co.f_C[0], co.f_C[1]):.1f} N above the limit "
+                          f"{task.limits.force_max:g} N in phase {p.name}")
+            elif abs(co.f_C[2]) > task.limits.moment_max:
+                reason = f"moment {co.f_C[2]:.2f} N m above the limit {task.limits.moment_max:g} N m in phase {p.name}"
+        if probe is not None:
+            probe(t, plant, cmd, co)
+        scal["t"][k] = t
+        scal["depth"][k] = out.depth
+        scal["lateral"][k] = out.lateral
+        scal["tilt"][k] = out.tip[2] - blk
+        phase[k] = cmd.phase
+        contacts[k] = out.contacts
+        cols["x_C"][k] = x_c
+        cols["f_C"][k] = co.f_C
+        cols["x_d"][k] = cmd.x_d
+        cols["f_d"][k] = cmd.f_d
+        if reason:
+            status = f"safe_stop: {reason}"
+        if reason or cmd.done:
+            cols["tau"][k] = 0.0
+            scal["wall_pen"][k] = plant.stats[0]
+            scal["contact_force"][k] = plant.stats[1]
+            break
+        cols["tau"][k] = co.tau
+        plant.stats[:] = 0.0
+        plant.advance(co.tau, dt)
+        scal["wall_pen"][k] = plant.stats[0]
+        scal["contact_force"][k] = plant.stats[1]
+    n = k + 1
+    return PegRun(phase=phase[:n], contacts=contacts[:n], status=status, phases=list(runner.transitions),
+                  phase_names=tuple(p.name for p in task.strategy.phases), hole=(offset, tilt),
+                  **{kk: v[:n] for kk, v in cols.items()}, **{kk: v[:n] for kk, v in scal.items()})
+
+
+def _pose_c(kin, q, frame: ConstraintFrame):
+    lam = kin.forward(q)
+    r = frame.r_cb()
+    d = [lam[i] - frame.origin[i] for i in range(3)]
+    return tuple(sum(r[i][j] * d[j] for j in range(3)) for i in range(3))
+
+
+def _wrench_c(kin, q, wh, frame: ConstraintFrame):
+    t = kin.force_rotation(q)
+    fb = [sum(t[i][j] * wh[j] for j in range(3)) for i in range(3)]
+    r = frame.r_cb()
+    return tuple(sum(r[i][j] * fb[j] for j in range(3)) for i in range(3))
+
+
+def draw_holes(study: Study, runs: int | None = None, seed: int | None = None) -> list[tuple[float, float, int]]:
+    """The study's seeded (offset m, tilt rad, noise seed) per run, uniform in the study's box."""
+    n = study.runs if runs is None else runs
+    rng = np.random.default_rng(study.seed if seed is None else seed)
+    off = rng.uniform(-study.offset_max, study.offset_max, n)
+    tilt = rng.uniform(-study.tilt_max, study.tilt_max, n)
+    seeds = rng.integers(0, 2**31 - 1, n)
+    return [(float(a), float(b), int(c)) for a, b, c in zip(off, tilt, seeds)]
