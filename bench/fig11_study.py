@@ -42,7 +42,7 @@ def main(argv=None) -> int:
         print(f"{i:3d} offset {off * 1e3:+6.3f} mm tilt {math.degrees(tilt):+6.3f} deg: "
               f"{'ok  ' if m['success'] else 'FAIL'} t_depth {m['time_to_depth_s']:6.3f} s "
               f"jam {m['longest_jam_s']:5.3f} s F {m['peak_sensed_force_N']:5.1f} N "
-              f"Fc {m['peak_contact_force_N']:6.1f} N pen {m['max_wall_pen_um']:5.2f} um  {m['status']}",
+              f"Fc {m['peak_contact_force_N']:6.1f} N N {m['peak_normal_force_N']:6.1f} N pen {m['max_wall_pen_um']:5.2f} um  {m['status']}",
               flush=True)
     wall = time.perf_counter() - t0
     ok = [m for m in rows if m["success"]]
@@ -59,6 +59,7 @@ def main(argv=None) -> int:
         "peak_sensed_force_N": max(m["peak_sensed_force_N"] for m in rows),
         "force_limit_N": task.limits.force_max,
         "peak_contact_force_N": max(m["peak_contact_force_N"] for m in rows),
+        "peak_normal_force_N": max(m["peak_normal_force_N"] for m in rows),
         "max_wall_pen_um": max(m["max_wall_pen_um"] for m in rows),
         "clearance_um": task.sim.peg.clearance * 1e6,
         "failures": [{"run": m["run"], "status": m["status"], "offset_mm": m["hole_offset_mm"],

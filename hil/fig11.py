@@ -198,7 +198,9 @@ class PegRun:
     wall_pen: np.ndarray
     """Largest wall/side penetration within each tick (every integration step), m."""
     contact_force: np.ndarray
-    """Largest |contact force| within each tick, N."""
+    """Largest |net contact force| on the peg within each tick, N."""
+    normal_force: np.ndarray
+    """Largest single-contact normal force within each tick, N (a wedge's forces cancel in the net)."""
     status: str
     """"done", or "safe_stop: <reason>"."""
     phases: list[tuple[float, str]]
@@ -237,6 +239,7 @@ class PegRun:
             "longest_jam_s": jam, "peak_sensed_force_N": float(np.max(np.hypot(self.f_C[:, 0], self.f_C[:, 1]))),
             "peak_sensed_moment_Nm": float(np.max(np.abs(self.f_C[:, 2]))),
             "peak_contact_force_N": float(np.max(self.contact_force)),
+            "peak_normal_force_N": float(np.max(self.normal_force)),
             "max_wall_pen_um": float(np.max(self.wall_pen)) * 1e6,
             "hole_offset_mm": self.hole[0] * 1e3, "hole_tilt_deg": math.degrees(self.hole[1]),
         }
@@ -268,7 +271,7 @@ def run_task(task: PegTask, offset: float = 0.0, tilt: float = 0.0, seed: int = 
     runner = StrategyRunner(task.strategy, dt)
     n_max = int(round(task.duration_s * rate)) + 1
     cols = {k: np.zeros((n_max, 3)) for k in ("x_C", "f_C", "x_d", "f_d", "tau")}
-    scal = {k: np.zeros(n_max) for k in ("t", "depth", "lateral", "tilt", "wall_pen", "contact_force")}
+    scal = {k: np.zeros(n_max) for k in ("t", "depth", "lateral", "tilt", "wall_pen", "contact_force", "normal_force")}
     phase = np.zeros(n_max, dtype=np.int64)
     contacts = np.zeros(n_max, dtype=np.int64)
     blk = task_h.sim.peg.block_angle
@@ -329,12 +332,14 @@ def run_task(task: PegTask, offset: float = 0.0, tilt: float = 0.0, seed: int = 
             cols["tau"][k] = 0.0
             scal["wall_pen"][k] = plant.stats[0]
             scal["contact_force"][k] = plant.stats[1]
+            scal["normal_force"][k] = plant.stats[2]
             break
         cols["tau"][k] = co.tau
         plant.stats[:] = 0.0
         plant.advance(co.tau, dt)
         scal["wall_pen"][k] = plant.stats[0]
         scal["contact_force"][k] = plant.stats[1]
+        scal["normal_force"][k] = plant.stats[2]
     n = k + 1
     return PegRun(phase=phase[:n], contacts=contacts[:n], status=status, phases=list(runner.transitions),
                   phase_names=tuple(p.name for p in task.strategy.phases), hole=(offset, tilt),

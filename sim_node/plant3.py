@@ -131,7 +131,8 @@ _P_C0, _P_C1, _P_C2, _P_M2, _P_I3, _P_M3, _P_IH, _P_KW, _P_KT, _P_L, _P_LT, \
 def _integrate3(n, h, x, stuck, tau, p, g, anchor, sfeat, rec, cout, stats):
     """n semi-implicit Euler steps; x (12), stuck (3), friction state in place.
 
-    stats[0]: max wall penetration seen, stats[1]: max |contact force| seen."""
+    stats[0]: max wall/side penetration seen, stats[1]: max |net contact force| seen,
+    stats[2]: max single-contact normal force seen."""
     q1 = x[0]; q2 = x[1]; q3 = x[2]; qd1 = x[3]; qd2 = x[4]; qd3 = x[5]
     px = x[6]; py = x[7]; psi = x[8]; vx = x[9]; vy = x[10]; om = x[11]
     st1 = stuck[0] != 0
@@ -179,6 +180,9 @@ def _integrate3(n, h, x, stuck, tau, p, g, anchor, sfeat, rec, cout, stats):
         fm = math.sqrt(fcx * fcx + fcy * fcy)
         if fm > stats[1]:
             stats[1] = fm
+        for j in range(rec.shape[0]):
+            if rec[j, 4] > stats[2]:
+                stats[2] = rec[j, 4]
         vx += h * (fwx + fcx) / m3
         vy += h * (fwy + fcy) / m3
         om += h * (mw + mc) / ih
@@ -215,8 +219,9 @@ class Arm3Plant:
         self._sfeat = np.zeros(N_SLOTS, dtype=np.int64)
         self._rec = np.zeros((N_SLOTS, N_REC))
         self._cout = np.zeros(8)
-        self.stats = np.zeros(2)
-        """[max wall penetration, max contact force] since reset (every integration step)."""
+        self.stats = np.zeros(3)
+        """[max wall/side penetration, max |net contact force|, max single normal force] since the
+        last reset of this array (every integration step)."""
         self._k = 0
         self._tau = np.zeros(3)
 
