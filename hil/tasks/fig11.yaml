@@ -48,7 +48,7 @@ strategy:
       force: [5.0, 0.0, 0.0]
       accommodation: [1000.0, 0.0, 0.0]
       target: [null, 0.0035, null]
-      speed: [0.01, 0.002, 0.05]
+      speed: [0.01, 0.001, 0.05]
       exits: [{kind: position_above, dof: 0, value: 0.0001, relative: true, for_s: 0.005}]
       timeout_s: 4.0
     # 4. upright: the corner is in the hole: turn the peg back to the nominal axis under
@@ -61,13 +61,18 @@ strategy:
       relative: true
       target: [null, null, -0.035]
       speed: [0.01, 0.01, 0.03]
-      exits: [{kind: arrived, for_s: 0.05}]
+      # done when upright, or as soon as the walls resist the turn (the hole is tilted against
+      # {C}: the moment about the tip says the peg has met the hole's axis; the compliant
+      # insertion aligns the rest)
+      exits: [{kind: arrived, for_s: 0.05},
+              {kind: force_above, dof: 2, value: 0.25, for_s: 0.01},
+              {kind: force_below, dof: 2, value: -0.25, for_s: 0.01}]
       timeout_s: 3.0
     # 5. insert: force along the axis, zero lateral force and zero moment (compliant in Y, theta)
     - name: insert
       selection: [1, 1, 1]
-      force: [6.0, 0.0, 0.0]
-      accommodation: [600.0, 0.0, 3.0]
+      force: [4.0, 0.0, 0.0]
+      accommodation: [400.0, 0.0, 3.0]
       # no Coulomb feed-forward on q1, q3 here: along force DOFs it follows the measured motion
       # (the surface-velocity estimate), a positive feedback that lets Y and theta drift
       controller: {friction_comp: [0.0, 3.5, 0.0]}
