@@ -24,7 +24,9 @@ body; the rotor's reflected inertia, which dominates I3, turns with q3 only).
 Sensed wrench (the force the wrist applies to the hand, common.md), in the sensor frame
 {H} (angle phi): ^H F = R(phi)^T F_w, ^H Mz = M_w.
 
-Friction, eq (11), per joint with plant.py's stick-slip kernel (``_joint_velocity``).
+Friction, eq (11), per joint with plant.py's stick-slip kernel (``_joint_velocity``: the
+stick decision on the net generalized force, the static level while sliding inside the band,
+as plant.py's defaults ``stick_force = "net"``, ``band_sliding = "static"``).
 
 Third-joint constants (not in the paper; reasoned, docs/fig11.md):
 - I3 = 0.05 kg m^2: the wrist rotor's reflected inertia J_m N^2 (a ~5e-6 kg m^2 motor
@@ -160,10 +162,11 @@ def _integrate3(n, h, x, stuck, tau, p, g, anchor, sfeat, rec, cout, stats):
         f1 = tau[0] - (j11 * fwx + j21 * fwy + mw) - di1 * qd1 * qd2
         f2 = tau[1] - (c * fwx + s * fwy) + 0.5 * di1 * qd1 * qd1
         f3 = tau[2] - mw
-        qd1, st1 = _joint_velocity(qd1, st1, f1, i1, h, p[_P_TC1], p[_P_TS1], p[_P_B1],
-                                   band / math.sqrt(q2 * q2 + l * l))
-        qd2, st2 = _joint_velocity(qd2, st2, f2, m2, h, p[_P_TC2], p[_P_TS2], p[_P_B2], band)
-        qd3, st3 = _joint_velocity(qd3, st3, f3, i3, h, p[_P_TC3], p[_P_TS3], p[_P_B3], band / lt)
+        # plant.py's kernel: the stick decision reads the net force, static level inside the band
+        qd1, st1 = _joint_velocity(qd1, st1, f1, f1, i1, h, p[_P_TC1], p[_P_TS1], p[_P_B1],
+                                   band / math.sqrt(q2 * q2 + l * l), False)
+        qd2, st2 = _joint_velocity(qd2, st2, f2, f2, m2, h, p[_P_TC2], p[_P_TS2], p[_P_B2], band, False)
+        qd3, st3 = _joint_velocity(qd3, st3, f3, f3, i3, h, p[_P_TC3], p[_P_TS3], p[_P_B3], band / lt, False)
         # the peg's tip and its velocity
         cp = math.cos(psi)
         sp = math.sin(psi)
