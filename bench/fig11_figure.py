@@ -75,16 +75,17 @@ def main(argv=None) -> int:
     ax[4].set_xlabel("time (s)")
     ax[4].legend(loc="upper right", fontsize=7, frameon=False)
     ends = [tt for tt, _ in r.phases[1:]] + [t[-1]]
-    for (t0, name), t1 in zip(r.phases, ends):
-        if name in ("done",) or name.startswith("timeout"):
-            continue
+    shown = [(t0, name, t1) for (t0, name), t1 in zip(r.phases, ends)
+             if name != "done" and not name.startswith("timeout")]
+    for i, (t0, name, t1) in enumerate(shown):
         for a in ax:
             a.axvline(t0, color="0.6", lw=0.5)
-        ax[0].text(0.5 * (t0 + t1), 1.02, name, transform=ax[0].get_xaxis_transform(), ha="center",
-                   va="bottom", fontsize=7, rotation=0)
+        # labels on two rows so that short phases do not overprint each other
+        ax[0].text(0.5 * (t0 + t1), 1.02 + 0.11 * (i % 2), name, transform=ax[0].get_xaxis_transform(),
+                   ha="center", va="bottom", fontsize=7)
     fig.suptitle(f"Fig 11 (offline): peg 15.9 mm, clearance 0.025 mm, hole offset {args.offset_mm:+.2f} mm, "
                  f"tilt {args.tilt_deg:+.2f} deg", fontsize=9, y=0.995)
-    fig.tight_layout(rect=(0, 0, 1, 0.975))
+    fig.tight_layout(rect=(0, 0, 1, 0.965))
     fig.savefig(args.out, dpi=130)
     print(json.dumps({"out": args.out, **m}, indent=1))
     return 0

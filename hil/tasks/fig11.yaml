@@ -4,6 +4,9 @@ duration_s: 20.0
 depth_goal: 0.010
 # {C}: the NOMINAL hole: origin at its mouth centre in {B} (x, y) and theta = 0 along C-X = B-X,
 # C-X along the hole's axis into the block.  The true hole (sim.peg.block_*) may differ (the study).
+# The hole sits at y = -l (the link offset), so that at the insertion pose q1 = q3 = 0 and the
+# axis is the prismatic joint's: inserting moves q2 alone (docs/fig11.md: a hole at an angle to
+# it makes joint 1 stick in its 5.75 N m static friction and the hand pivot about the tip).
 frame: {origin: [0.80, -0.153, 0.0], angle: 0.0}
 model_geometry: {link_offset: 0.153, tool_length: 0.10}
 start: {pose: [-0.004, 0.0, 0.0]}
@@ -50,16 +53,19 @@ strategy:
       target: [null, 0.0035, null]
       speed: [0.01, 0.001, 0.05]
       exits: [{kind: position_above, dof: 0, value: 0.0001, relative: true, for_s: 0.005}]
-      timeout_s: 4.0
-    # 4. upright: the corner is in the hole: turn the peg back to the nominal axis under
+      timeout_s: 7.0
+    # 4. upright: the corner is in the hole: turn the peg back towards the nominal axis under
     #    position control of theta (Y held), pressing gently along the axis so that the corner
-    #    stays in the hole (turning only relieves a two-point contact: depth x tilt <= clearance)
+    #    stays in the hole.  The turn stops 0.25 deg short of the nominal axis: a hole tilted
+    #    towards the search tilt is then crossed by at most ~0.75 deg while the peg slides in
+    #    (turning the peg past the hole's axis at depth is what wedges it: Whitney's bound
+    #    c / (mu D) = 0.45 deg); measured on the study's draws (docs/fig11.md)
     - name: upright
       selection: [1, 0, 0]
       force: [2.0, 0.0, 0.0]
       accommodation: [1000.0, 0.0, 0.0]
       relative: true
-      target: [null, null, -0.035]
+      target: [null, null, -0.0305]
       speed: [0.01, 0.01, 0.03]
       # done when upright, or as soon as the walls resist the turn (the hole is tilted against
       # {C}: the moment about the tip says the peg has met the hole's axis; the compliant
