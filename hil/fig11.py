@@ -80,6 +80,10 @@ class Study:
     success_rate: float = 0.95
 
 
+def _required(name: str, what: str):
+    raise ValueError(f"{name}: missing ({what})")
+
+
 @dataclass(frozen=True)
 class PegTask:
     """The Fig 11 task file (hil/tasks/fig11.yaml)."""
@@ -94,11 +98,11 @@ class PegTask:
     frame: ConstraintFrame = field(default_factory=lambda: ConstraintFrame(origin=(0.80, 0.0, 0.0)))
     model_geometry: Arm3Geometry = field(default_factory=Arm3Geometry)
     """The controller's kinematic model (drivers/arm3.py)."""
-    controller: ControllerParams = field(default_factory=lambda: ControllerParams(
-        selection=(0, 0, 0), frame=ConstraintFrame(origin=(0.8, 0.0, 0.0))))
-    """Everything but S and {C}, which the phases and ``frame`` set."""
+    controller: ControllerParams = field(default_factory=lambda: _required("controller", "3-DOF gains"))
+    """Everything but S and {C}, which the phases and ``frame`` set; required (no preset has 3 DOFs)."""
     start: Start = field(default_factory=Start)
-    strategy: Strategy = field(default_factory=lambda: Strategy(phases=(), force_filter_hz=20.0))
+    strategy: Strategy = field(default_factory=lambda: _required("strategy", "the task's phases"))
+    """The phases (hil/strategy.py); required."""
     limits: TaskLimits = field(default_factory=TaskLimits)
     sim: Arm3PlantParams = field(default_factory=Arm3PlantParams)
     wrist: WristParams = field(default_factory=WristParams)

@@ -45,6 +45,10 @@ def test_task_file_errors_name_the_key(tmp_path):
         load_task("fig11", ["limits.force_max=-1"])
     with pytest.raises(ConfigError, match="no such task"):
         load_task("nope-not-a-task")
+    empty = tmp_path / "e.yaml"
+    empty.write_text("rate_hz: 1000\n")
+    with pytest.raises(ConfigError, match="e.yaml: controller: missing"):
+        load_task(str(empty))
     bad = tmp_path / "t.yaml"
     bad.write_text("strategy: {phases: [{name: a, selection: [1, 0]}]}\n")
     with pytest.raises(ConfigError, match="t.yaml"):
