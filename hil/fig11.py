@@ -38,7 +38,7 @@ import numpy as np
 
 from hybrid_hil.drivers.arm3 import Arm3Geometry, Arm3Kinematics
 from hybrid_hil.drivers.calibration import Calibration
-from hybrid_hil.hil.config import ConfigError, apply_override, build, parse_yaml, to_plain
+from hybrid_hil.drivers.config import ConfigError, apply_override, build, parse_yaml, to_plain
 from hybrid_hil.hil.controller import ConstraintFrame, ControllerParams, HybridController
 from hybrid_hil.hil.strategy import Strategy, StrategyRunner
 from hybrid_hil.sim_node.plant3 import Arm3Plant, Arm3PlantParams

@@ -15,15 +15,16 @@ from hybrid_hil.hil.experiment import (DEFAULT_EXPERIMENT, Experiment, experimen
                                       overrides_to_metadata, shipped_experiments)
 from hybrid_hil.hil.loop import ControlLoop, StopRequest, apply_realtime, install_signal_handlers
 from hybrid_hil.hil.summary import format_table, run_metrics, timing_stats
+from hybrid_hil.logs.taps import frame_tap, truth_recorder
 
 
 def _overrides(args) -> list[str]:
     sets = list(args.set)
     if args.preset:
         sets.append(f"preset={args.preset}")
-    if args.rate:
+    if args.rate is not None:
         sets.append(f"rate_hz={args.rate}")
-    if args.duration:
+    if args.duration is not None:
         sets.append(f"duration_s={args.duration}")
     if args.clock:
         sets.append(f"clock={args.clock}")
@@ -36,27 +37,14 @@ def _overrides(args) -> list[str]:
     return sets
 
 
+EXIT_RECORDING_INCOMPLETE = 4
+"""``hil run``'s exit status when the run completed but its recording did not (messages dropped in a
+wall-clock run, or the file could not be written): 0 completed and recorded, 3 safe stop (wins over 4)."""
+
+
 def _default_out(exp: Experiment) -> str:
+    """``runs/NAME-YYYYmmdd-HHMMSS.mcap``; the recorder makes it unique (``-2``, ``-3``, ... created exclusively)."""
     return str(Path("runs") / f"{exp.name}-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
-
-
-def frame_tap(recorder, stamp):
-    """Every CAN frame, both directions, raw, to the recorder (as can_msgs/Frame)."""
-    put = recorder.put
-
-    def tap(t: float, msg, is_rx: bool) -> None:
-        put("can_rx" if is_rx else "can_tx", stamp(),
-            (msg.arbitration_id, msg.is_remote_frame, msg.is_extended_id, msg.is_error_frame, msg.dlc, msg.data))
-    return tap
-
-
-def truth_recorder(recorder, stamp):
-    put = recorder.put
-
-    def truth(t, out, tau, node) -> None:
-        put("sim_truth", stamp(), ((out.wrist_force_Hx, out.wrist_force_Hy, 0.0, 0.0, 0.0, 0.0),
-                                   (out.q1, out.q2), (out.q1d, out.q2d), tau, out.surface_x, out.in_contact))
-    return truth
 
 
 class StatusLine(threading.Thread):
@@ -66,6 +54,14 @@ class StatusLine(threading.Thread):
         super().__init__(name="hil-status", daemon=True)
         self.loop, self.port, self.recorder, self.quiet = loop, port, recorder, quiet
         self.done = threading.Event()
+
+    def _recording(self) -> str:
+        rec = self.recorder
+        if rec is None:
+            return ""
+        if rec.error is not None:
+            return "REC STOPPED  "
+        return f"rec dropped={rec.dropped}  " if rec.dropped else ""
 
     def run(self) -> None:
         last_diag = 0.0
@@ -83,6 +79,7 @@ class StatusLine(threading.Thread):
                 sys.stderr.write(f"\r t={live['t']:7.3f} s  rate={rate:7.1f} Hz  late={live['late']}  "
                                  f"missed={live['missed']}  F_err={live['f_err']:+7.3f} N  "
                                  f"Y_err={live['x_err'] * 1e3:+7.3f} mm  e2e={self.port.rejected}  "
+                                 f"{self._recording()}"
                                  f"{('fault: ' + fault) if fault else ''}   ")
                 sys.stderr.flush()
             if self.recorder is not None and now - last_diag >= 1.0:
@@ -129,7 +126,7 @@ def main(args) -> int:
         apply_realtime(warn)
 
     recorder = None
-    out_path = None if args.no_record else (args.out or _default_out(exp))
+    out_path = None if args.no_record else (args.out if args.out is not None else _default_out(exp))
     calibration = cal_mod.load(exp.calibration) if exp.calibration else None
     stop = StopRequest()
     rig = None
@@ -144,7 +141,14 @@ def main(args) -> int:
                                                "rate_hz": exp.rate_hz, "clock": exp.clock if not external else "device",
                                                "tare": (f"on ({exp.tare_samples} samples, unloaded hand, before the run)"
                                                         if exp.tare_enabled(external) else "off")})
-            recorder = Recorder(out_path, meta, att).start()
+            # lockstep: the simulated clock waits for the recorder rather than drop (back-pressure);
+            # the default name is made unique, an explicit --out is never overwritten
+            # CAN frames are labelled with the bus's channel (the embedded rig's internal bus: "can0")
+            channel = str((bus_kwargs or {}).get("channel") or "can0")
+            recorder = Recorder(out_path, meta, att, backpressure=exp.clock == "lockstep" and not external,
+                                unique=not args.out, on_error=warn,
+                                frame_ids={"can_rx": channel, "can_tx": channel}).start()
+            out_path = recorder.path
         # --- the bus and the device
         holder = {}
         stamp = lambda: holder["loop"].stamp_ns() if "loop" in holder else time.time_ns()  # noqa: E731
@@ -209,7 +213,10 @@ def main(args) -> int:
         if bus is not None:
             bus.shutdown()
         if recorder is not None:
-            recorder.close()
+            recorder.close(strict=False)   # a failed recording is reported below, the summary still printed
+    incomplete = recorder.incomplete_reason() if recorder is not None else None
+    if incomplete:
+        warn(incomplete)
     windows: dict = {}
     summary = {
         "experiment": exp.name, "preset": exp.preset, "rate_hz": exp.rate_hz,
@@ -220,10 +227,14 @@ def main(args) -> int:
         "speed_x_realtime": (result.sim_s / result.wall_s) if lockstep and result.wall_s > 0 else None,
         "e2e": result.e2e, "counters": result.counters, "events": result.events,
         "recording": out_path, "warnings": warnings,
-        "recorder": {"written": recorder.written, "dropped": recorder.dropped} if recorder is not None else None,
+        "recorder": {"written": recorder.written, "dropped": recorder.dropped, "complete": recorder.complete,
+                     "error": recorder.error, "backpressure_waits": recorder.waits}
+        if recorder is not None else None,
     }
     if args.json:
         print(json.dumps(summary, default=float))
     else:
         print(format_table(summary))
-    return 0 if result.status == "completed" else 3
+    if result.status != "completed":
+        return 3
+    return EXIT_RECORDING_INCOMPLETE if incomplete else 0

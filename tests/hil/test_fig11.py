@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from hybrid_hil.hil.config import ConfigError
+from hybrid_hil.drivers.config import ConfigError
 from hybrid_hil.hil.fig11 import draw_holes, load_task, run_task
 
 

@@ -1,4 +1,4 @@
-"""``hil sim``: the simulated device node as a peer on a bus of its own choosing.
+"""``hil sim``: the simulated device node (sim_node/node.py) as a peer on a bus of its own choosing.
 
     hil sim -i socketcan -c vcan0 --clock lockstep --rate 1000
     hil sim -i socketcan -c vcan0 --config fig9 --out node.mcap
@@ -34,8 +34,8 @@ from pathlib import Path
 
 import yaml
 
-from hybrid_hil.hil.cli import UsageError
-from hybrid_hil.hil.config import ConfigError, apply_override, build, parse_yaml, to_plain
+from hybrid_hil.drivers.errors import UsageError
+from hybrid_hil.drivers.config import ConfigError, apply_override, build, parse_yaml, to_plain
 from hybrid_hil.sim_node.config import SimConfig
 
 RECV_ERRORS_FATAL = 50
@@ -114,8 +114,8 @@ def main(args) -> int:
     node = None
     try:
         if args.out:
-            from hybrid_hil.hil.run import frame_tap, truth_recorder
-            from hybrid_hil.logs.recorder import Recorder, RecorderError, run_description
+            from hybrid_hil.logs.taps import frame_tap, truth_recorder
+            from hybrid_hil.logs.recorder import Recorder, run_description
             Path(args.out).parent.mkdir(parents=True, exist_ok=True)
             effective = yaml.safe_dump(to_plain(sim), sort_keys=False)
             meta, att = run_description(
@@ -124,10 +124,7 @@ def main(args) -> int:
                        "clock": sim.node.clock, "rate_hz": sim.node.rate_hz, "bus": _where(bus_kwargs)})
             att["sim_config.yaml"] = effective.encode()
             channel = str(bus_kwargs.get("channel", "can0"))
-            try:
-                recorder = Recorder(args.out, meta, att, frame_ids={"can_rx": channel, "can_tx": channel}).start()
-            except RecorderError as exc:
-                raise UsageError(str(exc)) from None
+            recorder = Recorder(args.out, meta, att, frame_ids={"can_rx": channel, "can_tx": channel}).start()
         bus = open_bus(None, **bus_kwargs)
         from hybrid_hil.sim_node.node import SimNode
         stamp = time.time_ns
@@ -152,12 +149,16 @@ def main(args) -> int:
             except Exception:  # noqa: BLE001 - closing is best effort; the run is over
                 pass
         if recorder is not None:
-            recorder.close()
+            recorder.close(strict=False)   # a failed recording is reported below; the summary still printed
     if node is not None:
         say(_summary(node, stop["reason"] or failure or "duration reached", recorder, args.out))
     if failure:
         print(f"hil: error: {failure}", file=sys.stderr)
         return 2
+    incomplete = recorder.incomplete_reason() if recorder is not None else None
+    if incomplete:
+        print(f"hil: warning: {incomplete}", file=sys.stderr)
+        return 4   # as hil run: the node served its run, the recording is incomplete
     return 0
 
 
