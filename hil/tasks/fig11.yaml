@@ -15,7 +15,7 @@ controller:
   # joint-space PID (15a): ~15 Hz position servo on each joint (q3: the 0.05 kg m^2 wrist rotor)
   position: {kp: [20000.0, 20000.0, 450.0], ki: [1000.0, 1000.0, 20.0], kd: [300.0, 300.0, 7.0]}
   # 15b: PI with the limiter, and the force-DOF damping (addition 2) per task DOF (N s/m, N s/m, N m s/rad)
-  force: {kp: [3.0, 3.0, 3.0], ki: [240.0, 220.0, 240.0], tau_max: [0.05, 0.5, 0.05], damping: [3000.0, 3000.0, 10.0]}
+  force: {kp: [3.0, 3.0, 3.0], ki: [240.0, 220.0, 240.0], tau_max: [0.07, 0.5, 0.07], damping: [3000.0, 3000.0, 10.0]}
   force_cutoff_hz: 100.0
   damping_crossover_hz: 10.0
   contact_stiffness: 7.9e5        # the wrist (8e5 N/m) in series with the stiff peg contact (1e8 N/m)

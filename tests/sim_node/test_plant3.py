@@ -1,5 +1,4 @@
 """The 3-joint plant with the peg (sim_node/plant3.py): placement, rest, static balance through J^T."""
-import dataclasses
 import math
 
 import pytest
