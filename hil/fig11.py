@@ -99,7 +99,8 @@ class PegTask:
     model_geometry: Arm3Geometry = field(default_factory=Arm3Geometry)
     """The controller's kinematic model (drivers/arm3.py)."""
     controller: ControllerParams = field(default_factory=lambda: _required("controller", "3-DOF gains"))
-    """Everything but S and {C}, which the phases and ``frame`` set; required (no preset has 3 DOFs)."""
+    """Everything but S and {C}, which the phases and ``frame`` set (hil/control's ControllerParams:
+    gains, rig model, stages); required (no shipped preset has 3 DOFs)."""
     start: Start = field(default_factory=Start)
     strategy: Strategy = field(default_factory=lambda: _required("strategy", "the task's phases"))
     """The phases (hil/strategy.py); required."""

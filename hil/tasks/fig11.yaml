@@ -14,18 +14,21 @@ controller:
   rate_hz: 1000
   # joint-space PID (15a): ~15 Hz position servo on each joint (q3: the 0.05 kg m^2 wrist rotor)
   position: {kp: [20000.0, 20000.0, 450.0], ki: [1000.0, 1000.0, 20.0], kd: [300.0, 300.0, 7.0]}
-  # 15b: PI with the limiter, and the force-DOF damping (addition 2) per task DOF (N s/m, N s/m, N m s/rad)
-  force: {kp: [3.0, 3.0, 3.0], ki: [240.0, 220.0, 240.0], tau_max: [0.07, 0.5, 0.07], damping: [3000.0, 3000.0, 10.0]}
-  force_cutoff_hz: 100.0
-  damping_crossover_hz: 10.0
-  contact_stiffness: 7.9e5        # the wrist (8e5 N/m) in series with the stiff peg contact (1e8 N/m)
-  anti_windup: true
-  integral_limit: [20.0, 50.0, 2.0]
-  position_integral_limit: [20.0, 50.0, 2.0]
-  friction_comp: [5.0, 3.5, 0.3]
-  friction_band: [0.01, 0.005, 0.01]
+  # 15b: PI with its limiter (q1, q3: Kfi tau_max = 17 N m/s, the speed of the compliant turn)
+  force: {kp: [3.0, 3.0, 3.0], ki: [240.0, 220.0, 240.0], tau_max: [0.07, 0.5, 0.07]}
   tau_limit: [100.0, 200.0, 10.0]
   cond_max: 1000.0
+  # the controller's model of this rig: the wrist (8e5 N/m) against the stiff peg contact (1e8 N/m),
+  # the 3-joint arm's inertia and friction (sim_node/plant3.py's defaults)
+  model: {wrist_stiffness: 8.0e5, surface_stiffness: 1.0e8, hand_mass: 0.58, arm_mass: 6.5,
+          joint_inertia: [3.5, 7.26, 0.05], I1_coeffs: [], friction: [5.0, 3.5, 0.3],
+          static_friction: [5.75, 4.6, 0.345]}
+  stages:
+    force_filter: {cutoff_hz: 100.0}
+    # the force-DOF damping per task DOF (N s/m, N s/m, N m s/rad)
+    damping: {gain: [3000.0, 3000.0, 10.0], crossover_hz: 10.0}
+    friction_ff: {band: [0.01, 0.005, 0.01]}
+    anti_windup: {integral_limit: [20.0, 50.0, 2.0], position_integral_limit: [20.0, 50.0, 2.0]}
 strategy:
   force_filter_hz: 20.0
   phases:
@@ -81,7 +84,7 @@ strategy:
       accommodation: [400.0, 0.0, 3.0]
       # no Coulomb feed-forward on q1, q3 here: along force DOFs it follows the measured motion
       # (the surface-velocity estimate), a positive feedback that lets Y and theta drift
-      controller: {friction_comp: [0.0, 3.5, 0.0]}
+      controller: {model: {friction: [0.0, 3.5, 0.0]}}
       exits: [{kind: position_above, dof: 0, value: 0.010}]
       timeout_s: 6.0
     # 6. stop at the depth: hold the pose
