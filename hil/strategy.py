@@ -75,7 +75,7 @@ class Phase:
     F_d = force - B xdot (measured task velocity), N s/m and N m s/rad; 0: a plain force setpoint.
     The block is fixed, so B damps the peg's motion itself (a drop into the hole, the touch)."""
     controller: dict[str, Any] = field(default_factory=dict)
-    """Overrides of the task's controller parameters for this phase (e.g. friction_comp)."""
+    """Overrides of the task's controller parameters for this phase (e.g. model.friction)."""
     exits: tuple[ExitCondition, ...] = ()
     timeout_s: float = 5.0
     """Longer than this in the phase: safe stop, recorded with the phase's name."""
