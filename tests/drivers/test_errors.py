@@ -19,6 +19,10 @@ INTERNAL = {
     "hybrid_hil.logs.reader._Bad": "caught inside the reader; each damaged record is counted and reported",
     "hybrid_hil.logs.mcap_format.FormatError": "caught inside the reader: a record that runs past its bounds is "
                                                "counted and reported as damage, never raised to the user",
+    "hybrid_hil.hil.loop.StartupInterrupted": "a signal during start-up: caught by hil run, which ends in the safe "
+                                              "stop (status 'safe_stop: SIGTERM received', exit 3)",
+    "hybrid_hil.hil.scenarios.InjectedFault": "the exception the fault scenarios raise inside the cycle; the loop's "
+                                              "safe stop catches it",
 }
 
 
