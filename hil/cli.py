@@ -91,6 +91,9 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--rerun", action="store_true", help="feed the recorded sensor frames through the controller offline")
     rep.add_argument("--bus", action="store_true", help="replay the recorded frames onto the bus given by -i/-c/-b")
     add_bus_arguments(rep)
+
+    from hybrid_hil.hil.sweep import add_arguments as add_sweep_arguments
+    add_sweep_arguments(sub.add_parser("sweep", help="a parameter study: many lockstep runs on every core or a Ray cluster"))
     return parser
 
 
@@ -116,6 +119,9 @@ def main(argv: list[str] | None = None) -> int:
                 return rerun_main(args)
             from hybrid_hil.logs.replay import main as replay_main
             return replay_main(args)
+        if args.command == "sweep":
+            from hybrid_hil.hil.sweep import main as sweep_main
+            return sweep_main(args)
     except KeyboardInterrupt:
         print("hil: interrupted", file=sys.stderr)
         return 130

@@ -1,0 +1,628 @@
+"""``hil sweep``: a parameter study, each point a lockstep ``hil run``, on every core or on a Ray cluster.
+
+The study (hil/study.py) expands into points, each a list of ``--set`` overrides,
+all validated before anything runs.  A point runs through ``hil run``'s own
+code in the worker (``run_point``: the CLI's parser and ``hil.run.main`` with
+``--json``, in-process), so a row's metrics are exactly those of
+``hil run --json`` with the row's ``overrides``; nothing of the run is
+re-implemented here.  This module only distributes points and collects rows:
+
+- locally, a ``ProcessPoolExecutor`` (forkserver, the stack pre-imported) over
+  the machine's cores; with ``--ray``, the same function as Ray tasks on a
+  cluster (``--ray ADDRESS``) or a local Ray instance, with Ray's scheduling,
+  retries (of a worker that dies) and resource accounting;
+- every finished point is appended at once to ``points.jsonl`` (the journal,
+  exact floats) and ``results.csv``; ``--resume`` skips the points already in
+  the journal, so a killed study continues where it stopped; at the end the
+  table is also written as ``results.parquet`` and the worst case of each
+  metric as ``worst.csv``;
+- a point that crashes is a row with status ``failed`` and its error: the
+  study goes on.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import shlex
+import signal
+import sys
+import time
+from contextlib import redirect_stderr, redirect_stdout
+from pathlib import Path
+from typing import Any, Callable, Iterable, Iterator
+
+from hybrid_hil.hil.study import RESERVED, Point, Study, StudyError, load_study, shipped_studies
+
+JOURNAL = "points.jsonl"
+CSV_FILE = "results.csv"
+PARQUET_FILE = "results.parquet"
+WORST_FILE = "worst.csv"
+STUDY_FILE = "study.json"
+RECORDINGS = "recordings"
+# metrics where a smaller value is the worse one; every other metric: larger is worse
+_LOWER_IS_WORSE = ("_fraction", "speed_x_realtime")
+
+
+# ------------------------------------------------------------------------------------- one point
+def task_of(study: Study, point: Point, out_dir: Path | None) -> dict[str, Any]:
+    """What a worker needs to run one point: plain data (pickles to a process or a Ray task)."""
+    recording = None
+    if study.record != "none" and out_dir is not None:
+        recording = str((out_dir / RECORDINGS / f"point-{point.index:05d}.mcap").resolve())
+    return {"index": point.index, "values": dict(point.values), "experiment": study.experiment,
+            "overrides": list(point.overrides), "recording": recording, "record": study.record,
+            "bounds": {k: list(v) for k, v in study.bounds.items()}}
+
+
+def run_argv(experiment: str, overrides: Iterable[str], recording: str | None) -> list[str]:
+    """The ``hil`` command line of one point (what a user types to reproduce a row)."""
+    argv = ["run", experiment, "--json", "--quiet"]
+    for s in overrides:
+        argv += ["--set", s]
+    argv += ["--out", recording] if recording else ["--no-record"]
+    return argv
+
+
+def check_bounds(values: dict[str, Any], bounds: dict[str, Any]) -> list[str]:
+    """The bounds a row misses, as 'metric=value > max' texts (a metric not computed misses its bound)."""
+    out = []
+    for metric, (lo, hi) in bounds.items():
+        v = values.get(metric)
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or math.isnan(v):
+            out.append(f"{metric} not computed")
+        elif v > hi:
+            out.append(f"{metric}={v:.4g} > {hi:g}")
+        elif v < lo:
+            out.append(f"{metric}={v:.4g} < {lo:g}")
+    return out
+
+
+def run_point(task: dict[str, Any]) -> dict[str, Any]:
+    """Run one point as ``hil run --json`` does, in this process; the row of the results table.
+
+    Never raises: a point that crashes (or whose config fails in the worker) is a row with
+    status ``failed`` and the error's first line.
+    """
+    from hybrid_hil.hil import run as run_mod
+    from hybrid_hil.hil.cli import build_parser
+
+    row: dict[str, Any] = {"point": task["index"], **task["values"]}
+    recording = task.get("recording")
+    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)} if _main_thread() else {}
+    out, err = io.StringIO(), io.StringIO()
+    t0 = time.perf_counter()
+    try:
+        if recording:
+            Path(recording).parent.mkdir(parents=True, exist_ok=True)
+        args = build_parser().parse_args(run_argv(task["experiment"], task["overrides"], recording))
+        with redirect_stdout(out), redirect_stderr(err):
+            rc = run_mod.main(args)
+        summary = json.loads(out.getvalue())
+    except SystemExit as exc:   # argparse
+        summary, rc = None, exc.code
+        error = (err.getvalue().strip().splitlines() or [f"exit {exc.code}"])[-1]
+    except BaseException as exc:  # noqa: BLE001 - a crashing point is a row, never the end of the study
+        if isinstance(exc, KeyboardInterrupt):
+            raise
+        summary, rc = None, None
+        text = str(exc).strip().splitlines()
+        error = f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
+    finally:
+        for s, h in saved.items():
+            if h is not None:
+                signal.signal(s, h)
+    row["wall_s"] = time.perf_counter() - t0
+    if summary is None:
+        row.update(status="failed", reason=error, within_bounds=False, violations="")
+        if recording and task["record"] == "failures" and Path(recording).exists():
+            row["recording"] = recording
+        row["overrides"] = shlex.join(task["overrides"])
+        return row
+    status = summary["status"]
+    if status == "completed":
+        row["status"], row["reason"] = "completed", ""
+    else:
+        kind, _, reason = status.partition(":")
+        row["status"], row["reason"] = ("safe_stop" if kind == "safe_stop" else kind), reason.strip()
+    row["exit"] = rc
+    row["cycles"] = summary.get("cycles")
+    row["speed_x_realtime"] = summary.get("speed_x_realtime")
+    metrics = dict(summary.get("metrics") or {})
+    if "error" in metrics:
+        row["metric_error"] = str(metrics.pop("error"))
+    row.update(metrics)
+    row.update(summary.get("timing") or {})
+    missed = check_bounds({**metrics, **(summary.get("timing") or {})}, task["bounds"])
+    row["within_bounds"] = not missed
+    row["violations"] = "; ".join(missed)
+    if recording:
+        keep = task["record"] == "all" or row["status"] != "completed" or missed
+        if keep:
+            row["recording"] = recording
+        else:
+            try:
+                Path(recording).unlink()
+            except OSError:
+                pass
+    row["overrides"] = shlex.join(task["overrides"])
+    return row
+
+
+def _main_thread() -> bool:
+    import threading
+    return threading.current_thread() is threading.main_thread()
+
+
+def _worker_init() -> None:
+    # Ctrl-C reaches the whole process group: the parent decides, a worker's point safe-stops
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+# ------------------------------------------------------------------------------------- executors
+def run_local(tasks: list[dict], workers: int) -> Iterator[dict]:
+    """Rows as points finish, from a process pool of `workers` processes."""
+    import multiprocessing
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(["hybrid_hil.hil.run", "hybrid_hil.hil.cli", "hybrid_hil.hil.sweep"])
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
+    try:
+        pending = {pool.submit(run_point, t): t for t in tasks}
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                task = pending.pop(fut)
+                try:
+                    yield fut.result()
+                except Exception as exc:  # noqa: BLE001 - the worker process died (BrokenProcessPool ...)
+                    yield _failed_row(task, exc)
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def run_ray(tasks: list[dict], address: str, workers: int | None) -> Iterator[dict]:
+    """Rows as points finish, from Ray tasks: on the cluster at `address`, or a local instance ('local')."""
+    try:
+        import ray
+    except ImportError:
+        raise StudyError("--ray needs Ray: pip install 'hybrid-hil[ray]' (or pip install ray)") from None
+    started = not ray.is_initialized()
+    if started:
+        kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False, "configure_logging": False}
+        if address == "local":
+            kwargs["address"] = "local"
+            if workers:
+                kwargs["num_cpus"] = workers
+        else:
+            kwargs["address"] = address
+        try:
+            ray.init(**kwargs)
+        except Exception as exc:  # noqa: BLE001 - ConnectionError, RuntimeError, ...
+            raise StudyError(f"--ray {address}: cannot start or reach a Ray cluster: "
+                             f"{(str(exc).strip().splitlines() or [type(exc).__name__])[0]}") from None
+    remote = ray.remote(num_cpus=1, max_retries=2)(run_point)
+    refs = {remote.remote(t): t for t in tasks}
+    try:
+        pending = list(refs)
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            for ref in done:
+                task = refs.pop(ref)
+                try:
+                    yield ray.get(ref)
+                except Exception as exc:  # noqa: BLE001 - a task whose worker died past its retries
+                    yield _failed_row(task, exc)
+    finally:
+        for ref in refs:
+            ray.cancel(ref, force=True)
+        if started:
+            ray.shutdown()
+
+
+def _failed_row(task: dict, exc: BaseException) -> dict:
+    text = (str(exc).strip().splitlines() or [""])[0]
+    return {"point": task["index"], **task["values"], "wall_s": float("nan"), "status": "failed",
+            "reason": f"{type(exc).__name__}: {text}".rstrip(": "), "within_bounds": False, "violations": "",
+            "overrides": shlex.join(task["overrides"])}
+
+
+# ------------------------------------------------------------------------------------- results
+class Results:
+    """The study's folder: the journal (truth, exact floats), the CSV appended per row, Parquet at the end."""
+
+    def __init__(self, out_dir: Path, study: Study, resume: bool) -> None:
+        self.dir = out_dir
+        self.study = study
+        self.rows: list[dict] = []
+        self.torn = 0
+        journal = out_dir / JOURNAL
+        meta = out_dir / STUDY_FILE
+        if journal.exists() and journal.stat().st_size and not resume:
+            raise StudyError(f"{out_dir}: holds the results of a study ({JOURNAL}); pass --resume to continue it "
+                             f"or --out another folder")
+        if resume and meta.exists():
+            try:
+                old = json.loads(meta.read_text())
+            except (OSError, ValueError):
+                old = {}
+            if old.get("fingerprint") not in (None, study.fingerprint):
+                raise StudyError(f"{out_dir}: holds another study (its experiment, set or record differ from "
+                                 f"{study.source}'s); --out another folder")
+        out_dir.mkdir(parents=True, exist_ok=True)
+        if resume and journal.exists():
+            self.rows = list(self._read_journal(journal))
+            if self.torn:   # drop the torn line(s), so the next row starts on a line of its own
+                tmp = out_dir / (JOURNAL + ".tmp")
+                tmp.write_text("".join(self._good_lines), encoding="utf-8")
+                os.replace(tmp, journal)
+        meta.write_text(json.dumps({"study": study.source, "experiment": study.experiment,
+                                    "fixed": list(study.fixed), "record": study.record,
+                                    "axes": [a.name for a in study.axes], "points": len(study.points),
+                                    "fingerprint": study.fingerprint}, indent=1))
+        self._journal = open(journal, "a", encoding="utf-8")
+        self.columns: list[str] = []
+        self._rewrite_csv()
+
+    def _read_journal(self, path: Path) -> Iterator[dict]:
+        keys = {p.key for p in self.study.points}
+        self._good_lines: list[str] = []
+        with open(path, encoding="utf-8") as fh:
+            for line in fh:
+                try:
+                    row = json.loads(line)
+                except ValueError:   # a line torn by a kill: that point runs again
+                    self.torn += 1
+                    continue
+                self._good_lines.append(line if line.endswith("\n") else line + "\n")
+                if isinstance(row, dict) and row.get("overrides") in keys:
+                    yield row
+
+    @property
+    def done_keys(self) -> set[str]:
+        return {r["overrides"] for r in self.rows}
+
+    def _column_order(self, rows: list[dict]) -> list[str]:
+        head = ["point", *self.study.columns, "status", "within_bounds", "reason", "violations", "wall_s", "exit",
+                "cycles", "speed_x_realtime", "metric_error"]
+        tail = ["recording", "overrides"]
+        cols = [c for c in head]
+        for r in rows:
+            for k in r:
+                if k not in cols and k not in tail:
+                    cols.append(k)
+        return cols + tail
+
+    def _rewrite_csv(self) -> None:
+        self.columns = self._column_order(self.rows)
+        tmp = self.dir / (CSV_FILE + ".tmp")
+        with open(tmp, "w", newline="", encoding="utf-8") as fh:
+            w = csv.DictWriter(fh, fieldnames=self.columns, extrasaction="ignore")
+            w.writeheader()
+            for r in sorted(self.rows, key=lambda r: r["point"]):
+                w.writerow(_csv_row(r))
+        os.replace(tmp, self.dir / CSV_FILE)
+
+    def add(self, row: dict) -> None:
+        self.rows.append(row)
+        self._journal.write(json.dumps(row, default=float) + "\n")
+        self._journal.flush()
+        os.fsync(self._journal.fileno())
+        if set(row) - set(self.columns):
+            self._rewrite_csv()
+        else:
+            with open(self.dir / CSV_FILE, "a", newline="", encoding="utf-8") as fh:
+                csv.DictWriter(fh, fieldnames=self.columns, extrasaction="ignore").writerow(_csv_row(row))
+
+    def close(self) -> list[str]:
+        """Sorted CSV, Parquet and the worst cases; warnings (as lines) about what could not be written."""
+        self._journal.close()
+        self._rewrite_csv()
+        notes = []
+        try:
+            write_parquet(self.dir / PARQUET_FILE, self.ordered_rows(), self.columns)
+        except ImportError:
+            notes.append(f"{PARQUET_FILE} not written: it needs pyarrow (pip install 'hybrid-hil[sweep]')")
+        worst = worst_cases(self.rows, metric_columns(self.rows, self.study))
+        with open(self.dir / WORST_FILE, "w", newline="", encoding="utf-8") as fh:
+            w = csv.writer(fh)
+            w.writerow(["metric", "worst", "direction", "point", *self.study.columns])
+            for m, (v, direction, r) in worst.items():
+                w.writerow([m, repr(v), direction, r["point"], *[r.get(c, "") for c in self.study.columns]])
+        return notes
+
+    def ordered_rows(self) -> list[dict]:
+        return sorted(self.rows, key=lambda r: r["point"])
+
+
+def _csv_row(row: dict) -> dict:
+    return {k: (repr(v) if isinstance(v, float) else v) for k, v in row.items()}
+
+
+def write_parquet(path: Path, rows: list[dict], columns: list[str]) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    data = {}
+    for c in columns:
+        values = [r.get(c) for r in rows]
+        try:
+            data[c] = pa.array(values)
+        except (pa.ArrowInvalid, pa.ArrowTypeError):   # a column of mixed types: as text
+            data[c] = pa.array([None if v is None else str(v) for v in values])
+    pq.write_table(pa.table(data), path)
+
+
+def read_rows(out_dir: Path) -> list[dict]:
+    """The rows of a study folder (from its journal), for --plot and tests."""
+    path = out_dir / JOURNAL
+    if not path.is_file():
+        raise StudyError(f"{out_dir}: no study results here (no {JOURNAL})")
+    rows = []
+    with open(path, encoding="utf-8") as fh:
+        for line in fh:
+            try:
+                rows.append(json.loads(line))
+            except ValueError:
+                continue
+    return sorted(rows, key=lambda r: r["point"])
+
+
+def metric_columns(rows: list[dict], study: Study | None) -> list[str]:
+    skip = set(RESERVED) | {"exit"} | (set(study.columns) if study else set())
+    cols: list[str] = []
+    for r in rows:
+        for k, v in r.items():
+            if k not in skip and k not in cols and isinstance(v, (int, float)) and not isinstance(v, bool):
+                cols.append(k)
+    return cols
+
+
+def lower_is_worse(metric: str) -> bool:
+    return metric.endswith(_LOWER_IS_WORSE)
+
+
+def worst_cases(rows: list[dict], metrics: list[str]) -> dict[str, tuple[float, str, dict]]:
+    """metric -> (worst value, 'max' or 'min', its row), over the rows that ran."""
+    out = {}
+    for m in metrics:
+        best = None
+        low = lower_is_worse(m)
+        for r in rows:
+            v = r.get(m)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or math.isnan(v):
+                continue
+            if best is None or (v < best[0] if low else v > best[0]):
+                best = (float(v), r)
+        if best is not None:
+            out[m] = (best[0], "min" if low else "max", best[1])
+    return out
+
+
+# ------------------------------------------------------------------------------------- progress
+class Progress:
+    """One line on stderr: points done, failures, rate and ETA (\\r-updated on a terminal)."""
+
+    def __init__(self, total: int, skipped: int, quiet: bool, stream=None) -> None:
+        self.total, self.skipped = total, skipped
+        self.done = self.failed = self.out_of_bounds = 0
+        self.t0 = time.perf_counter()
+        self.stream = stream or sys.stderr
+        self.quiet = quiet
+        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self._last = 0.0
+
+    def update(self, row: dict) -> None:
+        self.done += 1
+        if row["status"] != "completed":
+            self.failed += 1
+        elif not row.get("within_bounds", True):
+            self.out_of_bounds += 1
+        now = time.perf_counter()
+        if not self.quiet and (self.tty or now - self._last >= 5.0 or self.done + self.skipped == self.total):
+            self._last = now
+            self._write(now)
+
+    def _write(self, now: float) -> None:
+        elapsed = now - self.t0
+        left = self.total - self.skipped - self.done
+        eta = elapsed / self.done * left if self.done else float("nan")
+        text = (f"sweep: {self.skipped + self.done}/{self.total} points"
+                f"{f' ({self.skipped} resumed)' if self.skipped else ''}, {self.failed} failed, "
+                f"{self.out_of_bounds} out of bounds, {elapsed:.0f} s, ETA {_duration(eta)}")
+        self.stream.write(("\r" + text + "   ") if self.tty else (text + "\n"))
+        self.stream.flush()
+
+    def finish(self) -> None:
+        if not self.quiet and self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _duration(s: float) -> str:
+    if not math.isfinite(s):
+        return "--"
+    s = int(round(s))
+    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
+
+
+# ------------------------------------------------------------------------------------- the study
+def run_study(study: Study, out_dir: Path, *, workers: int | None = None, ray_address: str | None = None,
+              resume: bool = False, quiet: bool = False,
+              executor: Callable[[list[dict]], Iterator[dict]] | None = None) -> Results:
+    """Run every point not yet in `out_dir`'s table; return the results (closed: CSV, Parquet, worst)."""
+    results = Results(out_dir, study, resume)
+    done = results.done_keys
+    todo = [p for p in study.points if p.key not in done]
+    tasks = [task_of(study, p, out_dir) for p in todo]
+    n_workers = max(1, min(workers or _cores(), len(tasks) or 1))
+    progress = Progress(len(study.points), len(study.points) - len(todo), quiet)
+    if results.torn and not quiet:
+        print(f"hil: warning: {results.torn} torn row(s) in {JOURNAL} dropped: those points run again", file=sys.stderr)
+    if not quiet:
+        where = f"Ray ({ray_address})" if ray_address else f"{n_workers} local worker(s)"
+        print(f"hil: sweep {study.name}: {len(study.points)} points of {Path(study.experiment).name}, "
+              f"{len(todo)} to run on {where}; results in {out_dir}", file=sys.stderr)
+    if executor is None:
+        executor = ((lambda ts: run_ray(ts, ray_address, workers)) if ray_address
+                    else (lambda ts: run_local(ts, n_workers)))
+    previous = signal.getsignal(signal.SIGTERM) if _main_thread() else None
+
+    def on_term(signum, frame):  # noqa: ARG001 - SIGTERM ends the study like Ctrl-C: table flushed
+        raise KeyboardInterrupt
+    if previous is not None:
+        signal.signal(signal.SIGTERM, on_term)
+    try:
+        if tasks:
+            for row in executor(tasks):
+                results.add(row)
+                progress.update(row)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+        progress.finish()
+        notes = results.close()
+        for n in notes:
+            if not quiet:
+                print(f"hil: warning: {n}", file=sys.stderr)
+    return results
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def format_report(results: Results, by: str | None = None) -> str:
+    rows = results.ordered_rows()
+    study = results.study
+    n = len(rows)
+    completed = sum(r["status"] == "completed" for r in rows)
+    stops = sum(r["status"] == "safe_stop" for r in rows)
+    failed = sum(r["status"] == "failed" for r in rows)
+    oob = sum(r["status"] == "completed" and not r.get("within_bounds", True) for r in rows)
+    lines = [f"  study      {study.name} ({Path(study.experiment).name}): {n}/{len(study.points)} points",
+             f"  completed  {completed}   safe stops {stops}   failed {failed}   out of bounds {oob}"]
+    groups: list[tuple[str, list[dict]]] = [("", rows)]
+    if by:
+        keys = []
+        for r in rows:
+            if r.get(by) not in keys:
+                keys.append(r.get(by))
+        groups = [(f"{by}={k}", [r for r in rows if r.get(by) == k]) for k in keys]
+    metrics = metric_columns(rows, study)
+    for label, grp in groups:
+        worst = worst_cases(grp, metrics)
+        if not worst:
+            continue
+        lines.append(f"  worst case{' at ' + label if label else ''}:")
+        width = max(len(m) for m in worst)
+        for m, (v, direction, r) in worst.items():
+            where = ", ".join(f"{c}={r.get(c)}" for c in study.columns if c != by)
+            lines.append(f"    {m:<{width}}  {v:<12.5g} ({direction}) point {r['point']}: {where}")
+    bad = [r for r in rows if r["status"] != "completed"][:5]
+    for r in bad:
+        lines.append(f"  point {r['point']} {r['status']}: {r.get('reason', '')}")
+    lines.append(f"  table      {results.dir / CSV_FILE}"
+                 f"{' and ' + PARQUET_FILE if (results.dir / PARQUET_FILE).exists() else ''}")
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------------- command
+def default_out(study: Study) -> Path:
+    return Path("runs") / f"sweep-{study.name}"
+
+
+def main(args) -> int:
+    if args.list:
+        for name, desc in shipped_studies().items():
+            print(f"{name:20s} {desc}")
+        return 0
+    if args.workers is not None and args.workers < 1:
+        raise StudyError(f"--workers: expected a number >= 1, got {args.workers}")
+    if args.study is None and args.ray and (args.ray.endswith((".yaml", ".yml")) or args.ray in shipped_studies()):
+        args.study, args.ray = args.ray, "local"   # `hil sweep --ray STUDY`: the study, on a local instance
+    if args.study is None:
+        if args.plot and args.out:
+            return _plot(args, Path(args.out), None)
+        raise StudyError("sweep: name a study (a YAML file or a shipped study, see --list), or --plot METRIC --out DIR")
+    study = load_study(args.study, args.set, experiment=args.experiment)
+    out_dir = Path(args.out) if args.out else default_out(study)
+    if args.dry_run:
+        for p in study.points:
+            print(f"{p.index:5d}  " + " ".join(f"--set {s}" for s in p.overrides))
+        print(f"hil: sweep {study.name}: {len(study.points)} points, all valid", file=sys.stderr)
+        return 0
+    if args.plot and not args.resume and (out_dir / JOURNAL).exists() and _complete(out_dir, study):
+        return _plot(args, out_dir, study)   # the study has run: only draw
+    try:
+        results = run_study(study, out_dir, workers=args.workers, ray_address=args.ray, resume=args.resume,
+                            quiet=args.quiet or args.json)
+    except KeyboardInterrupt:
+        print(f"hil: sweep interrupted: the finished points are in {out_dir}; --resume continues", file=sys.stderr)
+        return 130
+    if args.json:
+        worst = worst_cases(results.rows, metric_columns(results.rows, study))
+        print(json.dumps({"study": study.name, "points": len(study.points), "rows": results.ordered_rows(),
+                          "worst": {m: {"value": v, "direction": d, "point": r["point"]}
+                                    for m, (v, d, r) in worst.items()}}, default=float))
+    else:
+        print(format_report(results, by=args.by))
+    if args.plot:
+        _plot(args, out_dir, study)
+    return 0 if all(r["status"] == "completed" and r.get("within_bounds", True) for r in results.rows) else 3
+
+
+def _complete(out_dir: Path, study: Study) -> bool:
+    keys = {r.get("overrides") for r in read_rows(out_dir)}
+    return all(p.key in keys for p in study.points)
+
+
+def _plot(args, out_dir: Path, study: Study | None) -> int:
+    from hybrid_hil.hil.sweep_plot import plot_metric
+    rows = read_rows(out_dir)
+    if study is not None:
+        axes = study.columns
+        logs = {a.name for a in study.axes if a.log}
+    else:
+        meta = json.loads((out_dir / STUDY_FILE).read_text()) if (out_dir / STUDY_FILE).exists() else {}
+        axes, logs = list(meta.get("axes") or []), set()
+    path = plot_metric(rows, args.plot, axes, x=args.x, y=args.y, log_axes=logs,
+                       out=Path(args.plot_file) if args.plot_file else None, out_dir=out_dir, agg=args.agg)
+    print(f"hil: sweep: plot written to {path}", file=sys.stderr)
+    return 0
+
+
+def add_arguments(parser) -> None:
+    """The ``hil sweep`` options (hil/cli.py adds the subparser)."""
+    parser.add_argument("study", nargs="?", default=None, help="a study YAML file or a shipped study (see --list)")
+    parser.add_argument("--list", action="store_true", help="list the shipped studies and exit")
+    parser.add_argument("--workers", type=int, help="local worker processes (default: every core); with --ray: "
+                                                    "the local Ray instance's CPUs")
+    parser.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                        help="run the points as Ray tasks: on the cluster at ADDRESS (auto, host:port, "
+                             "ray://host:10001), or alone: a local Ray instance")
+    parser.add_argument("--out", help="results folder (default runs/sweep-<study>)")
+    parser.add_argument("--resume", action="store_true", help="continue the study in --out: skip its finished points")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE",
+                        help="override a config key of every point (repeatable)")
+    parser.add_argument("--experiment", help="run the study on this experiment instead of the study's own")
+    parser.add_argument("--dry-run", action="store_true", help="validate and print the points' overrides; run nothing")
+    parser.add_argument("--by", metavar="AXIS", help="report the worst cases per value of this axis")
+    parser.add_argument("--plot", metavar="METRIC", help="draw METRIC over one or two axes (PNG)")
+    parser.add_argument("--x", metavar="AXIS", help="plot: the x axis (default: the study's first axis)")
+    parser.add_argument("--y", metavar="AXIS", help="plot: a second axis: a heat map")
+    parser.add_argument("--agg", choices=("worst", "median", "mean"), default="worst",
+                        help="plot: how the points of the other axes combine (default worst)")
+    parser.add_argument("--plot-file", metavar="PNG", help="plot: the file (default <out>/<metric>-<x>[-<y>].png)")
+    parser.add_argument("--json", action="store_true", help="print the rows and worst cases as one JSON object")
+    parser.add_argument("--quiet", action="store_true", help="no progress line")
+
+
+__all__ = ["run_point", "run_study", "run_local", "run_ray", "Results", "read_rows", "worst_cases", "check_bounds",
+           "load_study", "StudyError", "main", "add_arguments"]
