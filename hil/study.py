@@ -27,7 +27,8 @@ column (default: the key).
 ``load_study`` expands the points and validates every one by loading the experiment with
 its overrides (``load_experiment``, a few ms per point) before anything runs: an unknown key,
 an empty axis or an impossible value is one ``StudyError`` line naming the study, the axis or
-point, and the experiment's own message.
+point, and the experiment's own message.  Every point must be a lockstep run on the embedded
+rig: points share the cores, and only lockstep results do not depend on that.
 """
 from __future__ import annotations
 
@@ -182,10 +183,11 @@ def _range_values(spec: Any, where: str) -> tuple[list[Any], bool]:
         if spacing == "log":
             if start <= 0 or stop <= 0:
                 raise StudyError(f"{where}.range: a log range needs start and stop > 0, got {start:g}, {stop:g}")
-            vals = [float(v) for v in np.geomspace(start, stop, num)]
+            # 12 significant digits: 2.0, not 1.9999999999999998 (the table's value is the one that ran)
+            vals = [float(f"{v:.12g}") for v in np.geomspace(start, stop, num)]
             vals[0], vals[-1] = float(start), float(stop)
             return vals, True
-        vals = [float(v) for v in np.linspace(start, stop, num)]
+        vals = [float(f"{v:.12g}") for v in np.linspace(start, stop, num)]
         ints = all(isinstance(x, int) and not isinstance(x, bool) for x in (spec["start"], spec["stop"]))
         return (_integral(vals) if ints else vals), False
     step = _number(spec["step"], f"{where}.range.step")
@@ -491,9 +493,19 @@ def _build_study(text: str, source: str, folder: Path | None, extra_sets: list[s
             raise StudyError(f"{source}: point {i} repeats point {seen[p.key]} ({_describe(vals)})")
         seen[p.key] = i
         points.append(p)
+    def lockstep(exp, where: str) -> None:
+        # points run side by side on shared cores: only the lockstep rig's results do not depend on that
+        if exp.clock != "lockstep":
+            raise StudyError(f"{source}: {where}: clock: {exp.clock!r}: a sweep runs lockstep points on the embedded "
+                             f"rig (set clock=lockstep)")
+        if exp.bus.interface:
+            raise StudyError(f"{source}: {where}: bus.interface: {exp.bus.interface!r}: a sweep runs on the embedded "
+                             f"rig, not on a bus")
+    lockstep(base, "set")
     if validate:
         for p in points:
-            load(list(p.overrides), f"point {p.index} ({_describe(p.values)})")
+            where = f"point {p.index} ({_describe(p.values)})"
+            lockstep(load(list(p.overrides), where), where)
     fp = hashlib.sha256(json.dumps({"experiment": exp_text, "fixed": fixed, "record": record},
                                    sort_keys=True).encode()).hexdigest()[:16]
     desc = str(data.get("description") or "").strip()

@@ -261,7 +261,8 @@ class Results:
                 os.replace(tmp, journal)
         meta.write_text(json.dumps({"study": study.source, "experiment": study.experiment,
                                     "fixed": list(study.fixed), "record": study.record,
-                                    "axes": [a.name for a in study.axes], "points": len(study.points),
+                                    "axes": study.columns, "log_axes": [a.name for a in study.axes if a.log],
+                                    "points": len(study.points),
                                     "fingerprint": study.fingerprint}, indent=1))
         self._journal = open(journal, "a", encoding="utf-8")
         self.columns: list[str] = []
@@ -591,7 +592,7 @@ def _plot(args, out_dir: Path, study: Study | None) -> int:
         logs = {a.name for a in study.axes if a.log}
     else:
         meta = json.loads((out_dir / STUDY_FILE).read_text()) if (out_dir / STUDY_FILE).exists() else {}
-        axes, logs = list(meta.get("axes") or []), set()
+        axes, logs = list(meta.get("axes") or []), set(meta.get("log_axes") or [])
     path = plot_metric(rows, args.plot, axes, x=args.x, y=args.y, log_axes=logs,
                        out=Path(args.plot_file) if args.plot_file else None, out_dir=out_dir, agg=args.agg)
     print(f"hil: sweep: plot written to {path}", file=sys.stderr)

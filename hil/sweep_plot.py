@@ -95,8 +95,8 @@ def plot_metric(rows: list[dict], metric: str, axes: list[str], *, x: str | None
                 for i in range(len(xs)):
                     ax.text(i, j, f"{z[j, i]:.3g}", ha="center", va="center", fontsize=7,
                             color="w" if z[j, i] < np.nanmean(z) else "k")
-            ax.set_xticks(range(len(xs)), [f"{v:g}" if _num(v) else str(v) for v in xs])
-            ax.set_yticks(range(len(ys)), [f"{v:g}" if _num(v) else str(v) for v in ys])
+            ax.set_xticks(range(len(xs)), [f"{v:.4g}" if _num(v) else str(v) for v in xs])
+            ax.set_yticks(range(len(ys)), [f"{v:.4g}" if _num(v) else str(v) for v in ys])
         else:   # not a grid (random samples): every point where it was sampled
             if not (numeric_x and all(_num(v) for v in ys)):
                 raise StudyError(f"--plot: {x} x {y} is neither a grid nor numeric: cannot draw it")

@@ -88,6 +88,7 @@ def test_shipped_studies_are_valid_for_every_point():
     ("experiment: fig7\nrecord: some\naxes: [{key: rate_hz, values: [500]}]", "record: 'some'"),
     ("experiment: fig7\naxes: [{key: rate_hz, random: {low: 100, high: 900, n: 3}}]", "needs seed"),
     ("experiment: fig7\naxes: [{key: status, values: [1]}]", "'status' is a column"),
+    ("experiment: fig7\naxes: [{key: clock, values: [lockstep, wall]}]", "point 1 (clock=wall): clock: 'wall'"),
 ])
 def test_a_bad_study_fails_at_load_with_one_line_naming_it(tmp_path, capsys, body, named):
     path = write(tmp_path, body)
