@@ -1,4 +1,4 @@
-"""The ``hil`` command: run, sim, calibrate, replay.
+"""The ``hil`` command: run, sim, calibrate, replay, sweep.
 
 Each subcommand's work lives in its own module and is imported only when
 that subcommand runs, so ``hil --help`` stays instant.  Every anticipated
@@ -92,8 +92,29 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--bus", action="store_true", help="replay the recorded frames onto the bus given by -i/-c/-b")
     add_bus_arguments(rep)
 
-    from hybrid_hil.hil.sweep import add_arguments as add_sweep_arguments
-    add_sweep_arguments(sub.add_parser("sweep", help="a parameter study: many lockstep runs on every core or a Ray cluster"))
+    sw = sub.add_parser("sweep", help="a parameter study: many lockstep runs on every core or a Ray cluster")
+    sw.add_argument("study", nargs="?", default=None, help="a study YAML file or a shipped study (see --list)")
+    sw.add_argument("--list", action="store_true", help="list the shipped studies and exit")
+    sw.add_argument("--workers", type=int, help="local worker processes (default: every core); with --ray: "
+                                                "the local Ray instance's CPUs")
+    sw.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                    help="run the points as Ray tasks: on the cluster at ADDRESS (auto, host:port, "
+                         "ray://host:10001), or alone: a local Ray instance")
+    sw.add_argument("--out", help="results folder (default runs/sweep-<study>)")
+    sw.add_argument("--resume", action="store_true", help="continue the study in --out: skip its finished points")
+    sw.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE",
+                    help="override a config key of every point (repeatable)")
+    sw.add_argument("--experiment", help="run the study on this experiment instead of the study's own")
+    sw.add_argument("--dry-run", action="store_true", help="validate and print the points' overrides; run nothing")
+    sw.add_argument("--by", metavar="AXIS", help="report the worst cases per value of this axis")
+    sw.add_argument("--plot", metavar="METRIC", help="draw METRIC over one or two axes (PNG)")
+    sw.add_argument("--x", metavar="AXIS", help="plot: the x axis (default: the study's first axis)")
+    sw.add_argument("--y", metavar="AXIS", help="plot: a second axis: a heat map")
+    sw.add_argument("--agg", choices=("worst", "median", "mean"), default="worst",
+                    help="plot: how the points of the other axes combine (default worst)")
+    sw.add_argument("--plot-file", metavar="PNG", help="plot: the file (default <out>/<metric>-<x>[-<y>].png)")
+    sw.add_argument("--json", action="store_true", help="print the rows and worst cases as one JSON object")
+    sw.add_argument("--quiet", action="store_true", help="no progress line")
     return parser
 
 

@@ -599,31 +599,5 @@ def _plot(args, out_dir: Path, study: Study | None) -> int:
     return 0
 
 
-def add_arguments(parser) -> None:
-    """The ``hil sweep`` options (hil/cli.py adds the subparser)."""
-    parser.add_argument("study", nargs="?", default=None, help="a study YAML file or a shipped study (see --list)")
-    parser.add_argument("--list", action="store_true", help="list the shipped studies and exit")
-    parser.add_argument("--workers", type=int, help="local worker processes (default: every core); with --ray: "
-                                                    "the local Ray instance's CPUs")
-    parser.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
-                        help="run the points as Ray tasks: on the cluster at ADDRESS (auto, host:port, "
-                             "ray://host:10001), or alone: a local Ray instance")
-    parser.add_argument("--out", help="results folder (default runs/sweep-<study>)")
-    parser.add_argument("--resume", action="store_true", help="continue the study in --out: skip its finished points")
-    parser.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE",
-                        help="override a config key of every point (repeatable)")
-    parser.add_argument("--experiment", help="run the study on this experiment instead of the study's own")
-    parser.add_argument("--dry-run", action="store_true", help="validate and print the points' overrides; run nothing")
-    parser.add_argument("--by", metavar="AXIS", help="report the worst cases per value of this axis")
-    parser.add_argument("--plot", metavar="METRIC", help="draw METRIC over one or two axes (PNG)")
-    parser.add_argument("--x", metavar="AXIS", help="plot: the x axis (default: the study's first axis)")
-    parser.add_argument("--y", metavar="AXIS", help="plot: a second axis: a heat map")
-    parser.add_argument("--agg", choices=("worst", "median", "mean"), default="worst",
-                        help="plot: how the points of the other axes combine (default worst)")
-    parser.add_argument("--plot-file", metavar="PNG", help="plot: the file (default <out>/<metric>-<x>[-<y>].png)")
-    parser.add_argument("--json", action="store_true", help="print the rows and worst cases as one JSON object")
-    parser.add_argument("--quiet", action="store_true", help="no progress line")
-
-
 __all__ = ["run_point", "run_study", "run_local", "run_ray", "Results", "read_rows", "worst_cases", "check_bounds",
-           "load_study", "StudyError", "main", "add_arguments"]
+           "load_study", "StudyError", "main"]
