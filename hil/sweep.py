@@ -432,7 +432,7 @@ class Progress:
         left = self.total - self.skipped - self.done
         eta = elapsed / self.done * left if self.done else float("nan")
         text = (f"sweep: {self.skipped + self.done}/{self.total} points"
-                f"{f' ({self.skipped} resumed)' if self.skipped else ''}, {self.failed} failed, "
+                f"{f' ({self.skipped} resumed)' if self.skipped else ''}, {self.failed} stopped or failed, "
                 f"{self.out_of_bounds} out of bounds, {elapsed:.0f} s, ETA {_duration(eta)}")
         self.stream.write(("\r" + text + "   ") if self.tty else (text + "\n"))
         self.stream.flush()
