@@ -224,3 +224,16 @@ def test_plot_line_and_heat_map(local_sweep, capsys):
     rc = main(["sweep", "--plot", "no_such_metric", "--out", str(out)])
     err = capsys.readouterr().err
     assert rc == 2 and "no_such_metric" in err and "rise_s" in err
+
+
+def test_without_pyarrow_the_csv_is_written_and_a_warning_says_why(local_sweep, tmp_path, monkeypatch):
+    import shutil
+    study, out = local_sweep
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    (copy / PARQUET_FILE).unlink()
+    monkeypatch.setitem(sys.modules, "pyarrow", None)     # import pyarrow -> ImportError
+    results = Results(copy, study, resume=True)
+    notes = results.close()
+    assert notes and "pyarrow" in notes[0] and "[sweep]" in notes[0]
+    assert not (copy / PARQUET_FILE).exists() and len((copy / CSV_FILE).read_text().splitlines()) == 9
