@@ -20,6 +20,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from hybrid_hil.hil.cli import build_parser
 from hybrid_hil.hil.sweep import load_study, run_study
 
 STUDY = """
@@ -52,7 +53,8 @@ def main() -> None:
         for kind, n in plan:
             out = Path(tmp) / f"{kind}-{n}"
             t = time.perf_counter()
-            res = run_study(study, out, workers=n, ray_address="local" if kind == "ray" else None, quiet=True)
+            res = run_study(study, out, build_parser().parse_args, workers=n,
+                            ray_address="local" if kind == "ray" else None, quiet=True)
             wall = time.perf_counter() - t
             point_s = [r["wall_s"] for r in res.rows]
             ok = sum(r["status"] == "completed" for r in res.rows)

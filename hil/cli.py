@@ -142,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
             return replay_main(args)
         if args.command == "sweep":
             from hybrid_hil.hil.sweep import main as sweep_main
-            return sweep_main(args)
+            return sweep_main(args, parser.parse_args)   # each point's `hil run` is parsed by this parser
     except KeyboardInterrupt:
         print("hil: interrupted", file=sys.stderr)
         return 130

@@ -2,10 +2,11 @@
 
 The study (hil/study.py) expands into points, each a list of ``--set`` overrides,
 all validated before anything runs.  A point runs through ``hil run``'s own
-code in the worker (``run_point``: the CLI's parser and ``hil.run.main`` with
-``--json``, in-process), so a row's metrics are exactly those of
+code in the worker (``run_point``: its arguments parsed by the CLI's parser,
+then ``hil.run.main`` with ``--json``, in-process), so a row's metrics are exactly those of
 ``hil run --json`` with the row's ``overrides``; nothing of the run is
-re-implemented here.  This module only distributes points and collects rows:
+re-implemented here (the CLI passes its parser in: the sweep does not import
+hil/cli.py, which imports it).  This module only distributes points and collects rows:
 
 - locally, a ``ProcessPoolExecutor`` (forkserver, the stack pre-imported) over
   the machine's cores; with ``--ray``, the same function as Ray tasks on a
@@ -21,7 +22,6 @@ re-implemented here.  This module only distributes points and collects rows:
 """
 from __future__ import annotations
 
-import csv
 import io
 import json
 import math
@@ -34,25 +34,28 @@ from contextlib import redirect_stderr, redirect_stdout
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator
 
-from hybrid_hil.hil.study import RESERVED, Point, Study, StudyError, load_study, shipped_studies
+from hybrid_hil.hil.study import Point, Study, StudyError, load_study, shipped_studies
+from hybrid_hil.hil.sweep_table import (CSV_FILE, JOURNAL, PARQUET_FILE, RECORDINGS, STUDY_FILE, Results, metric_columns,
+                                        read_rows, worst_cases)
 
-JOURNAL = "points.jsonl"
-CSV_FILE = "results.csv"
-PARQUET_FILE = "results.parquet"
-WORST_FILE = "worst.csv"
-STUDY_FILE = "study.json"
-RECORDINGS = "recordings"
-# metrics where a smaller value is the worse one; every other metric: larger is worse
-_LOWER_IS_WORSE = ("_fraction", "speed_x_realtime")
-
+ParseArgs = Callable[[list[str]], Any]   # argv -> argparse.Namespace of the hil command (hil/cli.py's parser)
 
 # ------------------------------------------------------------------------------------- one point
-def task_of(study: Study, point: Point, out_dir: Path | None) -> dict[str, Any]:
-    """What a worker needs to run one point: plain data (pickles to a process or a Ray task)."""
+def task_of(study: Study, point: Point, out_dir: Path | None, parse_args: ParseArgs) -> dict[str, Any]:
+    """What a worker needs to run one point: plain data (pickles to a process or a Ray task).
+
+    ``parse_args`` is the ``hil`` command's own argument parser (passed in by hil/cli.py):
+    the point's ``hil run`` arguments are parsed here, exactly as the command parses them.
+    """
     recording = None
     if study.record != "none" and out_dir is not None:
         recording = str((out_dir / RECORDINGS / f"point-{point.index:05d}.mcap").resolve())
-    return {"index": point.index, "values": dict(point.values), "experiment": study.experiment,
+    argv = run_argv(study.experiment, point.overrides, recording)
+    try:
+        args = parse_args(argv)
+    except SystemExit:
+        raise StudyError(f"{study.source}: point {point.index}: hil {shlex.join(argv)}: not a valid command") from None
+    return {"index": point.index, "values": dict(point.values), "args": args,
             "overrides": list(point.overrides), "recording": recording, "record": study.record,
             "bounds": {k: list(v) for k, v in study.bounds.items()}}
 
@@ -87,7 +90,6 @@ def run_point(task: dict[str, Any]) -> dict[str, Any]:
     status ``failed`` and the error's first line.
     """
     from hybrid_hil.hil import run as run_mod
-    from hybrid_hil.hil.cli import build_parser
 
     row: dict[str, Any] = {"point": task["index"], **task["values"]}
     recording = task.get("recording")
@@ -97,11 +99,10 @@ def run_point(task: dict[str, Any]) -> dict[str, Any]:
     try:
         if recording:
             Path(recording).parent.mkdir(parents=True, exist_ok=True)
-        args = build_parser().parse_args(run_argv(task["experiment"], task["overrides"], recording))
         with redirect_stdout(out), redirect_stderr(err):
-            rc = run_mod.main(args)
+            rc = run_mod.main(task["args"])
         summary = json.loads(out.getvalue())
-    except SystemExit as exc:   # argparse
+    except SystemExit as exc:
         summary, rc = None, exc.code
         error = (err.getvalue().strip().splitlines() or [f"exit {exc.code}"])[-1]
     except BaseException as exc:  # noqa: BLE001 - a crashing point is a row, never the end of the study
@@ -168,7 +169,7 @@ def run_local(tasks: list[dict], workers: int) -> Iterator[dict]:
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
     ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(["hybrid_hil.hil.run", "hybrid_hil.hil.cli", "hybrid_hil.hil.sweep"])
+    ctx.set_forkserver_preload(["hybrid_hil.hil.run", "hybrid_hil.hil.sweep"])
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
     try:
         pending = {pool.submit(run_point, t): t for t in tasks}
@@ -230,179 +231,6 @@ def _failed_row(task: dict, exc: BaseException) -> dict:
             "overrides": shlex.join(task["overrides"])}
 
 
-# ------------------------------------------------------------------------------------- results
-class Results:
-    """The study's folder: the journal (truth, exact floats), the CSV appended per row, Parquet at the end."""
-
-    def __init__(self, out_dir: Path, study: Study, resume: bool) -> None:
-        self.dir = out_dir
-        self.study = study
-        self.rows: list[dict] = []
-        self.torn = 0
-        journal = out_dir / JOURNAL
-        meta = out_dir / STUDY_FILE
-        if journal.exists() and journal.stat().st_size and not resume:
-            raise StudyError(f"{out_dir}: holds the results of a study ({JOURNAL}); pass --resume to continue it "
-                             f"or --out another folder")
-        if resume and meta.exists():
-            try:
-                old = json.loads(meta.read_text())
-            except (OSError, ValueError):
-                old = {}
-            if old.get("fingerprint") not in (None, study.fingerprint):
-                raise StudyError(f"{out_dir}: holds another study (its experiment, set or record differ from "
-                                 f"{study.source}'s); --out another folder")
-        out_dir.mkdir(parents=True, exist_ok=True)
-        if resume and journal.exists():
-            self.rows = list(self._read_journal(journal))
-            if self.torn:   # drop the torn line(s), so the next row starts on a line of its own
-                tmp = out_dir / (JOURNAL + ".tmp")
-                tmp.write_text("".join(self._good_lines), encoding="utf-8")
-                os.replace(tmp, journal)
-        meta.write_text(json.dumps({"study": study.source, "experiment": study.experiment,
-                                    "fixed": list(study.fixed), "record": study.record,
-                                    "axes": study.columns, "log_axes": [a.name for a in study.axes if a.log],
-                                    "points": len(study.points),
-                                    "fingerprint": study.fingerprint}, indent=1))
-        self._journal = open(journal, "a", encoding="utf-8")
-        self.columns: list[str] = []
-        self._rewrite_csv()
-
-    def _read_journal(self, path: Path) -> Iterator[dict]:
-        keys = {p.key for p in self.study.points}
-        self._good_lines: list[str] = []
-        with open(path, encoding="utf-8") as fh:
-            for line in fh:
-                try:
-                    row = json.loads(line)
-                except ValueError:   # a line torn by a kill: that point runs again
-                    self.torn += 1
-                    continue
-                self._good_lines.append(line if line.endswith("\n") else line + "\n")
-                if isinstance(row, dict) and row.get("overrides") in keys:
-                    yield row
-
-    @property
-    def done_keys(self) -> set[str]:
-        return {r["overrides"] for r in self.rows}
-
-    def _column_order(self, rows: list[dict]) -> list[str]:
-        head = ["point", *self.study.columns, "status", "within_bounds", "reason", "violations", "wall_s", "exit",
-                "cycles", "speed_x_realtime", "metric_error"]
-        tail = ["recording", "overrides"]
-        cols = [c for c in head]
-        for r in rows:
-            for k in r:
-                if k not in cols and k not in tail:
-                    cols.append(k)
-        return cols + tail
-
-    def _rewrite_csv(self) -> None:
-        self.columns = self._column_order(self.rows)
-        tmp = self.dir / (CSV_FILE + ".tmp")
-        with open(tmp, "w", newline="", encoding="utf-8") as fh:
-            w = csv.DictWriter(fh, fieldnames=self.columns, extrasaction="ignore")
-            w.writeheader()
-            for r in sorted(self.rows, key=lambda r: r["point"]):
-                w.writerow(_csv_row(r))
-        os.replace(tmp, self.dir / CSV_FILE)
-
-    def add(self, row: dict) -> None:
-        self.rows.append(row)
-        self._journal.write(json.dumps(row, default=float) + "\n")
-        self._journal.flush()
-        os.fsync(self._journal.fileno())
-        if set(row) - set(self.columns):
-            self._rewrite_csv()
-        else:
-            with open(self.dir / CSV_FILE, "a", newline="", encoding="utf-8") as fh:
-                csv.DictWriter(fh, fieldnames=self.columns, extrasaction="ignore").writerow(_csv_row(row))
-
-    def close(self) -> list[str]:
-        """Sorted CSV, Parquet and the worst cases; warnings (as lines) about what could not be written."""
-        self._journal.close()
-        self._rewrite_csv()
-        notes = []
-        try:
-            write_parquet(self.dir / PARQUET_FILE, self.ordered_rows(), self.columns)
-        except ImportError:
-            notes.append(f"{PARQUET_FILE} not written: it needs pyarrow (pip install 'hybrid-hil[sweep]')")
-        worst = worst_cases(self.rows, metric_columns(self.rows, self.study))
-        with open(self.dir / WORST_FILE, "w", newline="", encoding="utf-8") as fh:
-            w = csv.writer(fh)
-            w.writerow(["metric", "worst", "direction", "point", *self.study.columns])
-            for m, (v, direction, r) in worst.items():
-                w.writerow([m, repr(v), direction, r["point"], *[r.get(c, "") for c in self.study.columns]])
-        return notes
-
-    def ordered_rows(self) -> list[dict]:
-        return sorted(self.rows, key=lambda r: r["point"])
-
-
-def _csv_row(row: dict) -> dict:
-    return {k: (repr(v) if isinstance(v, float) else v) for k, v in row.items()}
-
-
-def write_parquet(path: Path, rows: list[dict], columns: list[str]) -> None:
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    data = {}
-    for c in columns:
-        values = [r.get(c) for r in rows]
-        try:
-            data[c] = pa.array(values)
-        except (pa.ArrowInvalid, pa.ArrowTypeError):   # a column of mixed types: as text
-            data[c] = pa.array([None if v is None else str(v) for v in values])
-    pq.write_table(pa.table(data), path)
-
-
-def read_rows(out_dir: Path) -> list[dict]:
-    """The rows of a study folder (from its journal), for --plot and tests."""
-    path = out_dir / JOURNAL
-    if not path.is_file():
-        raise StudyError(f"{out_dir}: no study results here (no {JOURNAL})")
-    rows = []
-    with open(path, encoding="utf-8") as fh:
-        for line in fh:
-            try:
-                rows.append(json.loads(line))
-            except ValueError:
-                continue
-    return sorted(rows, key=lambda r: r["point"])
-
-
-def metric_columns(rows: list[dict], study: Study | None) -> list[str]:
-    skip = set(RESERVED) | {"exit"} | (set(study.columns) if study else set())
-    cols: list[str] = []
-    for r in rows:
-        for k, v in r.items():
-            if k not in skip and k not in cols and isinstance(v, (int, float)) and not isinstance(v, bool):
-                cols.append(k)
-    return cols
-
-
-def lower_is_worse(metric: str) -> bool:
-    return metric.endswith(_LOWER_IS_WORSE)
-
-
-def worst_cases(rows: list[dict], metrics: list[str]) -> dict[str, tuple[float, str, dict]]:
-    """metric -> (worst value, 'max' or 'min', its row), over the rows that ran."""
-    out = {}
-    for m in metrics:
-        best = None
-        low = lower_is_worse(m)
-        for r in rows:
-            v = r.get(m)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or math.isnan(v):
-                continue
-            if best is None or (v < best[0] if low else v > best[0]):
-                best = (float(v), r)
-        if best is not None:
-            out[m] = (best[0], "min" if low else "max", best[1])
-    return out
-
-
 # ------------------------------------------------------------------------------------- progress
 class Progress:
     """One line on stderr: points done, failures, rate and ETA (\\r-updated on a terminal)."""
@@ -451,14 +279,14 @@ def _duration(s: float) -> str:
 
 
 # ------------------------------------------------------------------------------------- the study
-def run_study(study: Study, out_dir: Path, *, workers: int | None = None, ray_address: str | None = None,
-              resume: bool = False, quiet: bool = False,
+def run_study(study: Study, out_dir: Path, parse_args: ParseArgs, *, workers: int | None = None,
+              ray_address: str | None = None, resume: bool = False, quiet: bool = False,
               executor: Callable[[list[dict]], Iterator[dict]] | None = None) -> Results:
     """Run every point not yet in `out_dir`'s table; return the results (closed: CSV, Parquet, worst)."""
     results = Results(out_dir, study, resume)
     done = results.done_keys
     todo = [p for p in study.points if p.key not in done]
-    tasks = [task_of(study, p, out_dir) for p in todo]
+    tasks = [task_of(study, p, out_dir, parse_args) for p in todo]
     n_workers = max(1, min(workers or _cores(), len(tasks) or 1))
     progress = Progress(len(study.points), len(study.points) - len(todo), quiet)
     if results.torn and not quiet:
@@ -539,7 +367,8 @@ def default_out(study: Study) -> Path:
     return Path("runs") / f"sweep-{study.name}"
 
 
-def main(args) -> int:
+def main(args, parse_args: ParseArgs) -> int:
+    """``hil sweep``; ``parse_args`` parses a ``hil`` command line (hil/cli.py passes its parser's)."""
     if args.list:
         for name, desc in shipped_studies().items():
             print(f"{name:20s} {desc}")
@@ -562,7 +391,7 @@ def main(args) -> int:
     if args.plot and not args.resume and (out_dir / JOURNAL).exists() and _complete(out_dir, study):
         return _plot(args, out_dir, study)   # the study has run: only draw
     try:
-        results = run_study(study, out_dir, workers=args.workers, ray_address=args.ray, resume=args.resume,
+        results = run_study(study, out_dir, parse_args, workers=args.workers, ray_address=args.ray, resume=args.resume,
                             quiet=args.quiet or args.json)
     except KeyboardInterrupt:
         print(f"hil: sweep interrupted: the finished points are in {out_dir}; --resume continues", file=sys.stderr)

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from hybrid_hil.hil.study import StudyError
-from hybrid_hil.hil.sweep import lower_is_worse, metric_columns
+from hybrid_hil.hil.sweep_table import lower_is_worse, metric_columns
 
 
 def _num(v: Any) -> bool:

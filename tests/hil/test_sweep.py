@@ -14,10 +14,10 @@ import pytest
 from hybrid_hil.drivers.errors import HilError
 from hybrid_hil.hil.cli import main
 from hybrid_hil.hil.study import StudyError, load_study, yaml_scalar
-from hybrid_hil.hil.sweep import (CSV_FILE, JOURNAL, PARQUET_FILE, WORST_FILE, Results, check_bounds, read_rows,
-                                  run_study, worst_cases)
+from hybrid_hil.hil.sweep import check_bounds, run_study
+from hybrid_hil.hil.sweep_table import CSV_FILE, JOURNAL, PARQUET_FILE, WORST_FILE, Results, read_rows, worst_cases
 
-from .conftest import SWEEP_STUDY
+from .conftest import SWEEP_STUDY, parse_hil_args
 
 METRICS = ("rise_s", "overshoot_pct", "ss_max_err_N", "contact_lost_s")
 
@@ -161,7 +161,7 @@ points:
   - {calibration: no-such-calibration.yaml}
   - {rate_hz: 1000}
 """))
-    results = run_study(study, tmp_path / "out", workers=2, quiet=True)
+    results = run_study(study, tmp_path / "out", parse_hil_args, workers=2, quiet=True)
     rows = {r["point"]: r for r in results.ordered_rows()}
     assert rows[0]["status"] == "safe_stop" and "force" in rows[0]["reason"]
     assert rows[1]["status"] == "failed" and "no-such-calibration" in rows[1]["reason"]
@@ -199,7 +199,7 @@ def test_resume_after_a_kill_runs_only_the_missing_points(local_sweep, tmp_path)
     assert 3 <= len(before) < 8
     with open(journal, "a") as fh:
         fh.write('{"point": 7, "torn')      # a row cut by the kill: counted, dropped, its point re-run
-    results = run_study(study, out, workers=2, resume=True, quiet=True)
+    results = run_study(study, out, parse_hil_args, workers=2, resume=True, quiet=True)
     after = read_rows(out)
     assert [r["point"] for r in after] == list(range(8))          # each point exactly once
     assert results.torn == 1
@@ -209,7 +209,7 @@ def test_resume_after_a_kill_runs_only_the_missing_points(local_sweep, tmp_path)
     for r in after:
         assert all(r[m] == ref[r["point"]][m] for m in METRICS)
     # a complete study resumed again runs nothing
-    again = run_study(study, out, workers=2, resume=True, quiet=True)
+    again = run_study(study, out, parse_hil_args, workers=2, resume=True, quiet=True)
     assert len(again.rows) == 8 and read_rows(out) == after
 
 

@@ -7,6 +7,8 @@ import pytest
 
 from hybrid_hil.hil.sweep import read_rows, run_study
 
+from .conftest import parse_hil_args
+
 ray = pytest.importorskip("ray", reason="Ray is not installed (pip install -e '.[ray]')")
 
 SAME = ("point", "status", "reason", "cycles", "exit", "rise_s", "overshoot_pct", "ss_max_err_N", "contact_lost_s",
@@ -15,7 +17,7 @@ SAME = ("point", "status", "reason", "cycles", "exit", "rise_s", "overshoot_pct"
 
 def test_ray_gives_the_same_table_as_the_local_pool(local_sweep, tmp_path):
     study, local = local_sweep
-    run_study(study, tmp_path / "ray", ray_address="local", workers=2, quiet=True)
+    run_study(study, tmp_path / "ray", parse_hil_args, ray_address="local", workers=2, quiet=True)
     assert not ray.is_initialized()          # the instance we started is shut down
     on_ray, here = read_rows(tmp_path / "ray"), read_rows(local)
     assert len(on_ray) == len(here) == 8
