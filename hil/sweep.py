@@ -185,6 +185,24 @@ def run_local(tasks: list[dict], workers: int) -> Iterator[dict]:
         pool.shutdown(wait=True, cancel_futures=True)
 
 
+def check_ray_address(address: str, timeout_s: float = 5.0) -> None:
+    """Fail in one line, at once, where ``host:port`` does not answer (Ray itself retries for minutes)."""
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        raise StudyError("--ray needs Ray: pip install 'hybrid-hil[ray]' (or pip install ray)") from None
+    if address in ("local", "auto") or "://" in address:
+        return
+    host, sep, port = address.rpartition(":")
+    if not sep or not port.isdigit():
+        raise StudyError(f"--ray {address}: expected host:port, auto, or ray://host:port")
+    import socket
+    try:
+        socket.create_connection((host or "127.0.0.1", int(port)), timeout=timeout_s).close()
+    except OSError as exc:
+        raise StudyError(f"--ray {address}: no Ray cluster answers there ({exc.strerror or exc})") from None
+
+
 def run_ray(tasks: list[dict], address: str, workers: int | None) -> Iterator[dict]:
     """Rows as points finish, from Ray tasks: on the cluster at `address`, or a local instance ('local')."""
     try:
@@ -283,6 +301,8 @@ def run_study(study: Study, out_dir: Path, parse_args: ParseArgs, *, workers: in
               ray_address: str | None = None, resume: bool = False, quiet: bool = False,
               executor: Callable[[list[dict]], Iterator[dict]] | None = None) -> Results:
     """Run every point not yet in `out_dir`'s table; return the results (closed: CSV, Parquet, worst)."""
+    if ray_address and executor is None:
+        check_ray_address(ray_address)
     results = Results(out_dir, study, resume)
     done = results.done_keys
     todo = [p for p in study.points if p.key not in done]
