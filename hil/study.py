@@ -44,13 +44,10 @@ from typing import Any
 
 import numpy as np
 
-from hybrid_hil.hil.config import ConfigError, parse_yaml, to_plain
-from hybrid_hil.hil.experiment import experiment_from_text, experiment_text
-
-try:  # the error tree's base (drivers/errors.py); ConfigError derives from it where the tree is complete
-    from hybrid_hil.drivers.errors import HilError
-except ImportError:  # pragma: no cover
-    HilError = Exception  # type: ignore[misc,assignment]
+from hybrid_hil.drivers.errors import HilError
+# ConfigError, parse_yaml, to_plain: the config module's (hil/config.py, moving to drivers/config.py),
+# taken through hil/experiment.py, which imports them from wherever they live
+from hybrid_hil.hil.experiment import ConfigError, experiment_from_text, experiment_text, parse_yaml, to_plain
 
 STUDIES_PACKAGE = "hybrid_hil.hil"
 STUDIES_DIR = "studies"
@@ -60,7 +57,7 @@ RESERVED = ("point", "status", "reason", "within_bounds", "violations", "wall_s"
 _STUDY_KEYS = ("description", "experiment", "preset", "set", "record", "bounds", "combine", "axes", "points")
 
 
-class StudyError(ConfigError, HilError):  # type: ignore[misc]
+class StudyError(ConfigError, HilError):
     """A study that cannot run: names the study file and what is wrong, before any point runs."""
 
 
