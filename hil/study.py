@@ -395,6 +395,8 @@ def _build_study(text: str, source: str, folder: Path | None, extra_sets: list[s
         exp_text, exp_source = experiment_text(exp_name)
     except ConfigError as exc:
         raise StudyError(f"{source}: experiment: {str(exc).splitlines()[0]}") from None
+    if ("/" in exp_name or exp_name.endswith((".yaml", ".yml"))) and Path(exp_name).is_file():
+        exp_name = str(Path(exp_name).resolve())   # a worker (a Ray task) may run in another folder
     fixed = _fixed_overrides(data.get("set"), f"{source}: set")
     if data.get("preset") is not None:
         fixed.insert(0, f"preset={yaml_scalar(data['preset'])}")
