@@ -25,8 +25,13 @@ def test_overrides_and_derived_rig_config():
     assert exp.rate_hz == 120 and exp.sim.plant.Kr == 3e6
     sim = exp.sim_config()
     assert sim.node.rate_hz == 120
-    # the surface's times are experiment time; the rig's clock includes the settle phase
-    assert sim.surface.ramp_start == pytest.approx(exp.sim.surface.ramp_start + exp.settle_s)
+    # the surface's times are experiment time; the rig's clock includes the tare's ticks and the settle
+    assert exp.tare_enabled() and not exp.tare_enabled(external=True)
+    assert exp.plant_time_offset() == pytest.approx(exp.tare_samples / 120 + exp.settle_s)
+    assert sim.surface.ramp_start == pytest.approx(exp.sim.surface.ramp_start + exp.plant_time_offset())
+    assert exp.sim_config(external=True).surface.ramp_start == pytest.approx(exp.sim.surface.ramp_start + exp.settle_s)
+    off = load_experiment("fig8", ["tare_at_start=false"])
+    assert not off.tare_enabled() and off.plant_time_offset() == off.settle_s
     assert sim.start.c_y == pytest.approx(0.30)
     params = exp.controller_params()
     assert params.rate_hz == 120 and params.position.kp == (460.0, 1650.0)
@@ -55,3 +60,18 @@ def test_unknown_experiment_lists_the_shipped_ones(tmp_path):
     bad.write_text("rate_hz: [1000\n")
     with pytest.raises(ConfigError, match="bad.yaml: line"):
         load_experiment(str(bad))
+
+
+def test_overrides_metadata_round_trip_keeps_values_with_spaces():
+    from hybrid_hil.hil.config import ConfigError
+    from hybrid_hil.hil.experiment import overrides_from_metadata, overrides_to_metadata
+    sets = ["sim.surface={kind: ramp, ramp_velocity: 0.01}", "frame.origin=[0.0, -0.1325]", "rate_hz=120"]
+    text = overrides_to_metadata(sets)
+    assert isinstance(text, str) and overrides_from_metadata(text) == sets
+    assert overrides_from_metadata("") == [] and overrides_to_metadata([]) == "[]"
+    assert overrides_from_metadata("rate_hz=120 preset=paper") == ["rate_hz=120", "preset=paper"]  # old files
+    exp = load_experiment("fig8", overrides_from_metadata(text))
+    assert exp.sim.surface.ramp_velocity == 0.01 and exp.frame.origin == (0.0, -0.1325)
+    for bad in ("[1, 2]", "[not json"):
+        with pytest.raises(ConfigError, match="overrides"):
+            overrides_from_metadata(bad)
