@@ -7,7 +7,7 @@ A model beside it: T(N) = T_fixed + ceil(48 / N) * t_point, with t_point the med
 of one point (from the rows) and T_fixed the rest of the 1-worker run, predicts other core
 counts.  The machine is shared (other processes load its cores): quote ratios of one run.
 
-    .venv/bin/python bench/sweep_speedup.py [--workers 1,2,4] [--ray] [--json OUT.json]
+    .venv/bin/python bench/sweep_speedup.py [--workers 1,2,4] [--ray] [--repeat R] [--json OUT.json]
 """
 from __future__ import annotations
 
@@ -39,6 +39,7 @@ def main() -> None:
     cores = len(os.sched_getaffinity(0))
     ap.add_argument("--workers", default=",".join(str(n) for n in sorted({1, 2, cores})))
     ap.add_argument("--ray", action="store_true", help="also run it on a local Ray instance with all cores")
+    ap.add_argument("--repeat", type=int, default=1, help="rounds of the whole plan, interleaved (medians reported)")
     ap.add_argument("--json", help="write the figures here")
     a = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
@@ -50,19 +51,28 @@ def main() -> None:
         assert len(study.points) == 48
         runs = []
         plan = [("local", int(n)) for n in a.workers.split(",")] + ([("ray", cores)] if a.ray else [])
-        for kind, n in plan:
-            out = Path(tmp) / f"{kind}-{n}"
-            t = time.perf_counter()
-            res = run_study(study, out, build_parser().parse_args, workers=n,
-                            ray_address="local" if kind == "ray" else None, quiet=True)
-            wall = time.perf_counter() - t
-            point_s = [r["wall_s"] for r in res.rows]
-            ok = sum(r["status"] == "completed" for r in res.rows)
-            runs.append({"executor": kind, "workers": n, "wall_s": wall, "completed": ok,
-                         "point_median_s": statistics.median(point_s), "point_sum_s": sum(point_s),
-                         "load_avg_1min": os.getloadavg()[0]})
-            print(f"{kind:5s} workers={n:2d}  study {wall:6.1f} s  points {ok}/48  point median "
-                  f"{statistics.median(point_s):.2f} s  load {os.getloadavg()[0]:.1f}", flush=True)
+        for rnd in range(a.repeat):
+            for kind, n in plan:
+                out = Path(tmp) / f"{kind}-{n}-{rnd}"
+                t = time.perf_counter()
+                res = run_study(study, out, build_parser().parse_args, workers=n,
+                                ray_address="local" if kind == "ray" else None, quiet=True)
+                wall = time.perf_counter() - t
+                point_s = [r["wall_s"] for r in res.rows]
+                ok = sum(r["status"] == "completed" for r in res.rows)
+                runs.append({"executor": kind, "workers": n, "round": rnd, "wall_s": wall, "completed": ok,
+                             "point_median_s": statistics.median(point_s), "point_sum_s": sum(point_s),
+                             "load_avg_1min": os.getloadavg()[0]})
+                print(f"round {rnd} {kind:5s} workers={n:2d}  study {wall:6.1f} s  points {ok}/48  point median "
+                      f"{statistics.median(point_s):.2f} s  load {os.getloadavg()[0]:.1f}", flush=True)
+    # per configuration: the median over the rounds
+    runs_all = runs
+    runs = []
+    for kind, n in plan:
+        mine = [r for r in runs_all if r["executor"] == kind and r["workers"] == n]
+        runs.append({"executor": kind, "workers": n, "wall_s": statistics.median(r["wall_s"] for r in mine),
+                     "point_median_s": statistics.median(r["point_median_s"] for r in mine),
+                     "point_sum_s": statistics.median(r["point_sum_s"] for r in mine), "rounds": len(mine)})
     base = next(r for r in runs if r["executor"] == "local" and r["workers"] == 1) if any(
         r["executor"] == "local" and r["workers"] == 1 for r in runs) else runs[0]
     t_point = base["point_median_s"]
@@ -78,7 +88,7 @@ def main() -> None:
     print("model (an idle machine with N free cores, one point per core): " + ", ".join(
         f"N={n}: {model[1] / v:.1f}x" for n, v in model.items()))
     if a.json:
-        Path(a.json).write_text(json.dumps({"runs": runs, "validate_s": t_validate, "cores": cores,
+        Path(a.json).write_text(json.dumps({"runs": runs, "all_runs": runs_all, "validate_s": t_validate, "cores": cores,
                                             "t_point_s": t_point, "t_fixed_s": t_fixed,
                                             "model_speedup": {n: model[1] / v for n, v in model.items()}}, indent=1))
 
