@@ -53,7 +53,7 @@ STUDIES_PACKAGE = "hybrid_hil.hil"
 STUDIES_DIR = "studies"
 RECORD_MODES = ("none", "failures", "all")
 RESERVED = ("point", "status", "reason", "within_bounds", "violations", "wall_s", "cycles", "speed_x_realtime",
-            "metric_error", "recording", "overrides")
+            "metric_error", "recording", "overrides", "worker_lost")
 _STUDY_KEYS = ("description", "experiment", "preset", "set", "record", "bounds", "combine", "axes", "points")
 
 

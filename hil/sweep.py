@@ -245,8 +245,8 @@ def run_ray(tasks: list[dict], address: str, workers: int | None) -> Iterator[di
 def _failed_row(task: dict, exc: BaseException) -> dict:
     text = (str(exc).strip().splitlines() or [""])[0]
     return {"point": task["index"], **task["values"], "wall_s": float("nan"), "status": "failed",
-            "reason": f"{type(exc).__name__}: {text}".rstrip(": "), "within_bounds": False, "violations": "",
-            "overrides": shlex.join(task["overrides"])}
+            "reason": f"worker lost: {type(exc).__name__}: {text}".rstrip(": "), "within_bounds": False,
+            "violations": "", "worker_lost": True, "overrides": shlex.join(task["overrides"])}
 
 
 # ------------------------------------------------------------------------------------- progress
@@ -311,6 +311,8 @@ def run_study(study: Study, out_dir: Path, parse_args: ParseArgs, *, workers: in
     progress = Progress(len(study.points), len(study.points) - len(todo), quiet)
     if results.torn and not quiet:
         print(f"hil: warning: {results.torn} torn row(s) in {JOURNAL} dropped: those points run again", file=sys.stderr)
+    if results.lost and not quiet:
+        print(f"hil: sweep: {results.lost} point(s) whose worker died run again", file=sys.stderr)
     if not quiet:
         where = f"Ray ({ray_address})" if ray_address else f"{n_workers} local worker(s)"
         print(f"hil: sweep {study.name}: {len(study.points)} points of {Path(study.experiment).name}, "

@@ -34,6 +34,7 @@ class Results:
         self.study = study
         self.rows: list[dict] = []
         self.torn = 0
+        self.lost = 0
         journal = out_dir / JOURNAL
         meta = out_dir / STUDY_FILE
         if journal.exists() and journal.stat().st_size and not resume:
@@ -50,7 +51,7 @@ class Results:
         out_dir.mkdir(parents=True, exist_ok=True)
         if resume and journal.exists():
             self.rows = list(self._read_journal(journal))
-            if self.torn:   # drop the torn line(s), so the next row starts on a line of its own
+            if self.torn or self.lost:   # drop torn lines (the next row starts on a line of its own), lost points
                 tmp = out_dir / (JOURNAL + ".tmp")
                 tmp.write_text("".join(self._good_lines), encoding="utf-8")
                 os.replace(tmp, journal)
@@ -72,6 +73,9 @@ class Results:
                     row = json.loads(line)
                 except ValueError:   # a line torn by a kill: that point runs again
                     self.torn += 1
+                    continue
+                if isinstance(row, dict) and row.get("worker_lost"):
+                    self.lost += 1   # the worker died, not the point: it runs again
                     continue
                 self._good_lines.append(line if line.endswith("\n") else line + "\n")
                 if isinstance(row, dict) and row.get("overrides") in keys:
@@ -157,14 +161,16 @@ def read_rows(out_dir: Path) -> list[dict]:
     path = out_dir / JOURNAL
     if not path.is_file():
         raise StudyError(f"{out_dir}: no study results here (no {JOURNAL})")
-    rows = []
+    rows: dict[str, dict] = {}
     with open(path, encoding="utf-8") as fh:
         for line in fh:
             try:
-                rows.append(json.loads(line))
+                row = json.loads(line)
             except ValueError:
                 continue
-    return sorted(rows, key=lambda r: r["point"])
+            if isinstance(row, dict) and "point" in row:
+                rows[row.get("overrides", str(row["point"]))] = row   # a point run again: its last row
+    return sorted(rows.values(), key=lambda r: r["point"])
 
 
 def metric_columns(rows: list[dict], study: Study | None) -> list[str]:

@@ -237,3 +237,21 @@ def test_without_pyarrow_the_csv_is_written_and_a_warning_says_why(local_sweep, 
     notes = results.close()
     assert notes and "pyarrow" in notes[0] and "[sweep]" in notes[0]
     assert not (copy / PARQUET_FILE).exists() and len((copy / CSV_FILE).read_text().splitlines()) == 9
+
+
+def test_a_point_whose_worker_died_runs_again_on_resume(local_sweep, tmp_path):
+    study, reference = local_sweep
+    ref = read_rows(reference)
+    out = tmp_path / "lost"
+    out.mkdir()
+    lost = {"point": 0, "status": "failed", "reason": "worker lost: BrokenProcessPool", "worker_lost": True,
+            "within_bounds": False, "overrides": ref[0]["overrides"]}
+    (out / JOURNAL).write_text("".join(json.dumps(r) + "\n" for r in [lost, *ref[1:]]))
+    asked = []
+
+    def executor(tasks):            # stands in for the pool: records what it is asked to run
+        asked.extend(t["index"] for t in tasks)
+        yield from (dict(ref[t["index"]]) for t in tasks)
+    results = run_study(study, out, parse_hil_args, resume=True, quiet=True, executor=executor)
+    assert asked == [0] and results.lost == 1
+    assert read_rows(out) == ref and "worker lost" not in (out / JOURNAL).read_text()
