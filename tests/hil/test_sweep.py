@@ -255,3 +255,18 @@ def test_a_point_whose_worker_died_runs_again_on_resume(local_sweep, tmp_path):
     results = run_study(study, out, parse_hil_args, resume=True, quiet=True, executor=executor)
     assert asked == [0] and results.lost == 1
     assert read_rows(out) == ref and "worker lost" not in (out / JOURNAL).read_text()
+
+
+def test_cli_list_dry_run_and_json(local_sweep, capsys):
+    study, out = local_sweep
+    assert main(["sweep", "--list"]) == 0
+    listed = capsys.readouterr().out
+    assert "robustness" in listed and "fig8-gains" in listed
+    assert main(["sweep", str(SWEEP_STUDY), "--dry-run"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 8 and "--set rate_hz=500" in lines[0] and "--set sim.plant.Kr=300000.0" in lines[0]
+    # a complete study resumed: nothing runs, the table comes back as JSON
+    assert main(["sweep", str(SWEEP_STUDY), "--out", str(out), "--resume", "--json"]) == 0
+    got = json.loads(capsys.readouterr().out)
+    assert got["points"] == 8 and [r["point"] for r in got["rows"]] == list(range(8))
+    assert got["worst"]["ss_max_err_N"]["value"] == max(r["ss_max_err_N"] for r in read_rows(out))
