@@ -118,7 +118,7 @@ def run_point(task: dict[str, Any]) -> dict[str, Any]:
     row["wall_s"] = time.perf_counter() - t0
     if summary is None:
         row.update(status="failed", reason=error, within_bounds=False, violations="")
-        if recording and task["record"] == "failures" and Path(recording).exists():
+        if recording and Path(recording).exists():   # record: failures or all: a crash is a failure
             row["recording"] = recording
         row["overrides"] = shlex.join(task["overrides"])
         return row
@@ -134,8 +134,8 @@ def run_point(task: dict[str, Any]) -> dict[str, Any]:
     metrics = dict(summary.get("metrics") or {})
     if "error" in metrics:
         row["metric_error"] = str(metrics.pop("error"))
-    row.update(metrics)
-    row.update(summary.get("timing") or {})
+    for k, v in {**metrics, **(summary.get("timing") or {})}.items():
+        row[f"metric_{k}" if k in task["values"] else k] = v   # an axis keeps its column
     missed = check_bounds({**metrics, **(summary.get("timing") or {})}, task["bounds"])
     row["within_bounds"] = not missed
     row["violations"] = "; ".join(missed)
