@@ -187,10 +187,9 @@ def run_local(tasks: list[dict], workers: int) -> Iterator[dict]:
 
 def check_ray_address(address: str, timeout_s: float = 5.0) -> None:
     """Fail in one line, at once, where ``host:port`` does not answer (Ray itself retries for minutes)."""
-    try:
-        import ray  # noqa: F401
-    except ImportError:
-        raise StudyError("--ray needs Ray: pip install 'hybrid-hil[ray]' (or pip install ray)") from None
+    import importlib.util
+    if importlib.util.find_spec("ray") is None:
+        raise StudyError("--ray needs Ray: pip install 'hybrid-hil[ray]' (or pip install ray)")
     if address in ("local", "auto") or "://" in address:
         return
     host, sep, port = address.rpartition(":")
