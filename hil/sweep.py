@@ -137,7 +137,7 @@ def run_point(task: dict[str, Any]) -> dict[str, Any]:
     for k, v in {**metrics, **(summary.get("timing") or {})}.items():
         row[f"metric_{k}" if k in task["values"] else k] = v   # an axis keeps its column
     missed = check_bounds({**metrics, **(summary.get("timing") or {})}, task["bounds"])
-    row["within_bounds"] = not missed
+    row["within_bounds"] = row["status"] == "completed" and not missed   # a safe stop meets no bound
     row["violations"] = "; ".join(missed)
     if recording:
         keep = task["record"] == "all" or row["status"] != "completed" or missed
