@@ -163,7 +163,7 @@ points:
 """))
     results = run_study(study, tmp_path / "out", parse_hil_args, workers=2, quiet=True)
     rows = {r["point"]: r for r in results.ordered_rows()}
-    assert rows[0]["status"] == "safe_stop" and "force" in rows[0]["reason"]
+    assert rows[0]["status"] == "safe_stop" and "force" in rows[0]["reason"] and rows[0]["within_bounds"] is False
     assert rows[1]["status"] == "failed" and "no-such-calibration" in rows[1]["reason"]
     assert rows[2]["status"] == "completed" and rows[2]["within_bounds"]
     assert Path(rows[0]["recording"]).stat().st_size > 0          # the safe stop can be replayed
