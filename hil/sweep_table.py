@@ -35,6 +35,7 @@ class Results:
         self.rows: list[dict] = []
         self.torn = 0
         self.lost = 0
+        self.renumbered = 0
         journal = out_dir / JOURNAL
         meta = out_dir / STUDY_FILE
         if journal.exists() and journal.stat().st_size and not resume:
@@ -51,7 +52,8 @@ class Results:
         out_dir.mkdir(parents=True, exist_ok=True)
         if resume and journal.exists():
             self.rows = list(self._read_journal(journal))
-            if self.torn or self.lost:   # drop torn lines (the next row starts on a line of its own), lost points
+            if self.torn or self.lost or self.renumbered:
+                # drop torn lines (the next row starts on a line of its own) and lost points; renumber
                 tmp = out_dir / (JOURNAL + ".tmp")
                 tmp.write_text("".join(self._good_lines), encoding="utf-8")
                 os.replace(tmp, journal)
@@ -65,7 +67,7 @@ class Results:
         self._rewrite_csv()
 
     def _read_journal(self, path: Path) -> Iterator[dict]:
-        keys = {p.key for p in self.study.points}
+        keys = {p.key: p.index for p in self.study.points}
         self._good_lines: list[str] = []
         with open(path, encoding="utf-8") as fh:
             for line in fh:
@@ -77,9 +79,15 @@ class Results:
                 if isinstance(row, dict) and row.get("worker_lost"):
                     self.lost += 1   # the worker died, not the point: it runs again
                     continue
-                self._good_lines.append(line if line.endswith("\n") else line + "\n")
                 if isinstance(row, dict) and row.get("overrides") in keys:
+                    # the point's number in this study (values added to an axis renumber the grid)
+                    if row.get("point") != keys[row["overrides"]]:
+                        row = {**row, "point": keys[row["overrides"]]}
+                        self.renumbered += 1
+                    self._good_lines.append(json.dumps(row, default=float) + "\n")
                     yield row
+                else:
+                    self._good_lines.append(line if line.endswith("\n") else line + "\n")
 
     @property
     def done_keys(self) -> set[str]:

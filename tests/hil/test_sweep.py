@@ -270,3 +270,28 @@ def test_cli_list_dry_run_and_json(local_sweep, capsys):
     got = json.loads(capsys.readouterr().out)
     assert got["points"] == 8 and [r["point"] for r in got["rows"]] == list(range(8))
     assert got["worst"]["ss_max_err_N"]["value"] == max(r["ss_max_err_N"] for r in read_rows(out))
+
+
+def test_values_added_to_an_axis_run_alone_on_resume_and_the_grid_is_renumbered(local_sweep, tmp_path):
+    import shutil
+    study, reference = local_sweep
+    out = tmp_path / "grown"
+    shutil.copytree(reference, out)
+    grown = load_study(write(tmp_path, SWEEP_STUDY.read_text().replace("values: [500, 1000]", "values: [250, 500, 1000]"),
+                             name="sweep_study.yaml"))
+    assert grown.fingerprint == study.fingerprint and len(grown.points) == 12
+    asked = []
+
+    def executor(tasks):
+        for t in tasks:
+            asked.append(t["index"])
+            yield {"point": t["index"], **t["values"], "status": "completed", "within_bounds": True,
+                   "overrides": shlex.join(t["overrides"])}
+    run_study(grown, out, parse_hil_args, resume=True, quiet=True, executor=executor)
+    assert asked == [0, 1, 2, 3]                                   # rate 250: the new points only
+    rows = read_rows(out)
+    assert [r["point"] for r in rows] == list(range(12))
+    assert all(r["rate_hz"] == p.values["rate_hz"] and r["seed"] == p.values["seed"] for r, p in zip(rows, grown.points))
+    old = {r["overrides"]: r for r in read_rows(reference)}
+    assert all({k: v for k, v in r.items() if k != "point"} == {k: v for k, v in old[r["overrides"]].items()
+                                                              if k != "point"} for r in rows[4:])
