@@ -30,15 +30,17 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-AXES = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
-N_GAUGES = 8
-DEFAULT_FULL_SCALE = (100.0, 100.0, 100.0, 10.0, 10.0, 10.0)
+from hybrid_hil.drivers.config import parse_yaml, read_text, short_repr
+from hybrid_hil.drivers.errors import HilError
+from hybrid_hil.drivers.wrist_design import AXES, DESIGN, N_GAUGES, nominal_sensitivity
+
+DEFAULT_FULL_SCALE = DESIGN.full_scale
 UNITS = {"force": "N", "moment": "N*m"}
 FORMAT_VERSION = 1
 COUNTS_RANGE_12BIT = (0, 4095)
 
 
-class CalibrationError(ValueError):
+class CalibrationError(HilError, ValueError):
     """A calibration, load set or calibration file that cannot be used; the message is one line."""
 
 
@@ -98,9 +100,7 @@ class Calibration:
         b = np.array(self.bias, dtype=float)
         if b.shape != (N_GAUGES,):
             raise CalibrationError(f"bias: expected 8 numbers, got {b.size}")
-        fs = np.array(self.full_scale, dtype=float)
-        if fs.shape != (6,) or not np.all(np.isfinite(fs)) or np.any(fs <= 0):
-            raise CalibrationError(f"full_scale: expected 6 positive numbers, got {self.full_scale}")
+        check_full_scale(self.full_scale)
         if not np.all(np.isfinite(c)):
             raise CalibrationError("matrix: contains NaN or inf")
         if not np.all(np.isfinite(b)):
@@ -108,7 +108,7 @@ class Calibration:
         try:
             datetime.fromisoformat(self.date)
         except (TypeError, ValueError):
-            raise CalibrationError(f"date: not an ISO 8601 date: {self.date!r}") from None
+            raise CalibrationError(f"date: not an ISO 8601 date: {short_repr(self.date)}") from None
         c.setflags(write=False)
         b.setflags(write=False)
         object.__setattr__(self, "_c", c)
@@ -179,7 +179,8 @@ def _wrenches(wrenches, what: str = "wrenches") -> np.ndarray:
     return w
 
 
-def _fs(full_scale) -> np.ndarray:
+def check_full_scale(full_scale) -> np.ndarray:
+    """Full scale per axis as an array: 6 positive finite numbers, CalibrationError otherwise."""
     fs = np.asarray(full_scale, dtype=float)
     if fs.shape != (6,) or not np.all(np.isfinite(fs)) or np.any(fs <= 0):
         raise CalibrationError(f"full_scale: expected 6 positive numbers, got {full_scale}")
@@ -209,7 +210,7 @@ def check_load_set(wrenches, full_scale=DEFAULT_FULL_SCALE, *, max_condition: fl
     proportion to another axis makes it (near) rank-deficient.
     """
     w = _wrenches(wrenches)
-    fs = _fs(full_scale)
+    fs = check_full_scale(full_scale)
     k = w.shape[0]
     if k < min_loads:
         raise CalibrationError(f"load set has {k} loads; at least {min_loads} are needed")
@@ -325,7 +326,7 @@ def fit(samples, wrenches, *, validation_samples=None, validation_wrenches=None,
     (message names them), for gauges that cannot resolve an axis, or bad input.
     """
     w = _wrenches(wrenches)
-    fs = _fs(full_scale)
+    fs = check_full_scale(full_scale)
     cond = check_load_set(w, fs, max_condition=max_condition, min_loads=min_loads)
     k = w.shape[0]
     g, n, std = _mean_samples(samples, k, "samples", counts_range)
@@ -405,12 +406,11 @@ def tare(cal: Calibration, no_load_samples, known_wrench=None, *, date: str | No
 def nominal_calibration(params=None) -> Calibration:
     """The uncalibrated default: C = pinv(S_nominal) of the wrist design, b = midscale.
 
-    ``params``: a sim_node.wrist.WristParams (defaults when None).  No bias
-    or gain correction and no hand-weight tare: tare() it before use.
+    ``params``: the wrist's design (drivers/wrist_design.py; the design itself when
+    None), or anything with its fields.  No bias or gain correction and no
+    hand-weight tare: tare() it before use.
     """
-    from hybrid_hil.sim_node.wrist import WristParams, nominal_sensitivity   # the design's numbers live there
-
-    p = WristParams() if params is None else params
+    p = DESIGN if params is None else params
     c = np.linalg.pinv(nominal_sensitivity(p))
     return Calibration.from_arrays(c, np.full(N_GAUGES, float(p.midscale)),
                                    full_scale=tuple(float(v) for v in p.full_scale),
@@ -492,15 +492,15 @@ class _Reader:
 
     def num(self, v, key: str) -> float:
         if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise self.err(key, f"expected a number, got {v!r}")
+            raise self.err(key, f"expected a number, got {short_repr(v)}")
         f = float(v)
         if not math.isfinite(f):
-            raise self.err(key, f"not finite ({v!r})")
+            raise self.err(key, f"not finite ({short_repr(v)})")
         return f
 
     def int_(self, v, key: str, lo: int = 0) -> int:
         if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-            raise self.err(key, f"expected an integer >= {lo}, got {v!r}")
+            raise self.err(key, f"expected an integer >= {lo}, got {short_repr(v)}")
         return v
 
     @staticmethod
@@ -543,20 +543,20 @@ def from_dict(d, name: str = "calibration") -> Calibration:
     r.keys(d, "", {"version", "sensor_id", "date", "units", "full_scale", "matrix", "bias"},
            {"fit", "load_set"})
     if d["version"] != FORMAT_VERSION or isinstance(d["version"], bool):
-        raise r.err("version", f"expected {FORMAT_VERSION}, got {d['version']!r}")
+        raise r.err("version", f"expected {FORMAT_VERSION}, got {short_repr(d['version'])}")
     if not isinstance(d["sensor_id"], str) or not d["sensor_id"]:
-        raise r.err("sensor_id", f"expected a non-empty string, got {d['sensor_id']!r}")
+        raise r.err("sensor_id", f"expected a non-empty string, got {short_repr(d['sensor_id'])}")
     date = d["date"]
     if isinstance(date, (_date, datetime)):                 # an unquoted date in a hand-written file
         date = date.isoformat()
     if not isinstance(date, str):
-        raise r.err("date", f"expected an ISO 8601 date, got {date!r}")
+        raise r.err("date", f"expected an ISO 8601 date, got {short_repr(date)}")
     try:
         datetime.fromisoformat(date)
     except ValueError:
-        raise r.err("date", f"not an ISO 8601 date: {date!r}") from None
+        raise r.err("date", f"not an ISO 8601 date: {short_repr(date)}") from None
     if d["units"] != UNITS:
-        raise r.err("units", f"expected {{force: N, moment: N*m}}, got {d['units']!r}")
+        raise r.err("units", f"expected {{force: N, moment: N*m}}, got {short_repr(d['units'])}")
     fs = r.vec(d["full_scale"], "full_scale", 6)
     if any(v <= 0 for v in fs):
         raise r.err("full_scale", f"must be positive, got {list(fs)}")
@@ -599,22 +599,12 @@ def from_dict(d, name: str = "calibration") -> Calibration:
 
 
 def loads(text: str, name: str = "calibration") -> Calibration:
-    try:
-        d = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise CalibrationError(f"{name}: not valid YAML: {first}") from None
-    return from_dict(d, name)
+    return from_dict(parse_yaml(text, name, CalibrationError), name)
 
 
 def load(path) -> Calibration:
     """Read a calibration YAML file; CalibrationError "<file>: <key>: <what is wrong>" otherwise."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as e:
-        raise CalibrationError(f"{p}: cannot read: {e.strerror or e}") from None
-    return loads(text, str(p))
+    return loads(read_text(path, CalibrationError), str(Path(path)))
 
 
 __all__ = ["AXES", "AxisErrors", "Calibration", "CalibrationError", "DEFAULT_FULL_SCALE", "FitReport",

@@ -10,15 +10,16 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
+import re
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from hybrid_hil.drivers.cia402 import Cia402Config, max_rate_hz as cia402_max_rate_hz
 from hybrid_hil.drivers.contract import load_contract
-from hybrid_hil.hil.config import ConfigError, apply_override, build, parse_yaml, to_plain
+from hybrid_hil.drivers.config import (NON_NEGATIVE, POSITIVE, ConfigError, Range, apply_override, build,
+                                       check_fields, parse_yaml, read_text, to_plain)
 from hybrid_hil.hil.controller import ConstraintFrame, ControllerParams, presets
 from hybrid_hil.hil.trajectory import TaskTrajectory
 from hybrid_hil.sim_node.config import SimConfig
@@ -27,6 +28,12 @@ EXPERIMENTS_PACKAGE = "hybrid_hil.hil"
 EXPERIMENTS_DIR = "experiments"
 DEFAULT_EXPERIMENT = "fig9"
 BUS_LOAD_LIMIT = 0.70
+MAX_DURATION_S = 1e7
+"""s (~116 days): the longest run or settle a file may ask for (cycle counts stay exact integers)."""
+SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
+"""An experiment's name is a file stem of the recording: no path separators, no leading dot."""
+CONTROLLER_OWN_KEYS = ("selection", "frame", "rate_hz")
+"""Set by the experiment's own keys; in ``controller:`` they could not take effect."""
 
 
 @dataclass(frozen=True)
@@ -35,7 +42,7 @@ class BusSection:
 
     interface: str | None = None
     channel: str | None = None
-    bitrate: int | None = None
+    bitrate: Annotated[int | None, Range(gt=0)] = None
     fd: bool = False
     options: dict[str, Any] = field(default_factory=dict)
 
@@ -44,36 +51,29 @@ class BusSection:
 class Limits:
     """The safety monitors' thresholds.  Any one tripping is a safe stop."""
 
-    sensor_timeout_ms: float = 20.0
+    sensor_timeout_ms: Annotated[float, POSITIVE] = 20.0
     """No complete sensor sample for this long -> safe stop."""
-    e2e_errors_max: int = 20
+    e2e_errors_max: Annotated[int, NON_NEGATIVE] = 20
     """Rejected sensor frames (corrupt, wrong length, wrong sequence) within e2e_window_s -> safe stop."""
-    e2e_window_s: float = 1.0
-    force_max: float = 60.0
+    e2e_window_s: Annotated[float, POSITIVE] = 1.0
+    force_max: Annotated[float, POSITIVE] = 60.0
     """N: |^C F| above this -> safe stop."""
-    workspace_x: tuple[float, float] = (0.0, 1.5)
+    workspace_x: Annotated[tuple[float, float], Range(n=2)] = (0.0, 1.5)
     """m, hand C-X must stay inside."""
-    workspace_y: tuple[float, float] = (-0.2, 0.8)
-    joint_q1: tuple[float, float] = (-2.0, 2.0)
-    joint_q2: tuple[float, float] = (0.25, 1.4)
-    frame_wait_fraction: float = 0.8
+    workspace_y: Annotated[tuple[float, float], Range(n=2)] = (-0.2, 0.8)
+    joint_q1: Annotated[tuple[float, float], Range(n=2)] = (-2.0, 2.0)
+    joint_q2: Annotated[tuple[float, float], Range(n=2)] = (0.25, 1.4)
+    frame_wait_fraction: Annotated[float, Range(ge=0.05, le=0.95)] = 0.8
     """Wall clock: wait for this tick's frames until this fraction of the period."""
-    status_timeout_ms: float = 200.0
+    status_timeout_ms: Annotated[float, POSITIVE] = 200.0
     """No device heartbeat for this long -> safe stop (the device is gone)."""
 
     def __post_init__(self) -> None:
+        check_fields(self)
         for name in ("workspace_x", "workspace_y", "joint_q1", "joint_q2"):
             lo, hi = getattr(self, name)
             if not lo < hi:
                 raise ValueError(f"{name}: lower bound {lo} is not below upper bound {hi}")
-        if self.sensor_timeout_ms <= 0 or self.status_timeout_ms <= 0:
-            raise ValueError("sensor_timeout_ms: must be > 0")
-        if self.force_max <= 0:
-            raise ValueError(f"force_max: must be > 0, got {self.force_max}")
-        if self.e2e_errors_max < 0 or self.e2e_window_s <= 0:
-            raise ValueError("e2e_errors_max: must be >= 0 (and e2e_window_s > 0)")
-        if not 0.05 <= self.frame_wait_fraction <= 0.95:
-            raise ValueError(f"frame_wait_fraction: {self.frame_wait_fraction} outside 0.05..0.95")
 
 
 @dataclass(frozen=True)
@@ -82,9 +82,10 @@ class Experiment:
 
     name: str = "custom"
     description: str = ""
-    rate_hz: float = 1000.0
-    duration_s: float = 3.0
-    settle_s: float = 0.5
+    rate_hz: Annotated[float, Range(ge=10.0, le=5000.0)] = 1000.0
+    duration_s: Annotated[float, Range(gt=0.0, le=MAX_DURATION_S)] = 3.0
+    """s; at least one control period."""
+    settle_s: Annotated[float, Range(ge=0.0, le=MAX_DURATION_S)] = 0.5
     """The t = 0 setpoints are held this long before the trajectories start."""
     clock: Literal["lockstep", "wall"] = "lockstep"
     """The embedded rig's clock (an external device always runs on its own)."""
@@ -103,7 +104,7 @@ class Experiment:
     tare_at_start: bool | None = None
     """Zero the wrist against the unloaded hand (at rest, just touching: no force) before the run.
     None: on the embedded rig yes, on an external device no (``tare_enabled``)."""
-    tare_samples: int = 200
+    tare_samples: Annotated[int, Range(ge=1)] = 200
     """Gauge samples the tare averages (its noise: ~0.17 N / sqrt(200) = 0.012 N per axis)."""
     sim: SimConfig = field(default_factory=SimConfig)
     device: Literal["hybrid_hil", "cia402"] = "hybrid_hil"
@@ -112,8 +113,13 @@ class Experiment:
     cia402: Cia402Config = field(default_factory=Cia402Config)
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.rate_hz) and 10.0 <= self.rate_hz <= 5000.0):
-            raise ValueError(f"rate_hz: {self.rate_hz} outside 10..5000 Hz")
+        check_fields(self)
+        if not SAFE_NAME.fullmatch(self.name) or ".." in self.name:
+            raise ValueError(f"name: {self.name[:40]!r} is not a safe file name (letters, digits, '.', '_', '-'; "
+                             f"it names the recording under runs/)")
+        for key in CONTROLLER_OWN_KEYS:
+            if key in self.controller:
+                raise ValueError(f"controller.{key}: set by the experiment's top-level {key}; give it there")
         if self.device == "cia402":
             top = cia402_max_rate_hz(self.cia402, 1_000_000, BUS_LOAD_LIMIT)
             framing = "with CiA 402 framing "
@@ -126,12 +132,11 @@ class Experiment:
         if self.device == "cia402" and len(self.cia402.drives) != len(self.selection):
             raise ValueError(f"cia402.drives: one drive per joint ({len(self.selection)}), "
                              f"got {len(self.cia402.drives)}")
-        if self.duration_s <= 0 or self.settle_s < 0:
-            raise ValueError("duration_s: must be > 0 (and settle_s >= 0)")
+        if self.duration_s * self.rate_hz < 1.0:
+            raise ValueError(f"duration_s: {self.duration_s:g} s is shorter than one control period "
+                             f"(1/{self.rate_hz:g} Hz)")
         if not 1 <= len(self.selection) <= 6 or any(isinstance(s, bool) or s not in (0, 1) for s in self.selection):
             raise ValueError(f"selection: entries must be 0 or 1 (one per task DOF, 1 to 6), got {list(self.selection)}")
-        if isinstance(self.tare_samples, bool) or not isinstance(self.tare_samples, int) or self.tare_samples < 1:
-            raise ValueError(f"tare_samples: must be an int >= 1, got {self.tare_samples!r}")
         if len(self.trajectory.position) != len(self.selection):
             raise ValueError(f"trajectory: needs {len(self.selection)} position and force trajectories "
                              f"(one per task DOF), got {len(self.trajectory.position)}")
@@ -141,11 +146,19 @@ class Experiment:
         """The rig must be able to put the hand where the run starts: refuse it here, not mid-build."""
         from hybrid_hil.sim_node.plant import ArmPlant
         sim = self.sim_config()
+        where = f"the hand's start pose (touching the surface at C-Y = {sim.start.c_y:.4g} m in this {{C}})"
+        plant = ArmPlant(sim.plant, sim.surface)
         try:
-            ArmPlant(sim.plant, sim.surface).place_touching(sim.start.c_y, sim.start.frame_origin, sim.start.preload)
+            plant.place_touching(sim.start.c_y, sim.start.frame_origin, sim.start.preload)
         except ValueError as exc:
-            raise ValueError(f"frame.origin: the hand's start pose (touching the surface at C-Y = {sim.start.c_y:.4g} m "
-                             f"in this {{C}}) is not reachable: {str(exc).splitlines()[0]}") from None
+            raise ValueError(f"frame.origin: {where} is not reachable: {str(exc).splitlines()[0]}") from None
+        # the encoders must be able to report it: the joint frame's fields have a range
+        state = plant.state
+        signals = {s.name: s for s in load_contract()["JointEncoders"].signals}
+        for q, sig in ((state.q1, signals["Q1"]), (state.q2, signals["Q2"])):
+            if not sig.minimum <= q <= sig.maximum:
+                raise ValueError(f"sim.surface.offset: {where} puts joint {sig.name} at {q:.6g} {sig.unit}, outside "
+                                 f"the encoder frame's range [{sig.minimum:g}, {sig.maximum:g}] {sig.unit}")
 
     def controller_params(self) -> ControllerParams:
         """The preset with this experiment's overrides, S and {C}: the controller's whole configuration."""
@@ -209,10 +222,7 @@ def experiment_text(name_or_path: str) -> tuple[str, str]:
     if not path.is_file():
         known = ", ".join(shipped_experiments())
         raise ConfigError(f"{name_or_path}: no such experiment file or shipped experiment (shipped: {known})")
-    try:
-        return path.read_text(), path.name
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{name_or_path}: cannot read: {exc}") from None
+    return read_text(path, ConfigError, name_or_path), path.name
 
 
 def overrides_to_metadata(overrides) -> str:
@@ -245,7 +255,8 @@ def experiment_from_text(text: str, source: str = "experiment", overrides=()) ->
     data = parse_yaml(text, source)
     for assignment in overrides:
         apply_override(data, assignment)
-    data.setdefault("name", source.rsplit(".", 1)[0])
+    # a file's stem names the run unless the file says otherwise (made safe: it names the recording)
+    data.setdefault("name", re.sub(r"[^A-Za-z0-9._-]", "_", source.rsplit(".", 1)[0]).lstrip(".") or "custom")
     try:
         exp = build(Experiment, data)
         exp.controller_params()   # validate the merged controller config now, not mid-run

@@ -1,7 +1,7 @@
 """Experiment files: the shipped runs load, overrides apply, bad values are refused with key paths."""
 import pytest
 
-from hybrid_hil.hil.config import ConfigError
+from hybrid_hil.drivers.config import ConfigError
 from hybrid_hil.hil.experiment import load_experiment, shipped_experiments
 from hybrid_hil.hil.trajectory import Sinusoid, Step
 
@@ -63,7 +63,7 @@ def test_unknown_experiment_lists_the_shipped_ones(tmp_path):
 
 
 def test_overrides_metadata_round_trip_keeps_values_with_spaces():
-    from hybrid_hil.hil.config import ConfigError
+    from hybrid_hil.drivers.config import ConfigError
     from hybrid_hil.hil.experiment import overrides_from_metadata, overrides_to_metadata
     sets = ["sim.surface={kind: ramp, ramp_velocity: 0.01}", "frame.origin=[0.0, -0.1325]", "rate_hz=120"]
     text = overrides_to_metadata(sets)

@@ -14,6 +14,9 @@ can = pytest.importorskip("can")
 pytest.importorskip("hybrid_hil.hil.experiment")
 from hybrid_hil.drivers.contract import load_contract  # noqa: E402
 from hybrid_hil.hil.experiment import experiment_text  # noqa: E402
+from hybrid_hil.hil.replay import hooks  # noqa: E402
+
+HOOKS = hooks()
 
 T0 = 1_700_000_000_000_000_000
 RATE = 1000
@@ -57,7 +60,7 @@ def log(tmp_path_factory):
 
 
 def test_load_builds_arrays_in_experiment_time(log):
-    rep = replay.load(log)
+    rep = replay.load(log, hooks=HOOKS)
     assert rep.experiment is not None and rep.experiment.name == "fig7"
     c = rep.arrays["controller"]
     assert c["f"].shape == (CYCLES, 2) and c["t_exp"][0] == -0.5 and c["t_exp"][SETTLE] == 0.0
@@ -65,7 +68,7 @@ def test_load_builds_arrays_in_experiment_time(log):
 
 
 def test_summary(log):
-    s = replay.summarize(replay.load(log))
+    s = replay.summarize(replay.load(log, hooks=HOOKS))
     json.dumps(s)  # JSON-able as it is
     assert s["run"]["version"] == "0.0.test" and s["experiment"]["name"] == "fig7"
     assert s["duration_s"] == pytest.approx((CYCLES - 1) / RATE)
@@ -85,7 +88,7 @@ def test_summary(log):
 
 
 def test_metrics_are_logs_metrics_on_the_recorded_arrays(log):
-    m = replay.summarize(replay.load(log))["metrics"]
+    m = replay.summarize(replay.load(log, hooks=HOOKS))["metrics"]
     assert m["family"] == "fig7"
     t = (np.arange(CYCLES) - SETTLE) / RATE
     f = np.array([f_of(x) for x in t])
@@ -102,9 +105,9 @@ def test_metrics_are_logs_metrics_on_the_recorded_arrays(log):
 
 
 def test_text_summary_and_cli_json(log, capsys):
-    text = replay.format_summary(replay.summarize(replay.load(log)))
+    text = replay.format_summary(replay.summarize(replay.load(log, hooks=HOOKS)))
     assert "/controller/state" in text and "fig7" in text and "Sync: CRC mismatch" in text
-    assert replay.main([str(log), "--json"]) == 0
+    assert replay.main([str(log), "--json"], hooks=HOOKS) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["topics"]["/loop/timing"]["count"] == CYCLES
 
@@ -112,12 +115,12 @@ def test_text_summary_and_cli_json(log, capsys):
 def test_hil_cli_namespace_is_accepted(log, capsys):
     from hybrid_hil.hil.cli import build_parser
     args = build_parser().parse_args(["replay", str(log), "--json"])
-    assert replay.main(args) == 0
+    assert replay.main(args, hooks=HOOKS) == 0
     assert json.loads(capsys.readouterr().out)["metrics"]["family"] == "fig7"
 
 
 def test_csv(log, tmp_path):
-    rep = replay.load(log)
+    rep = replay.load(log, hooks=HOOKS)
     paths = replay.write_csv(rep, tmp_path)
     names = sorted(p.rsplit("/", 1)[-1] for p in paths)
     assert names == sorted(["can_tx.csv", "controller.csv", "timing.csv", "sim_truth.csv", "joint_states.csv",
@@ -142,7 +145,7 @@ def test_csv(log, tmp_path):
 
 
 def test_plots(log, tmp_path):
-    paths = replay.write_plots(replay.load(log), tmp_path)
+    paths = replay.write_plots(replay.load(log, hooks=HOOKS), tmp_path)
     assert sorted(p.rsplit("/", 1)[-1] for p in paths) == ["force.png", "position.png", "timing.png"]
     for p in paths:
         with open(p, "rb") as f:
@@ -200,3 +203,54 @@ def test_nothing_readable_exits_non_zero(tmp_path, capsys):
     assert replay.main([str(bad)]) == 1
     assert "nothing readable" in capsys.readouterr().err
     assert replay.main([str(tmp_path / "missing.mcap")]) == 1
+
+
+def _slow_log(path, rate=10, clock="lockstep"):
+    text, _ = experiment_text("fig7")
+    settle = round(0.5 * rate)
+    with Recorder(path, {"experiment": "fig7", "overrides": f"rate_hz={rate}", "clock": clock},
+                  {"config.yaml": text}, threaded=False) as rec:
+        for k in range(settle + 3 * rate):
+            t = T0 + k * round(1e9 / rate)
+            te = (k - settle) / rate
+            fd = 5.0 if te >= 0.2 else 0.0
+            rec.put("controller", t, (k, (1.0, 0.0), (0.0, 0.30), (fd, 0.0), (0.7, 0.3), (0.9 * fd, 0.0),
+                                      (0.0, 0.0), (0.1 * fd, 0.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0)))
+            rec.put("timing", t, (k, round(1e9 / rate), 0 if clock == "lockstep" else 1000 + k, 40_000 + k,
+                                  90_000, 0, 0))
+    return path
+
+
+@pytest.mark.parametrize("rate", [10, 1000])
+def test_plots_draw_samples_as_steps_with_the_12_hz_line(tmp_path, rate):
+    rep = replay.load(_slow_log(tmp_path / "slow.mcap", rate=rate), hooks=HOOKS)
+    assert rep.experiment.rate_hz == rate
+    figs: list = []
+    replay.write_plots(rep, tmp_path / "plots", figures=figs)
+    force = figs[0].axes[0]
+    lines = {ln.get_label(): ln for ln in force.get_lines()}
+    assert lines["setpoint F_d"].get_drawstyle() == "steps-post"
+    twelve = [lb for lb in lines if "12 Hz" in lb]
+    assert len(twelve) == 1 and (("no low-pass" in twelve[0]) == (rate <= 24))
+    import matplotlib.pyplot as plt
+    for f in figs:
+        plt.close(f)
+
+
+@pytest.mark.parametrize("clock", ["lockstep", "wall"])
+def test_timing_plot_lateness_panel_and_count_labels(tmp_path, clock):
+    rep = replay.load(_slow_log(tmp_path / "t.mcap", rate=1000, clock=clock), hooks=HOOKS)
+    figs: list = []
+    replay.write_plots(rep, tmp_path / "plots", figures=figs)
+    timing = figs[-1]
+    lateness = timing.axes[1]
+    if clock == "lockstep":
+        assert "lockstep" in lateness.get_title() and lateness.get_lines()[0].get_ydata().size == 3500
+    else:
+        assert lateness.get_yscale() == "log" and lateness.get_xlabel().startswith("wake-up lateness")
+    period = timing.axes[0]
+    fmt = period.yaxis.get_major_formatter()
+    assert [fmt(v, 0) for v in (1, 2, 10, 100)] == ["1", "2", "10", "100"]
+    import matplotlib.pyplot as plt
+    for f in figs:
+        plt.close(f)
