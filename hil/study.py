@@ -44,10 +44,9 @@ from typing import Any
 
 import numpy as np
 
+from hybrid_hil.drivers.config import ConfigError, parse_yaml, to_plain
 from hybrid_hil.drivers.errors import HilError
-# ConfigError, parse_yaml, to_plain: the config module's (hil/config.py, moving to drivers/config.py),
-# taken through hil/experiment.py, which imports them from wherever they live
-from hybrid_hil.hil.experiment import ConfigError, experiment_from_text, experiment_text, parse_yaml, to_plain
+from hybrid_hil.hil.experiment import experiment_from_text, experiment_text
 
 STUDIES_PACKAGE = "hybrid_hil.hil"
 STUDIES_DIR = "studies"
