@@ -126,8 +126,10 @@ def test_every_row_is_hil_run_json_of_its_point_bit_for_bit(local_sweep, capsys)
         for m, v in summary["metrics"].items():
             assert r[m] == v, (r["point"], m)     # exact: no tolerance
     # the axis values are the row's, and the row's overrides are the point's
-    assert {(r["rate_hz"], r["sim.plant.Kr"], r["seed"]) for r in rows} == {
-        (rate, kr, s) for rate in (500, 1000) for kr in (3e5, 9e5) for s in (0, 1)}
+    assert {(r["sim.plant.Kr"], r["friction"], r["seed"]) for r in rows} == {
+        (kr, f, s) for kr in (3e5, 9e5) for f in (0.8, 1.2) for s in (0, 1)}
+    # a scale axis: the row holds the factor, its overrides the scaled friction of the plant
+    assert "sim.plant.friction.tau_c=[4.0,2.8000000000000003]" in rows[0]["overrides"]
 
 
 def test_csv_parquet_and_worst_hold_the_journal_exactly(local_sweep):
@@ -216,8 +218,8 @@ def test_resume_after_a_kill_runs_only_the_missing_points(local_sweep, tmp_path)
 def test_plot_line_and_heat_map(local_sweep, capsys):
     study, out = local_sweep
     rc = main(["sweep", "--plot", "ss_max_err_N", "--out", str(out)])
-    assert rc == 0 and (out / "ss_max_err_N-rate_hz.png").stat().st_size > 0
-    rc = main(["sweep", str(SWEEP_STUDY), "--out", str(out), "--plot", "rise_s", "--x", "sim.plant.Kr", "--y", "seed",
+    assert rc == 0 and (out / "ss_max_err_N-sim.plant.Kr.png").stat().st_size > 0
+    rc = main(["sweep", str(SWEEP_STUDY), "--out", str(out), "--plot", "rise_s", "--x", "friction", "--y", "seed",
                "--plot-file", str(out / "heat.png")])
     assert rc == 0 and (out / "heat.png").stat().st_size > 0
     capsys.readouterr()
@@ -264,7 +266,7 @@ def test_cli_list_dry_run_and_json(local_sweep, capsys):
     assert "robustness" in listed and "fig8-gains" in listed
     assert main(["sweep", str(SWEEP_STUDY), "--dry-run"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert len(lines) == 8 and "--set rate_hz=500" in lines[0] and "--set sim.plant.Kr=300000.0" in lines[0]
+    assert len(lines) == 8 and "--set sim.plant.Kr=300000.0" in lines[0] and "--set sim.wrist.seed=0" in lines[0]
     # a complete study resumed: nothing runs, the table comes back as JSON
     assert main(["sweep", str(SWEEP_STUDY), "--out", str(out), "--resume", "--json"]) == 0
     got = json.loads(capsys.readouterr().out)
@@ -277,7 +279,8 @@ def test_values_added_to_an_axis_run_alone_on_resume_and_the_grid_is_renumbered(
     study, reference = local_sweep
     out = tmp_path / "grown"
     shutil.copytree(reference, out)
-    grown = load_study(write(tmp_path, SWEEP_STUDY.read_text().replace("values: [500, 1000]", "values: [250, 500, 1000]"),
+    grown = load_study(write(tmp_path, SWEEP_STUDY.read_text().replace("values: [3.0e5, 9.0e5]",
+                                                                        "values: [1.5e5, 3.0e5, 9.0e5]"),
                              name="sweep_study.yaml"))
     assert grown.fingerprint == study.fingerprint and len(grown.points) == 12
     asked = []
@@ -288,10 +291,11 @@ def test_values_added_to_an_axis_run_alone_on_resume_and_the_grid_is_renumbered(
             yield {"point": t["index"], **t["values"], "status": "completed", "within_bounds": True,
                    "overrides": shlex.join(t["overrides"])}
     run_study(grown, out, parse_hil_args, resume=True, quiet=True, executor=executor)
-    assert asked == [0, 1, 2, 3]                                   # rate 250: the new points only
+    assert asked == [0, 1, 2, 3]                                   # Kr 1.5e5: the new points only
     rows = read_rows(out)
     assert [r["point"] for r in rows] == list(range(12))
-    assert all(r["rate_hz"] == p.values["rate_hz"] and r["seed"] == p.values["seed"] for r, p in zip(rows, grown.points))
+    assert all(r["sim.plant.Kr"] == p.values["sim.plant.Kr"] and r["seed"] == p.values["seed"]
+               for r, p in zip(rows, grown.points))
     old = {r["overrides"]: r for r in read_rows(reference)}
     assert all({k: v for k, v in r.items() if k != "point"} == {k: v for k, v in old[r["overrides"]].items()
                                                               if k != "point"} for r in rows[4:])

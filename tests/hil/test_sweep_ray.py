@@ -12,7 +12,7 @@ from .conftest import parse_hil_args
 ray = pytest.importorskip("ray", reason="Ray is not installed (pip install -e '.[ray]')")
 
 SAME = ("point", "status", "reason", "cycles", "exit", "rise_s", "overshoot_pct", "ss_max_err_N", "contact_lost_s",
-        "rate_hz", "sim.plant.Kr", "seed", "overrides", "within_bounds")
+        "sim.plant.Kr", "friction", "seed", "overrides", "within_bounds")
 
 
 def test_ray_gives_the_same_table_as_the_local_pool(local_sweep, tmp_path):
