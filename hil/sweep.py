@@ -168,8 +168,11 @@ def run_local(tasks: list[dict], workers: int) -> Iterator[dict]:
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-    ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(["hybrid_hil.hil.run", "hybrid_hil.hil.sweep"])
+    if "forkserver" in multiprocessing.get_all_start_methods():
+        ctx = multiprocessing.get_context("forkserver")   # workers fork from a server with the stack imported
+        ctx.set_forkserver_preload(["hybrid_hil.hil.run", "hybrid_hil.hil.sweep"])
+    else:  # pragma: no cover - Windows
+        ctx = multiprocessing.get_context("spawn")
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
     try:
         pending = {pool.submit(run_point, t): t for t in tasks}
