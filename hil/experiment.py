@@ -120,15 +120,17 @@ class Experiment:
         for key in CONTROLLER_OWN_KEYS:
             if key in self.controller:
                 raise ValueError(f"controller.{key}: set by the experiment's top-level {key}; give it there")
+        fd = bool(self.bus.fd)
         if self.device == "cia402":
             top = cia402_max_rate_hz(self.cia402, 1_000_000, BUS_LOAD_LIMIT)
             framing = "with CiA 402 framing "
         else:
-            top = load_contract().max_rate_hz(1_000_000, BUS_LOAD_LIMIT)
+            top = load_contract().max_rate_hz(1_000_000, BUS_LOAD_LIMIT, fd=fd)
             framing = ""
         if self.rate_hz > top:
             raise ValueError(f"rate_hz: {self.rate_hz:g} Hz needs more than {BUS_LOAD_LIMIT:.0%} of a 1 Mbit/s "
-                             f"classic CAN bus {framing}(at most {top:.0f} Hz)")
+                             f"{'CAN FD bus (5 Mbit/s data phase) ' if fd and not framing else 'classic CAN bus '}"
+                             f"{framing}(at most {top:.0f} Hz)" + ("; on CAN FD (--fd) more" if not fd and not framing else ""))
         if self.device == "cia402" and len(self.cia402.drives) != len(self.selection):
             raise ValueError(f"cia402.drives: one drive per joint ({len(self.selection)}), "
                              f"got {len(self.cia402.drives)}")

@@ -8,7 +8,8 @@ import time
 from pathlib import Path
 
 from hybrid_hil.drivers import calibration as cal_mod
-from hybrid_hil.drivers.bus import bus_kwargs_from_args, open_bus
+from hybrid_hil.drivers.bus import open_bus
+from hybrid_hil.hil.session import select_bus, start_live
 from hybrid_hil.drivers.ports import ControllerPort
 from hybrid_hil.hil.controller import HybridController
 from hybrid_hil.hil.experiment import (DEFAULT_EXPERIMENT, Experiment, experiment_text, load_experiment,
@@ -32,6 +33,10 @@ def _overrides(args) -> list[str]:
         sets.append(f"calibration={args.calibration}")
     if args.tare:
         sets.append("tare_at_start=true")
+    if getattr(args, "fd", None):
+        sets.append("bus.fd=true")      # the FD cycle and the FD bus budget (drivers/contract.py)
+    if getattr(args, "frame_deadline", None) is not None:
+        sets.append(f"limits.frame_wait_fraction={args.frame_deadline}")
     if getattr(args, "device", None):
         sets.append(f"device={args.device}")
     return sets
@@ -96,12 +101,12 @@ def diagnostics(port: ControllerPort, recorder) -> tuple:
     return ((level, "hil/bus", "bus and E2E counters", "controller", tuple(values)),)
 
 
-def controller_port(exp: Experiment, bus, tap):
+def controller_port(exp: Experiment, bus, tap, fd: bool = False):
     """The host's drivers of the experiment's device profile over `bus` (the loop sees one interface)."""
     if exp.device == "cia402":
         from hybrid_hil.drivers.cia402_port import Cia402ControllerPort
         return Cia402ControllerPort(bus, exp.cia402, 1.0 / exp.rate_hz, tap=tap)
-    return ControllerPort(bus, tap=tap)
+    return ControllerPort(bus, tap=tap, fd=fd)
 
 
 def main(args) -> int:
@@ -110,12 +115,9 @@ def main(args) -> int:
             print(f"{name:10s} {desc}")
         return 0
     exp = load_experiment(args.experiment, _overrides(args))
-    bus_kwargs = bus_kwargs_from_args(args)
-    if bus_kwargs is None and exp.bus.interface:
-        bus_kwargs = {k: v for k, v in (("interface", exp.bus.interface), ("channel", exp.bus.channel),
-                                        ("bitrate", exp.bus.bitrate)) if v is not None}
-        bus_kwargs.update(exp.bus.options)
+    bus_kwargs = select_bus(args, exp.bus)
     external = bus_kwargs is not None
+    fd = bool(exp.bus.fd or (bus_kwargs or {}).get("fd"))   # CAN FD: the 3-frame cycle (drivers/contract.py)
     # The loop, the embedded node and the recorder are threads of one interpreter: a 0.5 ms
     # GIL switch interval (default 5 ms) keeps a busy recorder from delaying a cycle by 5 ms.
     if exp.clock == "wall" or external:
@@ -131,10 +133,13 @@ def main(args) -> int:
     stop = StopRequest()
     rig = None
     bus = None
+    live = None
+    live_port = getattr(args, "live", None)
     try:
-        if out_path:
+        if out_path or live_port is not None:
             from hybrid_hil.logs.recorder import Recorder, run_description
-            Path(out_path).parent.mkdir(parents=True, exist_ok=True)
+            if out_path:
+                Path(out_path).parent.mkdir(parents=True, exist_ok=True)
             text, _ = experiment_text(args.experiment or DEFAULT_EXPERIMENT)
             meta, att = run_description(config_yaml=text, experiment=exp.name,
                                         extra={"overrides": overrides_to_metadata(_overrides(args)), "preset": exp.preset,
@@ -145,9 +150,12 @@ def main(args) -> int:
             # the default name is made unique, an explicit --out is never overwritten
             # CAN frames are labelled with the bus's channel (the embedded rig's internal bus: "can0")
             channel = str((bus_kwargs or {}).get("channel") or "can0")
-            recorder = Recorder(out_path, meta, att, backpressure=exp.clock == "lockstep" and not external,
-                                unique=not args.out, on_error=warn,
-                                frame_ids={"can_rx": channel, "can_tx": channel}).start()
+            # --live --no-record: a recorder with no file, only the live view as its sink (logs/live.py)
+            recorder = Recorder(out_path or None, meta, att, backpressure=exp.clock == "lockstep" and not external,
+                                unique=bool(out_path) and not args.out, on_error=warn,
+                                frame_ids={"can_rx": channel, "can_tx": channel})
+            live = start_live(args, recorder)
+            recorder.start()
             out_path = recorder.path
         # --- the bus and the device
         holder = {}
@@ -155,7 +163,7 @@ def main(args) -> int:
         tap = frame_tap(recorder, stamp) if recorder is not None else None
         if external:
             bus = open_bus(None, **bus_kwargs)
-            port = controller_port(exp, bus, tap)
+            port = controller_port(exp, bus, tap, fd)
             idle, lockstep, contact = None, False, None
             if calibration is None:
                 calibration = cal_mod.nominal_calibration()
@@ -170,8 +178,8 @@ def main(args) -> int:
                 cal_port, cal_idle = rig.calibration_port, rig.calibration_idle
             else:
                 from hybrid_hil.hil.rig import EmbeddedRig
-                rig = EmbeddedRig(sim, truth=truth)
-                port = ControllerPort(rig.controller_bus, tap=tap)
+                rig = EmbeddedRig(sim, truth=truth, fd=fd)
+                port = ControllerPort(rig.controller_bus, tap=tap, fd=fd)
                 cal_port, cal_idle = port, rig.idle
             idle, lockstep, contact = rig.idle, rig.lockstep, rig.contact
             if calibration is None:
@@ -214,6 +222,8 @@ def main(args) -> int:
             bus.shutdown()
         if recorder is not None:
             recorder.close(strict=False)   # a failed recording is reported below, the summary still printed
+        if live is not None:
+            live.close()
     incomplete = recorder.incomplete_reason() if recorder is not None else None
     if incomplete:
         warn(incomplete)
@@ -230,6 +240,7 @@ def main(args) -> int:
         "recorder": {"written": recorder.written, "dropped": recorder.dropped, "complete": recorder.complete,
                      "error": recorder.error, "backpressure_waits": recorder.waits}
         if recorder is not None else None,
+        "live": live.stats() if live is not None else None,
     }
     if args.json:
         print(json.dumps(summary, default=float))
