@@ -164,10 +164,29 @@ def _summary_dict(cal: cal_mod.Calibration, wall_s: float, path: str | None, wri
 
 
 def main(args) -> int:
+    import signal
+
+    from hybrid_hil.hil.loop import StartupInterrupted, StopRequest, install_signal_handlers
+
+    t0 = time.perf_counter()
+    # SIGINT / SIGTERM from here on end the session cleanly: the fixture is told to stop, the
+    # recording is closed with its footer, nothing is written, exit 3 (as hil run's start-up)
+    stop = StopRequest()
+    previous = install_signal_handlers(stop)
+    try:
+        return _main(args, t0, stop)
+    except StartupInterrupted as exc:
+        print(f"hil: calibration interrupted ({exc}); nothing written", file=sys.stderr)
+        return 3
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
+def _main(args, t0: float, stop) -> int:
     from hybrid_hil.drivers.bus import bus_kwargs_from_args, open_bus
     from hybrid_hil.hil.experiment import load_experiment
 
-    t0 = time.perf_counter()
     if args.samples < 1:
         raise UsageError(f"--samples: must be >= 1, got {args.samples}")
     if not (math.isfinite(args.threshold) and args.threshold > 0):
@@ -195,12 +214,13 @@ def main(args) -> int:
             from hybrid_hil.hil.rig import EmbeddedRig
             with EmbeddedRig(sim) as rig:
                 port = ControllerPort(rig.controller_bus, tap=tap)
-                cal = calibrate_embedded(sim, port, rig.idle, exp.rate_hz, rig.lockstep, recorder=recorder)
+                cal = calibrate_embedded(sim, port, rig.idle, exp.rate_hz, rig.lockstep, recorder=recorder,
+                                         stop=stop)
         else:
             bus = open_bus(None, **bus_kwargs)
             try:
                 port = ControllerPort(bus, tap=tap)
-                data = collect_fixture(port, None, exp.rate_hz, lockstep=False, recorder=recorder)
+                data = collect_fixture(port, None, exp.rate_hz, lockstep=False, recorder=recorder, stop=stop)
                 cal = fit_collected(data, FixtureParams().validation_loads, sensor_id="wrist")
             finally:
                 bus.shutdown()

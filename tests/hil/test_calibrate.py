@@ -122,3 +122,32 @@ def test_interactive_calibration_against_a_rig(capsys, tmp_path, monkeypatch):
 def test_interactive_needs_a_load_set_and_a_bus(capsys):
     rc, _, err = cli(capsys, "calibrate", "--interactive", "--no-record")
     assert rc == 2 and "needs --load-set" in err
+
+
+def test_sigterm_during_hil_calibrate_ends_cleanly(tmp_path):
+    """A signal during the fixture session: the recording closes with its footer, nothing is written, exit 3."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from hybrid_hil.logs.reader import LogReader
+
+    rec, out = tmp_path / "cal.mcap", tmp_path / "cal.yaml"
+    proc = subprocess.Popen([sys.executable, "-m", "hybrid_hil.hil.cli", "calibrate", "--sim", "--record", str(rec),
+                             "--out", str(out), "--set", "sim.fixture.hold_ticks=400"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    end = time.monotonic() + 120
+    while time.monotonic() < end and not (rec.exists() and rec.stat().st_size > 4096):
+        time.sleep(0.05)                       # the fixture programme has begun (chunks are written)
+    assert proc.poll() is None, proc.communicate()
+    os.kill(proc.pid, signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 3, stderr
+    assert stderr.strip() == "hil: calibration interrupted (SIGTERM received); nothing written", stderr
+    assert not out.exists()
+    reader = LogReader(str(rec))
+    list(reader)
+    r = reader.report
+    assert r.footer and r.clean_close and not r.skipped and r.corrupt_chunks == 0 and r.messages > 0
