@@ -14,8 +14,8 @@ import sys
 import tempfile
 
 
-def speed(record: bool, tmp: str) -> float:
-    out = ["--out", f"{tmp}/run.mcap"] if record else ["--no-record"]
+def speed(record: bool, tmp: str, i: int = 0) -> float:
+    out = ["--out", f"{tmp}/run{i}.mcap"] if record else ["--no-record"]   # recordings are never overwritten
     r = subprocess.run([sys.executable, "-m", "hybrid_hil.hil.cli", "run", "fig9", "--json", *out],
                        capture_output=True, text=True, timeout=600, check=True)
     s = json.loads(r.stdout)
@@ -31,7 +31,7 @@ def main() -> None:
     a = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         for record in (False, True):
-            xs = [speed(record, tmp) for _ in range(a.runs)]
+            xs = [speed(record, tmp, i) for i in range(a.runs)]
             print(f"full stack, lockstep 1 kHz, {'with' if record else 'without'} the recorder: "
                   f"median {statistics.median(xs):.1f}x real time (runs {', '.join(f'{x:.1f}' for x in xs)})")
 
