@@ -30,9 +30,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from hybrid_hil.drivers.config import apply_override, build, to_plain
-from hybrid_hil.hil.control import ControllerParams, presets
-from hybrid_hil.hil.offline import STACK_FORCE_NOISE, experiment, run_offline
+from hybrid_hil.hil.control import ControllerParams
+from hybrid_hil.hil.offline import STACK_FORCE_NOISE, experiment, preset_params, run_offline
 from hybrid_hil.sim_node.plant import FrictionParams, PlantParams
 
 RATES = (120.0, 250.0, 500.0, 1000.0)
@@ -105,12 +104,6 @@ def worst(rows: list[dict]) -> dict[float, dict]:
     return out
 
 
-def params_with(preset: str, sets: list[str]) -> ControllerParams:
-    data = to_plain(presets()[preset])
-    for s in sets:
-        apply_override(data, s)
-    return build(ControllerParams, data)
-
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -121,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", help="write every point and the worst cases here")
     ap.add_argument("--markdown", action="store_true")
     args = ap.parse_args(argv)
-    params = params_with(args.preset, args.set)
+    params = preset_params(args.preset, args.set)
     rates = tuple(float(r) for r in args.rates.split(","))
     t0 = time.perf_counter()
     rows = [point(params, *g) for g in grid(args.full, rates)]

@@ -18,16 +18,9 @@ import json
 import sys
 import time
 
-from hybrid_hil.drivers.config import apply_override, build, to_plain
-from hybrid_hil.hil.control import ControllerParams, presets
-from hybrid_hil.hil.offline import STACK_FORCE_NOISE, run_all
+from hybrid_hil.hil.control import ControllerParams
+from hybrid_hil.hil.offline import STACK_FORCE_NOISE, preset_params, run_all
 
-
-def params_with(preset: str, sets: list[str]) -> ControllerParams:
-    data = to_plain(presets()[preset])
-    for s in sets:
-        apply_override(data, s)
-    return build(ControllerParams, data)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -41,7 +34,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", action="append", help="experiment names to run (fig7_1N ... fig10)")
     ap.add_argument("--timing", action="store_true", help="also time HybridController.step (median, p99)")
     args = ap.parse_args(argv)
-    params = params_with(args.preset, args.set)
+    params = preset_params(args.preset, args.set)
     allres = {}
     for rate in args.rate or [None]:
         t0 = time.perf_counter()

@@ -108,6 +108,15 @@ class OfflineRun:
         return summarize(self.experiment.kind, self.arrays(), **dict(self.experiment.metric_params))
 
 
+def preset_params(preset: str, overrides: list[str] | tuple[str, ...] = ()) -> ControllerParams:
+    """A shipped preset with ``--set``-style controller overrides (``stages.damping.enabled=false``)."""
+    from hybrid_hil.drivers.config import apply_override, build, to_plain
+    data = to_plain(presets()[preset])
+    for assignment in overrides:
+        apply_override(data, assignment)
+    return build(ControllerParams, data)
+
+
 def run_offline(params: ControllerParams | str, exp: Experiment, rate_hz: float | None = None,
                 plant_params: PlantParams = PlantParams(), encoder: EncoderParams = EncoderParams(),
                 force_noise: float = 0.0, seed: int = 0, fine_hz: float | None = None) -> OfflineRun:
