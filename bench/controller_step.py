@@ -1,76 +1,179 @@
-"""Cost of one ``HybridController.step`` for the 2-DOF arm: median and p99 microseconds per call.
+"""Cost of one ``HybridController.step``: median and p99 microseconds per call, per preset, rate and stage.
 
-    .venv/bin/python bench/controller_step.py [--n 20000] [--compare OLD_CONTROLLER.py]
+    .venv/bin/python bench/controller_step.py [--n 20000] [--ablate] [--compare-rev REV] [--profile CASE]
 
-Per preset (default at 1 kHz and 120 Hz, paper at 60 Hz) on a fixed in-contact input (the
-hand at C = (0, 0.30) m, 4.9 N sensed, F_d 5 N, a small joint jitter so the velocity and the
-stages work).  ``--compare`` also times another implementation of the same API (a file that
-defines ``presets()`` and ``HybridController``, e.g. the pre-stage controller.py from git:
-``git show 82875d1:hil/controller.py > /tmp/old.py``) in the same run, interleaved, so the ratio
-survives a loaded machine.
+Cases: the ``default`` preset at 1000, 500, 250 and 120 Hz, ``paper`` at 60 and 1000 Hz (2-DOF arm)
+and Fig 11's 3-DOF controller (hil/tasks/fig11.yaml, the general-N path).  Input: a fixed
+in-contact state (the hand at C = (0.70, 0.30) m, 4.9 N sensed, F_d 5 N) with a small joint and
+force jitter, so the velocity and every stage work.  Each figure is the median over ``--n``
+steps, timed one call at a time in interleaved rounds (the machine may be loaded: quote medians).
+
+``--ablate``: per case, the median cost with each active stage switched off in turn
+(``stages.NAME.enabled=false``): the difference is that stage's cost.  ``--compare-rev REV``: the
+controller package (hil/control/*.py) as of git revision REV, with today's preset YAMLs, timed
+in the same rounds (interleaved), so the ratio survives a loaded machine.  ``--profile CASE``
+(e.g. ``default@1000``): a cProfile table of that case (cProfile's own overhead inflates small
+functions; the split between them is what it shows).
 """
 from __future__ import annotations
 
 import argparse
-import importlib.util
+import importlib
+import pathlib
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 
+from hybrid_hil.drivers.config import apply_override, build, to_plain
 from hybrid_hil.hil.control import HybridController, presets
 
-CASES = (("default", 1000.0), ("default", 120.0), ("paper", 60.0))
+REPO = pathlib.Path(__file__).resolve().parents[1]
+CASES = (("default", 1000.0), ("default", 500.0), ("default", 250.0), ("default", 120.0),
+         ("paper", 60.0), ("paper", 1000.0), ("fig11", 1000.0))
 
 
-def _inputs(k: int):
+class Impl:
+    """One controller implementation: this checkout's, or the package at a git revision."""
+
+    def __init__(self, pkg: str = "hybrid_hil.hil.control") -> None:
+        self.pkg = importlib.import_module(pkg)
+        self.name = pkg
+
+    def params(self, preset: str, overrides: tuple[str, ...] = ()):
+        if preset == "fig11":
+            from hybrid_hil.hil.fig11 import load_task
+            task = load_task("fig11")
+            base = task.controller_params(task.strategy.phases[2].selection)
+            data = to_plain(base)
+            self.kin = lambda: __import__("hybrid_hil.drivers.arm3", fromlist=["x"]).Arm3Kinematics(
+                task.model_geometry)
+        else:
+            data = to_plain(presets()[preset])
+            self.kin = lambda: None
+        for a in overrides:
+            apply_override(data, a)
+        return build(self.pkg.ControllerParams, data)
+
+    def make(self, preset: str, rate: float, overrides: tuple[str, ...] = ()):
+        p = self.params(preset, overrides)
+        return self.pkg.HybridController(p, rate_hz=rate, kinematics=self.kin())
+
+
+def from_revision(rev: str) -> Impl:
+    """hil/control/*.py at ``rev`` as a package of its own (imports rewritten), today's preset YAMLs."""
+    root = pathlib.Path(tempfile.mkdtemp(prefix="ctlrev-"))
+    name = "ctlrev_" + "".join(ch for ch in rev if ch.isalnum())
+    pkg = root / name
+    (pkg / "preset_files").mkdir(parents=True)
+    files = subprocess.run(["git", "-C", str(REPO), "ls-tree", "--name-only", f"{rev}:hil/control"],
+                           check=True, capture_output=True, text=True).stdout.split()
+    for f in files:
+        if f.endswith(".py"):
+            text = subprocess.run(["git", "-C", str(REPO), "show", f"{rev}:hil/control/{f}"], check=True,
+                                  capture_output=True, text=True).stdout
+            (pkg / f).write_text(text.replace("hybrid_hil.hil.control", name))
+    for y in (REPO / "hil/control/preset_files").glob("*.yaml"):
+        (pkg / "preset_files" / y.name).write_text(y.read_text())
+    (pkg / "preset_files" / "__init__.py").write_text("")
+    sys.path.insert(0, str(root))
+    impl = Impl(name)
+    impl.name = f"rev {rev}"
+    return impl
+
+
+def _inputs(k: int, n: int):
+    if n == 3:
+        q = (0.0 + 1e-6 * (k % 3), 0.7965, 1e-6 * (k % 2))
+        return q, (4.9 + 0.01 * (k % 5), 0.1, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (5.0, 0.0, 0.0)
     q = (0.2204, 0.6831 + 1e-6 * (k % 3))
-    return q, (4.9, 0.1), (0.0, 0.3), (0.0, 0.0), (5.0, 0.0)
+    return q, (4.9 + 0.01 * (k % 5), 0.1), (0.0, 0.3), (0.0, 0.0), (5.0, 0.0)
 
 
 def time_steps(ctl, n: int) -> list[float]:
-    ctl.reset((0.2204, 0.6831), (0.0, 0.0))
+    """Per-call wall time of ``n`` steps, s."""
+    nd = ctl.n
+    q0 = _inputs(0, nd)[0]
+    ctl.reset(q0, (0.0,) * nd)
     step = ctl.step
-    inputs = [_inputs(k) for k in range(3)]
+    inputs = [_inputs(k, nd) for k in range(15)]
     out = []
     clock = time.perf_counter
     for k in range(n):
-        a = inputs[k % 3]
+        a = inputs[k % 15]
         t0 = clock()
         step(*a)
         out.append(clock() - t0)
     return out
 
 
-def _stats(samples: list[float]) -> tuple[float, float]:
-    s = sorted(samples)
-    return statistics.median(s) * 1e6, s[int(len(s) * 0.99)] * 1e6
+def median_us(samples: list[float]) -> float:
+    return statistics.median(samples) * 1e6
+
+
+def p99_us(samples: list[float]) -> float:
+    return sorted(samples)[int(len(samples) * 0.99)] * 1e6
+
+
+def timed(makers: list, n: int, rounds: int = 5) -> list[list[float]]:
+    """Interleaved rounds: every maker's controller sees the same machine load."""
+    ctls = [m() for m in makers]
+    out: list[list[float]] = [[] for _ in ctls]
+    for _ in range(rounds):
+        for i, c in enumerate(ctls):
+            out[i] += time_steps(c, n // rounds)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--n", type=int, default=20000)
-    ap.add_argument("--compare", help="another controller module (file) to time in the same run")
+    ap.add_argument("--n", type=int, default=20000, help="steps per figure")
+    ap.add_argument("--ablate", action="store_true", help="each active stage switched off in turn")
+    ap.add_argument("--compare-rev", help="also time hil/control as of this git revision (e.g. main)")
+    ap.add_argument("--cases", help="comma-separated preset@rate (default: all)")
+    ap.add_argument("--profile", help="cProfile one case (preset@rate) and stop")
     args = ap.parse_args(argv)
-    other = None
-    if args.compare:
-        spec = importlib.util.spec_from_file_location("other_controller", args.compare)
-        other = importlib.util.module_from_spec(spec)
-        sys.modules["other_controller"] = other
-        spec.loader.exec_module(other)
-    print("| preset @ rate | this: median / p99 us | " + ("compared: median / p99 us | ratio |" if other else ""))
-    for preset, rate in CASES:
-        new = HybridController(presets()[preset], rate_hz=rate)
-        rounds_new, rounds_old = [], []
-        for _ in range(5):      # interleaved rounds: both see the same machine load
-            rounds_new += time_steps(new, args.n // 5)
-            if other:
-                rounds_old += time_steps(other.HybridController(other.presets()[preset], rate_hz=rate), args.n // 5)
-        m, p = _stats(rounds_new)
-        line = f"| {preset} @ {rate:g} Hz | {m:.1f} / {p:.1f} |"
+    cases = CASES
+    if args.cases:
+        cases = tuple((c.split("@")[0], float(c.split("@")[1])) for c in args.cases.split(","))
+    this = Impl()
+    if args.profile:
+        import cProfile
+        import pstats
+        preset, rate = args.profile.split("@")
+        ctl = this.make(preset, float(rate))
+        cProfile.runctx("time_steps(ctl, args.n)", globals(), {"ctl": ctl, "args": args}, "/tmp/controller_step.prof")
+        pstats.Stats("/tmp/controller_step.prof").sort_stats("tottime").print_stats(20)
+        return 0
+    other = from_revision(args.compare_rev) if args.compare_rev else None
+    head = "| case | stages | median / p99 us |"
+    if other:
+        head += f" {other.name}: median / p99 us | ratio |"
+    print(head)
+    print("|" + "---|" * (head.count("|") - 1))
+    for preset, rate in cases:
+        ctl = this.make(preset, rate)
+        makers = [lambda: this.make(preset, rate)]
         if other:
-            mo, po = _stats(rounds_old)
-            line += f" {mo:.1f} / {po:.1f} | {m / mo:.2f} |"
-        print(line)
+            makers.append(lambda: other.make(preset, rate))
+        res = timed(makers, args.n)
+        line = f"| {preset} @ {rate:g} Hz | {len(ctl.stages)} | {median_us(res[0]):.1f} / {p99_us(res[0]):.1f} |"
+        if other:
+            line += f" {median_us(res[1]):.1f} / {p99_us(res[1]):.1f} | {median_us(res[0]) / median_us(res[1]):.2f} |"
+        print(line, flush=True)
+        if args.ablate and ctl.stages:
+            names = list(ctl.stages)
+            makers = [lambda: this.make(preset, rate)] + [
+                (lambda nm=nm: this.make(preset, rate, (f"stages.{nm}.enabled=false",))) for nm in names]
+            res = timed(makers, args.n)
+            full = median_us(res[0])
+            print(f"|   all {len(names)} stages | | {full:.1f} |")
+            for nm, r in zip(names, res[1:]):
+                print(f"|   without {nm} | | {median_us(r):.1f} (stage: {full - median_us(r):+.1f}) |")
+            nostage = tuple(f"stages.{nm}.enabled=false" for nm in names)
+            law = timed([lambda: this.make(preset, rate, nostage)], args.n)[0]
+            print(f"|   the law alone | | {median_us(law):.1f} |", flush=True)
     return 0
 
 
