@@ -53,6 +53,17 @@ def jacobian_rows(q1: float, q2: float, link_offset: float) -> list[list[float]]
             [q2 * c + link_offset * s, s]]
 
 
+def planar_state(q1: float, q2: float, link_offset: float) -> tuple[float, ...]:
+    """Lambda(q), J(q) and ^B_H R from one cos/sin: ``(x, y, J00, J01, J10, J11, cos q1, sin q1)``.
+
+    The same formulas as ``hand_position``, ``jacobian_rows`` and ``hand_rotation_rows`` (the
+    same floats), as scalars: the controller's per-cycle path.  ^B_H R = [[c, -s], [s, c]].
+    """
+    c, s = math.cos(q1), math.sin(q1)
+    x = q2 * c + link_offset * s
+    return (x, q2 * s - link_offset * c, -q2 * s + link_offset * c, c, x, s, c, s)
+
+
 def hand_rotation(q1: float) -> np.ndarray:
     """^B_H R, the rotation from {H} to the base frame (eq 12's ^C_H R with {C} = {B})."""
     return np.array(hand_rotation_rows(q1))

@@ -41,7 +41,10 @@ above exactly.  The hook points, in order:
 
 Written for N task DOFs (N = number of joints <= 6) against a small kinematics protocol
 (``Kinematics``); ``PlanarArm`` is the paper's 2-DOF arm.  The per-cycle path is plain floats in
-lists (no numpy temporaries).
+lists (no numpy temporaries).  For N = 2 the same arithmetic, in the same order, runs as
+straight-line scalar code (``_step2``: bit-identical to the general ``_step_n``, which N = 3
+(Fig 11) uses; tests/hil/test_controller_equivalence.py runs both side by side); the ``Cycle``
+record is filled only when the preset has stages (nothing else reads it).
 
 Guards.  A non-finite value in any input, a non-finite internal state, or a Jacobian whose
 condition number exceeds ``cond_max`` gives a fault code and zero torque; the fault LATCHES until
@@ -54,7 +57,7 @@ import math
 from enum import IntEnum
 from typing import NamedTuple, Protocol, Sequence
 
-from hybrid_hil.drivers.arm import ArmGeometry, hand_position, hand_rotation_rows, jacobian_rows
+from hybrid_hil.drivers.arm import ArmGeometry, hand_position, hand_rotation_rows, jacobian_rows, planar_state
 from hybrid_hil.hil.control.configuration import ControllerParams, make_stages
 from hybrid_hil.hil.control.linalg import frobenius2, invert, matvec, tmatvec
 
@@ -145,6 +148,9 @@ class Cycle:
             setattr(self, name, None)
 
 
+_tuple_new = tuple.__new__
+"""``_tuple_new(ControlOutput, fields)`` is ``ControlOutput(*fields)`` without the generated __new__'s frame."""
+
 _HOOKS = ("reference", "measure", "schedule", "task_force", "integrals", "joint_torque", "after")
 
 
@@ -189,6 +195,11 @@ class HybridController:
         self._h_ref, self._h_measure, self._h_schedule, self._h_task, self._h_int, self._h_joint, self._h_after = \
             (self._hooks[h] for h in _HOOKS)
         self.cycle = Cycle()
+        self._record = bool(self.stages)
+        """Fill the Cycle record (only a stage reads it)."""
+        self._l = kin.geometry.link_offset if type(kin) is PlanarArm else None
+        """The PlanarArm's link offset (its kinematics as scalars, drivers/arm.planar_state), else None."""
+        self._step = self._step2 if n == 2 else self._step_n
         self._zero = tuple(0.0 for _ in range(n))
         self._fault = Fault.OK
         self.reset([0.0] * n, [0.0] * n)
@@ -256,6 +267,10 @@ class HybridController:
         q: joint positions (rad, m); wrench_H: the sensed force ^H F (N);
         x_d, xd_d: ^C X_d and ^C Xdot_d (position DOFs); f_d: ^C F_d (force DOFs).
         """
+        return self._step(q, wrench_H, x_d, xd_d, f_d)
+
+    def _step_n(self, q, wrench_H, x_d, xd_d, f_d) -> ControlOutput:
+        """``step`` for any N (lists and loops)."""
         n = self.n
         if self._fault:
             return self._faulted(self._fault)
@@ -376,3 +391,181 @@ class HybridController:
                 h(c)
         return ControlOutput(tuple(tau), tuple(tau_p), tuple(tau_f), tuple(x_c), tuple(f_c),
                              tuple(x_err), tuple(f_err), 0, saturated)
+
+    def _step2(self, q, wrench_H, x_d, xd_d, f_d) -> ControlOutput:
+        """``step`` for N = 2: ``_step_n``'s arithmetic in the same order, written out as scalars.
+
+        Suffixes 0, 1: the task DOF (or joint).  xr, vr, fr: ^C X_d, ^C Xdot_d, ^C F_d.  Where the
+        preset has stages, each field of the Cycle record is filled (a fresh list, as in
+        ``_step_n``) before the hooks that may read it, and what a hook may change is read back.
+        """
+        if self._fault:
+            return self._faulted(self._fault)
+        try:
+            q0, q1 = q
+            w0, w1 = wrench_H
+            xr0, xr1 = x_d
+            vr0, vr1 = xd_d
+            fr0, fr1 = f_d
+        except ValueError:
+            raise ValueError("step: every input needs 2 values") from None
+        isf = math.isfinite
+        if not (isf(q0) and isf(q1) and isf(w0) and isf(w1) and isf(xr0) and isf(xr1) and isf(vr0) and isf(vr1)
+                and isf(fr0) and isf(fr1)):
+            return self._faulted(Fault.NONFINITE_INPUT)
+        dt = self.dt
+        q0, q1 = float(q0), float(q1)
+        qn = [q0, q1]
+
+        # (3a) ^C X, J_C = R_CB J; (3b) ^C F with ^B_H R = [[r00, r01], [r10, r11]]
+        if self._l is not None:
+            lam0, lam1, j00, j01, j10, j11, r00, r10 = planar_state(q0, q1, self._l)
+            r01, r11 = -r10, r00
+        else:
+            kin = self.kin
+            try:
+                lam0, lam1 = kin.forward(qn)
+                (j00, j01), (j10, j11) = kin.jacobian(qn)
+            except (ValueError, ArithmeticError):
+                return self._faulted(Fault.NONFINITE_STATE)
+            try:
+                (r00, r01), (r10, r11) = kin.force_rotation(qn)
+            except (ValueError, ArithmeticError):
+                return self._faulted(Fault.NONFINITE_STATE)
+        fb0 = r00 * w0 + r01 * w1
+        fb1 = r10 * w0 + r11 * w1
+        d0 = lam0 - self._o[0]
+        d1 = lam1 - self._o[1]
+        if self._rot_identity:
+            x0, x1, fc0, fc1 = d0, d1, fb0, fb1
+        else:
+            # (a column of J both of whose products are zero would make J_C singular: the signed
+            # zero that sum() in _step_n gives there reaches no output)
+            (c00, c01), (c10, c11) = self._rcb
+            x0, x1 = c00 * d0 + c01 * d1, c10 * d0 + c11 * d1
+            fc0, fc1 = c00 * fb0 + c01 * fb1, c10 * fb0 + c11 * fb1
+            j00, j01, j10, j11 = (c00 * j00 + c01 * j10, c00 * j01 + c01 * j11,
+                                  c10 * j00 + c11 * j10, c10 * j01 + c11 * j11)
+        if not (isf(x0) and isf(x1) and isf(fc0) and isf(fc1)):
+            return self._faulted(Fault.NONFINITE_STATE)
+
+        # singularity guard: Frobenius condition number of J_C
+        det = j00 * j11 - j01 * j10
+        if det == 0.0:
+            return self._faulted(Fault.SINGULAR, (x0, x1), (fc0, fc1))
+        inv = 1.0 / det
+        i00, i01, i10, i11 = j11 * inv, -j01 * inv, -j10 * inv, j00 * inv
+        if not ((j00 * j00 + j01 * j01 + j10 * j10 + j11 * j11) * (i00 * i00 + i01 * i01 + i10 * i10 + i11 * i11)
+                <= self._cond2):
+            return self._faulted(Fault.SINGULAR, (x0, x1), (fc0, fc1))
+
+        # qdot: finite difference over the servo period
+        qp0, qp1 = self._qprev
+        qd0 = (q0 - qp0) / dt
+        qd1 = (q1 - qp1) / dt
+        self._qprev = qn
+
+        # (12a-c); x_err, f_err are reported against the caller's references
+        e0, e1 = xr0 - x0, xr1 - x1
+        vel0, vel1 = j00 * qd0 + j01 * qd1, j10 * qd0 + j11 * qd1
+        g0, g1 = fr0 - fc0, fr1 - fc1
+        rec = self._record
+        if rec:
+            c = self.cycle
+            c.q, c.x_c, c.jc, c.jinv, c.f_c = qn, [x0, x1], [[j00, j01], [j10, j11]], [[i00, i01], [i10, i11]], \
+                [fc0, fc1]
+            c.qd, c.vel = [qd0, qd1], [vel0, vel1]
+            c.x_d, c.xd_d, c.f_d, c.x_err, c.f_err = x_d, xd_d, f_d, [e0, e1], [g0, g1]
+            if self._h_ref:
+                for h in self._h_ref:
+                    h(c)
+                (xr0, xr1), (vr0, vr1), (fr0, fr1) = c.x_d, c.xd_d, c.f_d
+                el0, el1 = xr0 - x0, xr1 - x1
+            else:
+                el0, el1 = e0, e1
+            c.f = c.f_c
+            for h in self._h_measure:
+                h(c)
+            vel0, vel1 = c.vel
+            c.f_pi, c.kfp, c.kfi = c.f, self.kfp, self.kfi
+            for h in self._h_schedule:
+                h(c)
+            fp0, fp1 = c.f_pi
+        else:
+            el0, el1 = e0, e1
+            fp0, fp1 = fc0, fc1
+
+        # (13a-c) selection; (14a, 14b)
+        s0, s1 = self.s
+        n0, n1 = self.ns
+        xe0, xe1 = n0 * el0, n1 * el1
+        xde0, xde1 = n0 * (vr0 - vel0), n1 * (vr1 - vel1)
+        fe0, fe1 = s0 * (fr0 - fp0), s1 * (fr1 - fp1)
+        qe0, qe1 = i00 * xe0 + i01 * xe1, i10 * xe0 + i11 * xe1
+        qde0, qde1 = i00 * xde0 + i01 * xde1, i10 * xde0 + i11 * xde1
+        te0, te1 = j00 * fe0 + j10 * fe1, j01 * fe0 + j11 * fe1
+
+        # 15b's feed-forward J_C^T S F_d (+ the task-force stages)
+        ff0, ff1 = s0 * fr0, s1 * fr1
+        if rec:
+            c.qe, c.qde, c.tau_e = [qe0, qe1], [qde0, qde1], [te0, te1]
+            c.f_ff = [ff0, ff1]
+            for h in self._h_task:
+                h(c)
+            ff0, ff1 = c.f_ff
+            (kfp0, kfp1), (kfi0, kfi1) = c.kfp, c.kfi
+        else:
+            (kfp0, kfp1), (kfi0, kfi1) = self.kfp, self.kfi
+        tff0, tff1 = j00 * ff0 + j10 * ff1, j01 * ff0 + j11 * ff1
+
+        # the integrals of (15a) and (15b), stepped (committed below); tau'_e = clip(tau_e) as
+        # max(-tmax, min(tmax, tau_e)) does it
+        tm0, tm1 = self.tau_max
+        ip, if_ = self._ip, self._if
+        ipn0, ipn1 = ip[0] + qe0 * dt, ip[1] + qe1 * dt
+        u0 = te0 if te0 < tm0 else tm0
+        u1 = te1 if te1 < tm1 else tm1
+        ifn0 = if_[0] + kfi0 * (u0 if u0 > -tm0 else -tm0) * dt
+        ifn1 = if_[1] + kfi1 * (u1 if u1 > -tm1 else -tm1) * dt
+        if rec:
+            c.tau_ff = [tff0, tff1]
+            c.ip_new, c.if_new = [ipn0, ipn1], [ifn0, ifn1]
+            for h in self._h_int:
+                h(c)
+            (ipn0, ipn1), (ifn0, ifn1) = c.ip_new, c.if_new
+
+        # (15a) (+ the joint-torque stages)
+        (kpp0, kpp1), (kpi0, kpi1), (kpd0, kpd1) = self.kpp, self.kpi, self.kpd
+        tp0 = kpp0 * qe0 + kpi0 * ipn0 + kpd0 * qde0
+        tp1 = kpp1 * qe1 + kpi1 * ipn1 + kpd1 * qde1
+        if rec:
+            c.tau_p = [tp0, tp1]
+            for h in self._h_joint:
+                h(c)
+            (tp0, tp1), (tff0, tff1) = c.tau_p, c.tau_ff
+
+        # (15b), (16), the actuator limit (a clipped joint commits its integrals only without
+        # conditional integration)
+        lim0, lim1 = self.tau_limit
+        tf0 = tff0 + kfp0 * te0 + ifn0
+        tf1 = tff1 + kfp1 * te1 + ifn1
+        t0, t1 = tp0 + tf0, tp1 + tf1
+        sat0 = t0 > lim0 or t0 < -lim0
+        sat1 = t1 > lim1 or t1 < -lim1
+        hold = self.conditional_integration
+        if sat0:
+            t0 = lim0 if t0 > 0.0 else -lim0
+        if not (sat0 and hold):
+            ip[0], if_[0] = ipn0, ifn0
+        if sat1:
+            t1 = lim1 if t1 > 0.0 else -lim1
+        if not (sat1 and hold):
+            ip[1], if_[1] = ipn1, ifn1
+        if not (isf(t0) and isf(t1) and isf(tp0) and isf(tp1) and isf(tf0) and isf(tf1)):
+            return self._faulted(Fault.NONFINITE_STATE, (x0, x1), (fc0, fc1))
+        if rec and self._h_after:
+            c.tau = [t0, t1]
+            for h in self._h_after:
+                h(c)
+        return _tuple_new(ControlOutput, ((t0, t1), (tp0, tp1), (tf0, tf1), (x0, x1), (fc0, fc1), (e0, e1), (g0, g1),
+                                          0, sat0 or sat1))

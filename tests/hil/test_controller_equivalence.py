@@ -1,0 +1,222 @@
+"""The fast controller against a slow reference, side by side, bit for bit.
+
+``HybridController.step`` runs the 2-DOF arm through ``_step2`` (straight-line scalars) and any
+other N through ``_step_n`` (lists and loops); the stages' hot hooks are written for speed too
+(docs/controller.md, "Cost of a step").  Neither may change a single output bit.  The reference
+here is the general path ``_step_n`` with the stages as they were before that work
+(``REFERENCE_STAGES``: their hooks verbatim), run over the same synthetic input sequence: a
+moving trajectory, force steps, a ringing noisy force, a saturating force demand, a NaN input
+and a singular pose (both latch a fault, then a reset).  Every field of every output, the
+latched fault and the signed zeros included, must match (float.hex).
+"""
+from __future__ import annotations
+
+import math
+import random
+
+import pytest
+
+from hybrid_hil.drivers.arm import inverse_kinematics
+from hybrid_hil.drivers.config import apply_override, build, to_plain
+from hybrid_hil.hil.control import ControllerParams, HybridController, PlanarArm, presets
+from hybrid_hil.hil.control import configuration
+
+# -- the reference: the stages' hooks as they were written first ------------------------------
+
+REFERENCE_STAGES: dict[str, type] = {}
+"""kind -> a stage class whose hooks are the original (list-comprehension) code."""
+
+
+def reference_controller(params: ControllerParams, rate: float, kinematics=None) -> HybridController:
+    """The general path with the reference stages."""
+    saved = dict(configuration.STAGE_KINDS)
+    try:
+        configuration.STAGE_KINDS.update(REFERENCE_STAGES)
+        ctl = HybridController(params, rate_hz=rate, kinematics=kinematics)
+    finally:
+        configuration.STAGE_KINDS.clear()
+        configuration.STAGE_KINDS.update(saved)
+    ctl._step = ctl._step_n
+    return ctl
+
+
+# -- input sequences ----------------------------------------------------------------------------
+
+ORIGIN = (0.0, -0.30)
+
+
+def sequence_2dof(rate: float, steps: int, seed: int = 1, origin=ORIGIN) -> list[tuple]:
+    """("step", q, wrench_H, x_d, xd_d, f_d) and ("reset", q, wrench_H) events, deterministic."""
+    rng = random.Random(seed)
+    dt = 1.0 / rate
+    out = []
+    k_nan, k_sing = steps // 3, (2 * steps) // 3
+    for k in range(steps):
+        t = k * dt
+        w = 2.0 * math.pi * 0.7
+        cy, vy = 0.3 + 0.01 * math.sin(w * t), 0.01 * w * math.cos(w * t)
+        f_d = 2.0 if k < steps // 6 else (8.0 if k < steps // 2 else 5.0)
+        if steps // 2 <= k < steps // 2 + 25:
+            f_d = 2.0e4                                  # the actuators clip (tau_limit)
+        cx = 0.7 + 2e-4 * math.sin(2.0 * math.pi * 3.0 * t) + rng.gauss(0.0, 1e-6)
+        q = inverse_kinematics(origin[0] + cx, origin[1] + cy - 2e-4 + rng.gauss(0.0, 1e-6), 0.153)
+        fc = 0.9 * min(f_d, 12.0) + 0.6 * math.sin(2.0 * math.pi * 310.0 * t) + rng.gauss(0.0, 0.2)
+        fy = rng.gauss(0.0, 0.1)
+        c, s = math.cos(q[0]), math.sin(q[0])
+        wrench = (c * fc + s * fy, -s * fc + c * fy)      # ^H F = R(q1)^T ^B F
+        x_d, xd_d = (0.0, cy), (0.0, vy)
+        if k == k_nan:
+            q = (float("nan"), q[1])
+        if k == k_sing:
+            q = (q[0], 0.0)                               # q2 = 0: det J = -q2 = 0
+        out.append(("step", q, wrench, x_d, xd_d, (f_d, 0.0)))
+        if k in (k_nan, k_sing):
+            out.append(("reset", inverse_kinematics(origin[0] + cx, origin[1] + cy, 0.153), wrench))
+    return out
+
+
+def sequence_3dof(task, rate: float, steps: int, seed: int = 2) -> list[tuple]:
+    """Fig 11's arm near the hole's mouth: the peg sliding, a force and a moment."""
+    from hybrid_hil.drivers.arm3 import inverse_kinematics as ik3
+    rng = random.Random(seed)
+    o = task.frame.origin
+    out = []
+    for k in range(steps):
+        t = k / rate
+        cx, cy, th = -0.002 + 0.001 * math.sin(5.0 * t), 0.002 * math.sin(3.0 * t), 0.02 * math.cos(4.0 * t)
+        q = ik3(o[0] + cx, o[1] + cy, o[2] + th + rng.gauss(0.0, 1e-6), task.model_geometry)
+        wrench = (5.0 + rng.gauss(0.0, 0.3), rng.gauss(0.0, 0.3), rng.gauss(0.0, 0.01))
+        f_d = (5.0 if k < steps // 2 else 9.0, 0.0, 0.0)
+        out.append(("step", q, wrench, (0.0, 0.001, 0.0), (0.0, 0.002 * 3.0 * math.cos(3.0 * t), 0.0), f_d))
+    return out
+
+
+# -- the comparison -----------------------------------------------------------------------------
+
+def bits(out) -> tuple:
+    """Every float of a ControlOutput as float.hex (so -0.0 != 0.0 and NaN == NaN)."""
+    def one(v):
+        if isinstance(v, tuple):
+            return tuple(one(x) for x in v)
+        return float(v).hex() if isinstance(v, float) else v
+    return tuple(one(v) for v in out)
+
+
+def run_side_by_side(new: HybridController, ref: HybridController, events: list[tuple]) -> dict:
+    """Both controllers over ``events``; asserts every output equal; returns what the run exercised."""
+    seen = {"saturated": 0, "faults": set(), "steps": 0}
+    q0, w0 = events[0][1], events[0][2]
+    new.reset(q0, w0)
+    ref.reset(q0, w0)
+    for i, ev in enumerate(events):
+        if ev[0] == "reset":
+            new.reset(ev[1], ev[2])
+            ref.reset(ev[1], ev[2])
+            continue
+        a, b = new.step(*ev[1:]), ref.step(*ev[1:])
+        assert bits(a) == bits(b), f"event {i}: {a} != {b}"
+        assert new.fault == ref.fault
+        seen["steps"] += 1
+        seen["saturated"] += a.saturated
+        if a.fault:
+            seen["faults"].add(a.fault)
+    return seen
+
+
+def with_overrides(params: ControllerParams, *assignments: str) -> ControllerParams:
+    data = to_plain(params)
+    for a in assignments:
+        apply_override(data, a)
+    return build(ControllerParams, data)
+
+
+EVERY_STAGE = {
+    "prefilter": {"cutoff_hz": 8.0},
+    "force_filter": {"cutoff_hz": 45.0},
+    "velocity_filter": {"cutoff_hz": 40.0},
+    "governor": {"band_hz": 50.0, "level": 0.05, "min_scale": 0.33, "recover_s": 0.05, "reference_gate": 0.5,
+                 "gate_hold_s": 0.02},
+    "hold": {"kp": [1.0, 1.0], "ki": [40.0, 40.0], "cutoff_hz": 15.0, "error_band": 3.0, "velocity_band": 0.5,
+             "release_s": 0.02},
+    "damping": {"gain": [3000.0, 0.0], "crossover_hz": 10.0},
+    "washout": {"gain": [300.0, 0.0], "washout_hz": 2.0},
+    "washout_pos": {"kind": "washout", "signal": "position", "order": 2, "gain": [-2000.0, 0.0], "washout_hz": 4.0},
+    "inertia_ff": {},
+    "friction_ff": {"band": [0.01, 0.005], "breakaway": 0.5},
+    "anti_windup": {"integral_limit": [2.0, 5.0], "position_integral_limit": [2.0, 5.0]},
+}
+"""Every stage kind but the observer and gain_set, each acting on the sequence."""
+
+
+def _every(extra=None, drop=()) -> ControllerParams:
+    stages = {k: v for k, v in EVERY_STAGE.items() if k not in drop}
+    stages.update(extra or {})
+    p = presets()["default"]
+    return ControllerParams(rate_hz=1000.0, position=p.position, force=p.force, stages=stages)
+
+
+CASES_2DOF = {
+    "paper": lambda: presets()["paper"],
+    "default": lambda: presets()["default"],
+    "every-stage": lambda: _every(),
+    "observer": lambda: _every({"observer": {"weight_input": 10.0}}, drop=("force_filter", "hold", "damping")),
+    "observer-no-decouple": lambda: _every({"observer": {"decouple": False}}, drop=("damping",)),
+    "gain-set": lambda: _every({"gain_set": {"position": {"kp": [4400.0, 4400.0], "ki": [200.0, 200.0],
+                                                          "kd": [170.0, 170.0]},
+                                             "force": {"kp": [0.0, 0.0], "ki": [50.0, 50.0],
+                                                       "tau_max": [0.004, 0.1]}}}),
+    "no-anti-windup": lambda: _every(drop=("anti_windup",)),
+}
+
+
+@pytest.mark.parametrize("rate", [1000.0, 250.0, 120.0])
+@pytest.mark.parametrize("case", list(CASES_2DOF))
+def test_2dof_step_matches_the_reference_bit_for_bit(case, rate):
+    params = CASES_2DOF[case]()
+    new, ref = HybridController(params, rate_hz=rate), reference_controller(params, rate)
+    assert new._step == new._step2
+    seen = run_side_by_side(new, ref, sequence_2dof(rate, 600))
+    # the sequence reached what it is there for
+    assert seen["faults"] == {1, 2}
+    assert seen["saturated"] > 0
+
+
+def test_2dof_rotated_frame_and_other_kinematics_match_the_reference():
+    from hybrid_hil.hil.control import ConstraintFrame
+
+    class Kin(PlanarArm):
+        """Not the PlanarArm itself: _step2 asks the protocol's methods."""
+
+    base = _every()
+    for frame in (ConstraintFrame(origin=ORIGIN, angle=0.3), ConstraintFrame(origin=ORIGIN, angle=-1.2)):
+        p = ControllerParams(rate_hz=1000.0, frame=frame, position=base.position, force=base.force,
+                             stages=base.stages, cond_max=1e4)
+        for kin in (None, Kin()):
+            new = HybridController(p, kinematics=kin)
+            ref = reference_controller(p, 1000.0, kin)
+            seen = run_side_by_side(new, ref, sequence_2dof(1000.0, 400))
+            assert 2 in seen["faults"]
+
+
+def test_an_ablated_stage_changes_the_output():
+    """The comparison can fail: one stage fewer on one side gives other numbers."""
+    p = presets()["default"]
+    new = HybridController(with_overrides(p, "stages.damping.enabled=false"))
+    ref = reference_controller(p, 1000.0)
+    with pytest.raises(AssertionError):
+        run_side_by_side(new, ref, sequence_2dof(1000.0, 200))
+
+
+def test_3dof_fig11_controllers_match_the_reference():
+    from hybrid_hil.drivers.arm3 import Arm3Kinematics
+    from hybrid_hil.hil.fig11 import load_task
+    task = load_task("fig11")
+    selections = sorted({tuple(ph.selection) for ph in task.strategy.phases})
+    assert len(selections) >= 2
+    for sel in selections:
+        p = task.controller_params(sel)
+        kin = Arm3Kinematics(task.model_geometry)
+        new = HybridController(p, kinematics=kin)
+        assert new._step == new._step_n
+        seen = run_side_by_side(new, reference_controller(p, p.rate_hz, kin), sequence_3dof(task, p.rate_hz, 300))
+        assert seen["steps"] == 300 and not seen["faults"]
