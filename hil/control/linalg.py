@@ -2,6 +2,14 @@
 from __future__ import annotations
 
 
+def clip(x: float, b: float) -> float:
+    """``max(-b, min(b, x))``, the same float (NaN and signed zeros included: min and max keep their
+    first argument unless the next one compares less / greater), without the builtins' argument
+    parsing (~0.25 us each on CPython 3.11, the per-cycle path's largest single cost)."""
+    m = x if x < b else b
+    return m if m > -b else -b
+
+
 def matvec(a: list[list[float]], x: list[float]) -> list[float]:
     """A x (plain lists; the 2-DOF case written out: the per-cycle path)."""
     if len(x) == 2:

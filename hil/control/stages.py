@@ -30,7 +30,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal
 
-from hybrid_hil.hil.control.linalg import matvec
+from hybrid_hil.hil.control.linalg import clip, matvec
 from hybrid_hil.hil.control.params import ForceGains, PositionGains, check_pos, check_vec
 
 
@@ -86,6 +86,59 @@ class _Pass:
 
 def lowpass(cutoff_hz: float, rate_hz: float) -> Biquad | _Pass:
     return Biquad(rate_hz, cutoff_hz) if can_filter(cutoff_hz, rate_hz) else _Pass()
+
+
+class Biquads:
+    """``n`` channels of one ``Biquad`` design, stepped together: ``step(xs)`` filters one sample
+    of each channel into a new list (``Biquad``'s arithmetic, the same floats; n = 2 written out)."""
+
+    __slots__ = ("n", "coef", "state")
+
+    def __init__(self, fs: float, fc: float, n: int) -> None:
+        b = Biquad(fs, fc)
+        self.n = n
+        self.coef = (b.b0, b.b1, b.b2, b.a1, b.a2)
+        self.seed([0.0] * n)
+
+    def seed(self, xs) -> None:
+        """Each channel at rest at its value of ``xs``."""
+        # (x1, x2, y1, y2) of each channel, one flat tuple
+        self.state = tuple(v for x in xs for v in (x, x, x, x))
+
+    def step(self, xs) -> list[float]:
+        b0, b1, b2, a1, a2 = self.coef
+        if self.n == 2:
+            u0, u1 = xs
+            p1, p2, r1, r2, q1, q2, t1, t2 = self.state
+            y0 = b0 * u0 + b1 * p1 + b2 * p2 - a1 * r1 - a2 * r2
+            y1 = b0 * u1 + b1 * q1 + b2 * q2 - a1 * t1 - a2 * t2
+            self.state = (u0, p1, y0, r1, u1, q1, y1, t1)
+            return [y0, y1]
+        out, state, st = [], [], self.state
+        for i, x in enumerate(xs):
+            x1, x2, y1, y2 = st[4 * i: 4 * i + 4]
+            y = b0 * x + b1 * x1 + b2 * x2 - a1 * y1 - a2 * y2
+            state += (x, x1, y, y1)
+            out.append(y)
+        self.state = tuple(state)
+        return out
+
+
+class _Passes:
+    """The identity on n channels, where a filter could not act."""
+
+    __slots__ = ()
+
+    def seed(self, xs) -> None:
+        pass
+
+    def step(self, xs) -> list[float]:
+        return list(xs)
+
+
+def lowpasses(cutoff_hz: float, rate_hz: float, n: int) -> Biquads | _Passes:
+    """``lowpass`` on n channels."""
+    return Biquads(rate_hz, cutoff_hz, n) if can_filter(cutoff_hz, rate_hz) else _Passes()
 
 
 # ------------------------------------------------------------------------------ base
@@ -170,14 +223,13 @@ class ForceFilter(Stage):
 
     def __init__(self, *a) -> None:
         super().__init__(*a)
-        self._flt = [Biquad(self.rate_hz, self.p.cutoff_hz) for _ in range(self.n)]
+        self._flt = Biquads(self.rate_hz, self.p.cutoff_hz, self.n)
 
     def reset(self, c) -> None:
-        for flt, x in zip(self._flt, c.f_c):
-            flt.seed(x)
+        self._flt.seed(c.f_c)
 
     def measure(self, c) -> None:
-        c.f = [flt(x) for flt, x in zip(self._flt, c.f)]
+        c.f = self._flt.step(c.f)
 
 
 # ------------------------------------------------------------------------------ velocity_filter
@@ -206,14 +258,13 @@ class VelocityFilter(Stage):
 
     def __init__(self, *a) -> None:
         super().__init__(*a)
-        self._flt = [Biquad(self.rate_hz, self.p.cutoff_hz) for _ in range(self.n)]
+        self._flt = Biquads(self.rate_hz, self.p.cutoff_hz, self.n)
 
     def reset(self, c) -> None:
-        for flt in self._flt:
-            flt.seed(0.0)
+        self._flt.seed([0.0] * self.n)
 
     def measure(self, c) -> None:
-        c.vel = [flt(v) for flt, v in zip(self._flt, c.vel)]
+        c.vel = self._flt.step(c.vel)
 
 
 # ------------------------------------------------------------------------------ governor
@@ -263,7 +314,7 @@ class Governor(Stage):
 
     def __init__(self, *a) -> None:
         super().__init__(*a)
-        self._lp = [Biquad(self.rate_hz, self.p.band_hz) for _ in range(self.n)]
+        self._lp = Biquads(self.rate_hz, self.p.band_hz, self.n)
         self._a = 1.0 - math.exp(-2.0 * math.pi * self.p.window_hz * self.dt)
         self._rise = (1.0 - self.p.min_scale) * self.dt / self.p.recover_s
         self._l2 = self.p.level * self.p.level
@@ -275,8 +326,7 @@ class Governor(Stage):
         self._ref = [0.0] * self.n
 
     def reset(self, c) -> None:
-        for flt, x in zip(self._lp, c.f_c):
-            flt.seed(x)
+        self._lp.seed(c.f_c)
         self._ms = [0.0] * self.n
         self.scale = 1.0
         self._gate = 0
@@ -288,10 +338,11 @@ class Governor(Stage):
         if self._ref is None:
             self._ref = list(f_d)
         ref, ra = self._ref, self._ra
+        lp = self._lp.step(f_c)
         worst = 0.0
         gated = False
         for i in range(self.n):
-            h = f_c[i] - self._lp[i](f_c[i])
+            h = f_c[i] - lp[i]
             ms[i] += a * (h * h - ms[i])
             ref[i] += ra * (f_d[i] - ref[i])
             if s[i]:
@@ -376,24 +427,60 @@ class Hold(Stage):
         super().__init__(*a)
         p = self.p
         self._kp, self._ki = list(p.kp), list(p.ki)
-        self._flt = [lowpass(p.cutoff_hz, self.rate_hz) for _ in range(self.n)]
+        self._flt = lowpasses(p.cutoff_hz, self.rate_hz, self.n)
         self._eb, self._vb = 1.0 / p.error_band, 1.0 / p.velocity_band
         self._rel = self.dt / p.release_s
         self.weight = 1.0
         """Last cycle's blend of the main gains (1) and the hold gains (0)."""
 
     def reset(self, c) -> None:
-        for flt, x in zip(self._flt, c.f_c):
-            flt.seed(x)
+        self._flt.seed(c.f_c)
         self.weight = 1.0
 
     def schedule(self, c) -> None:
         n = self.n
         s = self.law.s
         f_d, xd_d, f_main = c.f_d, c.xd_d, c.f
-        fh = [flt(x) for flt, x in zip(self._flt, c.f_c)]
+        fh = self._flt.step(c.f_c)
         vs = c.v_s      # the surface-velocity estimate: last cycle's (None: no stage estimates it)
         eb, vb = self._eb, self._vb
+        if n == 2:
+            # the loop below, written out; ``x if x > w else w`` is max(w, x) as the builtin picks
+            # it (the same float, NaN and signed zeros included) without its ~0.25 us of argument parsing
+            (fd0, fd1), (fm0, fm1), (fh0, fh1) = f_d, f_main, fh
+            v0, v1 = vs if vs is not None else (0.0, 0.0)
+            s0, s1 = s
+            w = 0.0
+            if s0:
+                x = abs(fd0 - fh0) * eb
+                w = x if x > w else w
+                x = abs(fd0 - fm0) * 0.5 * eb
+                w = x if x > w else w
+                x = abs(v0) * vb
+                w = x if x > w else w
+            else:
+                x = abs(xd_d[0]) * vb
+                w = x if x > w else w
+            if s1:
+                x = abs(fd1 - fh1) * eb
+                w = x if x > w else w
+                x = abs(fd1 - fm1) * 0.5 * eb
+                w = x if x > w else w
+                x = abs(v1) * vb
+                w = x if x > w else w
+            else:
+                x = abs(xd_d[1]) * vb
+                w = x if x > w else w
+            x = self.weight - self._rel
+            w = x if x > w else w
+            w = w if w < 1.0 else 1.0       # min(1.0, w)
+            self.weight = w
+            wq = 1.0 - w
+            (kp0, kp1), (ki0, ki1), (hp0, hp1), (hi0, hi1) = c.kfp, c.kfi, self._kp, self._ki
+            c.f_pi = [w * fm0 + wq * fh0, w * fm1 + wq * fh1]
+            c.kfp = [w * kp0 + wq * hp0, w * kp1 + wq * hp1]
+            c.kfi = [w * ki0 + wq * hi0, w * ki1 + wq * hi1]
+            return
         w = 0.0
         for i in range(n):
             if s[i]:
@@ -442,7 +529,7 @@ class Damping(Stage):
     def __init__(self, *a) -> None:
         super().__init__(*a)
         self._kfd = [0.0] * self.n
-        self._flt = [lowpass(self.p.crossover_hz, self.rate_hz) for _ in range(self.n)]
+        self._flt = lowpasses(self.p.crossover_hz, self.rate_hz, self.n)
         self._kci = (1.0 / self.model.contact_stiffness) / self.dt
         self._fp = [0.0] * self.n
 
@@ -452,13 +539,18 @@ class Damping(Stage):
 
     def reset(self, c) -> None:
         self._fp = list(c.f_c)
-        for flt in self._flt:
-            flt.seed(0.0)
+        self._flt.seed([0.0] * self.n)
 
     def task_force(self, c) -> None:
         n = self.n
         vel, f, fp, kci, kfd = c.vel, c.f, self._fp, self._kci, self._kfd
-        vs = [flt(vel[j] - (f[j] - fp[j]) * kci) for j, flt in zip(range(n), self._flt)]
+        if n == 2:      # as below, written out
+            (v0, v1), (f0, f1), (p0, p1), (k0, k1), (ff0, ff1) = vel, f, fp, kfd, c.f_ff
+            c.v_s = vs = self._flt.step([v0 - (f0 - p0) * kci, v1 - (f1 - p1) * kci])
+            c.f_ff = [ff0 - k0 * (v0 - vs[0]), ff1 - k1 * (v1 - vs[1])]
+            self._fp = f
+            return
+        vs = self._flt.step([vel[j] - (f[j] - fp[j]) * kci for j in range(n)])
         ff = c.f_ff
         c.f_ff = [ff[j] - kfd[j] * (vel[j] - vs[j]) for j in range(n)]
         c.v_s = vs
@@ -507,6 +599,9 @@ class FrictionFF(Stage):
 
     def joint_torque(self, c) -> None:
         n = self.n
+        if n == 2:
+            self._joint_torque2(c)
+            return
         rn = range(n)
         s, ns = self.law.s, self.law.ns
         xd_d, vs, jinv = c.xd_d, c.v_s, c.jinv
@@ -520,6 +615,23 @@ class FrictionFF(Stage):
             qd = c.qd
             fc = [self._fs[i] if abs(qd[i]) < band[i] else fc[i] for i in rn]
         c.tau_p = [tp[i] + fc[i] * max(-1.0, min(1.0, qdd[i] / band[i])) for i in rn]
+
+    def _joint_torque2(self, c) -> None:
+        """``joint_torque`` for N = 2, written out."""
+        (s0, s1), (n0, n1), (xd0, xd1), vs = self.law.s, self.law.ns, c.xd_d, c.v_s
+        if vs is not None:
+            a0, a1 = n0 * xd0 + s0 * vs[0], n1 * xd1 + s1 * vs[1]
+        else:
+            a0, a1 = n0 * xd0, n1 * xd1
+        (i00, i01), (i10, i11) = c.jinv
+        (b0, b1), (f0, f1), (tp0, tp1) = self._band, self._fc, c.tau_p
+        if self._fs is not None:
+            qd0, qd1 = c.qd
+            if abs(qd0) < b0:
+                f0 = self._fs[0]
+            if abs(qd1) < b1:
+                f1 = self._fs[1]
+        c.tau_p = [tp0 + f0 * clip((i00 * a0 + i01 * a1) / b0, 1.0), tp1 + f1 * clip((i10 * a0 + i11 * a1) / b1, 1.0)]
 
 
 # ------------------------------------------------------------------------------ anti_windup
@@ -559,6 +671,18 @@ class AntiWindup(Stage):
     def integrals(self, c) -> None:
         kpi = self.law.kpi
         ip, if_ = c.ip_new, c.if_new
+        if self.n == 2:     # the loop below, written out (clip: max(-b, min(b, x)), the same float)
+            (k0, k1), (p0, p1), (f0, f1) = kpi, self._pl, self._fl
+            inf = math.inf
+            if k0 > 0.0 and p0 < inf:
+                ip[0] = clip(ip[0], p0 / k0)
+            if k1 > 0.0 and p1 < inf:
+                ip[1] = clip(ip[1], p1 / k1)
+            if f0 < inf:
+                if_[0] = clip(if_[0], f0)
+            if f1 < inf:
+                if_[1] = clip(if_[1], f1)
+            return
         for i in range(self.n):
             pl = self._pl[i]
             if kpi[i] > 0.0 and pl < math.inf:
@@ -626,6 +750,19 @@ class Washout(Stage):
         a, kd, ff = self._a, self._kd, c.f_ff
         sig = c.x_c if self._pos else c.vel
         lp1, lp2 = self._lp1, self._lp2
+        if self.n == 2:     # the loop below, written out
+            (x0, x1), (l0, l1) = sig, lp1
+            lp1[0] = l0 = l0 + a * (x0 - l0)
+            lp1[1] = l1 = l1 + a * (x1 - l1)
+            h0, h1 = x0 - l0, x1 - l1
+            if self._two:
+                m0, m1 = lp2
+                lp2[0] = m0 = m0 + a * (h0 - m0)
+                lp2[1] = m1 = m1 + a * (h1 - m1)
+                h0, h1 = h0 - m0, h1 - m1
+            (k0, k1), (ff0, ff1) = kd, ff
+            c.f_ff = [ff0 - k0 * h0, ff1 - k1 * h1]
+            return
         hp = [0.0] * self.n
         for j in range(self.n):
             lp1[j] += a * (sig[j] - lp1[j])
@@ -670,12 +807,16 @@ class InertiaFF(Stage):
         self._m = [self.p.scale * x for x in self.model.joint_inertia]
         self._i1 = self.model.I1_coeffs if self.n == 2 else ()
         self._qdp = None
+        self._inv_dt = 1.0 / self.dt
 
     def reset(self, c) -> None:
         self._qdp = None
 
     def joint_torque(self, c) -> None:
         n = self.n
+        if n == 2:
+            self._joint_torque2(c)
+            return
         ns, xd_d = self.law.ns, c.xd_d
         qdd_d = matvec(c.jinv, [ns[j] * xd_d[j] for j in range(n)])
         prev = self._qdp
@@ -688,7 +829,7 @@ class InertiaFF(Stage):
             c0, c1, c2 = self._i1
             q2 = c.q[1]
             m = [k * (c0 + q2 * (c1 + c2 * q2)), m[1]]
-        inv = 1.0 / self.dt
+        inv = self._inv_dt
         tp = c.tau_p
         tau = [tp[i] + m[i] * (qdd_d[i] - prev[i]) * inv for i in range(n)]
         if self._i1 and self.p.centripetal:
@@ -697,6 +838,34 @@ class InertiaFF(Stage):
             tau[0] += di1 * w1 * w2
             tau[1] -= 0.5 * di1 * w1 * w1
         c.tau_p = tau
+
+    def _joint_torque2(self, c) -> None:
+        """``joint_torque`` for N = 2, written out."""
+        (n0, n1), (xd0, xd1) = self.law.ns, c.xd_d
+        (i00, i01), (i10, i11) = c.jinv
+        a0, a1 = n0 * xd0, n1 * xd1
+        w1, w2 = i00 * a0 + i01 * a1, i10 * a0 + i11 * a1
+        prev = self._qdp
+        self._qdp = (w1, w2)
+        if prev is None:
+            return
+        m0, m1 = self._m
+        k = self.p.scale
+        i1 = self._i1
+        if i1:
+            c0, c1, c2 = i1
+            q2 = c.q[1]
+            m0 = k * (c0 + q2 * (c1 + c2 * q2))
+        inv = self._inv_dt
+        tp0, tp1 = c.tau_p
+        p1, p2 = prev
+        tau0 = tp0 + m0 * (w1 - p1) * inv
+        tau1 = tp1 + m1 * (w2 - p2) * inv
+        if i1 and self.p.centripetal:
+            di1 = k * (i1[1] + 2.0 * i1[2] * c.q[1])
+            tau0 += di1 * w1 * w2
+            tau1 -= 0.5 * di1 * w1 * w1
+        c.tau_p = [tau0, tau1]
 
 
 # ------------------------------------------------------------------------------ prefilter
@@ -719,7 +888,7 @@ class Prefilter(Stage):
 
     def __init__(self, *a) -> None:
         super().__init__(*a)
-        self._flt = [lowpass(self.p.cutoff_hz, self.rate_hz) for _ in range(self.n)]
+        self._flt = lowpasses(self.p.cutoff_hz, self.rate_hz, self.n)
         self._seeded = False
 
     def reset(self, c) -> None:
@@ -727,7 +896,6 @@ class Prefilter(Stage):
 
     def reference(self, c) -> None:
         if not self._seeded:
-            for flt, x in zip(self._flt, c.f_d):
-                flt.seed(x)
+            self._flt.seed(c.f_d)
             self._seeded = True
-        c.f_d = [flt(x) for flt, x in zip(self._flt, c.f_d)]
+        c.f_d = self._flt.step(c.f_d)

@@ -20,11 +20,12 @@ from hybrid_hil.drivers.arm import inverse_kinematics
 from hybrid_hil.drivers.config import apply_override, build, to_plain
 from hybrid_hil.hil.control import ControllerParams, HybridController, PlanarArm, presets
 from hybrid_hil.hil.control import configuration
+from tests.hil.reference_stages import reference_kinds
 
 # -- the reference: the stages' hooks as they were written first ------------------------------
 
-REFERENCE_STAGES: dict[str, type] = {}
-"""kind -> a stage class whose hooks are the original (list-comprehension) code."""
+REFERENCE_STAGES = reference_kinds()
+"""kind -> a stage class whose state and hooks are the original (list-comprehension) code."""
 
 
 def reference_controller(params: ControllerParams, rate: float, kinematics=None) -> HybridController:
@@ -198,6 +199,12 @@ def test_2dof_rotated_frame_and_other_kinematics_match_the_reference():
             assert 2 in seen["faults"]
 
 
+def test_every_stage_kind_of_stages_py_has_a_reference():
+    from hybrid_hil.hil.control import stages
+    kinds = {k for k, cls in configuration.STAGE_KINDS.items() if cls.__module__ == stages.__name__}
+    assert kinds and kinds <= set(REFERENCE_STAGES)
+
+
 def test_an_ablated_stage_changes_the_output():
     """The comparison can fail: one stage fewer on one side gives other numbers."""
     p = presets()["default"]
@@ -220,3 +227,34 @@ def test_3dof_fig11_controllers_match_the_reference():
         assert new._step == new._step_n
         seen = run_side_by_side(new, reference_controller(p, p.rate_hz, kin), sequence_3dof(task, p.rate_hz, 300))
         assert seen["steps"] == 300 and not seen["faults"]
+
+
+EVERY_STAGE_3DOF = {
+    "prefilter": {"cutoff_hz": 8.0},
+    "force_filter": {"cutoff_hz": 45.0},
+    "velocity_filter": {"cutoff_hz": 40.0},
+    "governor": {"band_hz": 50.0, "level": 0.05, "recover_s": 0.05, "gate_hold_s": 0.02},
+    "hold": {"kp": [1.0, 1.0, 1.0], "ki": [40.0, 40.0, 40.0], "error_band": 3.0, "velocity_band": 0.5},
+    "damping": {"gain": [3000.0, 3000.0, 10.0]},
+    "washout": {"gain": [300.0, 300.0, 1.0]},
+    "washout_pos": {"kind": "washout", "signal": "position", "order": 2, "gain": [-2000.0, -2000.0, -5.0]},
+    "inertia_ff": {},
+    "friction_ff": {"band": [0.01, 0.005, 0.01], "breakaway": 0.5},
+    "anti_windup": {"integral_limit": [2.0, 5.0, 0.5], "position_integral_limit": [2.0, 5.0, 0.5]},
+}
+"""Every stage kind of stages.py on the 3-DOF arm (the general-N code of each)."""
+
+
+@pytest.mark.parametrize("rate", [1000.0, 120.0])
+def test_3dof_every_stage_matches_the_reference(rate):
+    from hybrid_hil.drivers.arm3 import Arm3Kinematics
+    from hybrid_hil.hil.fig11 import load_task
+    task = load_task("fig11")
+    data = to_plain(task.controller_params((1, 1, 0)))
+    data["stages"] = EVERY_STAGE_3DOF
+    p = build(ControllerParams, data)
+    kin = Arm3Kinematics(task.model_geometry)
+    new = HybridController(p, rate_hz=rate, kinematics=kin)
+    assert len(new.stages) == len(EVERY_STAGE_3DOF)
+    seen = run_side_by_side(new, reference_controller(p, rate, kin), sequence_3dof(task, rate, 300))
+    assert seen["steps"] == 300
