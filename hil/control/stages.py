@@ -599,8 +599,22 @@ class FrictionFF(Stage):
 
     def joint_torque(self, c) -> None:
         n = self.n
-        if n == 2:
-            self._joint_torque2(c)
+        if n == 2:      # as below, written out
+            (s0, s1), (n0, n1), (xd0, xd1), vs = self.law.s, self.law.ns, c.xd_d, c.v_s
+            if vs is not None:
+                a0, a1 = n0 * xd0 + s0 * vs[0], n1 * xd1 + s1 * vs[1]
+            else:
+                a0, a1 = n0 * xd0, n1 * xd1
+            (i00, i01), (i10, i11) = c.jinv
+            (b0, b1), (f0, f1), (tp0, tp1) = self._band, self._fc, c.tau_p
+            if self._fs is not None:
+                qd0, qd1 = c.qd
+                if abs(qd0) < b0:
+                    f0 = self._fs[0]
+                if abs(qd1) < b1:
+                    f1 = self._fs[1]
+            c.tau_p = [tp0 + f0 * clip((i00 * a0 + i01 * a1) / b0, 1.0),
+                       tp1 + f1 * clip((i10 * a0 + i11 * a1) / b1, 1.0)]
             return
         rn = range(n)
         s, ns = self.law.s, self.law.ns
@@ -615,23 +629,6 @@ class FrictionFF(Stage):
             qd = c.qd
             fc = [self._fs[i] if abs(qd[i]) < band[i] else fc[i] for i in rn]
         c.tau_p = [tp[i] + fc[i] * max(-1.0, min(1.0, qdd[i] / band[i])) for i in rn]
-
-    def _joint_torque2(self, c) -> None:
-        """``joint_torque`` for N = 2, written out."""
-        (s0, s1), (n0, n1), (xd0, xd1), vs = self.law.s, self.law.ns, c.xd_d, c.v_s
-        if vs is not None:
-            a0, a1 = n0 * xd0 + s0 * vs[0], n1 * xd1 + s1 * vs[1]
-        else:
-            a0, a1 = n0 * xd0, n1 * xd1
-        (i00, i01), (i10, i11) = c.jinv
-        (b0, b1), (f0, f1), (tp0, tp1) = self._band, self._fc, c.tau_p
-        if self._fs is not None:
-            qd0, qd1 = c.qd
-            if abs(qd0) < b0:
-                f0 = self._fs[0]
-            if abs(qd1) < b1:
-                f1 = self._fs[1]
-        c.tau_p = [tp0 + f0 * clip((i00 * a0 + i01 * a1) / b0, 1.0), tp1 + f1 * clip((i10 * a0 + i11 * a1) / b1, 1.0)]
 
 
 # ------------------------------------------------------------------------------ anti_windup
@@ -814,8 +811,31 @@ class InertiaFF(Stage):
 
     def joint_torque(self, c) -> None:
         n = self.n
-        if n == 2:
-            self._joint_torque2(c)
+        if n == 2:      # as below, written out
+            (n0, n1), (xd0, xd1) = self.law.ns, c.xd_d
+            (i00, i01), (i10, i11) = c.jinv
+            a0, a1 = n0 * xd0, n1 * xd1
+            w1, w2 = i00 * a0 + i01 * a1, i10 * a0 + i11 * a1
+            prev = self._qdp
+            self._qdp = (w1, w2)
+            if prev is None:
+                return
+            m0, m1 = self._m
+            k = self.p.scale
+            i1 = self._i1
+            if i1:
+                c0, c1, c2 = i1
+                q2 = c.q[1]
+                m0 = k * (c0 + q2 * (c1 + c2 * q2))
+            inv = self._inv_dt
+            (tp0, tp1), (p1, p2) = c.tau_p, prev
+            tau0 = tp0 + m0 * (w1 - p1) * inv
+            tau1 = tp1 + m1 * (w2 - p2) * inv
+            if i1 and self.p.centripetal:
+                di1 = k * (i1[1] + 2.0 * i1[2] * c.q[1])
+                tau0 += di1 * w1 * w2
+                tau1 -= 0.5 * di1 * w1 * w1
+            c.tau_p = [tau0, tau1]
             return
         ns, xd_d = self.law.ns, c.xd_d
         qdd_d = matvec(c.jinv, [ns[j] * xd_d[j] for j in range(n)])
@@ -838,34 +858,6 @@ class InertiaFF(Stage):
             tau[0] += di1 * w1 * w2
             tau[1] -= 0.5 * di1 * w1 * w1
         c.tau_p = tau
-
-    def _joint_torque2(self, c) -> None:
-        """``joint_torque`` for N = 2, written out."""
-        (n0, n1), (xd0, xd1) = self.law.ns, c.xd_d
-        (i00, i01), (i10, i11) = c.jinv
-        a0, a1 = n0 * xd0, n1 * xd1
-        w1, w2 = i00 * a0 + i01 * a1, i10 * a0 + i11 * a1
-        prev = self._qdp
-        self._qdp = (w1, w2)
-        if prev is None:
-            return
-        m0, m1 = self._m
-        k = self.p.scale
-        i1 = self._i1
-        if i1:
-            c0, c1, c2 = i1
-            q2 = c.q[1]
-            m0 = k * (c0 + q2 * (c1 + c2 * q2))
-        inv = self._inv_dt
-        tp0, tp1 = c.tau_p
-        p1, p2 = prev
-        tau0 = tp0 + m0 * (w1 - p1) * inv
-        tau1 = tp1 + m1 * (w2 - p2) * inv
-        if i1 and self.p.centripetal:
-            di1 = k * (i1[1] + 2.0 * i1[2] * c.q[1])
-            tau0 += di1 * w1 * w2
-            tau1 -= 0.5 * di1 * w1 * w1
-        c.tau_p = [tau0, tau1]
 
 
 # ------------------------------------------------------------------------------ prefilter
