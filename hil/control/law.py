@@ -151,6 +151,9 @@ class Cycle:
 _tuple_new = tuple.__new__
 """``_tuple_new(ControlOutput, fields)`` is ``ControlOutput(*fields)`` without the generated __new__'s frame."""
 
+_OPTIONAL = ("x_c", "jc", "x_err", "f_err", "qe", "qde", "tau_e")
+"""Cycle fields only stages read: skipped by _step2 where every stage names what it reads and none names them."""
+
 _HOOKS = ("reference", "measure", "schedule", "task_force", "integrals", "joint_torque", "after")
 
 
@@ -197,6 +200,13 @@ class HybridController:
         self.cycle = Cycle()
         self._record = bool(self.stages)
         """Fill the Cycle record (only a stage reads it)."""
+        reads = [getattr(st, "reads", None) for st in self.stages.values()]
+        named = set().union(*(r for r in reads if r is not None))
+        self._skip = () if None in reads else tuple(f for f in _OPTIONAL if f not in named)
+        """The optional fields no stage reads (every stage names what it reads): _step2 leaves them None."""
+        self._fill_geom = not {"x_c", "jc"} <= set(self._skip)
+        self._fill_err = not {"x_err", "f_err"} <= set(self._skip)
+        self._fill_law = not {"qe", "qde", "tau_e"} <= set(self._skip)
         self._l = kin.geometry.link_offset if type(kin) is PlanarArm else None
         """The PlanarArm's link offset (its kinematics as scalars, drivers/arm.planar_state), else None."""
         self._step = self._step2 if n == 2 else self._step_n
@@ -239,6 +249,8 @@ class HybridController:
         c.v_s = None
         for st in self.stages.values():
             st.reset(c)
+        for name in self._skip:
+            setattr(c, name, None)
         self._fault = Fault.OK
 
     def _x_c(self, lam) -> list[float]:
@@ -474,10 +486,12 @@ class HybridController:
         rec = self._record
         if rec:
             c = self.cycle
-            c.q, c.x_c, c.jc, c.jinv, c.f_c = qn, [x0, x1], [[j00, j01], [j10, j11]], [[i00, i01], [i10, i11]], \
-                [fc0, fc1]
-            c.qd, c.vel = [qd0, qd1], [vel0, vel1]
-            c.x_d, c.xd_d, c.f_d, c.x_err, c.f_err = x_d, xd_d, f_d, [e0, e1], [g0, g1]
+            c.q, c.jinv, c.f_c, c.qd, c.vel = qn, [[i00, i01], [i10, i11]], [fc0, fc1], [qd0, qd1], [vel0, vel1]
+            c.x_d, c.xd_d, c.f_d = x_d, xd_d, f_d
+            if self._fill_geom:
+                c.x_c, c.jc = [x0, x1], [[j00, j01], [j10, j11]]
+            if self._fill_err:
+                c.x_err, c.f_err = [e0, e1], [g0, g1]
             if self._h_ref:
                 for h in self._h_ref:
                     h(c)
@@ -510,7 +524,8 @@ class HybridController:
         # 15b's feed-forward J_C^T S F_d (+ the task-force stages)
         ff0, ff1 = s0 * fr0, s1 * fr1
         if rec:
-            c.qe, c.qde, c.tau_e = [qe0, qe1], [qde0, qde1], [te0, te1]
+            if self._fill_law:
+                c.qe, c.qde, c.tau_e = [qe0, qe1], [qde0, qde1], [te0, te1]
             c.f_ff = [ff0, ff1]
             for h in self._h_task:
                 h(c)

@@ -173,6 +173,9 @@ class Stage:
     """A part of the controller with its own state; hooks are the methods a subclass defines."""
 
     Params = StageParams
+    reads: tuple[str, ...] | None = None
+    """The Cycle fields the stage's hooks read, or None: any (optional).  Where every stage names
+    them, the law leaves the fields no stage reads unfilled (None) on the 2-DOF path."""
 
     def __init__(self, name: str, p: StageParams, params, rate_hz: float) -> None:
         """params: the whole ControllerParams (for n and the rig model)."""
@@ -216,6 +219,7 @@ class ForceFilter(Stage):
     """^C F through a 2nd-order Butterworth low-pass for 15b (and the stages after it)."""
 
     Params = ForceFilterParams
+    reads = ("f",)
 
     @classmethod
     def acts_at(cls, p, rate_hz):
@@ -251,6 +255,7 @@ class VelocityFilter(Stage):
     without the surface), which a 250-600 Hz servo samples ~150 deg late."""
 
     Params = VelocityFilterParams
+    reads = ("vel",)
 
     @classmethod
     def acts_at(cls, p, rate_hz):
@@ -307,6 +312,7 @@ class Governor(Stage):
     stiffness it cannot know."""
 
     Params = GovernorParams
+    reads = ("f_c", "f_d", "kfp")
 
     @classmethod
     def acts_at(cls, p, rate_hz):
@@ -376,6 +382,7 @@ class GainSet(Stage):
     make a 120 Hz servo unstable."""
 
     Params = GainSetParams
+    reads = ()
 
     def bind(self, law) -> None:
         super().bind(law)
@@ -422,6 +429,7 @@ class Hold(Stage):
     the gain change does not bump it."""
 
     Params = HoldParams
+    reads = ("f_d", "xd_d", "f", "f_c", "v_s", "kfp", "kfi")
 
     def __init__(self, *a) -> None:
         super().__init__(*a)
@@ -525,6 +533,7 @@ class Damping(Stage):
     in series), low-passed at ``crossover_hz``.  Sets ``c.v_s``."""
 
     Params = DampingParams
+    reads = ("vel", "f", "f_ff")
 
     def __init__(self, *a) -> None:
         super().__init__(*a)
@@ -588,6 +597,7 @@ class FrictionFF(Stage):
     Without it the position servo lags by tau_c / Kpp whenever the trajectory moves a joint."""
 
     Params = FrictionParams
+    reads = ("xd_d", "v_s", "jinv", "qd", "tau_p")
 
     def __init__(self, *a) -> None:
         super().__init__(*a)
@@ -655,6 +665,7 @@ class AntiWindup(Stage):
     tau_limit) and bounded integral terms."""
 
     Params = AntiWindupParams
+    reads = ("ip_new", "if_new")
 
     def __init__(self, *a) -> None:
         super().__init__(*a)
@@ -726,11 +737,13 @@ class Washout(Stage):
     gain (positive feedback), is then in damping phase over the whole 25-50 Hz band."""
 
     Params = WashoutParams
+    reads = ("x_c", "vel", "f_ff")
 
     def __init__(self, *a) -> None:
         super().__init__(*a)
         self._a = 1.0 - math.exp(-2.0 * math.pi * self.p.washout_hz * self.dt)
         self._pos = self.p.signal == "position"
+        self.reads = ("x_c" if self._pos else "vel", "f_ff")
         self._two = self.p.order == 2
         self._kd = [0.0] * self.n
 
@@ -798,6 +811,7 @@ class InertiaFF(Stage):
     - I1'(q2) q1dot^2 / 2 on joint 2, on the asked joint rates."""
 
     Params = InertiaParams
+    reads = ("xd_d", "jinv", "q", "tau_p")
 
     def __init__(self, *a) -> None:
         super().__init__(*a)
@@ -877,6 +891,7 @@ class Prefilter(Stage):
     force loop can follow without overshoot).  The reported f_err stays against the raw F_d."""
 
     Params = PrefilterParams
+    reads = ("f_d",)
 
     def __init__(self, *a) -> None:
         super().__init__(*a)

@@ -258,3 +258,39 @@ def test_3dof_every_stage_matches_the_reference(rate):
     assert len(new.stages) == len(EVERY_STAGE_3DOF)
     seen = run_side_by_side(new, reference_controller(p, rate, kin), sequence_3dof(task, rate, 300))
     assert seen["steps"] == 300
+
+
+# -- the Cycle record: what a stage that names its reads gets, and one that does not -------------
+
+class _Probe:
+    """A stage kind that records the x_c it sees at task_force (registered for one test)."""
+
+    @staticmethod
+    def make(reads):
+        from hybrid_hil.hil.control.stages import Stage
+
+        class Probe(Stage):
+            seen = []
+
+            def task_force(self, c):
+                Probe.seen.append(c.x_c)
+
+        Probe.reads = reads
+        return Probe
+
+
+@pytest.mark.parametrize("reads, filled", [(None, True), (("x_c",), True), (("f",), False)])
+def test_the_record_skips_only_fields_no_stage_reads(monkeypatch, reads, filled):
+    probe = _Probe.make(reads)
+    monkeypatch.setitem(configuration.STAGE_KINDS, "probe", probe)
+    p = presets()["default"]
+    stages = dict(p.stages)
+    stages["probe"] = {"kind": "probe"}
+    params = ControllerParams(rate_hz=1000.0, position=p.position, force=p.force, stages=stages)
+    ctl = HybridController(params)
+    events = sequence_2dof(1000.0, 20)
+    ctl.reset(events[0][1], events[0][2])
+    out = ctl.step(*events[0][1:])
+    # an old-style stage (reads None) or one that names x_c sees this cycle's ^C X; one that does
+    # not name it sees None (a loud TypeError on use, never a stale value)
+    assert probe.seen == [list(out.x_C) if filled else None]
