@@ -9,7 +9,9 @@ force jitter, so the velocity and every stage work.  Each figure is the median o
 steps, timed one call at a time in interleaved rounds (the machine may be loaded: quote medians).
 
 ``--ablate``: per case, the median cost with each active stage switched off in turn
-(``stages.NAME.enabled=false``): the difference is that stage's cost.  ``--compare-rev REV``: the
+(``stages.NAME.enabled=false``): the difference is that stage's cost (and that of any numbers it
+changes downstream).  ``--hooks``: each stage hook timed alone inside the running controller
+(the clock's own cost, measured by an empty hook, subtracted).  ``--compare-rev REV``: the
 controller package (hil/control/*.py) as of git revision REV, with today's preset YAMLs, timed
 in the same rounds (interleaved), so the ratio survives a loaded machine.  ``--profile CASE``
 (e.g. ``default@1000``): a cProfile table of that case (cProfile's own overhead inflates small
@@ -126,10 +128,36 @@ def timed(makers: list, n: int, rounds: int = 5) -> list[list[float]]:
     return out
 
 
+def hook_costs(ctl, n: int) -> dict[str, float]:
+    """Median us of each stage hook of ``ctl`` over ``n`` steps (each call wrapped in two clock reads)."""
+    from hybrid_hil.hil.control.law import _HOOKS
+    clock = time.perf_counter_ns
+    samples: dict[str, list[int]] = {}
+
+    def wrap(name, h):
+        lst = samples.setdefault(name, [])
+
+        def timed_hook(c):
+            t0 = clock()
+            h(c)
+            lst.append(clock() - t0)
+        return timed_hook
+
+    attrs = dict(zip(_HOOKS, ("_h_ref", "_h_measure", "_h_schedule", "_h_task", "_h_int", "_h_joint", "_h_after")))
+    for hk, attr in attrs.items():
+        names = [st.name for st in ctl.stages.values() if st.implements(hk)]
+        setattr(ctl, attr, tuple(wrap(f"{nm}.{hk}", h) for nm, h in zip(names, getattr(ctl, attr))))
+    ctl._h_after += (wrap("(clock)", lambda c: None),)
+    time_steps(ctl, n)
+    base = statistics.median(samples.pop("(clock)"))
+    return {k: (statistics.median(v) - base) / 1000.0 for k, v in samples.items()}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=20000, help="steps per figure")
     ap.add_argument("--ablate", action="store_true", help="each active stage switched off in turn")
+    ap.add_argument("--hooks", action="store_true", help="each stage hook timed alone")
     ap.add_argument("--compare-rev", help="also time hil/control as of this git revision (e.g. main)")
     ap.add_argument("--cases", help="comma-separated preset@rate (default: all)")
     ap.add_argument("--profile", help="cProfile one case (preset@rate) and stop")
@@ -174,6 +202,9 @@ def main(argv: list[str] | None = None) -> int:
             nostage = tuple(f"stages.{nm}.enabled=false" for nm in names)
             law = timed([lambda: this.make(preset, rate, nostage)], args.n)[0]
             print(f"|   the law alone | | {median_us(law):.1f} |", flush=True)
+        if args.hooks and ctl.stages:
+            for name, us in hook_costs(this.make(preset, rate), args.n).items():
+                print(f"|   hook {name} | | {us:.2f} |", flush=True)
     return 0
 
 
