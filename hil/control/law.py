@@ -210,8 +210,6 @@ class HybridController:
         self._l = kin.geometry.link_offset if type(kin) is PlanarArm else None
         """The PlanarArm's link offset (its kinematics as scalars, drivers/arm.planar_state), else None."""
         self._step = self._step2 if n == 2 else self._step_n
-        if type(self).step is HybridController.step:
-            self.step = self._step      # the instance's step is the specialised one itself (one call less)
         self._zero = tuple(0.0 for _ in range(n))
         self._fault = Fault.OK
         self.reset([0.0] * n, [0.0] * n)

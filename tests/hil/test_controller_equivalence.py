@@ -37,7 +37,7 @@ def reference_controller(params: ControllerParams, rate: float, kinematics=None)
     finally:
         configuration.STAGE_KINDS.clear()
         configuration.STAGE_KINDS.update(saved)
-    ctl._step = ctl.step = ctl._step_n
+    ctl._step = ctl._step_n
     return ctl
 
 
