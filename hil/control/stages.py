@@ -11,6 +11,11 @@ a mapping name -> parameters (``kind`` defaults to the name); every stage takes
 servo-rate range ``min_rate_hz <= rate < max_rate_hz`` (0: no bound).  Rig constants come from
 ``params.model`` only.  Why each stage exists and what it measured: docs/controller.md.
 
+Per cycle the hooks are plain float arithmetic: the 2-DOF case written out beside the general
+loop (the same floats: tests/hil/test_controller_equivalence.py runs the original code beside
+it), the filters as one ``Biquads`` bank per stage, ``clip`` for max(-b, min(b, x)).  A stage may
+name the Cycle fields its hooks read (``reads``, optional; docs/controller.md "Cost of a step").
+
     force_filter  2nd-order Butterworth low-pass on ^C F for 15b            (hook measure)
     velocity_filter  2nd-order low-pass on the task velocity for (12b)      (hook measure)
     governor      scales 15b's Kfp down while the sensed force rings        (hook schedule)
