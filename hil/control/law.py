@@ -135,8 +135,10 @@ class Cycle:
     """What one servo cycle has computed so far: the record the stages read and change.
 
     Task-space vectors are in {C} (one entry per task DOF), joint-space ones per joint.  The
-    law writes every field each cycle before the first hook that could read it; ``v_s`` is the
-    one field a stage keeps across cycles (None while no stage estimates it).
+    law writes every field each cycle before the first hook that could read it, a new list each
+    time (a stage may keep one as its state); ``v_s`` is the one field a stage keeps across cycles
+    (None while no stage estimates it).  Where every stage names the fields it reads
+    (``Stage.reads``), the 2-DOF law leaves the optional fields none of them names None.
     """
 
     __slots__ = ("q", "x_c", "jc", "jinv", "f_c", "qd", "vel", "x_d", "xd_d", "f_d", "x_err", "f_err",
