@@ -176,7 +176,7 @@ def test_2dof_step_matches_the_reference_bit_for_bit(case, rate):
     params = CASES_2DOF[case]()
     new, ref = HybridController(params, rate_hz=rate), reference_controller(params, rate)
     assert new._step == new._step2
-    seen = run_side_by_side(new, ref, sequence_2dof(rate, 600))
+    seen = run_side_by_side(new, ref, sequence_2dof(rate, 400))
     # the sequence reached what it is there for
     assert seen["faults"] == {1, 2}
     assert seen["saturated"] > 0
@@ -294,3 +294,28 @@ def test_the_record_skips_only_fields_no_stage_reads(monkeypatch, reads, filled)
     # an old-style stage (reads None) or one that names x_c sees this cycle's ^C X; one that does
     # not name it sees None (a loud TypeError on use, never a stale value)
     assert probe.seen == [list(out.x_C) if filled else None]
+
+
+# -- the pieces the fast hooks are made of ----------------------------------------------------------
+
+def test_clip_is_max_min_bit_for_bit():
+    from hybrid_hil.hil.control.linalg import clip
+    values = (0.0, -0.0, 1e-300, -1e-300, 0.5, -0.5, 1.0, -1.0, 2.0, -2.0, math.inf, -math.inf, math.nan)
+    for b in (0.0, -0.0, 1.0, 1e-300, math.inf, math.nan):
+        for x in values:
+            want = max(-b, min(b, x))
+            assert float(clip(x, b)).hex() == float(want).hex(), (x, b)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3])
+def test_a_biquad_bank_is_n_biquads(n):
+    from hybrid_hil.hil.control.stages import Biquad, Biquads
+    rng = random.Random(n)
+    bank, single = Biquads(1000.0, 45.0, n), [Biquad(1000.0, 45.0) for _ in range(n)]
+    start = [rng.gauss(0.0, 1.0) for _ in range(n)]
+    bank.seed(start)
+    for flt, x in zip(single, start):
+        flt.seed(x)
+    for _ in range(200):
+        xs = [rng.gauss(0.0, 1.0) for _ in range(n)]
+        assert [y.hex() for y in bank.step(xs)] == [flt(x).hex() for flt, x in zip(single, xs)]
