@@ -283,10 +283,7 @@ class _Probe:
 def test_the_record_skips_only_fields_no_stage_reads(monkeypatch, reads, filled):
     probe = _Probe.make(reads)
     monkeypatch.setitem(configuration.STAGE_KINDS, "probe", probe)
-    p = presets()["default"]
-    stages = dict(p.stages)
-    stages["probe"] = {"kind": "probe"}
-    params = ControllerParams(rate_hz=1000.0, position=p.position, force=p.force, stages=stages)
+    params = _every({"probe": {"kind": "probe"}})     # shipped stages only: each names its reads
     ctl = HybridController(params)
     events = sequence_2dof(1000.0, 20)
     ctl.reset(events[0][1], events[0][2])
