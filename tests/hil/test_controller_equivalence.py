@@ -283,7 +283,8 @@ class _Probe:
 def test_the_record_skips_only_fields_no_stage_reads(monkeypatch, reads, filled):
     probe = _Probe.make(reads)
     monkeypatch.setitem(configuration.STAGE_KINDS, "probe", probe)
-    params = _every({"probe": {"kind": "probe"}})     # shipped stages only: each names its reads
+    # shipped stages only, each naming its reads, none of them x_c (the position washout reads it)
+    params = _every({"probe": {"kind": "probe"}}, drop=("washout_pos",))
     ctl = HybridController(params)
     events = sequence_2dof(1000.0, 20)
     ctl.reset(events[0][1], events[0][2])
