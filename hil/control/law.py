@@ -453,8 +453,9 @@ class HybridController:
         if self._rot_identity:
             x0, x1, fc0, fc1 = d0, d1, fb0, fb1
         else:
-            # (a column of J both of whose products are zero would make J_C singular: the signed
-            # zero that sum() in _step_n gives there reaches no output)
+            # J_C = R_CB J written out: _step_n's sum() starts from +0.0, which differs from this
+            # only in the sign of a zero where both products are zero, i.e. a zero column of J
+            # (singular: the guard below faults, no output depends on it)
             (c00, c01), (c10, c11) = self._rcb
             x0, x1 = c00 * d0 + c01 * d1, c10 * d0 + c11 * d1
             fc0, fc1 = c00 * fb0 + c01 * fb1, c10 * fb0 + c11 * fb1
