@@ -20,8 +20,10 @@ functions; the split between them is what it shows).
 from __future__ import annotations
 
 import argparse
+import atexit
 import importlib
 import pathlib
+import shutil
 import statistics
 import subprocess
 import sys
@@ -66,6 +68,7 @@ class Impl:
 def from_revision(rev: str) -> Impl:
     """hil/control/*.py at ``rev`` as a package of its own (imports rewritten), today's preset YAMLs."""
     root = pathlib.Path(tempfile.mkdtemp(prefix="ctlrev-"))
+    atexit.register(shutil.rmtree, root, ignore_errors=True)
     name = "ctlrev_" + "".join(ch for ch in rev if ch.isalnum())
     pkg = root / name
     (pkg / "preset_files").mkdir(parents=True)
