@@ -15,6 +15,7 @@ import math
 import random
 
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from hybrid_hil.drivers.arm import inverse_kinematics
 from hybrid_hil.drivers.config import apply_override, build, to_plain
@@ -182,6 +183,16 @@ def test_2dof_step_matches_the_reference_bit_for_bit(case, rate):
     assert seen["saturated"] > 0
 
 
+@pytest.mark.parametrize("selection", [(0, 0), (1, 1), (0, 1)])
+def test_2dof_other_selections_match_the_reference(selection):
+    base = _every()
+    for stages in ({}, base.stages):
+        p = ControllerParams(rate_hz=1000.0, selection=selection, position=base.position, force=base.force,
+                             stages=stages)
+        seen = run_side_by_side(HybridController(p), reference_controller(p, 1000.0), sequence_2dof(1000.0, 300))
+        assert 2 in seen["faults"]
+
+
 def test_2dof_rotated_frame_and_other_kinematics_match_the_reference():
     from hybrid_hil.hil.control import ConstraintFrame
 
@@ -317,3 +328,24 @@ def test_a_biquad_bank_is_n_biquads(n):
     for _ in range(200):
         xs = [rng.gauss(0.0, 1.0) for _ in range(n)]
         assert [y.hex() for y in bank.step(xs)] == [flt(x).hex() for flt, x in zip(single, xs)]
+
+
+_small = st.one_of(st.sampled_from([0.0, -0.0, 1.0, -1.0]), st.floats(-50.0, 50.0, allow_nan=False))
+
+
+@settings(max_examples=150, deadline=None)
+@given(q1=st.floats(-3.0, 3.0), q2=st.one_of(st.just(0.0), st.floats(0.05, 1.2)), w=st.tuples(_small, _small),
+       x_d=st.tuples(_small, _small), xd_d=st.tuples(_small, _small), f_d=st.tuples(_small, _small),
+       sel=st.sampled_from([(1, 0), (0, 1), (0, 0), (1, 1)]), angle=st.sampled_from([0.0, -0.0, 0.4]),
+       dq=st.tuples(st.floats(-1e-3, 1e-3), st.floats(-1e-3, 1e-3)))
+def test_2dof_law_matches_the_general_path_on_random_inputs(q1, q2, w, x_d, xd_d, f_d, sel, angle, dq):
+    """Two steps of the law alone (both integrators and the velocity in play), signed zeros included."""
+    from hybrid_hil.hil.control import ConstraintFrame, ForceGains, PositionGains
+    p = ControllerParams(rate_hz=1000.0, selection=sel, frame=ConstraintFrame(origin=ORIGIN, angle=angle),
+                         position=PositionGains(kp=(460.0, 1650.0), ki=(1.3, 1200.0), kd=(30.0, 250.0)),
+                         force=ForceGains(kp=(0.4, 0.3), ki=(240.0, 220.0), tau_max=(0.004, 0.1)),
+                         tau_limit=(100.0, 200.0))
+    new, ref = HybridController(p), reference_controller(p, 1000.0)
+    q = (q1, q2)
+    events = [("step", q, w, x_d, xd_d, f_d), ("step", (q1 + dq[0], q2 + dq[1]), w, x_d, xd_d, f_d)]
+    run_side_by_side(new, ref, events)
