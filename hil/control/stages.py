@@ -180,7 +180,9 @@ class Stage:
     Params = StageParams
     reads: tuple[str, ...] | None = None
     """The Cycle fields the stage's hooks read, or None: any (optional).  Where every stage names
-    them, the law leaves the fields no stage reads unfilled (None) on the 2-DOF path."""
+    them, the law leaves the fields no stage reads unfilled (None) on the 2-DOF path, so a hook
+    that reads a field its stage does not name fails at once (a subclass that reads more than its
+    parent names extends ``reads``, or sets it to None)."""
 
     def __init__(self, name: str, p: StageParams, params, rate_hz: float) -> None:
         """params: the whole ControllerParams (for n and the rig model)."""
