@@ -1,11 +1,12 @@
 """The controller's stages as first written (hil/control/stages.py before the cost work, verbatim
 hooks): the slow reference that tests/hil/test_controller_equivalence.py runs side by side with
-today's stages.  Each class subclasses today's (its Params, its acts_at) and replaces its state
-and hooks with the original ones.  Not imported by the package."""
+today's stages.  Each class subclasses today's (its Params) and replaces its state and hooks
+with the original ones (copied from ec224a8:hil/control/stages.py).  Not imported by the package."""
 import math
 
 from hybrid_hil.hil.control import stages
 from hybrid_hil.hil.control.linalg import matvec
+
 
 class Biquad:
     """2nd-order Butterworth low-pass (bilinear, pre-warped) for one channel."""
@@ -61,7 +62,6 @@ def lowpass(cutoff_hz: float, rate_hz: float) -> Biquad | _Pass:
 class ForceFilter(stages.ForceFilter):
     """^C F through a 2nd-order Butterworth low-pass for 15b (and the stages after it)."""
 
-
     @classmethod
     def acts_at(cls, p, rate_hz):
         return can_filter(p.cutoff_hz, rate_hz)
@@ -82,7 +82,6 @@ class VelocityFilter(stages.VelocityFilter):
     """The finite-difference task velocity through a low-pass before (12b): keeps the position
     loop's D term from pumping the wrist-hand mode across the position DOFs (~210-270 Hz, eq 18
     without the surface), which a 250-600 Hz servo samples ~150 deg late."""
-
 
     @classmethod
     def acts_at(cls, p, rate_hz):
@@ -109,7 +108,6 @@ class Governor(stages.Governor):
     The governor measures that band and scales Kfp by level / RMS (at once), climbing back over
     ``recover_s`` once it is quiet: gain scheduling on what the controller can see, not on a
     stiffness it cannot know."""
-
 
     @classmethod
     def acts_at(cls, p, rate_hz):
@@ -166,7 +164,6 @@ class GainSet(stages.GainSet):
     """Replaces the law's 15a / 15b gains (in its rate range): loop gains a 1 kHz servo supports
     make a 120 Hz servo unstable."""
 
-
     def bind(self, law) -> None:
         super().bind(law)
         g, f = self.p.position, self.p.force
@@ -180,7 +177,6 @@ class Hold(stages.Hold):
     trajectory speed brings the main gains back at once (blend w: 1 main, 0 hold; the largest
     over the DOFs), and they go back over ``release_s``.  The integral is kept as its torque, so
     the gain change does not bump it."""
-
 
     def __init__(self, *a) -> None:
         super().__init__(*a)
@@ -229,7 +225,6 @@ class Damping(stages.Damping):
     estimate of the surface velocity (K_contact from the rig model: the wrist and surface springs
     in series), low-passed at ``crossover_hz``.  Sets ``c.v_s``."""
 
-
     def __init__(self, *a) -> None:
         super().__init__(*a)
         self._kfd = [0.0] * self.n
@@ -262,7 +257,6 @@ class FrictionFF(stages.FrictionFF):
     surface-velocity estimate where a stage gives one), ramped in over ``band``; added to tau_p.
     Without it the position servo lags by tau_c / Kpp whenever the trajectory moves a joint."""
 
-
     def __init__(self, *a) -> None:
         super().__init__(*a)
         self._fc = [self.p.scale * x for x in self.model.friction] if self.p.scale != 1.0 else list(self.model.friction)
@@ -291,7 +285,6 @@ class FrictionFF(stages.FrictionFF):
 class AntiWindup(stages.AntiWindup):
     """Conditional integration (neither integral moves on a cycle whose output is clipped at
     tau_limit) and bounded integral terms."""
-
 
     def __init__(self, *a) -> None:
         super().__init__(*a)
@@ -324,7 +317,6 @@ class Washout(stages.Washout):
     servos the ~1-sample lag of the sampled loop shifts the contact mode's phase by 80-150 deg,
     where velocity feedback no longer damps it; the position through a washout, with a negative
     gain (positive feedback), is then in damping phase over the whole 25-50 Hz band."""
-
 
     def __init__(self, *a) -> None:
         super().__init__(*a)
@@ -366,7 +358,6 @@ class InertiaFF(stages.InertiaFF):
     ``centripetal`` (the 2-DOF polar arm of eq 5): + I1'(q2) q1dot q2dot on joint 1 and
     - I1'(q2) q1dot^2 / 2 on joint 2, on the asked joint rates."""
 
-
     def __init__(self, *a) -> None:
         super().__init__(*a)
         self._m = [self.p.scale * x for x in self.model.joint_inertia]
@@ -404,7 +395,6 @@ class InertiaFF(stages.InertiaFF):
 class Prefilter(stages.Prefilter):
     """The force reference through a low-pass before the law (a step becomes a smooth rise the
     force loop can follow without overshoot).  The reported f_err stays against the raw F_d."""
-
 
     def __init__(self, *a) -> None:
         super().__init__(*a)
