@@ -3,11 +3,11 @@
 ``HybridController.step`` runs the 2-DOF arm through ``_step2`` (straight-line scalars) and any
 other N through ``_step_n`` (lists and loops); the stages' hot hooks are written for speed too
 (docs/controller.md, "Cost of a step").  Neither may change a single output bit.  The reference
-here is the general path ``_step_n`` with the stages as they were before that work
-(``REFERENCE_STAGES``: their hooks verbatim), run over the same synthetic input sequence: a
-moving trajectory, force steps, a ringing noisy force, a saturating force demand, a NaN input
-and a singular pose (both latch a fault, then a reset).  Every field of every output, the
-latched fault and the signed zeros included, must match (float.hex).
+here is the controller as it was before that work (tests/hil/reference_controller.py: the general
+step, its linear algebra and the stages' hooks verbatim), run over the same synthetic input
+sequence: a moving trajectory, force steps, a ringing noisy force, a saturating force demand, a
+NaN input and a singular pose (both latch a fault, then a reset).  Every field of every output,
+the latched fault and the signed zeros included, must match (float.hex).
 """
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ from hybrid_hil.drivers.arm import inverse_kinematics
 from hybrid_hil.drivers.config import apply_override, build, to_plain
 from hybrid_hil.hil.control import ControllerParams, HybridController, PlanarArm, presets
 from hybrid_hil.hil.control import configuration
-from tests.hil.reference_stages import reference_kinds
+from tests.hil.reference_controller import ReferenceController, reference_kinds
 
 # -- the reference: the stages' hooks as they were written first ------------------------------
 
@@ -30,11 +30,11 @@ REFERENCE_STAGES = reference_kinds()
 
 
 def reference_controller(params: ControllerParams, rate: float, kinematics=None) -> HybridController:
-    """The general path with the reference stages."""
+    """The original general step with the original stages."""
     saved = dict(configuration.STAGE_KINDS)
     try:
         configuration.STAGE_KINDS.update(REFERENCE_STAGES)
-        ctl = HybridController(params, rate_hz=rate, kinematics=kinematics)
+        ctl = ReferenceController(params, rate_hz=rate, kinematics=kinematics)
     finally:
         configuration.STAGE_KINDS.clear()
         configuration.STAGE_KINDS.update(saved)

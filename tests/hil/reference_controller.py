@@ -1,11 +1,218 @@
-"""The controller's stages as first written (hil/control/stages.py before the cost work, verbatim
-hooks): the slow reference that tests/hil/test_controller_equivalence.py runs side by side with
-today's stages.  Each class subclasses today's (its Params) and replaces its state and hooks
-with the original ones (copied from ec224a8:hil/control/stages.py).  Not imported by the package."""
+"""The controller as first written (before the cost work): the slow reference that
+tests/hil/test_controller_equivalence.py runs side by side with today's.
+
+``ReferenceController``: the law's general step, ``_x_c`` and ``_force_c`` and the linear algebra
+they call, verbatim from ec224a8:hil/control/law.py and linalg.py.  The stage classes: each
+subclasses today's (its Params) and replaces its state and hooks with the original ones
+(ec224a8:hil/control/stages.py).  Not imported by the package.
+"""
 import math
 
 from hybrid_hil.hil.control import stages
-from hybrid_hil.hil.control.linalg import matvec
+from hybrid_hil.hil.control.law import ControlOutput, Fault, HybridController
+
+
+# -- ec224a8:hil/control/linalg.py ------------------------------------------------------------------
+
+def matvec(a: list[list[float]], x: list[float]) -> list[float]:
+    """A x (plain lists; the 2-DOF case written out: the per-cycle path)."""
+    if len(x) == 2:
+        r0, r1 = a
+        return [r0[0] * x[0] + r0[1] * x[1], r1[0] * x[0] + r1[1] * x[1]]
+    rn = range(len(x))
+    return [sum(row[j] * x[j] for j in rn) for row in a]
+
+
+def tmatvec(a: list[list[float]], x: list[float]) -> list[float]:
+    """A^T x (plain lists)."""
+    if len(x) == 2:
+        r0, r1 = a
+        return [r0[0] * x[0] + r1[0] * x[1], r0[1] * x[0] + r1[1] * x[1]]
+    rn = range(len(x))
+    return [sum(a[j][i] * x[j] for j in rn) for i in rn]
+
+
+def frobenius2(a: list[list[float]]) -> float:
+    """Sum of the squared entries."""
+    return sum(v * v for row in a for v in row)
+
+
+def invert(a: list[list[float]]) -> list[list[float]] | None:
+    """Inverse of a small square matrix (plain lists), None when singular."""
+    n = len(a)
+    if n == 1:
+        return None if a[0][0] == 0.0 else [[1.0 / a[0][0]]]
+    if n == 2:
+        (p, q), (r, s) = a
+        det = p * s - q * r
+        if det == 0.0:
+            return None
+        inv = 1.0 / det
+        return [[s * inv, -q * inv], [-r * inv, p * inv]]
+    m = [list(row) + [1.0 if i == j else 0.0 for j in range(n)] for i, row in enumerate(a)]
+    for col in range(n):
+        piv = max(range(col, n), key=lambda r: abs(m[r][col]))
+        if m[piv][col] == 0.0:
+            return None
+        m[col], m[piv] = m[piv], m[col]
+        inv = 1.0 / m[col][col]
+        m[col] = [x * inv for x in m[col]]
+        for r in range(n):
+            if r != col and m[r][col] != 0.0:
+                f = m[r][col]
+                m[r] = [x - f * y for x, y in zip(m[r], m[col])]
+    return [row[n:] for row in m]
+
+
+# -- ec224a8:hil/control/law.py: the general step ------------------------------------------------
+
+class ReferenceController(HybridController):
+    """Today's construction and reset, the original per-cycle code."""
+
+    def _x_c(self, lam) -> list[float]:
+        """^C X = R_CB (Lambda - o) (3a)."""
+        n = self.n
+        d = [lam[i] - self._o[i] for i in range(n)]
+        return d if self._rot_identity else matvec(self._rcb, d)
+
+    def _force_c(self, q: list[float], f_h: list[float]) -> list[float] | None:
+        """^C F = R_CB R(q1) ^H F (3b)."""
+        try:
+            rbh = self.kin.force_rotation(q)
+        except (ValueError, ArithmeticError):
+            return None
+        fb = matvec(rbh, f_h)
+        return fb if self._rot_identity else matvec(self._rcb, fb)
+
+    def _step_n(self, q, wrench_H, x_d, xd_d, f_d) -> ControlOutput:
+        """One cycle of eqs (12)-(16) (module docstring).
+
+        q: joint positions (rad, m); wrench_H: the sensed force ^H F (N);
+        x_d, xd_d: ^C X_d and ^C Xdot_d (position DOFs); f_d: ^C F_d (force DOFs).
+        """
+        n = self.n
+        if self._fault:
+            return self._faulted(self._fault)
+        if not (len(q) == len(wrench_H) == len(x_d) == len(xd_d) == len(f_d) == n):
+            raise ValueError(f"step: every input needs {n} values")
+        isf = math.isfinite
+        if not (all(map(isf, q)) and all(map(isf, wrench_H)) and all(map(isf, x_d)) and all(map(isf, xd_d))
+                and all(map(isf, f_d))):
+            return self._faulted(Fault.NONFINITE_INPUT)
+        dt = self.dt
+        s, ns = self.s, self.ns
+        c = self.cycle
+        q = [float(x) for x in q]
+        rn = range(n)
+
+        # (3a) ^C X, J_C = R_CB J; (3b) ^C F
+        try:
+            lam = self.kin.forward(q)
+            jb = self.kin.jacobian(q)
+        except (ValueError, ArithmeticError):
+            return self._faulted(Fault.NONFINITE_STATE)
+        x_c = self._x_c(lam)
+        if self._rot_identity:
+            jc = [list(row) for row in jb]
+        else:
+            r = self._rcb
+            jc = [[sum(r[i][k] * jb[k][j] for k in rn) for j in rn] for i in rn]
+        f_c = self._force_c(q, list(wrench_H))
+        if f_c is None or not all(isf(x) for x in x_c) or not all(isf(x) for x in f_c):
+            return self._faulted(Fault.NONFINITE_STATE)
+
+        # singularity guard: Frobenius condition number of J_C
+        jinv = invert(jc)
+        if jinv is None:
+            return self._faulted(Fault.SINGULAR, x_c, f_c)
+        if not frobenius2(jc) * frobenius2(jinv) <= self._cond2:
+            return self._faulted(Fault.SINGULAR, x_c, f_c)
+
+        # qdot: finite difference over the servo period
+        qp = self._qprev
+        qd = [(q[i] - qp[i]) / dt for i in rn]
+        self._qprev = q
+
+        # (12a-c); x_err, f_err are reported against the caller's references
+        x_err = [x_d[i] - x_c[i] for i in rn]
+        vel = matvec(jc, qd)
+        f_err = [f_d[i] - f_c[i] for i in rn]
+        c.q, c.x_c, c.jc, c.jinv, c.f_c, c.qd, c.vel = q, x_c, jc, jinv, f_c, qd, vel
+        c.x_d, c.xd_d, c.f_d, c.x_err, c.f_err = x_d, xd_d, f_d, x_err, f_err
+        if self._h_ref:
+            for h in self._h_ref:
+                h(c)
+            x_d, xd_d, f_d = c.x_d, c.xd_d, c.f_d
+            x_err_law = [x_d[i] - x_c[i] for i in rn]
+        else:
+            x_err_law = x_err
+        c.f = f_c
+        if self._h_measure:
+            for h in self._h_measure:
+                h(c)
+            vel = c.vel
+        c.f_pi, c.kfp, c.kfi = c.f, self.kfp, self.kfi
+        for h in self._h_schedule:
+            h(c)
+
+        # (13a-c) selection; (14a, 14b)
+        f_pi = c.f_pi
+        xe = [ns[i] * x_err_law[i] for i in rn]
+        xde = [ns[i] * (xd_d[i] - vel[i]) for i in rn]
+        fe = [s[i] * (f_d[i] - f_pi[i]) for i in rn]
+        c.qe = qe = matvec(jinv, xe)
+        c.qde = qde = matvec(jinv, xde)
+        c.tau_e = tau_e = tmatvec(jc, fe)
+
+        # 15b's feed-forward J_C^T S F_d (+ the task-force stages)
+        c.f_ff = [s[j] * f_d[j] for j in rn]
+        for h in self._h_task:
+            h(c)
+        fff = c.f_ff
+        c.tau_ff = tmatvec(jc, fff)
+
+        # the integrals of (15a) and (15b), stepped (committed below)
+        kfi, kfp, tmax = c.kfi, c.kfp, self.tau_max
+        c.ip_new = [self._ip[i] + qe[i] * dt for i in rn]
+        c.if_new = [self._if[i] + kfi[i] * max(-tmax[i], min(tmax[i], tau_e[i])) * dt for i in rn]
+        for h in self._h_int:
+            h(c)
+        ipn, ifn = c.ip_new, c.if_new
+
+        # (15a) (+ the joint-torque stages)
+        kpp, kpi, kpd = self.kpp, self.kpi, self.kpd
+        c.tau_p = [kpp[i] * qe[i] + kpi[i] * ipn[i] + kpd[i] * qde[i] for i in rn]
+        for h in self._h_joint:
+            h(c)
+        tau_p, tau_ff = c.tau_p, c.tau_ff
+
+        # (15b), (16), the actuator limit
+        lim = self.tau_limit
+        tau_f = [tau_ff[i] + kfp[i] * tau_e[i] + ifn[i] for i in rn]
+        tau = [0.0] * n
+        saturated = False
+        ip, if_ = self._ip, self._if
+        for i in rn:
+            t = tau_p[i] + tau_f[i]
+            if t > lim[i] or t < -lim[i]:
+                saturated = True
+                t = lim[i] if t > 0.0 else -lim[i]
+                if not self.conditional_integration:
+                    ip[i], if_[i] = ipn[i], ifn[i]
+            else:
+                ip[i], if_[i] = ipn[i], ifn[i]
+            tau[i] = t
+        if not all(isf(x) for x in tau) or not all(isf(x) for x in tau_p) or not all(isf(x) for x in tau_f):
+            return self._faulted(Fault.NONFINITE_STATE, x_c, f_c)
+        if self._h_after:
+            c.tau = tau
+            for h in self._h_after:
+                h(c)
+        return ControlOutput(tuple(tau), tuple(tau_p), tuple(tau_f), tuple(x_c), tuple(f_c),
+                             tuple(x_err), tuple(f_err), 0, saturated)
+
+
+# -- ec224a8:hil/control/stages.py ------------------------------------------------------------------
 
 
 class Biquad:
