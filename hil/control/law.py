@@ -59,7 +59,7 @@ from typing import NamedTuple, Protocol, Sequence
 
 from hybrid_hil.drivers.arm import ArmGeometry, hand_position, hand_rotation_rows, jacobian_rows, planar_state
 from hybrid_hil.hil.control.configuration import ControllerParams, make_stages
-from hybrid_hil.hil.control.linalg import frobenius2, invert, matvec, tmatvec
+from hybrid_hil.hil.control.linalg import clip, frobenius2, invert, matvec, tmatvec
 
 
 class Fault(IntEnum):
@@ -313,7 +313,7 @@ class HybridController:
             r = self._rcb
             jc = [[sum(r[i][k] * jb[k][j] for k in rn) for j in rn] for i in rn]
         f_c = self._force_c(q, list(wrench_H))
-        if f_c is None or not all(isf(x) for x in x_c) or not all(isf(x) for x in f_c):
+        if f_c is None or not all(map(isf, x_c)) or not all(map(isf, f_c)):
             return self._faulted(Fault.NONFINITE_STATE)
 
         # singularity guard: Frobenius condition number of J_C
@@ -369,7 +369,7 @@ class HybridController:
         # the integrals of (15a) and (15b), stepped (committed below)
         kfi, kfp, tmax = c.kfi, c.kfp, self.tau_max
         c.ip_new = [self._ip[i] + qe[i] * dt for i in rn]
-        c.if_new = [self._if[i] + kfi[i] * max(-tmax[i], min(tmax[i], tau_e[i])) * dt for i in rn]
+        c.if_new = [self._if[i] + kfi[i] * clip(tau_e[i], tmax[i]) * dt for i in rn]
         for h in self._h_int:
             h(c)
         ipn, ifn = c.ip_new, c.if_new
@@ -397,7 +397,7 @@ class HybridController:
             else:
                 ip[i], if_[i] = ipn[i], ifn[i]
             tau[i] = t
-        if not all(isf(x) for x in tau) or not all(isf(x) for x in tau_p) or not all(isf(x) for x in tau_f):
+        if not (all(map(isf, tau)) and all(map(isf, tau_p)) and all(map(isf, tau_f))):
             return self._faulted(Fault.NONFINITE_STATE, x_c, f_c)
         if self._h_after:
             c.tau = tau

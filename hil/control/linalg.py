@@ -1,4 +1,9 @@
-"""Small dense linear algebra on plain lists for the per-cycle path (no numpy temporaries)."""
+"""Small dense linear algebra on plain lists for the per-cycle path (no numpy temporaries).
+
+The 3-DOF cases (Fig 11's arm) sum the same products with ``sum()`` over a tuple instead of a
+generator: the same floats (on CPython >= 3.12 too, where ``sum()`` of floats is compensated),
+without a generator frame per element.
+"""
 from __future__ import annotations
 
 
@@ -15,6 +20,11 @@ def matvec(a: list[list[float]], x: list[float]) -> list[float]:
     if len(x) == 2:
         r0, r1 = a
         return [r0[0] * x[0] + r0[1] * x[1], r1[0] * x[0] + r1[1] * x[1]]
+    if len(x) == 3:
+        x0, x1, x2 = x
+        r0, r1, r2 = a
+        return [sum((r0[0] * x0, r0[1] * x1, r0[2] * x2)), sum((r1[0] * x0, r1[1] * x1, r1[2] * x2)),
+                sum((r2[0] * x0, r2[1] * x1, r2[2] * x2))]
     rn = range(len(x))
     return [sum(row[j] * x[j] for j in rn) for row in a]
 
@@ -24,12 +34,20 @@ def tmatvec(a: list[list[float]], x: list[float]) -> list[float]:
     if len(x) == 2:
         r0, r1 = a
         return [r0[0] * x[0] + r1[0] * x[1], r0[1] * x[0] + r1[1] * x[1]]
+    if len(x) == 3:
+        x0, x1, x2 = x
+        r0, r1, r2 = a
+        return [sum((r0[0] * x0, r1[0] * x1, r2[0] * x2)), sum((r0[1] * x0, r1[1] * x1, r2[1] * x2)),
+                sum((r0[2] * x0, r1[2] * x1, r2[2] * x2))]
     rn = range(len(x))
     return [sum(a[j][i] * x[j] for j in rn) for i in rn]
 
 
 def frobenius2(a: list[list[float]]) -> float:
     """Sum of the squared entries."""
+    if len(a) == 3:
+        (p, q, r), (s, t, u), (v, w, z) = a
+        return sum((p * p, q * q, r * r, s * s, t * t, u * u, v * v, w * w, z * z))
     return sum(v * v for row in a for v in row)
 
 
@@ -47,7 +65,11 @@ def invert(a: list[list[float]]) -> list[list[float]] | None:
         return [[s * inv, -q * inv], [-r * inv, p * inv]]
     m = [list(row) + [1.0 if i == j else 0.0 for j in range(n)] for i, row in enumerate(a)]
     for col in range(n):
-        piv = max(range(col, n), key=lambda r: abs(m[r][col]))
+        piv, big = col, abs(m[col][col])        # the first row of the largest |pivot|, as max() picks it
+        for r in range(col + 1, n):
+            v = abs(m[r][col])
+            if v > big:
+                piv, big = r, v
         if m[piv][col] == 0.0:
             return None
         m[col], m[piv] = m[piv], m[col]

@@ -645,7 +645,7 @@ class FrictionFF(Stage):
         if self._fs is not None:
             qd = c.qd
             fc = [self._fs[i] if abs(qd[i]) < band[i] else fc[i] for i in rn]
-        c.tau_p = [tp[i] + fc[i] * max(-1.0, min(1.0, qdd[i] / band[i])) for i in rn]
+        c.tau_p = [tp[i] + fc[i] * clip(qdd[i] / band[i], 1.0) for i in rn]
 
 
 # ------------------------------------------------------------------------------ anti_windup
@@ -702,10 +702,10 @@ class AntiWindup(Stage):
             pl = self._pl[i]
             if kpi[i] > 0.0 and pl < math.inf:
                 b = pl / kpi[i]
-                ip[i] = max(-b, min(b, ip[i]))
+                ip[i] = clip(ip[i], b)
             fl = self._fl[i]
             if fl < math.inf:
-                if_[i] = max(-fl, min(fl, if_[i]))
+                if_[i] = clip(if_[i], fl)
 
 
 # ------------------------------------------------------------------------------ washout
