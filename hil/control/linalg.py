@@ -73,10 +73,17 @@ def invert(a: list[list[float]]) -> list[list[float]] | None:
         if m[piv][col] == 0.0:
             return None
         m[col], m[piv] = m[piv], m[col]
-        inv = 1.0 / m[col][col]
-        m[col] = [x * inv for x in m[col]]
+        pr = m[col]
+        inv = 1.0 / pr[col]
+        # scale the pivot row, clear the column in the others: only the columns right of ``col``
+        # (the ones left of it, and ``col`` itself, are never read again: the same result)
+        rest = range(col + 1, 2 * n)
+        for k in rest:
+            pr[k] = pr[k] * inv
         for r in range(n):
-            if r != col and m[r][col] != 0.0:
-                f = m[r][col]
-                m[r] = [x - f * y for x, y in zip(m[r], m[col])]
+            row = m[r]
+            f = row[col]
+            if r != col and f != 0.0:
+                for k in rest:
+                    row[k] = row[k] - f * pr[k]
     return [row[n:] for row in m]

@@ -349,3 +349,24 @@ def test_2dof_law_matches_the_general_path_on_random_inputs(q1, q2, w, x_d, xd_d
     q = (q1, q2)
     events = [("step", q, w, x_d, xd_d, f_d), ("step", (q1 + dq[0], q2 + dq[1]), w, x_d, xd_d, f_d)]
     run_side_by_side(new, ref, events)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 6])
+def test_linear_algebra_matches_the_original(n):
+    """invert, matvec, tmatvec, frobenius2 against ec224a8's, bit for bit (pivot swaps, zeros, singular)."""
+    from hybrid_hil.hil.control import linalg
+    from tests.hil import reference_controller as old
+    rng = random.Random(n)
+    pick = (0.0, -0.0, 1.0, -1.0, 2.5)
+    for trial in range(300):
+        a = [[rng.choice(pick) if rng.random() < 0.3 else rng.gauss(0.0, 1.0) for _ in range(n)] for _ in range(n)]
+        if trial % 50 == 0 and n > 1:
+            a[1] = list(a[0])                               # singular
+        x = [rng.choice(pick) if rng.random() < 0.3 else rng.gauss(0.0, 1.0) for _ in range(n)]
+        new_inv, old_inv = linalg.invert([list(r) for r in a]), old.invert([list(r) for r in a])
+        assert (new_inv is None) == (old_inv is None)
+        if new_inv is not None:
+            assert [[v.hex() for v in r] for r in new_inv] == [[v.hex() for v in r] for r in old_inv]
+        assert [v.hex() for v in linalg.matvec(a, x)] == [v.hex() for v in old.matvec(a, x)]
+        assert [v.hex() for v in linalg.tmatvec(a, x)] == [v.hex() for v in old.tmatvec(a, x)]
+        assert float(linalg.frobenius2(a)).hex() == float(old.frobenius2(a)).hex()
