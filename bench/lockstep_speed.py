@@ -1,23 +1,56 @@
-"""Lockstep speed of the full stack at 1 kHz servo: node, bus, controller, recorder.
+"""Lockstep speed of the full stack at 1 kHz servo (node, bus, codecs, E2E, controller, recorder),
+against the bare plant measured in the same run.
 
-    .venv/bin/python bench/lockstep_speed.py [--runs 5]
+    .venv/bin/python bench/lockstep_speed.py [--runs 3] [--experiments fig7 fig8 fig9 fig10]
 
-`hil run fig9` (2.667 s + 0.5 s settle at 1 kHz, lockstep, embedded rig) with and without the
-MCAP recorder; simulated seconds per wall second of the loop (the live calibration before the
-run is not counted).  Median of the runs.
+Each experiment is run as ``hil run EXP --json`` (embedded rig, lockstep) with and without the MCAP
+recorder; its ``speed_x_realtime`` is simulated seconds per wall second of the loop (the calibration
+before the run is not counted).  Right before each run the bare plant (``ArmPlant.advance`` of one
+1 ms period, the rig's plant and integration step, in contact) is timed in this process for 0.3 s:
+``ratio`` = stack speed / plant speed, the share of a cycle the physics alone would take.  A loaded
+machine slows both alike, so the ratio survives it; ``at quiet`` = ratio x the plant's speed on the
+quiet machine (PLANT_QUIET_X, measured with bench/plant_rtf.py), the figure the goal is stated in.
+min / median / max of the runs.
 """
+from __future__ import annotations
+
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
 import tempfile
+import time
+
+PLANT_QUIET_X = 266.0
+"""The bare plant per 1 ms period on the quiet machine (x real time), bench/plant_rtf.py / node_lockstep.py."""
 
 
-def speed(record: bool, tmp: str, i: int = 0) -> float:
-    out = ["--out", f"{tmp}/run{i}.mcap"] if record else ["--no-record"]   # recordings are never overwritten
-    r = subprocess.run([sys.executable, "-m", "hybrid_hil.hil.cli", "run", "fig9", "--json", *out],
-                       capture_output=True, text=True, timeout=600, check=True)
+def plant_speed(seconds: float = 0.3) -> float:
+    from hybrid_hil.sim_node.config import SimConfig
+    from hybrid_hil.sim_node.plant import ArmPlant
+    sim = SimConfig()
+    plant = ArmPlant(sim.plant, sim.surface, tick_hz=1000.0)
+    plant.place_touching(0.30)
+    plant.advance((0.0, 0.0), 0.001)    # the numba kernel compiled / loaded
+    n = 0
+    t0 = time.perf_counter()
+    while True:
+        for _ in range(100):
+            plant.advance((0.1, 2.0), 0.001)
+        n += 100
+        wall = time.perf_counter() - t0
+        if wall >= seconds:
+            return n * 0.001 / wall
+
+
+def stack_speed(exp: str, record: bool, tmp: str, i: int) -> float:
+    out = ["--out", os.path.join(tmp, f"{exp}-{i}.mcap")] if record else ["--no-record"]
+    r = subprocess.run([sys.executable, "-m", "hybrid_hil.hil.cli", "run", exp, "--json", *out],
+                       capture_output=True, text=True, timeout=900)
+    if r.returncode != 0:
+        raise SystemExit(f"hil run {exp}: exit {r.returncode}: {r.stderr.strip()[-400:]}")
     s = json.loads(r.stdout)
     assert s["status"] == "completed", s["status"]
     if record:
@@ -25,15 +58,31 @@ def speed(record: bool, tmp: str, i: int = 0) -> float:
     return s["speed_x_realtime"]
 
 
+def _mmm(xs: list[float]) -> str:
+    return f"{min(xs):6.1f} {statistics.median(xs):6.1f} {max(xs):6.1f}"
+
+
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--runs", type=int, default=5)
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--experiments", nargs="+", default=["fig7", "fig8", "fig9", "fig10"])
     a = ap.parse_args()
+    print(f"load average at start {os.getloadavg()[0]:.2f}; {a.runs} runs each; speeds min / median / max")
+    print(f"{'experiment':10s} {'recorder':9s} {'x real time':>20s} {'ratio to the plant':>24s} "
+          f"{'at quiet (x' + format(PLANT_QUIET_X, 'g') + ')':>22s}")
     with tempfile.TemporaryDirectory() as tmp:
-        for record in (False, True):
-            xs = [speed(record, tmp, i) for i in range(a.runs)]
-            print(f"full stack, lockstep 1 kHz, {'with' if record else 'without'} the recorder: "
-                  f"median {statistics.median(xs):.1f}x real time (runs {', '.join(f'{x:.1f}' for x in xs)})")
+        for exp in a.experiments:
+            for record in (False, True):
+                xs, ratios = [], []
+                for i in range(a.runs):
+                    p = plant_speed()
+                    x = stack_speed(exp, record, tmp, i)
+                    xs.append(x)
+                    ratios.append(x / p)
+                print(f"{exp:10s} {'on' if record else 'off':9s} {_mmm(xs):>20s} "
+                      f"{_mmm([100 * r for r in ratios]) + ' %':>24s} {_mmm([PLANT_QUIET_X * r for r in ratios]):>22s}",
+                      flush=True)
+    print(f"load average at end {os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":

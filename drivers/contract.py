@@ -91,6 +91,8 @@ class MessageCodec:
         self.payload_names: tuple[str, ...] = names[2:]
         self._crc_table_prefix = e2e.crc8_prefix(self.data_id)
         self.pack: Callable[..., bytes] = self._compile_pack()
+        self.crc: Callable[[bytes], int] = self._compile_crc()
+        """The Profile 1 CRC of a frame of exactly ``length`` bytes (the E2E receiver checks the length first)."""
         self.unpack: Callable[[bytes], tuple] = self._compile_unpack()
 
     # The two compiled functions are built from the DBC's signals as source
@@ -99,7 +101,7 @@ class MessageCodec:
     def _compile_pack(self) -> Callable[..., bytes]:
         args = [f"v{i}" for i in range(len(self.payload))]
         lines = [f"def pack(counter, {', '.join(args)}):", "    w = (counter % 15) << 8"]
-        env: dict = {"_isfinite": math.isfinite, "_round": round, "_crc": e2e.crc8_continue,
+        env: dict = {"_isfinite": math.isfinite, "_round": round, "_T": e2e.CRC_TABLE,
                      "_prefix": self._crc_table_prefix, "EncodeError": EncodeError}
         for i, s in enumerate(self.payload):
             v = args[i]
@@ -116,11 +118,19 @@ class MessageCodec:
             lines.append(f"        raise EncodeError(f'{self.name}.{s.name}: {{{v}!r}} outside "
                          f"[{s.minimum!r}, {s.maximum!r}] {s.unit}')")
             lines.append(f"    w |= (r & {(1 << s.length) - 1}) << {s.start}")
+        # byte 0 is still zero in w: the CRC (one unrolled table pass over bytes 1..) goes in there
         lines.append(f"    b = w.to_bytes({self.length}, 'little')")
-        lines.append("    return bytes((_crc(_prefix, b, 1),)) + b[1:]")
+        lines.append(f"    return (w | {_crc_expression(self.length, 'b')}).to_bytes({self.length}, 'little')")
         ns: dict = {}
         exec("\n".join(lines), env, ns)  # noqa: S102 - source built from the DBC above
         return ns["pack"]
+
+    def _compile_crc(self) -> Callable[[bytes], int]:
+        """The Profile 1 CRC of a frame of this message's length (byte 0 excluded), in one unrolled pass."""
+        src = f"def crc(data):\n    return {_crc_expression(self.length, 'data')}"
+        ns: dict = {}
+        exec(src, {"_T": e2e.CRC_TABLE, "_prefix": self._crc_table_prefix}, ns)  # noqa: S102
+        return ns["crc"]
 
     def _compile_unpack(self) -> Callable[[bytes], tuple]:
         lines = ["def unpack(data):", "    w = int.from_bytes(data, 'little')"]
@@ -145,7 +155,10 @@ class MessageCodec:
         return data[0], data[1] & 15
 
     def crc_ok(self, data: bytes) -> bool:
-        return e2e.crc8_continue(self._crc_table_prefix, data, 1) == data[0]
+        """The frame's byte 0 is its Profile 1 CRC (a frame of another length is checked byte by byte)."""
+        if len(data) == self.length:
+            return self.crc(data) == data[0]
+        return len(data) > 1 and e2e.crc8_continue(self._crc_table_prefix, data, 1) == data[0]
 
     def bits_worst_case(self) -> int:
         """Bits on the wire for one classic CAN frame of this message, worst-case stuffing
@@ -153,6 +166,16 @@ class MessageCodec:
         if self.length > 8:
             return sum(fd_frame_bits_worst_case(self.length))
         return frame_bits_worst_case(self.length)
+
+
+def _crc_expression(length: int, data: str) -> str:
+    """Source of CRC-8 (table ``_T``) from register ``_prefix`` over ``data[1:length]``: the byte loop of
+    e2e.crc8_continue unrolled into one expression per frame length, ``_T[.._T[_prefix ^ data[1]].. ^ data[n-1]]``
+    (no loop, no call: a third of the byte loop's cost; 63 levels for a 64-byte FD frame, well in the parser's limit)."""
+    expr = "_prefix"
+    for i in range(1, length):
+        expr = f"_T[{expr} ^ {data}[{i}]]"
+    return expr
 
 
 def _e2e_mode(message) -> tuple[str, str]:

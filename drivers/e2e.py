@@ -96,6 +96,11 @@ class FrameStatus(IntEnum):
     """CRC good and in sequence again after a wrong sequence, but not yet ``sync_frames`` in a row: not used (SYNC)."""
 
 
+_OK, _REPEATED, _WRONG_SEQUENCE, _CORRUPT, _WRONG_LENGTH, _SYNC = (
+    FrameStatus.OK, FrameStatus.REPEATED, FrameStatus.WRONG_SEQUENCE, FrameStatus.CORRUPT,
+    FrameStatus.WRONG_LENGTH, FrameStatus.SYNC)
+
+
 class E2EReceiver:
     """Classifies the frames of one message and counts each class.
 
@@ -134,34 +139,36 @@ class E2EReceiver:
         """Classify one frame; `t` (its timestamp, s) lets a long silence start a new session."""
         codec = self.codec
         if len(data) != codec.length:
-            status = FrameStatus.WRONG_LENGTH
-        elif (data[1] & 15) == 15 or not codec.crc_ok(data):
-            status = FrameStatus.CORRUPT
+            status = _WRONG_LENGTH
+        elif (data[1] & 15) == 15 or codec.crc(data) != data[0]:
+            status = _CORRUPT
         else:
             counter = data[1] & 15
             last = self.last_counter
             if last is None:
-                status = FrameStatus.OK
+                status = _OK
                 self.syncing = 0
             else:
                 delta = counter - last
                 if delta < 0:
                     delta += 15
-                if delta == 0:
-                    status = FrameStatus.REPEATED
+                if delta == 1 and not self.syncing:
+                    status = _OK                   # the usual case: the next frame, in sequence
+                elif delta == 0:
+                    status = _REPEATED
                 elif t is not None and delta > self.max_delta and t - self.last_t > self.resync_s:
-                    status = FrameStatus.OK        # a new sender session after a silence
+                    status = _OK                   # a new sender session after a silence
                     self.syncing = 0
                 elif delta > self.max_delta:
-                    status = FrameStatus.WRONG_SEQUENCE
+                    status = _WRONG_SEQUENCE
                     self.syncing = self.sync_frames
                 elif self.syncing:
-                    status = FrameStatus.SYNC
+                    status = _SYNC
                     self.syncing -= 1
                 else:
-                    status = FrameStatus.OK
+                    status = _OK
                     self.lost += delta - 1
-            if status != FrameStatus.REPEATED:
+            if status is not _REPEATED:
                 self.last_counter = counter
                 if t is not None:
                     self.last_t = t

@@ -7,17 +7,62 @@ through a deque.  It is a real ``BusABC``: ``recv()`` timeouts and filtering
 are python-can's own, and it is registered as the python-can interface
 ``hil_inproc`` so ``-i hil_inproc -c NAME`` works anywhere an interface is named.
 Receivers must not mutate the messages they get.
+
+The lean path (``send_frame`` / ``recv_frame``): a peer that knows it sends
+a classic (or FD) data frame with a standard ID hands the bus only the ID and
+the data bytes; the bus queues a ``Frame`` (arbitration_id, data,
+timestamp), a tuple that answers the ``can.Message`` attributes a reader of
+such a frame asks (``is_fd``, ``dlc``, ``is_error_frame``, ...), so a frame tap
+sees the same fields.  ``recv_frame`` hands queued items over as they are
+(``Frame`` or ``can.Message``) and does not filter; ``recv()`` turns a
+``Frame`` into the ``can.Message`` python-can would have delivered, so every
+other reader of the bus sees python-can's type.  The drivers
+(drivers/ports.py) use the lean path on this bus: it spares a ``can.Message``
+construction per frame, which costs as much as the frame's codec and E2E
+check together.  The bytes, IDs and order on the bus are the same.
 """
 from __future__ import annotations
 
 import threading
 import time
 from collections import deque
+from typing import NamedTuple
 
 import can
 
 _channels: dict[str, list["InProcessBus"]] = {}
 _channels_lock = threading.Lock()
+
+
+class Frame(NamedTuple):
+    """A classic CAN data frame with an 11-bit ID on the lean path: what ``can.Message`` would say of it."""
+
+    arbitration_id: int
+    data: bytes
+    timestamp: float
+    is_fd = False
+    bitrate_switch = False
+    error_state_indicator = False
+    is_extended_id = False
+    is_error_frame = False
+    is_remote_frame = False
+
+    @property
+    def dlc(self) -> int:
+        return len(self.data)
+
+    def to_message(self, channel: str | None = None) -> can.Message:
+        return can.Message(timestamp=self.timestamp, arbitration_id=self.arbitration_id, data=self.data,
+                           is_extended_id=False, is_fd=self.is_fd, bitrate_switch=self.bitrate_switch,
+                           channel=channel)
+
+
+class FdFrame(Frame):
+    """A CAN FD data frame (bit-rate switch on) with an 11-bit ID on the lean path."""
+
+    __slots__ = ()
+    is_fd = True
+    bitrate_switch = True
 
 
 class InProcessBus(can.BusABC):
@@ -46,21 +91,60 @@ class InProcessBus(can.BusABC):
                 with peer._ready:
                     peer._ready.notify()
 
+    def send_frame(self, arbitration_id: int, data: bytes) -> Frame:
+        """The lean send: a classic data frame, standard ID; returns what was queued (for a tap)."""
+        return self._queue_frame(Frame(arbitration_id, data, time.time()))
+
+    def send_fd_frame(self, arbitration_id: int, data: bytes) -> Frame:
+        """The lean send of a CAN FD data frame (bit-rate switch), standard ID."""
+        return self._queue_frame(FdFrame(arbitration_id, data, time.time()))
+
+    def _queue_frame(self, frame: Frame) -> Frame:
+        if not self._open:
+            raise can.CanOperationError("bus is shut down")
+        for peer in self._peers:
+            if peer is self and not self.receive_own_messages:
+                continue
+            peer._queue.append(frame)
+            if peer._waiting:
+                with peer._ready:
+                    peer._ready.notify()
+        return frame
+
+    def recv_frame(self, timeout: float | None = None) -> "Frame | can.Message | None":
+        """The lean receive: the next queued item as it is (a ``Frame`` or a ``can.Message``), unfiltered."""
+        queue = self._queue
+        if queue:
+            return queue.popleft()
+        if timeout is not None and timeout <= 0.0:
+            return None
+        return self._wait(timeout)
+
     _waiting = False
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         # fast path: a frame is waiting and there is nothing to filter (BusABC.recv would add only
         # its timeout bookkeeping and a level-9 debug log call); anything else is BusABC's own recv
         if self._queue and self._filters is None:
-            return self._queue.popleft()
+            item = self._queue.popleft()
+            return item if item.__class__ is can.Message else self._message(item)
         return super().recv(timeout)
+
+    def _message(self, item) -> can.Message:
+        return item.to_message(self.channel) if isinstance(item, Frame) else item
 
     def _recv_internal(self, timeout: float | None):
         queue = self._queue
         if queue:
-            return queue.popleft(), False
+            return self._message(queue.popleft()), False
         if timeout is not None and timeout <= 0.0:
             return None, False
+        item = self._wait(timeout)
+        return (None if item is None else self._message(item)), False
+
+    def _wait(self, timeout: float | None):
+        """Block until an item is queued or `timeout` passes; the item, or None."""
+        queue = self._queue
         with self._ready:
             self._waiting = True
             try:
@@ -69,8 +153,8 @@ class InProcessBus(can.BusABC):
             finally:
                 self._waiting = False
         if queue:
-            return queue.popleft(), False
-        return None, False
+            return queue.popleft()
+        return None
 
     def shutdown(self) -> None:
         if self._open:

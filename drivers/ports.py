@@ -9,7 +9,9 @@ receiver and counted, python-can errors become events that the loop acts on.
 
 A ``tap`` callable, when given, sees every frame in both directions
 (``tap(timestamp_s, msg, is_rx)``): that is how the recorder gets the raw
-traffic without the drivers knowing about MCAP.
+traffic without the drivers knowing about MCAP.  ``msg`` is a ``can.Message``,
+or on the in-process bus's lean path (drivers/inproc.py) a ``Frame`` with the
+same attributes (``arbitration_id``, ``data``, ``dlc``, ``is_fd``, ...).
 """
 from __future__ import annotations
 
@@ -22,10 +24,12 @@ import can
 
 from hybrid_hil.drivers.contract import Contract, EncodeError, load_contract
 from hybrid_hil.drivers.e2e import AliveCounter, E2EReceiver, FrameStatus
+from hybrid_hil.drivers.inproc import Frame
 
 TICK_MASK_ENCODER = 1023   # JointEncoders.Tick and ActuatorCommand.Tick: 10 bits
 TICK_MASK_GAUGE = 15       # GaugesA/B.Tick: 4 bits
 CAN_ERR_BUSOFF = 0x40      # SocketCAN error-frame class bit (linux/can/error.h)
+_OK, _REPEATED, _SYNC = FrameStatus.OK, FrameStatus.REPEATED, FrameStatus.SYNC
 
 
 class EventKind(IntEnum):
@@ -109,6 +113,14 @@ class Port:
         self._handlers: dict[int, Callable[[bytes, float], None]] = {}
         self._receivers: dict[int, E2EReceiver] = {}
         self._counters: dict[str, AliveCounter] = {}
+        self._tx: dict[str, tuple] = {}
+        """name -> (codec.pack, frame_id, AliveCounter.next): one look-up per frame sent."""
+        # The lean path of the in-process bus (drivers/inproc.py): frames as (id, bytes, timestamp)
+        # tuples instead of a can.Message each; any other bus, or a port that dispatches frames its
+        # own way, goes through python-can's Message and BusABC as before.
+        lean = type(self).dispatch is Port.dispatch and hasattr(bus, "recv_frame")
+        self._recv_frame = bus.recv_frame if lean else None
+        self._send_frame = (bus.send_fd_frame if fd else bus.send_frame) if lean else None
 
     # -- wiring -------------------------------------------------------------
     def listen(self, name: str, handler: Callable[[bytes, float], None]) -> E2EReceiver:
@@ -116,13 +128,13 @@ class Port:
         receiver = E2EReceiver(codec)
         self._receivers[codec.frame_id] = receiver
 
-        def checked(data: bytes, t: float, _rx=receiver, _h=handler) -> None:
-            status = _rx.classify(data, t)
-            if status == FrameStatus.OK:
+        def checked(data: bytes, t: float, _classify=receiver.classify, _h=handler) -> None:
+            status = _classify(data, t)
+            if status is _OK:
                 _h(data, t)
-            elif status == FrameStatus.REPEATED:
+            elif status is _REPEATED:
                 self.repeated += 1       # no new data (a duplicate, or a frozen sender): not used
-            elif status != FrameStatus.SYNC:
+            elif status is not _SYNC:
                 self.rejected += 1
         self._handlers[codec.frame_id] = checked
         return receiver
@@ -155,45 +167,86 @@ class Port:
             return
         handler(bytes(msg.data), msg.timestamp)
 
+    def _dispatch_frame(self, frame: Frame) -> None:
+        """``dispatch`` of a lean-path frame: always a data frame with a standard ID."""
+        self.frames_received += 1
+        tap = self.tap
+        if tap is not None:
+            tap(frame[2], frame, True)
+        handler = self._handlers.get(frame[0])
+        if handler is None:
+            if frame[0] in self._sent_ids:
+                self.echoes += 1
+            else:
+                self.unknown_frames += 1
+            return
+        handler(frame[1], frame[2])
+
     def poll(self, timeout: float) -> bool:
         """Receive and dispatch at most one frame; False when none came within `timeout`."""
         try:
-            msg = self.bus.recv(timeout)
+            msg = self.bus.recv(timeout) if self._recv_frame is None else self._recv_frame(timeout)
         except (can.CanError, OSError, ValueError) as exc:
             self.events.append(BusEvent(time.time(), EventKind.RECV_ERROR, str(exc).splitlines()[0] if str(exc) else type(exc).__name__))
             return False
         if msg is None:
             return False
-        self.dispatch(msg)
+        if msg.__class__ is can.Message:
+            self.dispatch(msg)
+        else:
+            self._dispatch_frame(msg)
         return True
 
     def drain(self) -> int:
         """Dispatch every frame already waiting; return how many."""
+        recv = self._recv_frame
+        if recv is None:
+            n = 0
+            while self.poll(0.0):
+                n += 1
+            return n
+        # the lean path: the in-process bus's queue cannot fail, so no poll() per frame
         n = 0
-        while self.poll(0.0):
+        dispatch_frame, dispatch, message = self._dispatch_frame, self.dispatch, can.Message
+        while True:
+            frame = recv(0.0)
+            if frame is None:
+                return n
             n += 1
-        return n
+            if frame.__class__ is message:
+                dispatch(frame)
+            else:
+                dispatch_frame(frame)
 
     # -- send ---------------------------------------------------------------
-    def send(self, name: str, *payload) -> bool:
-        """Encode and send one frame; False (and an event) on any failure."""
+    def _tx_entry(self, name: str) -> tuple:
         codec = self.contract[name]
         counter = self._counters.get(name)
         if counter is None:
             counter = self._counters[name] = AliveCounter()
+        entry = self._tx[name] = (codec.pack, codec.frame_id, counter.next)
+        return entry
+
+    def send(self, name: str, *payload) -> bool:
+        """Encode and send one frame; False (and an event) on any failure."""
+        pack, frame_id, next_counter = self._tx.get(name) or self._tx_entry(name)
         try:
-            data = codec.pack(counter.next(), *payload)
+            data = pack(next_counter(), *payload)
         except (EncodeError, TypeError, ValueError, OverflowError) as exc:
             self.send_errors += 1
             self.events.append(BusEvent(time.time(), EventKind.SEND_ERROR, f"encode {name}: {exc}"))
             return False
-        return self.send_raw(codec.frame_id, data)
+        return self.send_raw(frame_id, data)
 
     def send_raw(self, frame_id: int, data: bytes) -> bool:
-        msg = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, is_fd=self.fd,
-                          bitrate_switch=self.fd)
+        send_frame = self._send_frame
         try:
-            self.bus.send(msg)
+            if send_frame is not None:
+                msg = send_frame(frame_id, data)        # the lean path: the queued Frame
+            else:
+                msg = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, is_fd=self.fd,
+                                  bitrate_switch=self.fd)
+                self.bus.send(msg)
         except (can.CanError, OSError, ValueError) as exc:
             self.send_errors += 1
             self.events.append(BusEvent(time.time(), EventKind.SEND_ERROR,

@@ -48,6 +48,18 @@ def test_every_frame_we_send_passes_the_independent_profile1_check(name, body, c
     assert E2EReceiver(codec).classify(bytes(ref)) == FrameStatus.OK
 
 
+@pytest.mark.parametrize("name", NAMES)
+@given(body=st.binary(min_size=64, max_size=64))
+def test_the_compiled_crc_is_the_byte_loop_and_the_reference(name, body):
+    """The codec's unrolled one-pass CRC (and the CRC pack writes) equal the byte loop and autosar-e2e's."""
+    codec = CONTRACT[name]
+    data = bytes(body[:codec.length])
+    ref = bytearray(data)
+    p01.e2e_p01_protect(ref, codec.data_id, data_id_mode=p01.E2E_P01_DATAID_BOTH, increment_counter=False)
+    assert codec.crc(data) == p01_crc(codec.data_id, data) == ref[0]
+    assert codec.crc_ok(bytes(ref)) and codec.crc_ok(data) == (data[0] == ref[0])
+
+
 def test_packed_cycle_frames_pass_the_independent_check():
     enc = CONTRACT["JointEncoders"]
     for k in range(40):
