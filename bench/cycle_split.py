@@ -114,7 +114,7 @@ def main() -> int:
             if r.returncode != 0:
                 print(r.stderr, file=sys.stderr)
                 return 1
-            s = json.loads(r.stdout.strip().splitlines()[-1])
+            s = json.loads(next(ln for ln in r.stdout.splitlines() if ln.startswith("{")))  # py-spy talks too
             speed = s["speed_x_realtime"]
             us_per_cycle = 1e6 / s["rate_hz"] / speed
             with open(raw) as fh:

@@ -500,17 +500,19 @@ class ControllerPort(Port):
         time, and its sensor timeout, counted in ticks, trips in ticks).
         """
         enc, wrist = self.encoders, self.wrist
-        while not (enc.has(tick) and wrist.has(tick)):
-            if self.poll(0.0):
+        tick_e, tick_g = tick & TICK_MASK_ENCODER, tick & TICK_MASK_GAUGE     # what has(tick) compares
+        poll = self.poll
+        while enc.tick != tick_e or wrist.tick != tick_g:
+            if poll(0.0):
                 continue
             if idle is not None:
                 if idle():
                     continue
-                if not self.poll(0.0):
+                if not poll(0.0):
                     return False
                 continue
             remaining = deadline - clock()
             if remaining <= 0.0:
                 return False
-            self.poll(remaining)
+            poll(remaining)
         return True

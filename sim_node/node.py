@@ -141,6 +141,11 @@ class SimNode:
         port.listen("Sync", self._guarded(self._on_sync))
         port.listen("DeviceControl", self._guarded(self._on_control))
         port.listen("EStop", self._guarded(self._on_estop))
+        self._unpack_sync = port.contract["Sync"].unpack
+        self._unpack_command = port.contract["ActuatorCommand"].unpack
+        self._lockstep = self.params.clock == "lockstep"
+        # one control period of the plant in whole integration steps (the plant was built for this rate)
+        self._period_steps = self.plant.steps_per_tick
         self._enc = port.contract["JointEncoders"]
         self._ga = port.contract["GaugesA"]
         self._gb = port.contract["GaugesB"]
@@ -230,7 +235,7 @@ class SimNode:
             self._enter_fault(FaultCode.ESTOP)
 
     def _on_command(self, data: bytes, t: float) -> None:
-        enable, tick, tau1, tau2 = self.port.contract["ActuatorCommand"].unpack(data)
+        enable, tick, tau1, tau2 = self._unpack_command(data)
         self._rejected_at_last_good = self._rejected_commands()
         if self.state != DeviceState.ENABLED:
             return
@@ -277,7 +282,7 @@ class SimNode:
             plant.advance_steps(self.tau, n)
 
     def _on_sync(self, data: bytes, t: float) -> None:
-        (tick,) = self.port.contract["Sync"].unpack(data)
+        (tick,) = self._unpack_sync(data)
         self.tick = tick
         self.syncs += 1
         plant = self.plant
@@ -285,14 +290,15 @@ class SimNode:
         if faults.silent_after_s >= 0.0 and plant.time >= faults.silent_after_s:
             return
         # physics up to this SYNC
-        if self.params.clock == "lockstep":
+        lockstep = self._lockstep
+        if lockstep:
             if self.fixture is None:
-                plant.advance(self.tau, self.period)
+                plant.advance_steps(self.tau, self._period_steps)   # plant.advance(tau, period), n known
         else:
             self._advance_wall(self._frame_time(t))
         # the command watchdog: zero torque and latch; never resumes by itself
         if self.state == DeviceState.ENABLED:
-            if self.params.clock == "lockstep":
+            if lockstep:
                 stale = self.syncs - self._last_command_sync > self.params.watchdog_ticks
             else:
                 stale = (self._frame_time(t) - self._last_command_wall) * 1e3 > self.params.watchdog_ms
@@ -366,16 +372,18 @@ class SimNode:
                 return
             self._send_with_faults(frames)
             return
-        frames = (
-            (self._enc.frame_id, self._enc.pack(self._next_counter(0), tick & TICK_MASK_ENCODER, q1, q2)),
-            (self._ga.frame_id, self._ga.pack(self._next_counter(1), tick & TICK_MASK_GAUGE, *gauges[:4])),
-            (self._gb.frame_id, self._gb.pack(self._next_counter(2), tick & TICK_MASK_GAUGE, *gauges[4:])),
-        )
+        nc = self._next_counter
+        g = tick & TICK_MASK_GAUGE
+        enc = self._enc.pack(nc(0), tick & TICK_MASK_ENCODER, q1, q2)
+        ga = self._ga.pack(nc(1), g, gauges[0], gauges[1], gauges[2], gauges[3])
+        gb = self._gb.pack(nc(2), g, gauges[4], gauges[5], gauges[6], gauges[7])
         if not self._faults_active:
-            for fid, data in frames:
-                self.port.send_raw(fid, data)
+            send = self.port.send_raw
+            send(self._enc.frame_id, enc)
+            send(self._ga.frame_id, ga)
+            send(self._gb.frame_id, gb)
             return
-        self._send_with_faults(frames)
+        self._send_with_faults(((self._enc.frame_id, enc), (self._ga.frame_id, ga), (self._gb.frame_id, gb)))
 
     def _send_with_faults(self, frames) -> None:
         f = self.config.faults

@@ -523,26 +523,26 @@ class ArmPlant:
         return PlantState(float(x[0]), float(x[1]), float(x[2]), float(x[3]), float(x[4]), float(x[5]),
                           float(x[6]), float(x[7]), bool(self._stuck[0]), bool(self._stuck[1]))
 
-    def _geometry(self):
-        x = self._x
-        q1, q2, hx, hy = float(x[0]), float(x[1]), float(x[4]), float(x[5])
+    def _geometry(self, x=None):
+        q1, q2, _, _, hx, hy, _, _ = self._x.tolist() if x is None else x
         lx, ly = hand_position(q1, q2, self._params.geometry.link_offset)
-        xs = self._surface.position(self.time)
+        xs = self._surface.position(self._k / self._rate)
         pen = hx * self._dir[0] + hy * self._dir[1] - xs
         return q1, hx - lx, hy - ly, pen, xs
 
     def outputs(self) -> PlantOutputs:
-        q1, ex, ey, pen, xs = self._geometry()
-        kw = self._params.Kw
+        # the state as Python floats in one call (tolist), not a numpy scalar per element: per SYNC
+        x = self._x.tolist()
+        q1, ex, ey, pen, xs = self._geometry(x)
+        p = self._params
+        kw = p.Kw
         c, s = math.cos(q1), math.sin(q1)
-        x = self._x
+        st1, st2 = self._stuck.tolist()
         return PlantOutputs(
-            t=self.time, q1=q1, q2=float(x[1]), q1d=float(x[2]), q2d=float(x[3]),
-            hand_x=float(x[4]), hand_y=float(x[5]),
+            self._k / self._rate, q1, x[1], x[2], x[3], x[4], x[5],
             # ^H F = -Kw R^T (p - Lambda)
-            wrist_force_Hx=-kw * (c * ex + s * ey), wrist_force_Hy=-kw * (-s * ex + c * ey),
-            contact_force=self._params.Kr * pen if pen > 0.0 else 0.0, in_contact=pen > 0.0,
-            surface_x=xs, stuck1=bool(self._stuck[0]), stuck2=bool(self._stuck[1]))
+            -kw * (c * ex + s * ey), -kw * (-s * ex + c * ey),
+            p.Kr * pen if pen > 0.0 else 0.0, pen > 0.0, xs, st1 != 0, st2 != 0)
 
     def energy(self) -> float:
         """Kinetic + wrist spring + contact spring energy, J."""

@@ -254,12 +254,11 @@ class WristSensor:
             self._refill()
         k = self._k
         self._k = k + N_GAUGES
-        n = self._buf
         lo, hi = self._lo, self._hi
-        out = []
-        for i in range(N_GAUGES):
-            q = math.floor(self._base_l[i] + self._sx_l[i] * fx_h + self._sy_l[i] * fy_h + n[k + i] + 0.5)
-            out.append(lo if q < lo else hi if q > hi else q)
+        floor = math.floor
+        out = [lo if q < lo else hi if q > hi else q
+               for q in [floor(b + sx * fx_h + sy * fy_h + e + 0.5)
+                         for b, sx, sy, e in zip(self._base_l, self._sx_l, self._sy_l, self._buf[k:k + N_GAUGES])]]
         if self._any_stuck:
             for i, s in enumerate(self._stuck):
                 if s is not None:
