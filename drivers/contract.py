@@ -95,9 +95,14 @@ class MessageCodec:
         """The Profile 1 CRC of a frame of exactly ``length`` bytes (the E2E receiver checks the length first)."""
         self.unpack: Callable[[bytes], tuple] = self._compile_unpack()
 
-    # The two compiled functions are built from the DBC's signals as source
-    # text (as namedtuple and dataclasses do): one expression per signal, no
-    # per-call loops, so a frame packs or unpacks in a couple of microseconds.
+    # The compiled functions are built from the DBC's signals as source text
+    # (as namedtuple and dataclasses do): one expression per signal, the
+    # DBC's numbers as constants, no per-call loops or calls beyond round(),
+    # so a frame packs or unpacks in about a microsecond.  Every rewrite here
+    # is exact: ``v - 0.0`` is ``v`` and ``r * scale + 0.0`` is ``r * scale`` for
+    # scale > 0 (IEEE 754, -0.0 included); the masks left out are those of
+    # raw values already inside them.  tests/drivers/test_contract.py checks
+    # both against cantools' encode/decode over every signal's range.
     def _compile_pack(self) -> Callable[..., bytes]:
         args = [f"v{i}" for i in range(len(self.payload))]
         lines = [f"def pack(counter, {', '.join(args)}):", "    w = (counter % 15) << 8"]
@@ -106,18 +111,25 @@ class MessageCodec:
         for i, s in enumerate(self.payload):
             v = args[i]
             # bounds on the raw integer, so a value that rounds onto the DBC's limit is accepted
-            env[f"lo{i}"] = math.ceil(round((s.minimum - s.offset) / s.scale, 6))
-            env[f"hi{i}"] = math.floor(round((s.maximum - s.offset) / s.scale, 6))
+            lo = math.ceil(round((s.minimum - s.offset) / s.scale, 6))
+            hi = math.floor(round((s.maximum - s.offset) / s.scale, 6))
+            mask = (1 << s.length) - 1
             if s.scale == 1.0 and s.offset == 0.0:
                 lines.append(f"    r = {v} if {v}.__class__ is int else _round({v})")
             else:
-                lines.append(f"    if not _isfinite({v}):")
-                lines.append(f"        raise EncodeError(f'{self.name}.{s.name}: {{{v}!r}} is not finite')")
-                lines.append(f"    r = _round(({v} - {s.offset!r}) / {s.scale!r})")
-            lines.append(f"    if not (lo{i} <= r <= hi{i}):")
+                x = f"({v} - {s.offset!r})" if s.offset != 0.0 else v
+                # round() refuses NaN (ValueError) and infinities (OverflowError): no check on the happy path
+                lines.append("    try:")
+                lines.append(f"        r = _round({x} / {s.scale!r})")
+                lines.append("    except (ValueError, OverflowError):")
+                lines.append(f"        if not _isfinite({v}):")
+                lines.append(f"            raise EncodeError(f'{self.name}.{s.name}: {{{v}!r}} is not finite') from None")
+                lines.append("        raise")
+            lines.append(f"    if not ({lo} <= r <= {hi}):")
             lines.append(f"        raise EncodeError(f'{self.name}.{s.name}: {{{v}!r}} outside "
                          f"[{s.minimum!r}, {s.maximum!r}] {s.unit}')")
-            lines.append(f"    w |= (r & {(1 << s.length) - 1}) << {s.start}")
+            raw = "r" if 0 <= lo and hi <= mask else f"(r & {mask})"
+            lines.append(f"    w |= {raw} << {s.start}")
         # byte 0 is still zero in w: the CRC (one unrolled table pass over bytes 1..) goes in there
         lines.append(f"    b = w.to_bytes({self.length}, 'little')")
         lines.append(f"    return (w | {_crc_expression(self.length, 'b')}).to_bytes({self.length}, 'little')")
@@ -133,21 +145,24 @@ class MessageCodec:
         return ns["crc"]
 
     def _compile_unpack(self) -> Callable[[bytes], tuple]:
-        lines = ["def unpack(data):", "    w = int.from_bytes(data, 'little')"]
         exprs = []
-        for i, s in enumerate(self.payload):
+        for s in self.payload:
             mask = (1 << s.length) - 1
-            lines.append(f"    r{i} = (w >> {s.start}) & {mask}")
-            if s.signed:
-                lines.append(f"    if r{i} >= {1 << (s.length - 1)}: r{i} -= {1 << s.length}")
+            # the topmost signal needs no mask: nothing lies above it
+            raw = f"(w >> {s.start})" if s.start + s.length >= 8 * self.length else f"((w >> {s.start}) & {mask})"
+            if s.signed:      # two's complement, branch-free: (x ^ half) - half
+                half = 1 << (s.length - 1)
+                raw = f"(({raw} ^ {half}) - {half})"
             if s.scale == 1.0 and s.offset == 0.0:
-                exprs.append(f"r{i}")
+                exprs.append(raw)
+            elif s.offset == 0.0 and s.scale > 0.0:
+                exprs.append(f"{raw} * {s.scale!r}")
             else:
                 # multiply by the scale and add the offset, as cantools does, so both agree bit for bit
-                exprs.append(f"r{i} * {s.scale!r} + {s.offset!r}")
-        lines.append(f"    return ({', '.join(exprs)},)")
+                exprs.append(f"{raw} * {s.scale!r} + {s.offset!r}")
+        src = f"def unpack(data):\n    w = _from_bytes(data, 'little')\n    return ({', '.join(exprs)},)"
         ns: dict = {}
-        exec("\n".join(lines), {}, ns)  # noqa: S102
+        exec(src, {"_from_bytes": int.from_bytes}, ns)  # noqa: S102
         return ns["unpack"]
 
     def header(self, data: bytes) -> tuple[int, int]:

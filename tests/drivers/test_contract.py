@@ -90,6 +90,23 @@ def test_encode_refuses_what_the_contract_cannot_carry(value):
         CONTRACT["ActuatorCommand"].pack(0, 1, 5, value, 0.0)
 
 
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), float("-inf")])
+def test_a_value_that_is_not_finite_is_named_in_every_scaled_signal(name, bad):
+    """The compiled pack leaves the finiteness check to round() on the happy path; a NaN or infinity
+    is still refused as an EncodeError that names the signal, whichever signal it is in."""
+    codec = CONTRACT[name]
+    ok = [max(s.minimum, min(s.maximum, 0.0)) if s.scale != 1.0 else int(max(s.minimum, 0)) for s in codec.payload]
+    codec.pack(0, *ok)
+    for i, s in enumerate(codec.payload):
+        if s.scale == 1.0 and s.offset == 0.0:
+            continue
+        values = list(ok)
+        values[i] = bad
+        with pytest.raises(EncodeError, match=rf"{name}\.{s.name}: .* is not finite"):
+            codec.pack(0, *values)
+
+
 def test_quantisation_rounds_to_nearest():
     enc = CONTRACT["JointEncoders"]
     _, q1, q2 = enc.unpack(enc.pack(0, 1, 0.123456789, -0.98765432))
