@@ -52,6 +52,7 @@ from hybrid_hil.hil.cyclelog import CHUNK, COLUMNS, CycleLog, columns
 from hybrid_hil.hil.experiment import Experiment, Limits
 
 NS = 1_000_000_000
+_FAULT, _ENABLED = DeviceState.FAULT, DeviceState.ENABLED   # per-cycle compares (enum look-ups cost ~0.2 us each)
 STUCK_MIN_SAMPLES = 20
 """A healthy gauge with ~1.5 counts of noise repeats its count with p ~ 0.2: 20 in a row is p ~ 1e-14."""
 PLAUSIBILITY_REL = 0.5
@@ -344,7 +345,7 @@ class ControlLoop:
                 reason = f"sensor frames missing for {(tick - last_good_tick) * period * 1e3:.0f} ms"
             elif port.status.estop:
                 reason = "emergency stop from the device"
-            elif port.status.state == DeviceState.FAULT and port.status.samples:
+            elif port.status.state == _FAULT and port.status.samples:
                 reason = f"device fault: {port.status.fault.name.lower()}"
             elif tick - last_status_tick >= status_timeout_ticks:
                 reason = f"device heartbeat missing for {(tick - last_status_tick) * period * 1e3:.0f} ms"
@@ -356,7 +357,7 @@ class ControlLoop:
                 if errs - e2e_marks[0][1] > lim.e2e_errors_max:
                     reason = f"{errs - e2e_marks[0][1]} E2E errors within {lim.e2e_window_s:g} s"
             if not enabled and not reason:
-                if got and port.status.state == DeviceState.ENABLED:
+                if got and port.status.state == _ENABLED:
                     ctl.reset(q, f_h)   # references re-seeded from the measured state
                     enabled = True
                 elif tick - enable_sent_tick >= status_timeout_ticks:

@@ -44,6 +44,9 @@ from hybrid_hil.sim_node.encoders import quantize
 from hybrid_hil.sim_node.plant import ArmPlant, PlantOutputs
 from hybrid_hil.sim_node.wrist import WristSensor
 
+_ENABLED = DeviceState.ENABLED
+"""Compared on every SYNC and command: a module constant (an enum member looked up on its class costs ~0.2 us)."""
+
 TruthHook = Callable[[float, PlantOutputs, tuple[float, float], "SimNode"], None]
 
 
@@ -237,12 +240,12 @@ class SimNode:
     def _on_command(self, data: bytes, t: float) -> None:
         enable, tick, tau1, tau2 = self._unpack_command(data)
         self._rejected_at_last_good = self._rejected_commands()
-        if self.state != DeviceState.ENABLED:
+        if self.state != _ENABLED:
             return
         if self.params.clock == "wall":
             arrived = self._frame_time(t)
             self._advance_wall(arrived)   # the old torque acts until this command lands
-            if self.state != DeviceState.ENABLED:
+            if self.state != _ENABLED:
                 return             # the watchdog tripped before it landed: the fault stays latched
             self._last_command_wall = arrived
         self._last_command_sync = self.syncs
@@ -262,7 +265,7 @@ class SimNode:
     def _advance_wall(self, reference: float | None = None) -> None:
         now = self.clock()
         ref = now if reference is None else reference
-        if self.state == DeviceState.ENABLED:
+        if self.state == _ENABLED:
             deadline = self._last_command_wall + self.params.watchdog_ms * 1e-3
             if ref > deadline:
                 # the last torque acts only until the watchdog's deadline, not over the whole silence
@@ -297,7 +300,7 @@ class SimNode:
         else:
             self._advance_wall(self._frame_time(t))
         # the command watchdog: zero torque and latch; never resumes by itself
-        if self.state == DeviceState.ENABLED:
+        if self.state == _ENABLED:
             if lockstep:
                 stale = self.syncs - self._last_command_sync > self.params.watchdog_ticks
             else:
@@ -305,7 +308,7 @@ class SimNode:
             if stale:
                 self.watchdog_trips += 1
                 self._enter_fault(FaultCode.WATCHDOG)
-        if self.state == DeviceState.ENABLED \
+        if self.state == _ENABLED \
                 and self._rejected_commands() - self._rejected_at_last_good > self.params.max_e2e_errors:
             self._enter_fault(FaultCode.E2E_ERRORS)
         out = plant.outputs()
@@ -348,7 +351,7 @@ class SimNode:
         return c[2] + c[3] + c[4]   # wrong sequence, corrupt, wrong length
 
     def _check_limits(self, out: PlantOutputs) -> None:
-        if self.state != DeviceState.ENABLED:
+        if self.state != _ENABLED:
             return
         p = self.params
         if not (p.joint_limits_q1[0] <= out.q1 <= p.joint_limits_q1[1]
@@ -413,7 +416,7 @@ class SimNode:
 
     def send_status(self) -> None:
         age_ms = 0
-        if self.state == DeviceState.ENABLED:
+        if self.state == _ENABLED:
             if self.params.clock == "lockstep":
                 age_ms = (self.syncs - self._last_command_sync) * self.period * 1e3
             else:
@@ -426,7 +429,7 @@ class SimNode:
     def service(self, timeout: float) -> bool:
         """Process at most one frame, waiting up to `timeout`; also keeps the wall-clock heartbeat."""
         before = self.clock()
-        if self.params.clock == "wall" and self.state == DeviceState.ENABLED:
+        if self.params.clock == "wall" and self.state == _ENABLED:
             # wake up in time to trip the watchdog on its deadline, not a poll timeout later
             timeout = min(timeout, max(0.0, self._last_command_wall + self.params.watchdog_ms * 1e-3 - before))
         wall_heartbeat = self.heartbeat == "wall"
@@ -437,7 +440,7 @@ class SimNode:
         if self.params.clock == "wall":
             # silence counts only up to when we started listening: a nothing that came back
             # after this thread was descheduled is not the controller's silence
-            if not got and self.state == DeviceState.ENABLED \
+            if not got and self.state == _ENABLED \
                     and (before - self._last_command_wall) * 1e3 > self.params.watchdog_ms:
                 self._advance_wall(before)   # a silent controller trips the watchdog too, SYNCs or not
         if wall_heartbeat:
