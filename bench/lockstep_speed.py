@@ -4,13 +4,14 @@ against the bare plant measured in the same run.
     .venv/bin/python bench/lockstep_speed.py [--runs 3] [--experiments fig7 fig8 fig9 fig10]
 
 Each experiment is run as ``hil run EXP --json`` (embedded rig, lockstep) with and without the MCAP
-recorder; its ``speed_x_realtime`` is simulated seconds per wall second of the loop (the calibration
-before the run is not counted).  Right before each run the bare plant (``ArmPlant.advance`` of one
-1 ms period, the rig's plant and integration step, in contact) is timed in this process for 0.3 s:
-``ratio`` = stack speed / plant speed, the share of a cycle the physics alone would take.  A loaded
-machine slows both alike, so the ratio survives it; ``at quiet`` = ratio x the plant's speed on the
-quiet machine (PLANT_QUIET_X, measured with bench/plant_rtf.py), the figure the goal is stated in.
-min / median / max of the runs.
+recorder; ``wall`` is its ``speed_x_realtime`` (simulated seconds per wall second of the loop, the
+calibration before the run not counted), ``cpu`` its ``speed_x_cpu`` (simulated seconds per CPU second
+of the whole process over the loop: loop, recorder and node threads together; a machine shared with
+other jobs stretches wall time but hardly CPU time).  Right before each run the bare plant
+(``ArmPlant.advance`` of one 1 ms period, the rig's plant and integration step, in contact) is timed
+in this process for 0.3 s of CPU: ``ratio`` = stack cpu speed / plant cpu speed, the share of a cycle
+the physics alone takes; ``at quiet`` = ratio x the plant's speed on the quiet machine (PLANT_QUIET_X,
+bench/plant_rtf.py), the figure the goal is stated in.  min / median / max of the runs.
 """
 from __future__ import annotations
 
@@ -35,17 +36,17 @@ def plant_speed(seconds: float = 0.3) -> float:
     plant.place_touching(0.30)
     plant.advance((0.0, 0.0), 0.001)    # the numba kernel compiled / loaded
     n = 0
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     while True:
         for _ in range(100):
             plant.advance((0.1, 2.0), 0.001)
         n += 100
-        wall = time.perf_counter() - t0
-        if wall >= seconds:
-            return n * 0.001 / wall
+        cpu = time.process_time() - t0
+        if cpu >= seconds:
+            return n * 0.001 / cpu
 
 
-def stack_speed(exp: str, record: bool, tmp: str, i: int) -> float:
+def stack_speed(exp: str, record: bool, tmp: str, i: int) -> tuple[float, float]:
     out = ["--out", os.path.join(tmp, f"{exp}-{i}.mcap")] if record else ["--no-record"]
     r = subprocess.run([sys.executable, "-m", "hybrid_hil.hil.cli", "run", exp, "--json", *out],
                        capture_output=True, text=True, timeout=900)
@@ -55,7 +56,7 @@ def stack_speed(exp: str, record: bool, tmp: str, i: int) -> float:
     assert s["status"] == "completed", s["status"]
     if record:
         assert s["recorder"]["dropped"] == 0
-    return s["speed_x_realtime"]
+    return s["speed_x_realtime"], s["speed_x_cpu"]
 
 
 def _mmm(xs: list[float]) -> str:
@@ -68,18 +69,19 @@ def main() -> None:
     ap.add_argument("--experiments", nargs="+", default=["fig7", "fig8", "fig9", "fig10"])
     a = ap.parse_args()
     print(f"load average at start {os.getloadavg()[0]:.2f}; {a.runs} runs each; speeds min / median / max")
-    print(f"{'experiment':10s} {'recorder':9s} {'x real time':>20s} {'ratio to the plant':>24s} "
-          f"{'at quiet (x' + format(PLANT_QUIET_X, 'g') + ')':>22s}")
+    print(f"{'experiment':10s} {'recorder':9s} {'wall x real time':>20s} {'cpu x real time':>20s} "
+          f"{'ratio to the plant':>24s} {'at quiet (x' + format(PLANT_QUIET_X, 'g') + ')':>22s}")
     with tempfile.TemporaryDirectory() as tmp:
         for exp in a.experiments:
             for record in (False, True):
-                xs, ratios = [], []
+                xs, cs, ratios = [], [], []
                 for i in range(a.runs):
                     p = plant_speed()
-                    x = stack_speed(exp, record, tmp, i)
+                    x, c = stack_speed(exp, record, tmp, i)
                     xs.append(x)
-                    ratios.append(x / p)
-                print(f"{exp:10s} {'on' if record else 'off':9s} {_mmm(xs):>20s} "
+                    cs.append(c)
+                    ratios.append(c / p)
+                print(f"{exp:10s} {'on' if record else 'off':9s} {_mmm(xs):>20s} {_mmm(cs):>20s} "
                       f"{_mmm([100 * r for r in ratios]) + ' %':>24s} {_mmm([PLANT_QUIET_X * r for r in ratios]):>22s}",
                       flush=True)
     print(f"load average at end {os.getloadavg()[0]:.2f}")

@@ -73,6 +73,8 @@ class LoopResult:
     events: list[str] = field(default_factory=list)
     wall_s: float = 0.0
     sim_s: float = 0.0
+    cpu_s: float = 0.0
+    """CPU time of the whole process over the cycles (every thread: loop, recorder, embedded node), s."""
 
 
 class StopRequest:
@@ -179,6 +181,7 @@ class ControlLoop:
         log = CycleLog(n_dof, chunk=self.cycle_chunk)
         self._log = log
         clock = time.perf_counter
+        cpu_start = time.process_time()
         wall_start = clock()
         k = 0
         try:
@@ -191,6 +194,7 @@ class ControlLoop:
                 raise                  # KeyboardInterrupt / SystemExit: stopped safely, then on their way
             k = self._k
         wall = clock() - wall_start
+        cpu = time.process_time() - cpu_start
         try:
             cut = log.arrays()
         except OSError as exc:
@@ -199,7 +203,8 @@ class ControlLoop:
         port = self.port
         return LoopResult(cycles=k, status="completed" if not self.stopped else f"safe_stop: {self.stop_reason}",
                           stop_reason=self.stop_reason, arrays=cut, counters=port.counters(),
-                          e2e=port.e2e_counts(), events=list(self.events), wall_s=wall, sim_s=k * self.period)
+                          e2e=port.e2e_counts(), events=list(self.events), wall_s=wall, sim_s=k * self.period,
+                          cpu_s=cpu)
 
     def _cycles(self, cyc: CycleLog, wall_start: float) -> int:
         """The cycles; returns how many ran.  An exception here is the caller's safe stop."""

@@ -307,6 +307,9 @@ def _session(args, exp: Experiment, calibration, stop: StopRequest) -> int:
         "timing": timing_stats(result.arrays, 1.0 / exp.rate_hz, lockstep=not external and exp.clock == "lockstep"),
         "speed_x_realtime": (result.sim_s / result.wall_s) if not external and exp.clock == "lockstep"
         and result.wall_s > 0 else None,
+        # simulated s per CPU s of the process over the loop: what a loaded machine changes least
+        "speed_x_cpu": (result.sim_s / result.cpu_s) if not external and exp.clock == "lockstep"
+        and result.cpu_s > 0 else None,
         "e2e": result.e2e, "counters": result.counters, "events": result.events,
         "recording": out_path, "warnings": warnings,
         "recorder": {"written": recorder.written, "dropped": recorder.dropped, "complete": recorder.complete,
