@@ -140,10 +140,9 @@ class E2EReceiver:
         codec = self.codec
         if len(data) != codec.length:
             status = _WRONG_LENGTH
-        elif (data[1] & 15) == 15 or codec.crc(data) != data[0]:
+        elif (counter := data[1] & 15) == 15 or codec.crc(data) != data[0]:
             status = _CORRUPT
         else:
-            counter = data[1] & 15
             last = self.last_counter
             if last is None:
                 status = _OK

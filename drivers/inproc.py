@@ -34,6 +34,10 @@ _channels: dict[str, list["InProcessBus"]] = {}
 _channels_lock = threading.Lock()
 
 
+_new_frame = tuple.__new__      # a Frame without NamedTuple's generated __new__ (a Python call per frame)
+_time = time.time
+
+
 class Frame(NamedTuple):
     """A classic CAN data frame with an 11-bit ID on the lean path: what ``can.Message`` would say of it."""
 
@@ -93,7 +97,17 @@ class InProcessBus(can.BusABC):
 
     def send_frame(self, arbitration_id: int, data: bytes) -> Frame:
         """The lean send: a classic data frame, standard ID; returns what was queued (for a tap)."""
-        return self._queue_frame(Frame(arbitration_id, data, time.time()))
+        if not self._open:
+            raise can.CanOperationError("bus is shut down")
+        frame = _new_frame(Frame, (arbitration_id, data, _time()))
+        for peer in self._peers:
+            if peer is self and not self.receive_own_messages:
+                continue
+            peer._queue.append(frame)
+            if peer._waiting:
+                with peer._ready:
+                    peer._ready.notify()
+        return frame
 
     def send_fd_frame(self, arbitration_id: int, data: bytes) -> Frame:
         """The lean send of a CAN FD data frame (bit-rate switch), standard ID."""
