@@ -1,6 +1,6 @@
 """Where one lockstep control cycle's wall time goes: py-spy samples of ``hil run``, split by layer.
 
-    .venv/bin/python bench/cycle_split.py [fig9] [--record] [--rate 2000] [--raw FILE]
+    .venv/bin/python bench/cycle_split.py [fig9] [--record] [--duration S] [--rate 2000] [--raw FILE]
 
 Runs ``hil run EXP --json`` (``--no-record`` unless ``--record``) under ``py-spy record -f raw``
 (the ``profile`` extra: ``pip install -e '.[profile]'``), keeps the samples of the loop thread
@@ -17,9 +17,10 @@ python-can) on its stack:
   recording   logs/ (taps, Recorder.put on the loop thread)
   other       anything else (numpy, builtins called from no project frame)
 
-The shares times the run's own wall time per cycle (1 ms / speed_x_realtime) give microseconds per
-cycle; a loaded machine stretches every share alike, so the split survives it better than the
-absolute figure (the machine's load is printed).  ``--raw`` re-reads a py-spy raw file instead of
+The shares times the run's own CPU time per cycle (1 ms / speed_x_cpu; wall time where the run does
+not report CPU time) give microseconds per cycle; a loaded machine stretches every share alike, so
+the split survives it better than the absolute figure (the machine's load is printed).  py-spy
+samples without pausing the process (``--nonblocking``).  ``--raw`` re-reads a py-spy raw file instead of
 running (the speed is then not known: shares only).
 """
 from __future__ import annotations
@@ -92,6 +93,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("experiment", nargs="?", default="fig9")
     ap.add_argument("--record", action="store_true", help="record to MCAP (default --no-record)")
+    ap.add_argument("--duration", type=float, help="hil run --duration (longer: more samples)")
     ap.add_argument("--rate", type=int, default=2000, help="py-spy samples per second")
     ap.add_argument("--raw", help="a py-spy raw file to split instead of running")
     ap.add_argument("--functions", type=int, default=0, metavar="N", help="also list the N costliest functions")
@@ -108,19 +110,22 @@ def main() -> int:
         with tempfile.TemporaryDirectory() as tmp:
             raw = os.path.join(tmp, "raw.txt")
             out = ["--out", os.path.join(tmp, "run.mcap")] if a.record else ["--no-record"]
-            cmd = [spy, "record", "-r", str(a.rate), "-f", "raw", "-o", raw, "--",
-                   sys.executable, "-m", "hybrid_hil.hil.cli", "run", a.experiment, "--json", *out]
+            cmd = [spy, "record", "--nonblocking", "-r", str(a.rate), "-f", "raw", "-o", raw, "--",
+                   sys.executable, "-m", "hybrid_hil.hil.cli", "run", a.experiment, "--json", *out,
+                   *(["--duration", str(a.duration)] if a.duration else [])]
             r = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
             if r.returncode != 0:
                 print(r.stderr, file=sys.stderr)
                 return 1
             s = json.loads(next(ln for ln in r.stdout.splitlines() if ln.startswith("{")))  # py-spy talks too
-            speed = s["speed_x_realtime"]
+            # CPU time per cycle where the run reports it (a loaded machine stretches wall time)
+            speed = s.get("speed_x_cpu") or s["speed_x_realtime"]
             us_per_cycle = 1e6 / s["rate_hz"] / speed
             with open(raw) as fh:
                 lines = fh.readlines()
-        print(f"hil run {a.experiment} {'recording' if a.record else '--no-record'}: {speed:.2f}x real time under "
-              f"py-spy ({us_per_cycle:.1f} us wall per cycle), load average {os.getloadavg()[0]:.2f}")
+        print(f"hil run {a.experiment} {'recording' if a.record else '--no-record'}: {speed:.2f}x real time "
+              f"({'CPU' if s.get('speed_x_cpu') else 'wall'}) under py-spy ({us_per_cycle:.1f} us per cycle), "
+              f"load average {os.getloadavg()[0]:.2f}")
     functions: dict[str, int] = {}
     counts, total = split(lines, functions)
     if not total:

@@ -10,8 +10,7 @@ of the whole process over the loop: loop, recorder and node threads together; a 
 other jobs stretches wall time but hardly CPU time).  Right before each run the bare plant
 (``ArmPlant.advance`` of one 1 ms period, the rig's plant and integration step, in contact) is timed
 in this process for 0.3 s of CPU: ``ratio`` = stack cpu speed / plant cpu speed, the share of a cycle
-the physics alone takes; ``at quiet`` = ratio x the plant's speed on the quiet machine (PLANT_QUIET_X,
-bench/plant_rtf.py), the figure the goal is stated in.  min / median / max of the runs.
+the physics alone takes (the plant's own cpu speed is printed too).  min / median / max of the runs.
 """
 from __future__ import annotations
 
@@ -23,10 +22,6 @@ import subprocess
 import sys
 import tempfile
 import time
-
-PLANT_QUIET_X = 266.0
-"""The bare plant per 1 ms period on the quiet machine (x real time), bench/plant_rtf.py / node_lockstep.py."""
-
 
 def plant_speed(seconds: float = 0.3) -> float:
     from hybrid_hil.sim_node.config import SimConfig
@@ -70,19 +65,20 @@ def main() -> None:
     a = ap.parse_args()
     print(f"load average at start {os.getloadavg()[0]:.2f}; {a.runs} runs each; speeds min / median / max")
     print(f"{'experiment':10s} {'recorder':9s} {'wall x real time':>20s} {'cpu x real time':>20s} "
-          f"{'ratio to the plant':>24s} {'at quiet (x' + format(PLANT_QUIET_X, 'g') + ')':>22s}")
+          f"{'ratio to the plant':>24s} {'plant cpu x':>20s}")
     with tempfile.TemporaryDirectory() as tmp:
         for exp in a.experiments:
             for record in (False, True):
-                xs, cs, ratios = [], [], []
+                xs, cs, ratios, ps = [], [], [], []
                 for i in range(a.runs):
                     p = plant_speed()
                     x, c = stack_speed(exp, record, tmp, i)
                     xs.append(x)
                     cs.append(c)
+                    ps.append(p)
                     ratios.append(c / p)
                 print(f"{exp:10s} {'on' if record else 'off':9s} {_mmm(xs):>20s} {_mmm(cs):>20s} "
-                      f"{_mmm([100 * r for r in ratios]) + ' %':>24s} {_mmm([PLANT_QUIET_X * r for r in ratios]):>22s}",
+                      f"{_mmm([100 * r for r in ratios]) + ' %':>24s} {_mmm(ps):>20s}",
                       flush=True)
     print(f"load average at end {os.getloadavg()[0]:.2f}")
 
