@@ -256,7 +256,7 @@ class Port:
         if frame_id not in self._sent_ids:
             self._sent_ids.add(frame_id)
         if self.tap is not None:
-            self.tap(time.time(), msg, False)
+            self.tap(msg[2] if send_frame is not None else time.time(), msg, False)   # a Frame: its send time
         return True
 
     def counters(self) -> dict[str, int]:
