@@ -265,7 +265,7 @@ class SimNode:
     def _advance_wall(self, reference: float | None = None) -> None:
         now = self.clock()
         ref = now if reference is None else reference
-        if self.state == _ENABLED:
+        if self.state == DeviceState.ENABLED:
             deadline = self._last_command_wall + self.params.watchdog_ms * 1e-3
             if ref > deadline:
                 # the last torque acts only until the watchdog's deadline, not over the whole silence
@@ -416,7 +416,7 @@ class SimNode:
 
     def send_status(self) -> None:
         age_ms = 0
-        if self.state == _ENABLED:
+        if self.state == DeviceState.ENABLED:
             if self.params.clock == "lockstep":
                 age_ms = (self.syncs - self._last_command_sync) * self.period * 1e3
             else:
@@ -429,7 +429,7 @@ class SimNode:
     def service(self, timeout: float) -> bool:
         """Process at most one frame, waiting up to `timeout`; also keeps the wall-clock heartbeat."""
         before = self.clock()
-        if self.params.clock == "wall" and self.state == _ENABLED:
+        if self.params.clock == "wall" and self.state == DeviceState.ENABLED:
             # wake up in time to trip the watchdog on its deadline, not a poll timeout later
             timeout = min(timeout, max(0.0, self._last_command_wall + self.params.watchdog_ms * 1e-3 - before))
         wall_heartbeat = self.heartbeat == "wall"
@@ -440,7 +440,7 @@ class SimNode:
         if self.params.clock == "wall":
             # silence counts only up to when we started listening: a nothing that came back
             # after this thread was descheduled is not the controller's silence
-            if not got and self.state == _ENABLED \
+            if not got and self.state == DeviceState.ENABLED \
                     and (before - self._last_command_wall) * 1e3 > self.params.watchdog_ms:
                 self._advance_wall(before)   # a silent controller trips the watchdog too, SYNCs or not
         if wall_heartbeat:
