@@ -35,7 +35,6 @@ _channels_lock = threading.Lock()
 
 
 _new_frame = tuple.__new__      # a Frame without NamedTuple's generated __new__ (a Python call per frame)
-_time = time.time
 
 
 class Frame(NamedTuple):
@@ -99,7 +98,7 @@ class InProcessBus(can.BusABC):
         """The lean send: a classic data frame, standard ID; returns what was queued (for a tap)."""
         if not self._open:
             raise can.CanOperationError("bus is shut down")
-        frame = _new_frame(Frame, (arbitration_id, data, _time()))
+        frame = _new_frame(Frame, (arbitration_id, data, time.time()))   # time.time looked up here: patchable
         for peer in self._peers:
             if peer is self and not self.receive_own_messages:
                 continue
