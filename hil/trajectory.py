@@ -253,6 +253,6 @@ class TaskTrajectory:
 
     def sample(self, t: float) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
         """(x_d, xdot_d, f_d) at time t, plain tuples (per-cycle use)."""
-        return (tuple(p.value_at(t) for p in self.position),
-                tuple(p.rate(t) for p in self.position),
-                tuple(f.value_at(t) for f in self.force))
+        pos = self.position      # list comprehensions: a generator per tuple costs twice as much
+        return (tuple([p.value_at(t) for p in pos]), tuple([p.rate(t) for p in pos]),
+                tuple([f.value_at(t) for f in self.force]))
