@@ -50,6 +50,7 @@ from hybrid_hil.drivers.ports import ControllerPort, DeviceState, EStopReason, R
 from hybrid_hil.hil.controller import HybridController
 from hybrid_hil.hil.cyclelog import CHUNK, COLUMNS, CycleLog, columns
 from hybrid_hil.hil.experiment import Experiment, Limits
+from hybrid_hil.logs.taps import cycle_recorder
 
 NS = 1_000_000_000
 STUCK_MIN_SAMPLES = 20
@@ -210,8 +211,9 @@ class ControlLoop:
         traj = exp.trajectory
         sel = exp.selection
         rec = self.recorder
-        put = rec.put if rec is not None else None
         names = ("q1", "q2")[:n_dof] if n_dof <= 2 else tuple(f"q{i + 1}" for i in range(n_dof))
+        # one queue entry per cycle; the recorder thread builds the six messages (logs/taps.py)
+        put_cycle = cycle_recorder(rec, names, sel) if rec is not None else None
         clock = time.perf_counter
         period = self.period
         lockstep = self.lockstep
@@ -419,17 +421,10 @@ class ControlLoop:
             latency_ns = int((t_cmd - t_sync) * NS)
             log((t_exp, tick, x_c, f_c, x_d, f_d, tau, truth_contact() if truth_contact is not None else False,
                  period_ns, lateness_ns, compute_ns, latency_ns, missed))
-            if put is not None:
-                ts = self.stamp_ns()
-                put("joint_states", ts, (names, q, (), ()))
-                put("joint_commands", ts, (names, (), (), tau))
-                put("wrench", ts, (f_h[0], f_h[1], 0.0, 0.0, 0.0, 0.0))
-                put("gauges", ts, wrist.counts)
-                put("controller", ts, (tick, sel, x_d, f_d, x_c, f_c,
-                                       tuple((1 - s) * e for s, e in zip(sel, out.x_err)),
-                                       tuple(s * e for s, e in zip(sel, out.f_err)),
-                                       out.tau_p, out.tau_f, tau))
-                put("timing", ts, (tick, period_ns, lateness_ns, compute_ns, latency_ns, missed, 0))
+            if put_cycle is not None:
+                put_cycle(self.stamp_ns(), (q, tau, f_h, wrist.counts, tick, x_d, f_d, x_c, f_c, out.x_err,
+                                            out.f_err, out.tau_p, out.tau_f, period_ns, lateness_ns, compute_ns,
+                                            latency_ns, missed))
             live = self.live
             live["t"] = t_exp
             live["late"] = late

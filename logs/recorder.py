@@ -2,7 +2,10 @@
 
 The control loop must not wait on the disk, so ``Recorder.put`` only appends
 ``(key, t_ns, payload)`` to a bounded queue (a deque with a capacity check:
-~0.2 us, thread-safe); a writer thread encodes (logs/ros2.py) and hands the
+~0.2 us, thread-safe); ``Recorder.deferred`` producers append the caller's raw
+tuple as it is (one entry for several messages: the loop's cycle row, a CAN
+frame, the plant's truth) and the writer thread builds the payloads from it.
+A writer thread encodes (logs/ros2.py) and hands the
 bytes to the file writer (logs/writer.py; the format itself: logs/mcap_format.py)
 and to any attached sinks (``add_sink``: the live view).
 
@@ -134,6 +137,21 @@ def _dist_version(name: str) -> str:
         return "unknown"
 
 
+class _Deferred:
+    """The queue tag of a ``Recorder.deferred`` producer: the topic keys it fills and its expander."""
+
+    __slots__ = ("keys", "expand")
+
+    def __init__(self, keys: tuple[str, ...], expand: Callable[[int, Any], Any]) -> None:
+        self.keys = keys
+        self.expand = expand
+
+
+def _entries_messages(entries: Any) -> int:
+    """How many messages queue entries hold (a deferred entry holds one per key of its producer)."""
+    return sum(1 if e[0].__class__ is str else len(e[0].keys) for e in entries)
+
+
 class _Channel:
     __slots__ = ("cid", "encode", "seq", "topic", "key")
 
@@ -158,8 +176,9 @@ class Recorder:
     the header frame_id per topic key (e.g. ``{"can_rx": "vcan0"}``).
 
     ``threaded=False`` encodes and writes inside ``put`` (tests, python-can's
-    logger).  ``queue_size`` is in messages: the default holds ~5 s of a 1 kHz
-    run at 12 messages a cycle.  ``backpressure=True``: a full queue makes
+    logger).  ``queue_size`` is in queue entries (one per ``put``, one per
+    ``deferred`` entry, which may hold several messages): the default holds
+    ~5 s of a 1 kHz run (the loop's cycle row, the frames, the truth: ~8 a cycle).  ``backpressure=True``: a full queue makes
     ``put`` wait for the writer instead of dropping (for simulated clocks).
     ``on_error(msg)`` is called once, on the writer thread, when the
     recording stops for good (default: a warning on stderr).
@@ -390,6 +409,37 @@ class Recorder:
         else:
             self._drop(key, t_ns)
 
+    def deferred(self, keys: tuple[str, ...] | list[str], expand: Callable[[int, Any], Any]) -> Callable[[int, Any], None]:
+        """A cheaper producer: ``put(t_ns, raw)`` queues ``raw`` as it is, one queue entry, and the
+        writer thread turns it into messages with ``expand(t_ns, raw)`` -> an iterable of
+        ``(key, t_ns, payload)`` (each key one of ``keys``, in the order to record).
+
+        For the loop's per-cycle row (six topics from one tuple) and the frame and truth taps: the
+        tuple building moves off the caller's thread, the file is the same as with one ``put``
+        per message in that order.  ``raw`` must not change after the call (the writer reads it
+        later).  Queue capacity counts entries, so a full queue waits or drops a whole entry;
+        a dropped entry counts one dropped message per key in ``keys``; an ``expand`` that
+        raises counts ``len(keys)`` encode errors (an event says so, once per producer)."""
+        keys = tuple(keys)
+        for k in keys:
+            if k not in self._topics:
+                raise ValueError(f"key: unknown topic key {k!r} (see logs/topics.py)")
+        tag = _Deferred(keys, expand)
+        q = self._q
+        cap = self.capacity
+        backpressure = self.backpressure
+        append = q.append
+
+        def put(t_ns: int, raw: Any) -> None:
+            if self._accepting and (len(q) < cap or (backpressure and self._wait_room())):
+                append((tag, t_ns, raw))
+                if self._sync:
+                    self._sync_drain()
+            else:
+                for k in keys:
+                    self._drop(k, t_ns)
+        return put
+
     def _sync_drain(self) -> None:
         """threaded=False: write what is queued now; a file that cannot be written stops the recording."""
         with self._sync_lock:
@@ -507,6 +557,22 @@ class Recorder:
             return
         self._emit(ch, t_ns, data)
 
+    def _write_deferred(self, tag: _Deferred, t_ns: int, raw: Any) -> None:
+        try:
+            items = tuple(tag.expand(t_ns, raw))
+        except Exception as exc:  # a bad row must not kill the recording
+            self.encode_errors += len(tag.keys)
+            if not self.threaded:
+                raise ValueError(f"{'/'.join(tag.keys)}: cannot expand the deferred entry: {exc}") from None
+            name = "+".join(tag.keys)
+            if name not in self._error_keys:
+                self._error_keys.add(name)
+                self._write_event(t_ns, ros2.ERROR, f"cannot expand {name} entry (first of possibly many): {exc}")
+            return
+        write = self._write_one
+        for key, t, payload in items:
+            write(key, t, payload)
+
     def _write_event(self, t_ns: int, level: int, msg: str) -> None:
         ch = self._channels.get("events") or self._channel("events")
         self._emit(ch, t_ns, ch.encode(t_ns, (level, "recorder", msg)))
@@ -539,13 +605,17 @@ class Recorder:
             n = self._batch
         pop = q.popleft
         write = self._write_one
+        deferred = self._write_deferred
         done = 0
         while done < n or (unbounded and q):
             try:
                 key, t_ns, payload = pop()
             except IndexError:
                 break
-            write(key, t_ns, payload)
+            if key.__class__ is str:
+                write(key, t_ns, payload)
+            else:
+                deferred(key, t_ns, payload)
             done += 1
         if done:
             self._room.set()
@@ -560,7 +630,7 @@ class Recorder:
         self._error = exc
         self._accepting = False
         with self._lock:
-            self.dropped += len(self._q)
+            self.dropped += _entries_messages(self._q)
             self._q.clear()
         self._room.set()
         if self._file is not None:

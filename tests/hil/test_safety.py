@@ -96,7 +96,16 @@ def _stage(monkeypatch, stage: str) -> None:
     elif stage == "plant":
         monkeypatch.setattr(ArmPlant, "advance_steps", _after(600, ArmPlant.advance_steps))
     elif stage == "recorder":
-        monkeypatch.setattr(Recorder, "put", _after(6000, Recorder.put))
+        # one count over every call into the recorder from the cycle: put() and the deferred
+        # producers (the loop's cycle row, the frame and truth taps): ~8 a cycle
+        fail = _after(4000, lambda fn, *a: fn(*a))
+        put, deferred = Recorder.put, Recorder.deferred
+
+        def failing_deferred(self, keys, expand):
+            producer = deferred(self, keys, expand)
+            return lambda *a: fail(producer, *a)
+        monkeypatch.setattr(Recorder, "put", lambda self, *a: fail(put, self, *a))
+        monkeypatch.setattr(Recorder, "deferred", failing_deferred)
     elif stage == "tap":
         frame_tap = run_mod.frame_tap
         monkeypatch.setattr(run_mod, "frame_tap", lambda rec, stamp: _after(3000, frame_tap(rec, stamp)))

@@ -310,3 +310,110 @@ def test_a_failing_disk_stops_recording_but_never_the_caller(tmp_path):
     assert rec.dropped >= 1
     with pytest.raises(RecorderError, match="No space left"):
         rec.close()
+
+
+# -- deferred producers (one queue entry, payloads built on the writer thread) -------------------
+
+def _stream(path):
+    return [(m.topic, m.log_time, m.sequence, m.data) for m in LogReader(path, decode=False)]
+
+
+def _expand_pair(t_ns, raw):
+    a, b = raw
+    return (("wrench", t_ns, a), ("gauges", t_ns + 1, b))
+
+
+@pytest.mark.parametrize("threaded", [False, True])
+def test_a_deferred_producer_records_what_the_same_puts_record(tmp_path, threaded):
+    def record(path, deferred):
+        with Recorder(path, {"a": "b"}, threaded=threaded, flush_interval_s=1e9) as rec:
+            put = rec.deferred(("wrench", "gauges"), _expand_pair)
+            for i in range(300):
+                rec.put("can_rx", T0 + 10 * i, SAMPLES["can_rx"])
+                w = (float(i),) + SAMPLES["wrench"][1:]
+                if deferred:
+                    put(T0 + 10 * i + 5, (w, SAMPLES["gauges"]))
+                else:
+                    rec.put("wrench", T0 + 10 * i + 5, w)
+                    rec.put("gauges", T0 + 10 * i + 6, SAMPLES["gauges"])
+        return rec
+    a = record(tmp_path / "puts.mcap", False)
+    b = record(tmp_path / "deferred.mcap", True)
+    assert a.written == b.written == 900 and b.complete
+    assert _stream(tmp_path / "puts.mcap") == _stream(tmp_path / "deferred.mcap")
+
+
+def test_the_taps_record_what_one_put_per_message_records(tmp_path):
+    import can
+
+    from hybrid_hil.logs.taps import CYCLE_KEYS, cycle_recorder, frame_tap, truth_recorder
+    from hybrid_hil.sim_node.plant import PlantOutputs
+
+    out = PlantOutputs(0.1, 0.3, 0.7, 0.01, -0.02, 0.0, 0.7, 5.0, 0.1, 5.0, True, 0.7, False, False)
+    sel = (1.0, 0.0)
+    row = ((0.3, 0.7), (0.4, 0.6), (5.0, 0.1), SAMPLES["gauges"], 7, (0.0, 0.3), (5.0, 0.0), (0.7, 0.29),
+           (4.5, 0.1), (0.5, 0.01), (0.5, 0.0), (0.1, 0.2), (0.3, 0.4), 1_000_000, 0, 150_000, 210_000, 0)
+    frames = [can.Message(arbitration_id=0x181, data=bytes(range(8)), is_extended_id=False),
+              can.Message(arbitration_id=0x123, data=bytes(range(12)), is_fd=True, bitrate_switch=True)]
+
+    with Recorder(tmp_path / "taps.mcap", threaded=False) as rec:
+        tap = frame_tap(rec, lambda: T0)
+        for msg in frames:
+            tap(0.0, msg, True)
+            tap(0.0, msg, False)
+        truth_recorder(rec, lambda: T0 + 1)(0.1, out, (0.4, 0.6), None)
+        cycle_recorder(rec, ("q1", "q2"), sel)(T0 + 2, row)
+    with Recorder(tmp_path / "puts.mcap", threaded=False) as rec:
+        for msg in frames:
+            for key in (("canfd_rx", "canfd_tx") if msg.is_fd else ("can_rx", "can_tx")):
+                p = ((msg.arbitration_id, msg.is_extended_id, msg.is_error_frame, msg.bitrate_switch,
+                      msg.error_state_indicator, msg.data) if msg.is_fd else
+                     (msg.arbitration_id, msg.is_remote_frame, msg.is_extended_id, msg.is_error_frame, msg.dlc,
+                      msg.data))
+                rec.put(key, T0, p)
+        rec.put("sim_truth", T0 + 1, ((5.0, 0.1, 0.0, 0.0, 0.0, 0.0), (0.3, 0.7), (0.01, -0.02), (0.4, 0.6), 0.7,
+                                      True))
+        q, tau, f_h, counts, tick, x_d, f_d, x_c, f_c, x_err, f_err, tau_p, tau_f = row[:13]
+        for key, payload in zip(CYCLE_KEYS, (
+                (("q1", "q2"), q, (), ()), (("q1", "q2"), (), (), tau), (f_h[0], f_h[1], 0.0, 0.0, 0.0, 0.0), counts,
+                (tick, sel, x_d, f_d, x_c, f_c, (0.0, 0.01), (0.5, 0.0), tau_p, tau_f, tau),
+                (tick, 1_000_000, 0, 150_000, 210_000, 0, 0))):
+            rec.put(key, T0 + 2, payload)
+    assert _stream(tmp_path / "taps.mcap") == _stream(tmp_path / "puts.mcap")
+    assert len(_stream(tmp_path / "taps.mcap")) == 4 + 1 + 6
+
+
+def test_a_dropped_deferred_entry_counts_every_message_it_held(tmp_path):
+    path = tmp_path / "run.mcap"
+    rec = Recorder(path, queue_size=4)
+    put = rec.deferred(("wrench", "gauges"), _expand_pair)
+    for i in range(10):       # the writer is not running yet: 4 entries fit
+        put(T0 + i, (SAMPLES["wrench"], SAMPLES["gauges"]))
+    assert rec.dropped == 12
+    rec.start()
+    rec.close()
+    msgs = list(LogReader(path))
+    assert sum(m.key == "wrench" for m in msgs) == 4 and sum(m.key == "gauges" for m in msgs) == 4
+    events = [m.data[2] for m in msgs if m.key == "events"]
+    assert len(events) == 1 and "dropped 12 messages (gauges 6, wrench 6)" in events[0]
+    assert run_info(path).closing["dropped"] == "12" and not rec.complete
+
+
+def test_a_failing_expander_is_counted_not_fatal(tmp_path):
+    path = tmp_path / "run.mcap"
+    with Recorder(path) as rec:
+        bad = rec.deferred(("wrench", "gauges"), lambda t, raw: 1 / 0)
+        good = rec.deferred(("wrench", "gauges"), _expand_pair)
+        bad(T0, None)
+        good(T0 + 1, (SAMPLES["wrench"], SAMPLES["gauges"]))
+        bad(T0 + 2, None)
+    assert rec.encode_errors == 4 and not rec.complete
+    msgs = list(LogReader(path))
+    assert [m.key for m in msgs] == ["events", "wrench", "gauges"]
+    assert "cannot expand wrench+gauges entry" in msgs[0].data[2]
+
+
+def test_a_deferred_producer_refuses_an_unknown_key(tmp_path):
+    rec = Recorder(tmp_path / "run.mcap")
+    with pytest.raises(ValueError, match="unknown topic key 'nope'"):
+        rec.deferred(("wrench", "nope"), _expand_pair)
