@@ -1,6 +1,12 @@
 """What recording costs: producer-side put(), writer CPU share, loop jitter, bytes/s, replay speed, SIGKILL loss.
 
-    .venv/bin/python bench/recorder_cost.py [--seconds 5] [--kills 5]
+    .venv/bin/python bench/recorder_cost.py [--seconds 5] [--kills 5] [--cycles 20000]
+
+First, the lockstep cycle's recording (``--cycles``, no sleeping): what the loop thread pays per
+1 kHz cycle (the run's taps: 5 CAN frames through ``frame_tap``, the truth sample, the loop's
+six topics) with one ``put`` per message as before and with the ``Recorder.deferred``
+producers the runtime uses (logs/taps.py), and the writer's CPU per cycle (encode, chunk,
+zstd, write), each the median of 5 passes; the two files hold the same messages.
 
 A simulated 1 kHz loop (sleep to the next deadline, then a realistic cycle:
 6 CAN frames, joint state, command, wrench, gauges, controller state, loop
@@ -46,6 +52,93 @@ def cycle_messages(i: int, t: int) -> list[tuple[str, int, tuple]]:
         ("joint_commands", t + 400_000, (NAMES, (), (), (0.4, 0.6))),
         ("timing", t + 400_000, (i, 1_000_000, 20_000, 150_000, 400_000, 0, 0)),
     ]
+
+
+def _cycle_inputs(n: int):
+    import can
+
+    from hybrid_hil.sim_node.plant import PlantOutputs
+    frames = []
+    for i in range(16):
+        c = i & 15
+        frames.append([
+            (can.Message(arbitration_id=0x080, data=bytes((0x5A, c, i, 0, 0, 0)), is_extended_id=False), False),
+            (can.Message(arbitration_id=0x181, data=bytes((0x11, c, 2, 3, 4, 5, 6, 7)), is_extended_id=False), True),
+            (can.Message(arbitration_id=0x182, data=bytes((0x22, c, 9, 8, 7, 6, 5, 4)), is_extended_id=False), True),
+            (can.Message(arbitration_id=0x183, data=bytes((0x33, c, 1, 1, 2, 2, 3, 3)), is_extended_id=False), True),
+            (can.Message(arbitration_id=0x201, data=bytes((0x55, c, 1, 2, 3, 4, 5, 6)), is_extended_id=False), False),
+        ])
+    outs = [PlantOutputs(i * 1e-3, 0.3, 0.7 + i * 1e-6, 0.01, -0.02, 0.0, 0.7, 5.0 + (i % 100) * 1e-3, 0.1, 5.0,
+                         True, 0.7, False, False) for i in range(1000)]
+    return frames, outs
+
+
+def lockstep_cycle_cost(cycles: int, passes: int = 5) -> dict:
+    """Loop-thread and writer-thread cost of one lockstep cycle's recording, old puts vs deferred."""
+    from hybrid_hil.logs.taps import cycle_recorder, frame_tap, truth_recorder
+    frames, outs = _cycle_inputs(cycles)
+    sel = (1.0, 0.0)
+    clock = time.perf_counter
+    res: dict = {"put": [], "deferred": [], "writer_put": [], "writer_deferred": []}
+    with tempfile.TemporaryDirectory() as d:
+        for p in range(passes):
+            for mode in ("put", "deferred"):
+                t_ns = [1_700_000_000_000_000_000]
+                stamp = lambda: t_ns[0]  # noqa: E731
+                rec = Recorder(os.path.join(d, f"{mode}{p}.mcap"), {"bench": "1"}, queue_size=1 << 30,
+                               flush_interval_s=1e9)
+                if mode == "put":
+                    put = rec.put
+
+                    def tap(t, msg, is_rx):   # the frame tap before Recorder.deferred
+                        put("can_rx" if is_rx else "can_tx", stamp(),
+                            (msg.arbitration_id, msg.is_remote_frame, msg.is_extended_id, msg.is_error_frame,
+                             msg.dlc, msg.data))
+
+                    def truth(t, out, tau, node):
+                        put("sim_truth", stamp(), ((out.wrist_force_Hx, out.wrist_force_Hy, 0.0, 0.0, 0.0, 0.0),
+                                                   (out.q1, out.q2), (out.q1d, out.q2d), tau, out.surface_x,
+                                                   out.in_contact))
+
+                    def cycle(ts, row):
+                        (q, tau, f_h, counts, tick, x_d, f_d, x_c, f_c, x_err, f_err, tau_p, tau_f,
+                         period_ns, lateness_ns, compute_ns, latency_ns, missed) = row
+                        put("joint_states", ts, (NAMES, q, (), ()))
+                        put("joint_commands", ts, (NAMES, (), (), tau))
+                        put("wrench", ts, (f_h[0], f_h[1], 0.0, 0.0, 0.0, 0.0))
+                        put("gauges", ts, counts)
+                        put("controller", ts, (tick, sel, x_d, f_d, x_c, f_c,
+                                               tuple((1 - s) * e for s, e in zip(sel, x_err)),
+                                               tuple(s * e for s, e in zip(sel, f_err)), tau_p, tau_f, tau))
+                        put("timing", ts, (tick, period_ns, lateness_ns, compute_ns, latency_ns, missed, 0))
+                else:
+                    tap = frame_tap(rec, stamp)
+                    truth = truth_recorder(rec, stamp)
+                    cycle = cycle_recorder(rec, NAMES, sel)
+                counts = (2048, 2051, 2047, 2049, 2050, 2046, 2048, 2052)
+                a = clock()
+                for i in range(cycles):
+                    t_ns[0] += 1_000_000
+                    fr = frames[i & 15]
+                    tap(0.0, fr[0][0], False)
+                    for msg, is_rx in fr[1:4]:
+                        tap(0.0, msg, is_rx)
+                    truth(0.0, outs[i % 1000], (0.4, 0.6), None)
+                    f = float(i % 1000) * 1e-3
+                    cycle(t_ns[0], ((0.3 + f, 0.7), (0.4, 0.6), (5.0 + f, 0.1), counts, i, (0.0, 0.3), (5.0, 0.0),
+                                    (0.7, 0.3 + f), (5.0 + f, 0.0), (0.0, -f), (-f, 0.0), (0.1, 0.2), (0.3, 0.4),
+                                    1_000_000, 0, 150_000, 400_000, 0))
+                    tap(0.0, fr[4][0], False)
+                res[mode].append((clock() - a) / cycles * 1e6)
+                a = clock()
+                rec.start()    # the writer thread drains what the loop queued, then close() finishes the file
+                rec.close()
+                res["writer_" + mode].append((clock() - a) / cycles * 1e6)
+                res["messages_" + mode] = rec.written
+        same = [(m.topic, m.log_time, m.data) for m in LogReader(os.path.join(d, "put0.mcap"), decode=False)] == \
+               [(m.topic, m.log_time, m.data) for m in LogReader(os.path.join(d, "deferred0.mcap"), decode=False)]
+    res["same"] = same
+    return res
 
 
 def pct(values: list[float], q: float) -> float:
@@ -149,12 +242,25 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--kills", type=int, default=5)
+    ap.add_argument("--cycles", type=int, default=20000, help="lockstep cycles for the per-cycle cost (0: skip)")
     ap.add_argument("--switch-interval", type=float, default=None,
                     help="sys.setswitchinterval for the run (default: Python's 5 ms)")
     args = ap.parse_args()
     if args.switch_interval:
         sys.setswitchinterval(args.switch_interval)
     payloads = [cycle_messages(i, 0) for i in range(1000)]
+    if args.cycles:
+        c = lockstep_cycle_cost(args.cycles)
+        med = {k: statistics.median(v) for k, v in c.items() if isinstance(v, list)}
+        print(f"lockstep cycle ({c['messages_deferred'] // args.cycles} messages: 5 frames, truth, 6 loop topics), "
+              f"{args.cycles} cycles, median of 5:")
+        print(f"  loop thread: {med['put']:.2f} us/cycle with one put per message, "
+              f"{med['deferred']:.2f} us/cycle with the deferred producers")
+        print(f"  writer thread: {med['writer_put']:.2f} us/cycle (puts), {med['writer_deferred']:.2f} us/cycle "
+              f"(deferred: the payloads built there too)")
+        print(f"  same messages in both files: {c['same']}")
+        if not args.seconds:
+            return
 
     base = run_loop(args.seconds, None, payloads)
     with tempfile.TemporaryDirectory() as d:

@@ -19,6 +19,7 @@ below the simulator and the application, which both load YAML through it.
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 import functools
 import math
@@ -26,11 +27,19 @@ import numbers
 import reprlib
 import types
 from pathlib import Path
-from typing import Annotated, Any, Literal, Mapping, Union, get_args, get_origin, get_type_hints
+from typing import Annotated, Any, Literal, Mapping, Union, get_args, get_origin
+from typing import get_type_hints as _typing_get_type_hints
 
 import yaml
 
 from hybrid_hil.drivers.errors import HilError
+
+
+@functools.lru_cache(maxsize=None)
+def get_type_hints(cls: type, include_extras: bool = False) -> dict[str, Any]:
+    """``typing.get_type_hints`` once per class (the config classes do not change; ~30 us a call,
+    and a study's validation builds every point's experiment).  The dict is shared: read it only."""
+    return _typing_get_type_hints(cls, include_extras=include_extras)
 
 
 class ConfigError(HilError, ValueError):
@@ -418,8 +427,27 @@ def _check_size(root: yaml.Node, source: str, error: type[Exception]) -> None:
         stack += [(c, depth + 1, False) for c in kids if id(c) not in size]
 
 
+_PARSED: dict[tuple[str, str], Any] = {}
+_PARSED_MAX = 64
+
+
 def load_yaml(text: str, source: str, error: type[Exception] = ConfigError) -> Any:
-    """Any YAML document, strictly and in bounded time: ``error`` (one line naming the source) otherwise."""
+    """Any YAML document, strictly and in bounded time: ``error`` (one line naming the source) otherwise.
+
+    A document parsed before (the same text) is not parsed again: the caller gets a deep copy of
+    that parse (a study builds every point's experiment from the same files)."""
+    key = (text, source)
+    hit = _PARSED.get(key, _MISSING)
+    if hit is not _MISSING:
+        return copy.deepcopy(hit)
+    data = _load_yaml(text, source, error)
+    if len(_PARSED) >= _PARSED_MAX:
+        _PARSED.clear()
+    _PARSED[key] = data
+    return copy.deepcopy(data)
+
+
+def _load_yaml(text: str, source: str, error: type[Exception]) -> Any:
     loader = None
     try:
         loader = _StrictLoader(text)   # its reader refuses control characters at once

@@ -569,9 +569,24 @@ class Recorder:
                 self._error_keys.add(name)
                 self._write_event(t_ns, ros2.ERROR, f"cannot expand {name} entry (first of possibly many): {exc}")
             return
-        write = self._write_one
+        # _write_one and _emit inlined: this is most of what a lockstep run records
+        channels = self._channels
+        f = self._file
+        add = f.add_message if f is not None else None
         for key, t, payload in items:
-            write(key, t, payload)
+            ch = channels.get(key)
+            if ch is None or self._sinks or key == "diagnostics":
+                self._write_one(key, t, payload)
+                continue
+            try:
+                data = ch.encode(t, payload)
+            except Exception:
+                self._write_one(key, t, payload)   # the same error path (counted, an event)
+                continue
+            if add is not None:
+                add(ch.cid, ch.seq, t, data)
+            ch.seq += 1
+            self.written += 1
 
     def _write_event(self, t_ns: int, level: int, msg: str) -> None:
         ch = self._channels.get("events") or self._channel("events")

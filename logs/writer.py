@@ -34,6 +34,10 @@ from hybrid_hil.logs import mcap_format as fmt
 from hybrid_hil.logs.mcap_format import Opcode
 
 
+_PACK_PREFIX = fmt.MESSAGE_PREFIX.pack
+_FIXED = fmt.MESSAGE_FIXED
+
+
 class RecorderError(HilError, RuntimeError):
     """The recording file could not be created or written (the message says why in one line)."""
 
@@ -267,13 +271,14 @@ class McapFile:
             self._c_start = t
         elif t > self._c_end:
             self._c_end = t
-        buf += fmt.MESSAGE_PREFIX.pack(5, fmt.MESSAGE_FIXED + len(data), cid, seq, t,
-                                       t if publish_time is None else publish_time) + data
+        buf += _PACK_PREFIX(5, _FIXED + len(data), cid, seq, t, t if publish_time is None else publish_time)
+        buf += data
         idx = self._idx.get(cid)
         if idx is None:
             self._idx[cid] = [t, off]
         else:
-            idx += (t, off)
+            idx.append(t)
+            idx.append(off)
         if len(buf) >= self.chunk_size:
             self.close_chunk()
 

@@ -246,7 +246,9 @@ def test_random_loss_holds_the_last_values():
     "Fig 7 metric, seeds 6, 7, 9, 10 do not (overshoot and ss_max_err +22 % to +31 %): on this stick-slip "
     "plant one lost gauge frame moves a max-type metric that much"))
 def test_random_loss_keeps_fig7_metrics_within_20pct_for_every_seed():
-    for seed in range(1, 11):
+    # seeds 1-10, the ones known to miss first: "every seed" is the same check in any order, and
+    # the strict xfail then costs one scenario rather than six
+    for seed in (6, 7, 9, 10, 1, 2, 3, 4, 5, 8):
         f = scenario_random_loss(seed=seed).figures
         assert all(v <= 0.20 for v in f["relative_change"].values()), (seed, f["relative_change"])
 

@@ -57,7 +57,9 @@ class FoxgloveClient:
     """The protocol's client side, as Foxglove speaks it: advertise -> subscribe -> binary message data."""
 
     def __init__(self, url: str) -> None:
-        self.ws = websockets_sync.connect(url, subprotocols=SUBPROTOCOLS, open_timeout=20, max_size=None).__enter__()
+        # close_timeout: the server need not answer the close handshake at once (websockets waits 10 s)
+        self.ws = websockets_sync.connect(url, subprotocols=SUBPROTOCOLS, open_timeout=20, max_size=None,
+                                          close_timeout=1).__enter__()
         assert self.ws.subprotocol in SUBPROTOCOLS
         self.channels: dict[int, dict] = {}
         self.subs: dict[int, int] = {}
@@ -148,7 +150,7 @@ def test_a_running_hil_run_serves_the_recording_live(tmp_path):
         # lockstep (the default): the run's outcome does not hang on this loaded host's scheduling; the
         # client connects while the rig calibrates, before the loop's first message
         [sys.executable, "-m", "hybrid_hil.hil.cli", "run", "fig7", "--live", "0",
-         "--duration", "4", "--quiet", "--json", "--out", str(out)],
+         "--duration", "2", "--quiet", "--json", "--out", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         lines = _stderr_lines(proc)

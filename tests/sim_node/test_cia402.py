@@ -126,7 +126,7 @@ def test_a_drive_without_cst_or_a_refused_mode_is_one_line_naming_the_object(rig
     assert port.sdo_read(1, 0x6061) == 10
 
 
-def run_fig7(monkeypatch, capsys, inject=None, at=350, duration=0.3):
+def run_fig7(monkeypatch, capsys, inject=None, at=350, duration=0.3, sets=()):
     # at: SYNCs since the nodes came up: the run's tare takes the first 200, the loop enables just after
     if inject is not None:
         original = Cia402SimRig._on_sync
@@ -137,7 +137,7 @@ def run_fig7(monkeypatch, capsys, inject=None, at=350, duration=0.3):
             original(self, data, t)
         monkeypatch.setattr(Cia402SimRig, "_on_sync", on_sync)
     rc = cli.main(["run", "fig7", "--device", "cia402", "--duration", str(duration), "--no-record", "--json",
-                   "--set", "settle_s=0.2"])
+                   "--set", "settle_s=0.2", *(a for s in sets for a in ("--set", s))])
     return rc, json.loads(capsys.readouterr().out)
 
 
@@ -170,7 +170,11 @@ def _device_fault(rig):
     (_stop_pdos, "sensor frames missing"),
 ])
 def test_each_cia402_fault_is_a_safe_stop(monkeypatch, capsys, inject, reason):
-    rc, out = run_fig7(monkeypatch, capsys, inject)
+    # the CANopen nodes serve the bus from their own thread, so in lockstep every SYNC without its
+    # TPDOs costs the loop its whole frame wait (0.5 s): a 4-tick sensor timeout (default 20) trips
+    # the same monitor in 2 s of waiting rather than 10
+    sets = ("limits.sensor_timeout_ms=4",) if inject is _stop_pdos else ()
+    rc, out = run_fig7(monkeypatch, capsys, inject, sets=sets)
     assert rc != 0 and out["status"].startswith(f"safe_stop: {reason}"), out["status"]
     assert out["cycles"] < 500
 
