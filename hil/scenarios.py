@@ -54,6 +54,11 @@ class ListRecorder:
     def put(self, key: str, t_ns: int, payload: tuple) -> None:
         self.messages.append((key, t_ns, payload))
 
+    def deferred(self, keys, expand):
+        """Recorder.deferred's producer, expanded at once: the same (key, t_ns, payload) messages."""
+        extend = self.messages.extend
+        return lambda t_ns, raw: extend(expand(t_ns, raw))
+
     def log_event(self, t_ns: int, level: int, name: str, msg: str) -> None:
         self.events.append((t_ns, level, msg))
 

@@ -131,7 +131,13 @@ def scenario_sigint_embedded(tmp: Path) -> dict:
     out = tmp / "sigint.mcap"
     p = Proc(HIL + ["run", "fig7", "--duration", "60", "--out", str(out)])
     p.wait_for("wrist calibrated")
-    time.sleep(0.5)
+    # mid-run: the recording carries 200 controller states (a loaded host may take seconds for that)
+    from hybrid_hil.logs.reader import LogReader
+    t_end = time.monotonic() + STARTUP_S
+    while time.monotonic() < t_end and p.p.poll() is None:
+        if sum(1 for _ in LogReader(out, topics=["controller"])) >= 200:
+            break
+        time.sleep(0.1)
     t_sig = time.perf_counter()
     p.signal(signal.SIGINT)
     rc = p.finish()
@@ -174,13 +180,13 @@ def scenario_sigkill_embedded(tmp: Path, after_s: float = 1.0) -> dict:
     p.p.send_signal(signal.SIGKILL)
     rc = p.finish()
     log = read_recording(out)
-    return {"rc": rc, "t_kill_ns": t_kill, "log": log,
+    return {"rc": rc, "t_kill_ns": t_kill, "log": log, "stderr": p.err,
             "gap_s": (t_kill - log["last_time"]) / 1e9 if log["last_time"] else None}
 
 
 def test_sigkill_embedded_recording_readable_to_the_kill(tmp_path):
     r = scenario_sigkill_embedded(tmp_path)
-    assert r["rc"] == -signal.SIGKILL
+    assert r["rc"] == -signal.SIGKILL, (r["rc"], r["stderr"][-2000:], r["log"]["events"][-3:])
     rep = r["log"]["report"]
     assert not rep.footer and not rep.corrupt_chunks and not rep.undecodable, rep.text()
     assert len(r["log"]["controller"]) > 100, rep.text()

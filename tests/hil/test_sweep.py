@@ -19,6 +19,10 @@ from hybrid_hil.hil.sweep_table import CSV_FILE, JOURNAL, PARQUET_FILE, WORST_FI
 
 from .conftest import SWEEP_STUDY, parse_hil_args
 
+# pytest-xdist (-n auto --dist loadgroup): the sweep tests on one worker, so the session's local_sweep
+# fixture (8 runs on 2 worker processes) is run once, not once per xdist worker
+pytestmark = pytest.mark.xdist_group("sweep")
+
 METRICS = ("rise_s", "overshoot_pct", "ss_max_err_N", "contact_lost_s")
 
 

@@ -11,6 +11,10 @@ from .conftest import parse_hil_args
 
 ray = pytest.importorskip("ray", reason="Ray is not installed (pip install -e '.[ray]')")
 
+# pytest-xdist (-n auto --dist loadgroup): the sweep tests on one worker, so the session's local_sweep
+# fixture (8 runs on 2 worker processes) is run once, not once per xdist worker
+pytestmark = pytest.mark.xdist_group("sweep")
+
 SAME = ("point", "status", "reason", "cycles", "exit", "rise_s", "overshoot_pct", "ss_max_err_N", "contact_lost_s",
         "sim.plant.Kr", "friction", "seed", "overrides", "within_bounds")
 
