@@ -20,6 +20,7 @@ type's own definition, then for each dependency a line of 80 '=' and
 """
 from __future__ import annotations
 
+import operator
 import struct
 from functools import lru_cache
 from typing import Any, Callable, Sequence
@@ -628,10 +629,231 @@ class _Rd:
         self.string()
 
 
-def _safe(fn: Callable[[bytes], tuple]) -> Decoder:
-    def decode(data: bytes) -> tuple:
+class _Trace(_Rd):
+    """An ``_Rd`` that notes where each read was and what each count said (``_Plan`` compiles it)."""
+
+    __slots__ = ("ops",)
+
+    def __init__(self, data: bytes) -> None:
+        super().__init__(data)
+        self.ops: list[tuple] = []
+
+    def prim(self, code: str, size: int, n: int = 1) -> tuple:
+        if size > 1:
+            self._al(size)
+        self.ops.append(("p", self.p, code, n, size))
+        v = _arr(code, n)(self.d, self.p)
+        self.p += size * n
+        return v
+
+    def u32(self) -> int:
+        self._al(4)
+        v = _U32(self.d, self.p)[0]
+        self.ops.append(("u", self.p, v))
+        self.p += 4
+        return v
+
+    def string(self) -> str:
+        n = self.u32()
+        s = bytes(self.d[self.p:self.p + n])
+        if len(s) != n:
+            raise DecodeError("string runs past the end of the message")
+        if n:
+            self.ops.append(("s", self.p, n))
+        self.p += n
+        return s[:-1].decode() if n else ""
+
+
+class _Flat:
+    """Replays a decoder's reads from one ``struct`` unpack of the whole message (``_Plan``)."""
+
+    __slots__ = ("d", "p", "v", "k", "ops")
+
+    def __init__(self, data: bytes, values: tuple, ops: tuple) -> None:
+        self.d = data
+        self.p = 4
+        self.v = values
+        self.k = 0
+        self.ops = ops
+
+    def __call__(self, data: bytes) -> "_Flat":   # the decoder's ``R(data)``
+        return self
+
+    def prim(self, code: str, size: int, n: int = 1) -> tuple:
+        a, b = self.ops[self.k]
+        self.k += 1
+        return self.v[a:b]
+
+    def u32(self) -> int:
+        a = self.ops[self.k][0]
+        self.k += 1
+        return self.v[a]
+
+    def string(self) -> str:
+        if not self.u32():
+            return ""
+        a = self.ops[self.k][0]
+        self.k += 1
+        return self.v[a][:-1].decode()
+
+    def seq(self, code: str, size: int) -> tuple:
+        return () if not self.u32() else self.prim(code, size)
+
+    def header(self) -> None:
+        self.string()
+
+
+class _M:
+    """A value of a plan's unpack, by index (``_Plan.assembler`` runs the decoder over these)."""
+
+    __slots__ = ("i", "text")
+
+    def __init__(self, i: int, text: bool = False) -> None:
+        self.i = i
+        self.text = text
+
+    def __bool__(self) -> bool:   # a decoder that tests a value computes on it: no builder
+        raise TypeError("marker")
+
+
+def _expr(obj: Any) -> str:
+    """Python source building ``obj`` (a decoder's output over ``_M`` markers) from the unpack ``v``."""
+    if isinstance(obj, _M):
+        return f"v[{obj.i}][:-1].decode()" if obj.text else f"v[{obj.i}]"
+    if type(obj) is tuple:
+        if not obj:
+            return "()"
+        if all(type(x) is _M and not x.text for x in obj) and \
+                all(b.i == a.i + 1 for a, b in zip(obj, obj[1:])):
+            return f"v[{obj[0].i}:{obj[-1].i + 1}]"
+        return "(" + ", ".join(_expr(x) for x in obj) + ("," if len(obj) == 1 else "") + ")"
+    if isinstance(obj, (str, int, float, bool)) and type(obj) in (str, int, float, bool):
+        return repr(obj)
+    raise TypeError(f"not a plain output: {type(obj).__name__}")
+
+
+class _MarkerFlat(_Flat):
+    """``_Flat`` over markers: a string is its marker (decoded by the built expression)."""
+
+    __slots__ = ()
+
+    def string(self) -> Any:
+        if not self.u32():
+            return ""
+        a = self.ops[self.k][0]
+        self.k += 1
+        return self.v[a]
+
+
+class _Plan:
+    """One message shape of a decoder, compiled: a single ``struct`` for every field the decoder
+    reads, and the counts (sequence lengths, string lengths) that shape has.  ``values(data)`` is
+    None when a message of the same length has other counts (then the plain decoder reads it)."""
+
+    __slots__ = ("unpack", "ops", "check", "expected", "build")
+
+    def __init__(self, trace: _Trace) -> None:
+        fmt = ["<"]
+        pos = idx = 0
+        ops: list[tuple[int, int]] = []
+        check: list[int] = []
+        expected: list[int] = []
+        for op in trace.ops:
+            kind, off = op[0], op[1]
+            if off < pos:
+                raise DecodeError("reads overlap")       # not a sequential layout: no plan
+            if off > pos:
+                fmt.append(f"{off - pos}x")
+            if kind == "p":
+                _, _, code, n, size = op
+                fmt.append(f"{n}{code}")
+                ops.append((idx, idx + n))
+                idx += n
+                pos = off + size * n
+            elif kind == "u":
+                fmt.append("I")
+                ops.append((idx, idx + 1))
+                check.append(idx)
+                expected.append(op[2])
+                idx += 1
+                pos = off + 4
+            else:
+                fmt.append(f"{op[2]}s")
+                ops.append((idx, idx + 1))
+                idx += 1
+                pos = off + op[2]
+        self.unpack = struct.Struct("".join(fmt)).unpack_from
+        self.ops = tuple(ops)
+        self.build = None
+        self.check = operator.itemgetter(*check) if check else (lambda v: ())
+        self.expected = expected[0] if len(expected) == 1 else tuple(expected)
+
+    def compile(self, fn: Callable[..., tuple], trace: _Trace) -> None:
+        """``build(v)``: the decoder's output straight from the unpack, when the decoder only
+        passes values through (picks, slices, tuples of them); else None and the decoder runs
+        over ``_Flat``.  Found by running the decoder once over markers (``_M``) in place of the
+        values (the counts are the plan's own, checked on every message)."""
+        vals: list[Any] = []
+        for op, (a, b) in zip(trace.ops, self.ops):
+            if op[0] == "u":
+                vals.append(op[2])
+            else:
+                vals.extend(_M(i, text=op[0] == "s") for i in range(a, b))
+        try:
+            out = fn(b"\x00\x01\x00\x00", _MarkerFlat(b"", tuple(vals), self.ops))
+            self.build = eval(f"lambda v: {_expr(out)}", {})   # noqa: S307 - built here from markers
+        except Exception:   # noqa: BLE001 - a decoder that computes on its values: no builder
+            self.build = None
+
+    def values(self, data: bytes) -> tuple | None:
+        v = self.unpack(data)
+        return v if self.check(v) == self.expected else None
+
+
+_PLANS_MAX = 32
+"""Message lengths with compiled plans, per decoder (a run has a handful: one per shape)."""
+_SHAPES_MAX = 4
+"""Shapes per length (JointState: states and commands have the same length, other sequences)."""
+
+
+def _safe(fn: Callable[..., tuple], compiled: bool = True) -> Decoder:
+    """The decoder as the reader calls it: ``DecodeError`` for bad bytes.  ``compiled``: a plan
+    per message shape (``_Plan``: one unpack, then the decoder over those values: the same tuple
+    as the plain decoder, which reads any message no plan fits)."""
+    plans: dict[int, list[_Plan]] = {}
+
+    def plain(data: bytes) -> tuple:
         try:
             return fn(data)
+        except DecodeError:
+            raise
+        except (struct.error, UnicodeDecodeError, IndexError, ValueError) as exc:
+            raise DecodeError(f"{fn.__name__}: {exc}") from None
+
+    if not compiled:
+        plain.__name__ = fn.__name__
+        return plain
+
+    def decode(data: bytes) -> tuple:
+        try:
+            shapes = plans.get(len(data))
+            if shapes is not None and data[1] == 1:
+                for plan in shapes:
+                    v = plan.values(data)
+                    if v is not None:
+                        build = plan.build
+                        return build(v) if build is not None else fn(data, _Flat(data, v, plan.ops))
+            if len(shapes or ()) >= _SHAPES_MAX or (shapes is None and len(plans) >= _PLANS_MAX):
+                return fn(data)
+            trace = _Trace(data)
+            out = fn(data, lambda d: trace)
+            try:
+                plan = _Plan(trace)
+            except (DecodeError, struct.error):
+                return out
+            plan.compile(fn, trace)
+            plans.setdefault(len(data), []).append(plan)
+            return out
         except DecodeError:
             raise
         except (struct.error, UnicodeDecodeError, IndexError, ValueError) as exc:
@@ -655,15 +877,15 @@ def _frame_unpack(flen: int) -> Callable:
     return s.unpack_from
 
 
-def dec_frame(data: bytes) -> tuple:
+def dec_frame(data: bytes, R: Callable | None = None) -> tuple:  # noqa: ARG001 - one struct already
     flen = _U32(data, 12)[0]
     v = _frame_unpack(flen)(data)
     dlc = v[9]
     return (v[5], v[6], v[7], v[8], dlc, b"" if v[6] else v[10][:dlc])
 
 
-def dec_fd_frame(data: bytes) -> tuple:
-    r = _Rd(data)
+def dec_fd_frame(data: bytes, R: Callable = _Rd) -> tuple:
+    r = R(data)
     r.header()
     cid = r.prim("I", 4)[0]
     ext, err, brs, esi, n = r.prim("B", 1, 5)
@@ -681,40 +903,40 @@ def header_frame_id(data: bytes) -> str:
         raise DecodeError(f"header frame_id: {exc}") from None
 
 
-def dec_joint_state(data: bytes) -> tuple:
-    r = _Rd(data)
+def dec_joint_state(data: bytes, R: Callable = _Rd) -> tuple:
+    r = R(data)
     r.header()
     names = tuple(r.string() for _ in range(r.u32()))
     return (names, r.seq("d", 8), r.seq("d", 8), r.seq("d", 8))
 
 
-def dec_wrench_stamped(data: bytes) -> tuple:
-    r = _Rd(data)
+def dec_wrench_stamped(data: bytes, R: Callable = _Rd) -> tuple:
+    r = R(data)
     r.header()
     return r.prim("d", 8, 6)
 
 
-def dec_gauge_counts(data: bytes) -> tuple:
-    r = _Rd(data)
+def dec_gauge_counts(data: bytes, R: Callable = _Rd) -> tuple:
+    r = R(data)
     r.header()
     return r.seq("i", 4)
 
 
-def dec_controller_state(data: bytes) -> tuple:
-    r = _Rd(data)
+def dec_controller_state(data: bytes, R: Callable = _Rd) -> tuple:
+    r = R(data)
     r.header()
     tick = r.prim("Q", 8)[0]
     return (tick,) + tuple(r.seq("d", 8) for _ in range(10))
 
 
-def dec_loop_timing(data: bytes) -> tuple:
-    r = _Rd(data)
+def dec_loop_timing(data: bytes, R: Callable = _Rd) -> tuple:
+    r = R(data)
     r.header()
     return r.prim("Q", 8) + r.prim("q", 8, 4) + r.prim("I", 4, 2)
 
 
-def dec_sim_truth(data: bytes) -> tuple:
-    r = _Rd(data)
+def dec_sim_truth(data: bytes, R: Callable = _Rd) -> tuple:
+    r = R(data)
     r.header()
     w = r.prim("d", 8, 6)
     pos, vel, eff = r.seq("d", 8), r.seq("d", 8), r.seq("d", 8)
@@ -723,22 +945,22 @@ def dec_sim_truth(data: bytes) -> tuple:
     return (w, pos, vel, eff, surface, contact)
 
 
-def dec_wrench_reference(data: bytes) -> tuple:
-    r = _Rd(data)
+def dec_wrench_reference(data: bytes, R: Callable = _Rd) -> tuple:
+    r = R(data)
     r.header()
     label = r.string()
     return (label, r.prim("d", 8, 6))
 
 
-def dec_log(data: bytes) -> tuple:
-    r = _Rd(data)
+def dec_log(data: bytes, R: Callable = _Rd) -> tuple:
+    r = R(data)
     r.p += 8
     level = r.prim("B", 1)[0]
     return (level, r.string(), r.string())
 
 
-def dec_diagnostic_array(data: bytes) -> tuple:
-    r = _Rd(data)
+def dec_diagnostic_array(data: bytes, R: Callable = _Rd) -> tuple:
+    r = R(data)
     r.header()
     out = []
     for _ in range(r.u32()):
@@ -765,7 +987,7 @@ ENCODERS: dict[str, Callable[[str], Encoder]] = {
 """ROS 2 type -> encoder factory (takes the header's frame_id)."""
 
 DECODERS: dict[str, Decoder] = {
-    "can_msgs/msg/Frame": _safe(dec_frame),
+    "can_msgs/msg/Frame": _safe(dec_frame, compiled=False),
     "hil_msgs/msg/CanFdFrame": _safe(dec_fd_frame),
     "sensor_msgs/msg/JointState": _safe(dec_joint_state),
     "geometry_msgs/msg/WrenchStamped": _safe(dec_wrench_stamped),

@@ -194,3 +194,67 @@ def test_decoders_reject_garbage_with_decode_error():
     with pytest.raises(ros2.DecodeError):
         ros2.DECODERS["sensor_msgs/msg/JointState"](good[:-3])
     assert not math.isnan(ros2.DECODERS["sensor_msgs/msg/JointState"](good)[1][0])
+
+
+# -- compiled plans (one struct per message shape) give the plain decoders' tuples -----------------
+
+_PLAIN = {"sensor_msgs/msg/JointState": ros2.dec_joint_state, "hil_msgs/msg/ControllerState": ros2.dec_controller_state,
+          "hil_msgs/msg/SimTruth": ros2.dec_sim_truth, "diagnostic_msgs/msg/DiagnosticArray": ros2.dec_diagnostic_array,
+          "rcl_interfaces/msg/Log": ros2.dec_log, "hil_msgs/msg/CanFdFrame": ros2.dec_fd_frame}
+
+
+def _fresh(type_name):
+    """A decoder with no plans yet (the module's own ones keep theirs)."""
+    return ros2._safe(_PLAIN[type_name])
+
+
+@settings(max_examples=40, deadline=None)
+@given(fid=frame_ids, shapes=st.lists(st.tuples(st.lists(st.text(max_size=3), max_size=3).map(tuple),
+                                                fvec, fvec, fvec), min_size=1, max_size=6))
+def test_joint_state_plans_decode_every_shape_as_the_plain_decoder(fid, shapes):
+    dec = _fresh("sensor_msgs/msg/JointState")
+    enc = ros2.enc_joint_state(fid)
+    for payload in shapes * 2:               # each shape twice: the second one takes the plan
+        raw = enc(T, payload)
+        assert dec(raw) == ros2.dec_joint_state(raw) == payload
+
+
+def test_same_length_other_counts_is_not_read_with_the_wrong_plan():
+    dec = _fresh("sensor_msgs/msg/JointState")
+    enc = ros2.enc_joint_state("")
+    states, commands = (("q1", "q2"), (0.3, 0.7), (), ()), (("q1", "q2"), (), (), (0.4, 0.6))
+    a, b = enc(T, states), enc(T, commands)
+    assert len(a) == len(b)
+    for _ in range(3):
+        assert dec(a) == states and dec(b) == commands
+
+
+@settings(max_examples=40, deadline=None)
+@given(fid=frame_ids, tick=st.integers(0, 2**63), seqs=st.lists(fvec, min_size=10, max_size=10))
+def test_controller_state_plan_gives_the_plain_tuple(fid, tick, seqs):
+    dec = _fresh("hil_msgs/msg/ControllerState")
+    payload = (tick, *seqs)
+    raw = ros2.enc_controller_state(fid)(T, payload)
+    assert dec(raw) == dec(raw) == ros2.dec_controller_state(raw) == payload
+
+
+def test_computing_decoders_fall_back_to_the_flat_reader_with_the_same_result():
+    dec = _fresh("hil_msgs/msg/CanFdFrame")       # bool() and bytes() of its values: no builder
+    payload = (0x123, False, False, True, False, bytes(range(12)))
+    raw = ros2.enc_fd_frame("can0")(T, payload)
+    assert dec(raw) == dec(raw) == payload
+    diag = _fresh("diagnostic_msgs/msg/DiagnosticArray")
+    d = ((0, "e2e", "ok", "can0", (("lost", "0"), ("corrupt", "1"))),)
+    raw = ros2.enc_diagnostic_array("")(T, d)
+    assert diag(raw) == diag(raw) == d
+
+
+def test_a_corrupt_count_is_an_error_with_a_plan_too():
+    dec = _fresh("hil_msgs/msg/ControllerState")
+    raw = bytearray(ros2.enc_controller_state("C")(T, (7,) + ((1.0, 0.0),) * 10))
+    dec(bytes(raw))                                 # the plan of this shape
+    raw[28] = 0xFF                                  # the first sequence's count: far beyond the data
+    with pytest.raises(ros2.DecodeError):
+        dec(bytes(raw))
+    with pytest.raises(ros2.DecodeError):
+        ros2.DECODERS["hil_msgs/msg/ControllerState"](bytes(raw))
