@@ -224,12 +224,115 @@ class LogReader:
         self._data_crc = 0
         self._event_drops = 0
         self._event_cids: set[int] = set()
+        self._collecting: dict[str, list] | None = None
+        self._slots: dict[int, Any] = {}
+        self.group_types: dict[str, tuple[str, str]] = {}
 
     def __iter__(self) -> Iterator[LogMessage]:
         return self._scan(skip_chunks=False)
 
     def messages(self) -> Iterator[LogMessage]:
         return self._scan(skip_chunks=False)
+
+    def collect(self) -> dict[str, list[tuple[int, Any]]]:
+        """Every readable message, grouped by topic key (or topic name for a foreign topic), in file
+        order: ``{key: [(log_time, payload), ...]}``; ``report`` and the rest as iterating fills
+        them.  The bulk path of ``hil replay`` (no ``LogMessage`` per message); ``group_types``
+        gives each key's (msg_type, topic)."""
+        groups: dict[str, list] = {}
+        self._collecting = groups
+        self._slots = {}
+        self.group_types = {}
+        try:
+            for m in self._scan(skip_chunks=False):   # messages outside chunks (rare) come here
+                k = m.key or m.topic
+                groups.setdefault(k, []).append((m.log_time, m.data))
+                self.group_types[k] = (m.msg_type, m.topic)
+        finally:
+            self._collecting = None
+        for k in [k for k, v in groups.items() if not v]:   # a channel whose every message was undecodable
+            del groups[k]
+            self.group_types.pop(k, None)
+        return groups
+
+    def _slot(self, cid: int) -> Any:
+        """(list, decoder, is_event) of a channel for ``collect``; None: not wanted; False: no channel."""
+        ch = self.channels.get(cid)
+        if ch is None:
+            return False
+        if not self._wanted[cid]:
+            slot = None
+        else:
+            k = ch.key or ch.topic
+            slot = (self._collecting.setdefault(k, []), self._decoders[cid], cid in self._event_cids)
+            self.group_types[k] = (ch.msg_type, ch.topic)
+        self._slots[cid] = slot
+        return slot
+
+    def _collect_chunk(self, records: bytes) -> None:
+        """``_inner`` for ``collect``: each message appended to its key's list, decoded."""
+        p = 0
+        n = len(records)
+        unpack_msg = _MSG.unpack_from
+        unpack_rec = _REC.unpack_from
+        rep = self.report
+        slots = self._slots
+        data_off = _DATA
+        count = 0
+        tmin = tmax = None
+        try:
+            while p + 9 <= n:
+                op, length = unpack_rec(records, p)
+                end = p + 9 + length
+                if end > n:
+                    raise FormatError("record runs past the end of its chunk")
+                if op == 5:  # Opcode.MESSAGE
+                    if length < 22:
+                        raise FormatError("message record shorter than its header")
+                    _, _, cid, _seq, t, _pub = unpack_msg(records, p)
+                    slot = slots.get(cid, False)
+                    if slot is False:
+                        slot = self._slot(cid)
+                        if slot is False:
+                            rep.orphans += 1
+                            p = end
+                            continue
+                    if slot is not None:
+                        out, dec, is_event = slot
+                        data = records[p + data_off:end]
+                        if dec is not None:
+                            try:
+                                data = dec(data)
+                            except ros2.DecodeError:
+                                rep.undecodable += 1
+                                p = end
+                                continue
+                            if is_event:
+                                self._recorder_event(data)
+                        out.append((t, data))
+                        count += 1
+                        if tmin is None:
+                            tmin = tmax = t
+                        elif t < tmin:
+                            tmin = t
+                        elif t > tmax:
+                            tmax = t
+                elif op == _OP_SCHEMA:
+                    self._on_schema(memoryview(records)[p + 9:end])
+                elif op == _OP_CHANNEL:
+                    self._on_channel(memoryview(records)[p + 9:end])
+                elif op >= fmt.PRIVATE_MIN or op > _OP_DATA_END:
+                    rep.unknown_records += 1
+                p = end
+            if p != n:
+                raise FormatError("trailing bytes at the end of a chunk")
+        finally:
+            rep.messages += count
+            if tmin is not None:
+                if rep.first_time is None or tmin < rep.first_time:
+                    rep.first_time = tmin
+                if rep.last_time is None or tmax > rep.last_time:
+                    rep.last_time = tmax
 
     def scan_info(self) -> "LogReader":
         """Read only metadata, attachments, schemas and channels.
@@ -264,6 +367,7 @@ class LogReader:
             self.report.problems.append(f"schema {sid} of {topic} lost: typed {msg_type} from the channel's key")
         key = known.key if known is not None and known.msg_type == msg_type and known.topic == topic else None
         self.channels[cid] = ChannelInfo(cid, topic, msg_type, enc, meta, key)
+        self._slots.pop(cid, None)
         dec = ros2.DECODERS.get(msg_type) if (self.decode and enc == "cdr") else None
         self._decoders[cid] = dec
         if key == "events":
@@ -475,7 +579,10 @@ class LogReader:
                             records = self._chunk_records(body)
                         finally:
                             body.release()
-                        yield from self._inner(records, count_only)
+                        if self._collecting is not None and not count_only:
+                            self._collect_chunk(records)
+                        else:
+                            yield from self._inner(records, count_only)
                 elif op == _OP_MESSAGE:
                     if end < pos + _DATA:
                         raise FormatError("message record shorter than its header")

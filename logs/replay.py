@@ -103,14 +103,9 @@ class Replay:
 
 def load(path: str | os.PathLike, topics: Iterable[str] | None = None, hooks: ReplayHooks | None = None) -> Replay:
     r = LogReader(path, topics=topics)
-    msgs: dict[str, list[tuple[int, Any]]] = {}
-    types: dict[str, str] = {}
-    names: dict[str, str] = {}
-    for m in r:
-        k = m.key or m.topic
-        msgs.setdefault(k, []).append((m.log_time, m.data))
-        types[k] = m.msg_type
-        names[k] = m.topic
+    msgs = r.collect()
+    types = {k: ty for k, (ty, _) in r.group_types.items()}
+    names = {k: topic for k, (_, topic) in r.group_types.items()}
     rep = Replay(os.fspath(path), r.report, r.metadata, r.attachments, msgs, types, names,
                  t0_ns=r.report.first_time or 0)
     rep.hooks = hooks or ReplayHooks()
@@ -139,7 +134,10 @@ def _experiment(rep: Replay) -> tuple[Any, str | None]:
 def _stack(rows: list, n: int | None = None) -> np.ndarray:
     if not rows:
         return np.zeros((0, n or 0))
-    width = max(len(r) for r in rows)
+    lengths = set(map(len, rows))
+    if len(lengths) == 1:     # the usual case: one width, a rectangular array at once
+        return np.array(rows, dtype=float).reshape(len(rows), lengths.pop())
+    width = max(lengths)
     out = np.full((len(rows), width), np.nan)
     for i, r in enumerate(rows):
         out[i, :len(r)] = r

@@ -310,3 +310,33 @@ def test_entry_point_lines_resolve_and_can_player_plays_an_mcap(tmp_path):
                           str(p)], env=env, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.count("ID: ") == 11 or out.stdout.count("Timestamp") == 11, out.stdout
+
+
+def _grouped_by_iteration(reader):
+    out = {}
+    for m in reader:
+        out.setdefault(m.key or m.topic, []).append((m.log_time, m.data))
+    return out
+
+
+def test_collect_is_iteration_grouped_with_the_same_report_on_damaged_files(recorded, tmp_path):
+    """collect() (the bulk path of hil replay) against iterating: cut, damaged, garbled, filtered."""
+    path, data, full, extents = recorded
+    rng = random.Random(7)
+    p = tmp_path / "x.mcap"
+    variants = [data, data[:len(data) // 2], data[:extents[5][0] + 30]]
+    for _ in range(12):
+        d = bytearray(data)
+        for _ in range(rng.randint(1, 4)):
+            i = rng.randrange(len(d))
+            d[i:i + 20] = bytes(rng.randrange(256) for _ in range(20))
+        variants.append(bytes(d[:rng.randint(len(d) // 2, len(d))]))
+    for v in variants:
+        p.write_bytes(v)
+        for topics in (None, ["timing"]):
+            a, b = LogReader(p, topics=topics), LogReader(p, topics=topics)
+            grouped = a.collect()
+            assert grouped == _grouped_by_iteration(b)
+            assert a.report == b.report
+            assert all(grouped.values())                  # no empty group
+            assert set(a.group_types) == set(grouped)
