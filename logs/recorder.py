@@ -559,7 +559,9 @@ class Recorder:
 
     def _write_deferred(self, tag: _Deferred, t_ns: int, raw: Any) -> None:
         try:
-            items = tuple(tag.expand(t_ns, raw))
+            items = tag.expand(t_ns, raw)
+            if items.__class__ is not tuple:
+                items = tuple(items)
         except Exception as exc:  # a bad row must not kill the recording
             self.encode_errors += len(tag.keys)
             if not self.threaded:
@@ -570,12 +572,17 @@ class Recorder:
                 self._write_event(t_ns, ros2.ERROR, f"cannot expand {name} entry (first of possibly many): {exc}")
             return
         # _write_one and _emit inlined: this is most of what a lockstep run records
+        if self._sinks:
+            for key, t, payload in items:
+                self._write_one(key, t, payload)
+            return
         channels = self._channels
         f = self._file
         add = f.add_message if f is not None else None
+        written = 0
         for key, t, payload in items:
             ch = channels.get(key)
-            if ch is None or self._sinks or key == "diagnostics":
+            if ch is None or key == "diagnostics":
                 self._write_one(key, t, payload)
                 continue
             try:
@@ -586,7 +593,8 @@ class Recorder:
             if add is not None:
                 add(ch.cid, ch.seq, t, data)
             ch.seq += 1
-            self.written += 1
+            written += 1
+        self.written += written
 
     def _write_event(self, t_ns: int, level: int, msg: str) -> None:
         ch = self._channels.get("events") or self._channel("events")
