@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from hybrid_hil.hil import scenarios as F  # noqa: E402
-from tests.hil import test_process_faults as P  # noqa: E402
+from hybrid_hil.hil import process_scenarios as P  # noqa: E402
 
 
 def _row(scenario: str, det, outcome: str, lost: str) -> dict:
