@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import io
 import mmap
+import operator
 import os
 import struct
 import zlib
@@ -253,6 +254,14 @@ class LogReader:
         for k in [k for k, v in groups.items() if not v]:   # a channel whose every message was undecodable
             del groups[k]
             self.group_types.pop(k, None)
+        rep = self.report
+        first = operator.itemgetter(0)
+        for v in groups.values():
+            lo, hi = min(map(first, v)), max(map(first, v))
+            if rep.first_time is None or lo < rep.first_time:
+                rep.first_time = lo
+            if rep.last_time is None or hi > rep.last_time:
+                rep.last_time = hi
         return groups
 
     def _slot(self, cid: int) -> Any:
@@ -279,7 +288,6 @@ class LogReader:
         slots = self._slots
         data_off = _DATA
         count = 0
-        tmin = tmax = None
         try:
             while p + 9 <= n:
                 op, length = unpack_rec(records, p)
@@ -311,12 +319,6 @@ class LogReader:
                                 self._recorder_event(data)
                         out.append((t, data))
                         count += 1
-                        if tmin is None:
-                            tmin = tmax = t
-                        elif t < tmin:
-                            tmin = t
-                        elif t > tmax:
-                            tmax = t
                 elif op == _OP_SCHEMA:
                     self._on_schema(memoryview(records)[p + 9:end])
                 elif op == _OP_CHANNEL:
@@ -327,12 +329,7 @@ class LogReader:
             if p != n:
                 raise FormatError("trailing bytes at the end of a chunk")
         finally:
-            rep.messages += count
-            if tmin is not None:
-                if rep.first_time is None or tmin < rep.first_time:
-                    rep.first_time = tmin
-                if rep.last_time is None or tmax > rep.last_time:
-                    rep.last_time = tmax
+            rep.messages += count     # first_time / last_time: collect() folds them in at the end
 
     def scan_info(self) -> "LogReader":
         """Read only metadata, attachments, schemas and channels.
