@@ -150,7 +150,7 @@ def test_a_running_hil_run_serves_the_recording_live(tmp_path):
         # lockstep (the default): the run's outcome does not hang on this loaded host's scheduling; the
         # client connects while the rig calibrates, before the loop's first message
         [sys.executable, "-m", "hybrid_hil.hil.cli", "run", "fig7", "--live", "0",
-         "--duration", "2", "--quiet", "--json", "--out", str(out)],
+         "--duration", "4", "--quiet", "--json", "--out", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         lines = _stderr_lines(proc)
