@@ -20,6 +20,7 @@ type's own definition, then for each dependency a line of 80 '=' and
 """
 from __future__ import annotations
 
+import inspect
 import operator
 import struct
 from functools import lru_cache
@@ -830,7 +831,8 @@ def _safe(fn: Callable[..., tuple], compiled: bool = True) -> Decoder:
         except (struct.error, UnicodeDecodeError, IndexError, ValueError) as exc:
             raise DecodeError(f"{fn.__name__}: {exc}") from None
 
-    if not compiled:
+    # a plan replays the decoder over its own reader: only for decoders that take one (``R``)
+    if not compiled or "R" not in inspect.signature(fn).parameters:
         plain.__name__ = fn.__name__
         return plain
 

@@ -70,6 +70,8 @@ def cycle_recorder(recorder, names: tuple[str, ...], selection: tuple[float, ...
         row = (q, tau, f_h, counts, tick, x_d, f_d, x_c, f_c, x_err, f_err, tau_p, tau_f,
                period_ns, lateness_ns, compute_ns, sync_to_cmd_ns, missed)
 
+    ``f_h`` the sensed planar wrench (fx, fy) or (fx, fy, mz) (a 3-joint arm's moment goes to mz).
+
     ``names`` the joint names, ``selection`` the diagonal of S (eq 15) for the controller state's
     x_e = (I-S) x_err and f_e = S f_err, both computed on the recorder thread."""
     sel = tuple(selection)
@@ -80,7 +82,7 @@ def cycle_recorder(recorder, names: tuple[str, ...], selection: tuple[float, ...
          period_ns, lateness_ns, compute_ns, latency_ns, missed) = row
         return (("joint_states", ts, (names, q, (), ())),
                 ("joint_commands", ts, (names, (), (), tau)),
-                ("wrench", ts, (f_h[0], f_h[1], 0.0, 0.0, 0.0, 0.0)),
+                ("wrench", ts, (f_h[0], f_h[1], 0.0, 0.0, 0.0, f_h[2] if len(f_h) > 2 else 0.0)),
                 ("gauges", ts, counts),
                 ("controller", ts, (tick, sel, x_d, f_d, x_c, f_c,
                                     tuple((1 - s) * e for s, e in zip(sel, x_err)),

@@ -258,3 +258,10 @@ def test_a_corrupt_count_is_an_error_with_a_plan_too():
         dec(bytes(raw))
     with pytest.raises(ros2.DecodeError):
         ros2.DECODERS["hil_msgs/msg/ControllerState"](bytes(raw))
+
+
+def test_a_decoder_without_a_reader_argument_is_wrapped_plainly():
+    def dec_other(data):        # a decoder written the plain way (no R): never given a plan
+        return (len(data),)
+    dec = ros2._safe(dec_other)
+    assert dec(b"\x00\x01\x00\x00abc") == dec(b"\x00\x01\x00\x00abc") == (7,)
