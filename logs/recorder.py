@@ -178,8 +178,9 @@ class Recorder:
     ``threaded=False`` encodes and writes inside ``put`` (tests, python-can's
     logger).  ``queue_size`` is in queue entries (one per ``put``, one per
     ``deferred`` entry, which may hold several messages): the default holds
-    ~5 s of a 1 kHz run (the loop's cycle row, the frames, the truth: ~8 a cycle).  ``backpressure=True``: a full queue makes
-    ``put`` wait for the writer instead of dropping (for simulated clocks).
+    ~8 s of a 1 kHz run (the loop's cycle row, the frames, the truth: ~8 entries
+    a cycle).  ``backpressure=True``: a full queue makes ``put`` (and a
+    deferred producer) wait for the writer instead of dropping (for simulated clocks).
     ``on_error(msg)`` is called once, on the writer thread, when the
     recording stops for good (default: a warning on stderr).
     """
@@ -409,7 +410,8 @@ class Recorder:
         else:
             self._drop(key, t_ns)
 
-    def deferred(self, keys: tuple[str, ...] | list[str], expand: Callable[[int, Any], Any]) -> Callable[[int, Any], None]:
+    def deferred(self, keys: tuple[str, ...] | list[str],
+                 expand: Callable[[int, Any], Any]) -> Callable[[int, Any], None]:
         """A cheaper producer: ``put(t_ns, raw)`` queues ``raw`` as it is, one queue entry, and the
         writer thread turns it into messages with ``expand(t_ns, raw)`` -> an iterable of
         ``(key, t_ns, payload)`` (each key one of ``keys``, in the order to record).
@@ -580,21 +582,23 @@ class Recorder:
         f = self._file
         add = f.add_message if f is not None else None
         written = 0
-        for key, t, payload in items:
-            ch = channels.get(key)
-            if ch is None or key == "diagnostics":
-                self._write_one(key, t, payload)
-                continue
-            try:
-                data = ch.encode(t, payload)
-            except Exception:
-                self._write_one(key, t, payload)   # the same error path (counted, an event)
-                continue
-            if add is not None:
-                add(ch.cid, ch.seq, t, data)
-            ch.seq += 1
-            written += 1
-        self.written += written
+        try:
+            for key, t, payload in items:
+                ch = channels.get(key)
+                if ch is None or key == "diagnostics":
+                    self._write_one(key, t, payload)
+                    continue
+                try:
+                    data = ch.encode(t, payload)
+                except Exception:
+                    self._write_one(key, t, payload)   # the same error path (counted, an event)
+                    continue
+                if add is not None:
+                    add(ch.cid, ch.seq, t, data)
+                ch.seq += 1
+                written += 1
+        finally:   # a write that fails (disk full) stops the recording: what was written is counted
+            self.written += written
 
     def _write_event(self, t_ns: int, level: int, msg: str) -> None:
         ch = self._channels.get("events") or self._channel("events")
