@@ -5,7 +5,8 @@ merged with an experiment's ``controller:`` overrides.  Each value is validated 
 defined; the servo rate is the experiment's (``Experiment.controller_params`` fills ``rate_hz``),
 the controller's picture of the rig is ``model`` (params.RigModel), and ``stages`` is the ordered
 mapping name -> stage parameters that a preset composes on top of the law (``paper``: none).
-A new stage kind: its class in stages.py (or a module of its own) and a line in ``_registry``.
+A new stage kind: its class in stages.py (or a module of its own: stages_adaptive.py) and a line in
+``STAGE_KINDS``.
 """
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ from hybrid_hil.hil.control.params import (ConstraintFrame, ForceGains, Position
                                            check_vec)
 from hybrid_hil.hil.control.stages import (AntiWindup, Damping, ForceFilter, FrictionFF, GainSet, Governor, Hold,
                                            InertiaFF, Prefilter, Stage, StageParams, VelocityFilter, Washout)
+from hybrid_hil.hil.control.stages_adaptive import ContactStiffness
 
 
 @dataclass(frozen=True)
@@ -80,7 +82,8 @@ class ControllerParams:
 STAGE_KINDS: dict[str, type[Stage]] = {
     "force_filter": ForceFilter, "velocity_filter": VelocityFilter, "gain_set": GainSet, "governor": Governor,
     "hold": Hold, "damping": Damping, "washout": Washout, "inertia_ff": InertiaFF, "friction_ff": FrictionFF,
-    "anti_windup": AntiWindup, "prefilter": Prefilter, "observer": ContactObserver}
+    "anti_windup": AntiWindup, "prefilter": Prefilter, "observer": ContactObserver,
+    "stiffness": ContactStiffness}
 """kind -> stage class: every stage a preset can name."""
 
 

@@ -28,6 +28,10 @@ stages:
              reference_gate: 0.5, gate_hold_s: 0.3}
   hold: {min_rate_hz: 600.0, kp: [1.0, 1.0], ki: [40.0, 40.0], cutoff_hz: 15.0, error_band: 0.6,
          velocity_band: 0.002, release_s: 0.02}
+  # >= 600 Hz: the contact stiffness along S estimated online from the sensed force and the hand
+  # position (frozen while the surface moves, prior: controller.model); 15b's Kfp scaled down on a
+  # surface stiffer than the model (hil/control/stages_adaptive.py)
+  stiffness: {min_rate_hz: 600.0, deadband: 0.2, exponent: 2.0, min_scale: 0.3}
   damping: {min_rate_hz: 600.0, gain: [3000.0, 0.0], crossover_hz: 10.0}
   # 180-600 Hz: damping along S on the encoder velocity through a washout
   washout: {min_rate_hz: 180.0, max_rate_hz: 600.0, gain: [300.0, 0.0], washout_hz: 2.0}
