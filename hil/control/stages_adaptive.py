@@ -143,9 +143,11 @@ class ContactStiffness(Stage):
         for j in self._idx:
             f = f_c[j]
             x = x_c[j]
-            if (vs is not None and not -p.speed_gate < vs[j] < p.speed_gate) or -p.min_force < f < p.min_force:
+            moving = vs is not None and not -p.speed_gate < vs[j] < p.speed_gate
+            if moving or -p.min_force < f < p.min_force:
                 # the surface moves (or no contact): restart the band-pass from here, hold the sums
-                self._gate[j] = self._hold_n
+                if moving:
+                    self._gate[j] = self._hold_n
                 hf[j], hx[j] = f, x
                 f1[j] = f2[j] = x1[j] = x2[j] = 0.0
             elif self._gate[j]:
