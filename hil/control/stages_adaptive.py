@@ -16,7 +16,9 @@ at ``lowpass_hz`` take out the sensor noise and the wrist-hand mode of eq 18, wh
 K), and K is estimated as sqrt(S_ff / S_xx) over an exponentially forgetting window of
 ``memory_s`` (the geometric-mean regression: both signals carry noise, the 1 um encoder quantum
 and the gauge noise; the least-squares slope of either on the other is biased towards its own
-noise).  While the surface moves (the surface-velocity estimate ``c.v_s`` of the damping stage
+noise), only while the two are correlated (``min_correlation``: a spring, not a bounce or the
+hand mode ringing) and bounded by the model's wrist stiffness Kw (the series stiffness of the
+wrist and any surface is below it).  While the surface moves (the surface-velocity estimate ``c.v_s`` of the damping stage
 beyond ``speed_gate``; Fig 8's table) dF = K (dx - dx_surface) does not give K, and the estimate
 is frozen; it is frozen too out of contact (F below ``min_force``) and until the band-passed
 position has moved ``min_motion`` RMS (the estimate stays at the prior: the nominal gains).
@@ -55,8 +57,12 @@ class StiffnessParams(StageParams):
     """The estimate stays frozen this long after the surface-velocity estimate is back inside the gate, s."""
     min_force: float = 0.5
     """|F| along the DOF, N, below which (out of contact, the approach) the estimate is frozen."""
+    min_correlation: float = 0.9
+    """The estimate moves only while the band-passed force and position are this correlated (a
+    spring: 1; a bounce, the hand mode ringing, noise: less)."""
     min_ratio: float = 0.3
-    """The estimate stays in [min_ratio, max_ratio] x the model's contact stiffness."""
+    """The estimate stays in [min_ratio, max_ratio] x the model's contact stiffness, and below the
+    model's wrist stiffness Kw (the series stiffness of the wrist and any surface is below Kw)."""
     max_ratio: float = 4.0
     deadband: float = 0.2
     """Kfp keeps its value while K <= (1 + deadband) K0."""
@@ -69,6 +75,9 @@ class StiffnessParams(StageParams):
         super().__post_init__()
         check_pos(self, "highpass_hz", "lowpass_hz", "memory_s", "min_motion", "speed_gate", "min_force",
                   "min_ratio", "max_ratio", "min_scale")
+        check_pos(self, "min_correlation", zero_ok=True)
+        if self.min_correlation > 1.0:
+            raise ValueError(f"min_correlation: must be <= 1, got {self.min_correlation!r}")
         check_pos(self, "deadband", "exponent", "gate_hold_s", zero_ok=True)
         if self.highpass_hz >= self.lowpass_hz:
             raise ValueError(f"lowpass_hz: must be above highpass_hz ({self.highpass_hz!r}), got {self.lowpass_hz!r}")
@@ -92,7 +101,9 @@ class ContactStiffness(Stage):
         super().__init__(*a)
         p, dt, n = self.p, self.dt, self.n
         self.k0 = float(self.model.contact_stiffness)
-        self._kmin, self._kmax = p.min_ratio * self.k0, p.max_ratio * self.k0
+        self._kmin = p.min_ratio * self.k0
+        self._kmax = min(p.max_ratio * self.k0, float(self.model.wrist_stiffness))
+        self._r2 = p.min_correlation * p.min_correlation
         self._kref = (1.0 + p.deadband) * self.k0
         self._ah = 1.0 - math.exp(-2.0 * math.pi * p.highpass_hz * dt)
         self._al = 1.0 - math.exp(-2.0 * math.pi * p.lowpass_hz * dt)
@@ -164,7 +175,7 @@ class ContactStiffness(Stage):
                 sff[j] = lam * sff[j] + fb * fb
                 sxx[j] = lam * sxx[j] + xb * xb
                 sfx[j] = lam * sfx[j] + fb * xb
-                if sxx[j] > self._sxx_min and sfx[j] > 0.0:
+                if sxx[j] > self._sxx_min and sfx[j] > 0.0 and sfx[j] * sfx[j] >= self._r2 * sff[j] * sxx[j]:
                     est = math.sqrt(sff[j] / sxx[j])
                     k[j] = self._kmin if est < self._kmin else (self._kmax if est > self._kmax else est)
                     self.excited[j] = True
@@ -181,3 +192,107 @@ class ContactStiffness(Stage):
             for i in range(self.n):
                 out[i] = kfp[i] * s
             c.kfp = out
+
+
+# ------------------------------------------------------------------------------ damping_adaptive
+
+@dataclass(frozen=True)
+class AdaptiveDampingParams(StageParams):
+    gain: tuple[float, ...] = (3000.0, 0.0)
+    """Damping along each TASK DOF of {C} (used along force DOFs only), N*s/m."""
+    crossover_hz: float = 10.0
+    """Low-pass (2nd-order Butterworth) of the surface-velocity estimate, Hz."""
+    velocity_average: int = 1
+    """The hand velocity the damping acts on: the mean of this many finite-difference samples
+    (1: the raw one; 2: the central difference, a zero at the Nyquist rate)."""
+    stiffness_stage: str = "stiffness"
+    """The stage whose estimate gives K_contact for the surface-velocity estimate ('' or absent:
+    the rig model's)."""
+    average_from_scale: float = 0.0
+    """Scheduling of the averaging on that stage's Kfp scale s (0: the average always): the
+    velocity is v_raw + a (v_avg - v_raw), a = clamp((1 - s) / (1 - average_from_scale), 0, 1),
+    i.e. the raw velocity on a surface as stiff as the model (where the averaging's half-sample
+    lag costs the contact mode its damping) and the average from a scale of average_from_scale down."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        from hybrid_hil.hil.control.params import check_vec
+        check_vec("gain", self.gain, nonneg=True)
+        check_pos(self, "crossover_hz", zero_ok=True)
+        if isinstance(self.velocity_average, bool) or self.velocity_average not in (1, 2, 3, 4):
+            raise ValueError(f"velocity_average: must be 1 to 4, got {self.velocity_average!r}")
+        check_pos(self, "average_from_scale", zero_ok=True)
+        if self.average_from_scale >= 1.0:
+            raise ValueError(f"average_from_scale: must be < 1, got {self.average_from_scale!r}")
+
+    def check(self, n: int, model) -> None:
+        if len(self.gain) != n:
+            raise ValueError(f"gain: needs {n} values (one per DOF), got {len(self.gain)}")
+
+
+class AdaptiveDamping(Stage):
+    """The damping stage's law, f_ff -= S D (v_avg - LPF(v_s)), v_s = v - (dF/dt) / K, with K the
+    stiffness stage's online estimate (the model's where there is none), and v_avg the mean of
+    the last ``velocity_average`` finite-difference velocities: the encoder's 1 um quantum makes
+    the raw velocity chatter at up to the Nyquist rate (+/- 1 mm/s at 1 kHz, +/- 3 N through
+    D = 3000 N s/m), right where a stiff surface puts the undamped hand mode (~400 Hz at Kr 3e6).
+    Sets ``c.v_s``."""
+
+    Params = AdaptiveDampingParams
+
+    def __init__(self, *a) -> None:
+        from hybrid_hil.hil.control.stages import lowpass
+        super().__init__(*a)
+        n = self.n
+        self._kfd = [0.0] * n
+        self._flt = [lowpass(self.p.crossover_hz, self.rate_hz) for _ in range(n)]
+        self._k_model = float(self.model.contact_stiffness)
+        self._est = None
+        self._m = self.p.velocity_average
+        self._hist = [[0.0] * n for _ in range(self._m)]
+        self._pos = 0
+        self._fp = [0.0] * n
+        self._vs = [0.0] * n
+        self._ff = [0.0] * n
+
+    def bind(self, law) -> None:
+        super().bind(law)
+        self._kfd = [k * s for k, s in zip(self.p.gain, law.s)]
+        est = law.stages.get(self.p.stiffness_stage) if self.p.stiffness_stage else None
+        self._est = est if isinstance(est, ContactStiffness) else None
+
+    def reset(self, c) -> None:
+        for j in range(self.n):
+            self._fp[j] = float(c.f_c[j])
+            self._vs[j] = 0.0
+            for h in self._hist:
+                h[j] = 0.0
+        for flt in self._flt:
+            flt.seed(0.0)
+
+    def task_force(self, c) -> None:
+        n = self.n
+        vel, f, fp, kfd = c.vel, c.f, self._fp, self._kfd
+        est = self._est
+        k = est.k if est is not None else None
+        inv_dt = 1.0 / self.dt
+        h = self._hist[self._pos]
+        self._pos = (self._pos + 1) % self._m
+        vs, ff_in, ff = self._vs, c.f_ff, self._ff
+        inv_m = 1.0 / self._m
+        a = 1.0
+        if est is not None and self.p.average_from_scale > 0.0:
+            a = (1.0 - est.scale) / (1.0 - self.p.average_from_scale)
+            a = 0.0 if a < 0.0 else (1.0 if a > 1.0 else a)
+        for j in range(n):
+            h[j] = vel[j]
+            kc = k[j] if k is not None else self._k_model
+            vs[j] = self._flt[j](vel[j] - (f[j] - fp[j]) * inv_dt / kc)
+            va = 0.0
+            for hh in self._hist:
+                va += hh[j]
+            va = vel[j] + a * (va * inv_m - vel[j])
+            ff[j] = ff_in[j] - kfd[j] * (va - vs[j])
+            fp[j] = f[j]
+        c.f_ff = ff
+        c.v_s = vs

@@ -39,13 +39,13 @@ def step(c, fx=0.0, f_d=0.0, x_d=(0.0, 0.3), xd=(0.0, 0.0), q=Q):
 def test_paper_preset_is_the_law_alone_and_default_lists_its_stages_in_order():
     p = presets()
     assert p["paper"].stages == {}
-    assert list(p["default"].stages) == ["force_filter", "velocity_filter", "gain_set", "observer", "governor", "hold",
-                                         "stiffness", "damping", "washout", "washout_slow", "inertia_ff", "friction_ff",
+    assert list(p["default"].stages) == ["force_filter", "velocity_filter", "gain_set", "observer", "governor", "stiffness",
+                                         "hold", "damping", "washout", "washout_slow", "inertia_ff", "friction_ff",
                                          "anti_windup"]
     assert not p["default"].stages["governor"].enabled
     assert not p["default"].stages["observer"].enabled
     # each stage in its servo-rate band; a filter is left out where it could not act (>= 0.45 x rate)
-    assert list(make_controller("default").stages) == ["force_filter", "hold", "stiffness", "damping", "inertia_ff",
+    assert list(make_controller("default").stages) == ["force_filter", "stiffness", "hold", "damping", "inertia_ff",
                                                        "friction_ff", "anti_windup"]
     assert list(make_controller("default", rate_hz=250.0).stages) == [
         "force_filter", "gain_set", "washout", "inertia_ff", "friction_ff", "anti_windup"]

@@ -72,16 +72,16 @@ def test_without_motion_along_s_the_estimate_stays_at_the_prior():
 def test_kfp_is_scaled_down_on_a_stiffer_surface_and_never_raised_on_a_softer_one():
     law = law_with(deadband=0.2, exponent=1.0, min_scale=0.3)
     st = law.stages["stiffness"]
-    c = drive(st, 2.5 * st.k0, fresh=True)
-    expect = 1.2 / 2.5
+    c = drive(st, 1.6 * st.k0, fresh=True)
+    expect = 1.2 / 1.6
     assert st.scale == pytest.approx(expect, rel=0.05)
     assert c.kfp == pytest.approx([3.0 * st.scale, 3.0 * st.scale])
     assert law.kfp == [3.0, 3.0]                    # the law's own gains untouched
     c = drive(st, 0.5 * st.k0, fresh=True)
     assert st.scale == 1.0 and c.kfp == [3.0, 3.0]
-    c = drive(st, 10.0 * st.k0, fresh=True)                     # clamped at max_ratio, scale at min_scale
-    assert st.k[0] == pytest.approx(4.0 * st.k0)
-    assert st.scale == pytest.approx(max(0.3, 1.2 / 4.0))
+    c = drive(st, 10.0 * st.k0, fresh=True)         # clamped at the wrist's Kw: no series stiffness is above it
+    assert st.k[0] == pytest.approx(law.params.model.wrist_stiffness)
+    assert st.scale == pytest.approx(max(0.3, 1.2 * st.k0 / law.params.model.wrist_stiffness))
 
 
 def test_reset_returns_to_the_prior():
@@ -130,3 +130,90 @@ def test_closed_loop_estimate_finds_a_surface_the_model_does_not_know(monkeypatc
     assert st.excited[0] and st.k[0] == pytest.approx(truth, rel=0.1)
     assert st.scale < 1.0
     assert run.summary()["contact_lost_s"] == 0.0
+
+
+# -- damping_adaptive ---------------------------------------------------------------------------
+
+def damping_law(extra=None, **damping) -> HybridController:
+    stages = dict(extra or {})
+    stages["damping"] = {"kind": "damping_adaptive", "gain": [3000.0, 0.0], "crossover_hz": 10.0, **damping}
+    p = ControllerParams(rate_hz=RATE, position=PositionGains(kp=(100.0, 200.0), ki=(0.0, 0.0), kd=(0.0, 0.0)),
+                         force=ForceGains(kp=(3.0, 3.0), ki=(0.0, 0.0), tau_max=(1.0, 1.0)), stages=stages)
+    return HybridController(p)
+
+
+def dcycle(vel, f):
+    return SimpleNamespace(vel=[vel, 0.0], f=[f, 0.0], f_c=[f, 0.0], x_c=[0.7, 0.3], f_ff=[5.0, 0.0], v_s=None)
+
+
+def test_adaptive_damping_without_an_estimate_and_averaging_is_the_damping_stage():
+    ours = damping_law(velocity_average=1).stages["damping"]
+    p = ControllerParams(rate_hz=RATE, stages={"damping": {"gain": [3000.0, 0.0], "crossover_hz": 10.0}})
+    stock = HybridController(p).stages["damping"]
+    rng = np.random.default_rng(1)
+    c0 = dcycle(0.0, 5.0)
+    ours.reset(c0)
+    stock.reset(c0)
+    for _ in range(200):
+        v, f = 1e-3 * rng.standard_normal(), 5.0 + 0.3 * rng.standard_normal()
+        a, b = dcycle(v, f), dcycle(v, f)
+        ours.task_force(a)
+        stock.task_force(b)
+        assert a.f_ff == pytest.approx(b.f_ff, rel=1e-12, abs=1e-12)
+        assert a.v_s == pytest.approx(b.v_s, rel=1e-12, abs=1e-15)
+
+
+def test_central_difference_takes_out_the_nyquist_chatter_and_passes_a_steady_speed():
+    st = damping_law(velocity_average=2, crossover_hz=0.0001).stages["damping"]
+    st.reset(dcycle(0.0, 5.0))
+    out = []
+    for k in range(20):                              # the encoder quantum: +/-1 mm/s, every other sample
+        c = dcycle(1e-3 if k % 2 else -1e-3, 5.0)
+        st.task_force(c)
+        out.append(c.f_ff[0])
+    assert out[-1] == pytest.approx(5.0, abs=1e-6) and out[-2] == pytest.approx(5.0, abs=1e-6)
+    for _ in range(5):
+        c = dcycle(2e-3, 5.0)
+        st.task_force(c)
+    assert c.f_ff[0] == pytest.approx(5.0 - 3000.0 * 2e-3, rel=1e-3)     # (v_s ~ 0: crossover far below)
+
+
+def test_averaging_is_scheduled_on_the_stiffness_stage_scale():
+    law = damping_law({"stiffness": {"deadband": 0.1, "exponent": 2.0}}, velocity_average=2,
+                      average_from_scale=0.6)
+    st, est = law.stages["damping"], law.stages["stiffness"]
+    assert st._est is est
+
+    def chatter_force(scale):
+        est.scale = scale
+        st.reset(dcycle(0.0, 5.0))
+        for k in range(10):
+            c = dcycle(1e-3 if k % 2 else -1e-3, 5.0)
+            st.task_force(c)
+        return c.f_ff[0] - 5.0
+
+    raw = chatter_force(1.0)                         # a surface like the model's: the raw velocity
+    assert abs(raw) > 2.0
+    assert chatter_force(0.6) == pytest.approx(0.0, abs=0.05)   # stiff: the average, no chatter
+    half = chatter_force(0.8)
+    assert abs(half) == pytest.approx(0.5 * abs(raw), rel=0.1)
+
+
+def test_adaptive_damping_reads_the_estimated_stiffness_for_the_surface_velocity():
+    law = damping_law({"stiffness": {}}, velocity_average=1, crossover_hz=0.0)
+    st, est = law.stages["damping"], law.stages["stiffness"]
+    st.reset(dcycle(0.0, 5.0))
+    est.k[0] = 2.0 * est.k0
+    c = dcycle(0.0, 5.0 - 2.0 * est.k0 * 1e-3 * 1e-3)    # dF = -K v dt: a surface receding at 1 mm/s
+    st.task_force(c)
+    assert c.v_s[0] == pytest.approx(1e-3, rel=1e-6)
+
+
+@pytest.mark.parametrize("kw, field", [({"velocity_average": 0}, "velocity_average"),
+                                       ({"velocity_average": 5}, "velocity_average"),
+                                       ({"average_from_scale": 1.0}, "average_from_scale"),
+                                       ({"gain": (-1.0, 0.0)}, "gain")])
+def test_adaptive_damping_params_validation(kw, field):
+    from hybrid_hil.hil.control.stages_adaptive import AdaptiveDampingParams
+    with pytest.raises(ValueError, match=field):
+        AdaptiveDampingParams(**kw)

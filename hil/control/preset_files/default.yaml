@@ -26,13 +26,19 @@ stages:
   # (0.31 N on the stack vs 0.13 N); for a stiff surface: --set controller.stages.governor.enabled=true
   governor: {enabled: false, min_rate_hz: 600.0, band_hz: 150.0, level: 0.4, min_scale: 0.33, recover_s: 2.0,
              reference_gate: 0.5, gate_hold_s: 0.3}
+  # >= 600 Hz: the contact stiffness along S estimated online (10-60 Hz band of the sensed force and
+  # the hand position along S, frozen while the surface moves; prior: controller.model), and the
+  # main 15b Kfp scaled down on a surface stiffer than the model (hil/control/stages_adaptive.py)
+  stiffness: {min_rate_hz: 600.0, highpass_hz: 10.0, lowpass_hz: 60.0, memory_s: 0.2, min_motion: 1.0e-6,
+              deadband: 0.1, exponent: 2.3, min_scale: 0.3}
   hold: {min_rate_hz: 600.0, kp: [1.0, 1.0], ki: [40.0, 40.0], cutoff_hz: 15.0, error_band: 0.6,
          velocity_band: 0.002, release_s: 0.02}
-  # >= 600 Hz: the contact stiffness along S estimated online from the sensed force and the hand
-  # position (frozen while the surface moves, prior: controller.model); 15b's Kfp scaled down on a
-  # surface stiffer than the model (hil/control/stages_adaptive.py)
-  stiffness: {min_rate_hz: 600.0, deadband: 0.2, exponent: 2.0, min_scale: 0.3}
-  damping: {min_rate_hz: 600.0, gain: [3000.0, 0.0], crossover_hz: 10.0}
+  # >= 600 Hz: damping along S relative to the surface (stages_adaptive.py: the damping stage's law
+  # with the estimated K in its surface-velocity estimate, and on a surface the estimate finds
+  # stiff the central-difference velocity, which has no Nyquist-rate encoder chatter to drive the
+  # hand mode that the surface puts near 400 Hz)
+  damping: {kind: damping_adaptive, min_rate_hz: 600.0, gain: [3000.0, 0.0], crossover_hz: 10.0,
+            velocity_average: 2, average_from_scale: 0.6}
   # 180-600 Hz: damping along S on the encoder velocity through a washout
   washout: {min_rate_hz: 180.0, max_rate_hz: 600.0, gain: [300.0, 0.0], washout_hz: 2.0}
   # below 180 Hz the servo's ~1-sample lag puts the contact mode (25-50 Hz over Kr 3e5-3e6)
