@@ -213,6 +213,8 @@ class AdaptiveDampingParams(StageParams):
     velocity is v_raw + a (v_avg - v_raw), a = clamp((1 - s) / (1 - average_from_scale), 0, 1),
     i.e. the raw velocity on a surface as stiff as the model (where the averaging's half-sample
     lag costs the contact mode its damping) and the average from a scale of average_from_scale down."""
+    average_min: float = 0.0
+    """The smallest a (part of the average even on a surface like the model's)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -222,6 +224,9 @@ class AdaptiveDampingParams(StageParams):
         if isinstance(self.velocity_average, bool) or self.velocity_average not in (1, 2, 3, 4):
             raise ValueError(f"velocity_average: must be 1 to 4, got {self.velocity_average!r}")
         check_pos(self, "average_from_scale", zero_ok=True)
+        check_pos(self, "average_min", zero_ok=True)
+        if self.average_min > 1.0:
+            raise ValueError(f"average_min: must be <= 1, got {self.average_min!r}")
         if self.average_from_scale >= 1.0:
             raise ValueError(f"average_from_scale: must be < 1, got {self.average_from_scale!r}")
 
@@ -283,7 +288,8 @@ class AdaptiveDamping(Stage):
         a = 1.0
         if est is not None and self.p.average_from_scale > 0.0:
             a = (1.0 - est.scale) / (1.0 - self.p.average_from_scale)
-            a = 0.0 if a < 0.0 else (1.0 if a > 1.0 else a)
+            am = self.p.average_min
+            a = am if a < am else (1.0 if a > 1.0 else a)
         for j in range(n):
             h[j] = vel[j]
             kc = k[j] if k is not None else self._k_model
