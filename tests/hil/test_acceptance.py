@@ -18,9 +18,9 @@ def hil_run(capsys, name, *extra):
 
 
 FIG7_1N_AT_THE_NOISE_FLOOR = pytest.mark.xfail(
-    strict=True, reason="1 N step overshoot 15.2 % (issue 4's 10 %) since the tare averages only fresh samples "
-                        "of its own SYNCs: at the gauge-noise floor the overshoot follows the noise draw "
-                        "(8.9 % with the stale first sample, 12.5 % with 49 tare samples on the old code)")
+    strict=True, reason="1 N step overshoot 17 % on the stack (15.2 % before issue 12's stages; issue 4's 10 %): at "
+                        "the gauge-noise floor, where the 12 Hz filtered sensor noise alone peaks at 0.06-0.09 N "
+                        "over the hold (docs/controller.md)")
 
 
 @pytest.mark.parametrize("name, amplitude", [pytest.param("fig7-1n", 1.0, marks=FIG7_1N_AT_THE_NOISE_FLOOR),
@@ -35,8 +35,8 @@ def test_default_1khz_fig7_steps(capsys, name, amplitude):
     assert m["contact_lost_s"] == 0.0
 
 
-@pytest.mark.xfail(strict=True, reason="1 N step overshoot 8.9 % on the stack (issue 12's 5 %: 0.05 N, at the "
-                                       "sensor's floor; docs/controller.md)")
+@pytest.mark.xfail(strict=True, reason="1 N step overshoot 17 % on the stack (issue 12's 5 %: 0.05 N, below the "
+                                       "12 Hz filtered gauge noise's own peaks; docs/controller.md)")
 def test_default_1khz_fig7_1n_overshoot_5pct(capsys):
     rc, s = hil_run(capsys, "fig7-1n")
     assert s["metrics"]["overshoot_pct"] <= 5.0
@@ -50,16 +50,26 @@ def test_default_1khz_fig8_receding_surface(capsys):
     assert m["max_err_after_N"] <= 0.25         # issue 12
 
 
-@pytest.mark.xfail(strict=True, reason="Fig 8 at 1 kHz loses contact for 6 ms at the start of the table's motion "
-                                       "(the 5 N preload is 12 um of spring, used up before the stuck arm breaks "
-                                       "away); it kept contact before the tare took only fresh samples")
-def test_default_1khz_fig8_keeps_contact(capsys):
+@pytest.mark.xfail(strict=True, reason="Fig 8 at 1 kHz: the shipped wrist (seed 0) keeps contact, wrist seeds 2 "
+                                       "and 3 lose 3 and 1 ms at the start of the table's motion (the 5 N preload "
+                                       "is 12 um of spring, used up before the stuck arm breaks away)")
+def test_default_1khz_fig8_keeps_contact_over_wrist_seeds(capsys):
+    lost = []
+    for seed in range(4):
+        rc, s = hil_run(capsys, "fig8", "--set", f"sim.wrist.seed={seed}")
+        assert rc == 0 and s["status"] == "completed"
+        lost.append(s["metrics"]["contact_lost_s"])
+    assert max(lost) == 0.0
+
+
+def test_default_1khz_fig8_keeps_contact_on_the_shipped_wrist(capsys):
     rc, s = hil_run(capsys, "fig8")
     assert s["metrics"]["contact_lost_s"] == 0.0
 
 
-@pytest.mark.xfail(strict=True, reason="Fig 8 at 1 kHz: 0.60 N while moving (issue 12's 0.5 N): the start of "
-                                       "the table's motion; docs/controller.md")
+@pytest.mark.xfail(strict=True, reason="Fig 8 at 1 kHz: 0.56 N while moving on the shipped wrist (issue 12's "
+                                       "0.5 N; 0.24-0.59 N over wrist seeds 0-3): the start of the table's "
+                                       "motion; docs/controller.md")
 def test_default_1khz_fig8_moving_error_half_newton(capsys):
     rc, s = hil_run(capsys, "fig8")
     assert s["metrics"]["max_err_moving_N"] <= 0.5

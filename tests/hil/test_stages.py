@@ -41,7 +41,7 @@ def test_paper_preset_is_the_law_alone_and_default_lists_its_stages_in_order():
     assert p["paper"].stages == {}
     assert list(p["default"].stages) == ["force_filter", "velocity_filter", "gain_set", "observer", "governor", "stiffness",
                                          "hold", "damping", "washout", "washout_slow", "inertia_ff", "friction_ff",
-                                         "anti_windup"]
+                                         "friction_ff_slow", "anti_windup"]
     assert not p["default"].stages["governor"].enabled
     assert not p["default"].stages["observer"].enabled
     # each stage in its servo-rate band; a filter is left out where it could not act (>= 0.45 x rate)
@@ -51,7 +51,7 @@ def test_paper_preset_is_the_law_alone_and_default_lists_its_stages_in_order():
         "force_filter", "gain_set", "washout", "inertia_ff", "friction_ff", "anti_windup"]
     assert "velocity_filter" in make_controller("default", rate_hz=500.0).stages
     assert list(make_controller("default", rate_hz=120.0).stages) == ["gain_set", "washout_slow", "inertia_ff",
-                                                                      "friction_ff", "anti_windup"]
+                                                                      "friction_ff_slow", "anti_windup"]
 
 
 def test_presets_round_trip_and_a_stage_is_ablated_by_enabled_false():

@@ -37,7 +37,7 @@ stages:
   # with the estimated K in its surface-velocity estimate, and on a surface the estimate finds
   # stiff the central-difference velocity, which has no Nyquist-rate encoder chatter to drive the
   # hand mode that the surface puts near 400 Hz)
-  damping: {kind: damping_adaptive, min_rate_hz: 600.0, gain: [3000.0, 0.0], crossover_hz: 10.0,
+  damping: {kind: damping_adaptive, min_rate_hz: 600.0, gain: [3000.0, 0.0], crossover_hz: 15.0,
             velocity_average: 2, average_from_scale: 0.6}
   # 180-600 Hz: damping along S on the encoder velocity through a washout
   washout: {min_rate_hz: 180.0, max_rate_hz: 600.0, gain: [300.0, 0.0], washout_hz: 2.0}
@@ -47,5 +47,9 @@ stages:
   washout_slow: {kind: washout, max_rate_hz: 180.0, signal: position, order: 2, gain: [-20000.0, 0.0],
                  washout_hz: 4.0}
   inertia_ff: {}
-  friction_ff: {band: [0.01, 0.005]}
+  friction_ff: {min_rate_hz: 180.0, band: [0.01, 0.005]}
+  # below 180 Hz 15% over the model's Coulomb friction: with the integral-only force loop a joint
+  # friction above the model's (x1.3 on the grid) lets Fig 9 bounce at Kr 9e5 (3 of 15 subset
+  # points); 15% more than the model costs the nominal Fig 9 0.06 mm of C-Y RMS (0.21 -> 0.27 mm)
+  friction_ff_slow: {kind: friction_ff, max_rate_hz: 180.0, band: [0.01, 0.005], scale: 1.15}
   anti_windup: {integral_limit: [20.0, 50.0], position_integral_limit: [20.0, 50.0]}
