@@ -2,6 +2,8 @@
 
     stiffness     the contact stiffness along each force DOF of {C}, estimated from the sensed
                   force and the hand position there; 15b's Kfp scheduled on it   (hook schedule)
+    damping_adaptive  the damping stage's law with that estimate in its surface-velocity
+                  estimate, and the central-difference velocity on a stiff surface (hook task_force)
 
 The controller's model of the rig (``params.model``, ``RigModel``) gives the PRIOR contact
 stiffness, K0 = Kw Kr / (Kw + Kr) (the wrist and surface springs in series); the truth of a run
@@ -10,10 +12,12 @@ with the surface still, the sensed force and the hand position the encoders give
 
     F_j = K (x_j - x_surface)          so        dF_j = K dx_j,
 
-so K is the ratio of their changes.  Both are band-passed alike (a first-order washout at
-``highpass_hz`` takes out the unknown surface offset and the preload; two first-order low-passes
-at ``lowpass_hz`` take out the sensor noise and the wrist-hand mode of eq 18, where F / x is not
-K), and K is estimated as sqrt(S_ff / S_xx) over an exponentially forgetting window of
+so K is the ratio of their changes.  Both are band-passed alike: a first-order washout at
+``highpass_hz`` takes out the unknown surface offset, the preload and the slow creep of a stuck
+arm (1 um encoder quanta), two first-order low-passes at ``lowpass_hz`` the sensor noise and the
+wrist-hand mode of eq 18, where F / x is not K; what is left is the contact mode's band (25-50 Hz
+over Kr 3e5-3e6: the arm on the contact spring), where the force loop's own micro-motion moves
+the hand by a few um whenever the loop is alive, and K is estimated as sqrt(S_ff / S_xx) over an exponentially forgetting window of
 ``memory_s`` (the geometric-mean regression: both signals carry noise, the 1 um encoder quantum
 and the gauge noise; the least-squares slope of either on the other is biased towards its own
 noise), only while the two are correlated (``min_correlation``: a spring, not a bounce or the
@@ -27,7 +31,8 @@ Schedule.  The force loop's gain from 15b's torque to the sensed force grows wit
 contact mode, F / tau ~ K / (m s^2)), so on a stiffer surface the same Kfp crosses over higher,
 into the wrist-hand mode (~400 Hz at Kr 3e6), where the sampled loop's lag makes it a limit cycle.
 With K above K0 (1 + ``deadband``), 15b's Kfp is scaled by ((1 + deadband) K0 / K)^``exponent``
-(at least ``min_scale``); never raised (a softer surface keeps the nominal gains).
+(at least ``min_scale``); never raised (a softer surface keeps the nominal gains).  It scales the
+main gains: in the preset it comes before ``hold``, which blends in its own.
 
 Per cycle: plain float arithmetic on preallocated lists, no allocation.  Why it exists and what
 it measured: docs/controller.md.
@@ -43,13 +48,13 @@ from hybrid_hil.hil.control.stages import Stage, StageParams
 
 @dataclass(frozen=True)
 class StiffnessParams(StageParams):
-    highpass_hz: float = 0.5
+    highpass_hz: float = 10.0
     """Corner of the first-order washout on F and x, Hz."""
-    lowpass_hz: float = 10.0
+    lowpass_hz: float = 60.0
     """Corner of each of the two first-order low-passes on F and x, Hz."""
-    memory_s: float = 1.0
+    memory_s: float = 0.2
     """Time constant of the exponentially forgetting sums, s."""
-    min_motion: float = 1.5e-6
+    min_motion: float = 1.0e-6
     """RMS of the band-passed position over the memory, m, below which the estimate does not move."""
     speed_gate: float = 0.001
     """|surface-velocity estimate| along the DOF, m/s, above which the estimate is frozen."""
@@ -64,9 +69,9 @@ class StiffnessParams(StageParams):
     """The estimate stays in [min_ratio, max_ratio] x the model's contact stiffness, and below the
     model's wrist stiffness Kw (the series stiffness of the wrist and any surface is below Kw)."""
     max_ratio: float = 4.0
-    deadband: float = 0.2
+    deadband: float = 0.1
     """Kfp keeps its value while K <= (1 + deadband) K0."""
-    exponent: float = 2.0
+    exponent: float = 2.3
     """Kfp x ((1 + deadband) K0 / K)^exponent above the deadband (0: estimate only, no schedule)."""
     min_scale: float = 0.3
     """The smallest Kfp scale."""

@@ -2,7 +2,7 @@
 # sum 16) with the stages below, in the order they act; each carries the servo-rate band it is
 # tuned for (min_rate_hz <= rate < max_rate_hz).  Why each one and what it measured:
 # docs/controller.md.  Ablate one with --set controller.stages.NAME.enabled=false.
-description: "the paper's law with damping, force filtering, friction and inertia feed-forward, hold gains"
+description: "the paper's law with damping, force filtering, friction and inertia feed-forward, hold gains, an online contact-stiffness estimate"
 rate_hz: 1000
 # ~15 Hz joint-space position servo (paper: 460/1650, 1.3/1200, 30/250)
 position: {kp: [20000.0, 20000.0], ki: [1000.0, 1000.0], kd: [300.0, 300.0]}
@@ -23,7 +23,7 @@ stages:
   # >= 600 Hz: on a surface stiffer than the model the force loop's P drives the wrist-hand mode
   # (~400 Hz at Kr 3e6) into a limit cycle: scale Kfp down while the force rings above 150 Hz.
   # OFF: it keeps Fig 9 in contact at Kr 3e6 but costs the nominal Fig 8 its hold after the stop
-  # (0.31 N on the stack vs 0.13 N); for a stiff surface: --set controller.stages.governor.enabled=true
+  # (0.31 N on the stack vs 0.13 N); the stiffness stage below schedules Kfp on an estimate instead
   governor: {enabled: false, min_rate_hz: 600.0, band_hz: 150.0, level: 0.4, min_scale: 0.33, recover_s: 2.0,
              reference_gate: 0.5, gate_hold_s: 0.3}
   # >= 600 Hz: the contact stiffness along S estimated online (10-60 Hz band of the sensed force and
