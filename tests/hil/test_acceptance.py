@@ -110,4 +110,15 @@ def test_default_120hz_fig9(capsys):
     assert m["coupling_m"] <= 0.0002
 
 
+@pytest.mark.parametrize("kr", [2.7e6, 3e6])
+def test_default_1khz_fig9_on_a_surface_the_model_does_not_know(capsys, kr):
+    """Issue 12: on a 3x stiffer surface Fig 9 bounced and safe-stopped (1.4 s out of contact at Kr 3e6);
+    the controller's model stays Kr 9e5, the stiffness stage estimates the truth and schedules on it."""
+    rc, s = hil_run(capsys, "fig9", "--set", f"sim.plant.Kr={kr:g}")
+    m = s["metrics"]
+    assert rc == 0 and s["status"] == "completed"
+    assert m["contact_lost_s"] == 0.0
+    assert m["pos_rms_m"] <= 0.0003 and m["coupling_m"] <= 0.0001
+
+
 # The paper preset's Fig 7 (per wrist seed, noise off): tests/hil/test_rig.py (issue 11).
