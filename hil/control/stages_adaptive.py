@@ -217,7 +217,8 @@ class AdaptiveDampingParams(StageParams):
     """Scheduling of the averaging on that stage's Kfp scale s (0: the average always): the
     velocity is v_raw + a (v_avg - v_raw), a = clamp((1 - s) / (1 - average_from_scale), 0, 1),
     i.e. the raw velocity on a surface as stiff as the model (where the averaging's half-sample
-    lag costs the contact mode its damping) and the average from a scale of average_from_scale down."""
+    lag costs the contact mode its damping) and the average from a scale of average_from_scale down;
+    without the stiffness stage (ablated) s = 1: the model's stiffness."""
     average_min: float = 0.0
     """The smallest a (part of the average even on a surface like the model's)."""
 
@@ -291,8 +292,9 @@ class AdaptiveDamping(Stage):
         vs, ff_in, ff = self._vs, c.f_ff, self._ff
         inv_m = 1.0 / self._m
         a = 1.0
-        if est is not None and self.p.average_from_scale > 0.0:
-            a = (1.0 - est.scale) / (1.0 - self.p.average_from_scale)
+        if self.p.average_from_scale > 0.0:
+            # scheduled: no estimate is the model's stiffness (scale 1)
+            a = (1.0 - est.scale) / (1.0 - self.p.average_from_scale) if est is not None else 0.0
             am = self.p.average_min
             a = am if a < am else (1.0 if a > 1.0 else a)
         for j in range(n):

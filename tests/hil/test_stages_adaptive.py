@@ -217,3 +217,20 @@ def test_adaptive_damping_params_validation(kw, field):
     from hybrid_hil.hil.control.stages_adaptive import AdaptiveDampingParams
     with pytest.raises(ValueError, match=field):
         AdaptiveDampingParams(**kw)
+
+
+def test_scheduled_averaging_without_the_stiffness_stage_is_the_raw_velocity():
+    """Ablating the estimator leaves the damping at the model's stiffness (scale 1), not always averaged."""
+    st = damping_law(velocity_average=2, average_from_scale=0.6).stages["damping"]
+    assert st._est is None
+    st.reset(dcycle(0.0, 5.0))
+    for k in range(10):
+        c = dcycle(1e-3 if k % 2 else -1e-3, 5.0)
+        st.task_force(c)
+    assert abs(c.f_ff[0] - 5.0) > 2.0
+    always = damping_law(velocity_average=2).stages["damping"]
+    always.reset(dcycle(0.0, 5.0))
+    for k in range(10):
+        c = dcycle(1e-3 if k % 2 else -1e-3, 5.0)
+        always.task_force(c)
+    assert abs(c.f_ff[0] - 5.0) < 0.05
