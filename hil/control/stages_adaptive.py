@@ -131,6 +131,8 @@ class ContactStiffness(Stage):
         self.scale = 1.0
         self._kfp = [0.0] * n
         self._hold_n = int(round(p.gate_hold_s / dt))
+        self._vgate, self._fmin = p.speed_gate, p.min_force
+        self._exp, self._smin = p.exponent, p.min_scale
         self._gate = [0] * n
 
     def bind(self, law) -> None:
@@ -151,52 +153,66 @@ class ContactStiffness(Stage):
 
     def schedule(self, c) -> None:
         f_c, x_c, vs = c.f_c, c.x_c, c.v_s
-        ah, al, lam = self._ah, self._al, self._lam
+        ah, al, lam, gate_v, fmin = self._ah, self._al, self._lam, self._vgate, self._fmin
         hf, hx, f1, f2, x1, x2 = self._hf, self._hx, self._f1, self._f2, self._x1, self._x2
-        sff, sxx, sfx, k = self._sff, self._sxx, self._sfx, self.k
-        p = self.p
+        sff, sxx, sfx, k, gate = self._sff, self._sxx, self._sfx, self.k, self._gate
         kmax = self.k0
         for j in self._idx:
             f = f_c[j]
             x = x_c[j]
-            moving = vs is not None and not -p.speed_gate < vs[j] < p.speed_gate
-            if moving or -p.min_force < f < p.min_force:
+            v = vs[j] if vs is not None else 0.0
+            if v >= gate_v or v <= -gate_v or -fmin < f < fmin:
                 # the surface moves (or no contact): restart the band-pass from here, hold the sums
-                if moving:
-                    self._gate[j] = self._hold_n
-                hf[j], hx[j] = f, x
+                if v >= gate_v or v <= -gate_v:
+                    gate[j] = self._hold_n
+                hf[j] = f
+                hx[j] = x
                 f1[j] = f2[j] = x1[j] = x2[j] = 0.0
-            elif self._gate[j]:
-                self._gate[j] -= 1
-                hf[j], hx[j] = f, x
+            elif gate[j]:
+                gate[j] -= 1
+                hf[j] = f
+                hx[j] = x
             else:
-                hf[j] += ah * (f - hf[j])
-                hx[j] += ah * (x - hx[j])
-                f1[j] += al * (f - hf[j] - f1[j])
-                x1[j] += al * (x - hx[j] - x1[j])
-                f2[j] += al * (f1[j] - f2[j])
-                x2[j] += al * (x1[j] - x2[j])
-                fb, xb = f2[j], x2[j]
-                sff[j] = lam * sff[j] + fb * fb
-                sxx[j] = lam * sxx[j] + xb * xb
-                sfx[j] = lam * sfx[j] + fb * xb
-                if sxx[j] > self._sxx_min and sfx[j] > 0.0 and sfx[j] * sfx[j] >= self._r2 * sff[j] * sxx[j]:
-                    est = math.sqrt(sff[j] / sxx[j])
+                a = hf[j]
+                a += ah * (f - a)
+                hf[j] = a
+                b = hx[j]
+                b += ah * (x - b)
+                hx[j] = b
+                u = f1[j]
+                u += al * (f - a - u)
+                f1[j] = u
+                w = x1[j]
+                w += al * (x - b - w)
+                x1[j] = w
+                fb = f2[j]
+                fb += al * (u - fb)
+                f2[j] = fb
+                xb = x2[j]
+                xb += al * (w - xb)
+                x2[j] = xb
+                s_ff = lam * sff[j] + fb * fb
+                s_xx = lam * sxx[j] + xb * xb
+                s_fx = lam * sfx[j] + fb * xb
+                sff[j] = s_ff
+                sxx[j] = s_xx
+                sfx[j] = s_fx
+                if s_xx > self._sxx_min and s_fx > 0.0 and s_fx * s_fx >= self._r2 * s_ff * s_xx:
+                    est = math.sqrt(s_ff / s_xx)
                     k[j] = self._kmin if est < self._kmin else (self._kmax if est > self._kmax else est)
                     self.excited[j] = True
             if k[j] > kmax:
                 kmax = k[j]
-        if p.exponent > 0.0 and kmax > self._kref:
-            s = (self._kref / kmax) ** p.exponent
-            s = p.min_scale if s < p.min_scale else s
-        else:
-            s = 1.0
-        self.scale = s
-        if s < 1.0:
+        if kmax > self._kref and self._exp > 0.0:
+            s = (self._kref / kmax) ** self._exp
+            s = self._smin if s < self._smin else s
+            self.scale = s
             out, kfp = self._kfp, c.kfp
             for i in range(self.n):
                 out[i] = kfp[i] * s
             c.kfp = out
+        else:
+            self.scale = 1.0
 
 
 # ------------------------------------------------------------------------------ damping_adaptive
@@ -247,7 +263,7 @@ class AdaptiveDamping(Stage):
     the last ``velocity_average`` finite-difference velocities: the encoder's 1 um quantum makes
     the raw velocity chatter at up to the Nyquist rate (+/- 1 mm/s at 1 kHz, +/- 3 N through
     D = 3000 N s/m), right where a stiff surface puts the undamped hand mode (~400 Hz at Kr 3e6).
-    Sets ``c.v_s``."""
+    Sets ``c.v_s`` (along the force DOFs; 0 along the position DOFs, where no stage reads it)."""
 
     Params = AdaptiveDampingParams
 
@@ -265,10 +281,18 @@ class AdaptiveDamping(Stage):
         self._fp = [0.0] * n
         self._vs = [0.0] * n
         self._ff = [0.0] * n
+        self._inv_dt = 1.0 / self.dt
+        p = self.p
+        self._scheduled = p.average_from_scale > 0.0
+        self._a_fixed = 1.0 if p.velocity_average > 1 else 0.0
+        self._a_gain = 1.0 / (1.0 - p.average_from_scale)
+        self._a_min = p.average_min
+        self._idx = ()
 
     def bind(self, law) -> None:
         super().bind(law)
         self._kfd = [k * s for k, s in zip(self.p.gain, law.s)]
+        self._idx = tuple(j for j in range(self.n) if law.s[j])
         est = law.stages.get(self.p.stiffness_stage) if self.p.stiffness_stage else None
         self._est = est if isinstance(est, ContactStiffness) else None
 
@@ -282,30 +306,40 @@ class AdaptiveDamping(Stage):
             flt.seed(0.0)
 
     def task_force(self, c) -> None:
-        n = self.n
-        vel, f, fp, kfd = c.vel, c.f, self._fp, self._kfd
+        vel, f, fp, kfd, flt = c.vel, c.f, self._fp, self._kfd, self._flt
         est = self._est
         k = est.k if est is not None else None
-        inv_dt = 1.0 / self.dt
-        h = self._hist[self._pos]
-        self._pos = (self._pos + 1) % self._m
-        vs, ff_in, ff = self._vs, c.f_ff, self._ff
-        inv_m = 1.0 / self._m
-        a = 1.0
-        if self.p.average_from_scale > 0.0:
+        inv_dt = self._inv_dt
+        hist = self._hist
+        h = hist[self._pos]
+        self._pos = self._pos + 1 if self._pos + 1 < self._m else 0
+        vs, ff = self._vs, self._ff
+        ff_in = c.f_ff
+        a = self._a_fixed
+        if self._scheduled:
             # scheduled: no estimate is the model's stiffness (scale 1)
-            a = (1.0 - est.scale) / (1.0 - self.p.average_from_scale) if est is not None else 0.0
-            am = self.p.average_min
+            a = (1.0 - est.scale) * self._a_gain if est is not None else 0.0
+            am = self._a_min
             a = am if a < am else (1.0 if a > 1.0 else a)
-        for j in range(n):
-            h[j] = vel[j]
+        m = self._m
+        for j in range(self.n):
+            ff[j] = ff_in[j]
+        for j in self._idx:
+            v = vel[j]
+            h[j] = v
             kc = k[j] if k is not None else self._k_model
-            vs[j] = self._flt[j](vel[j] - (f[j] - fp[j]) * inv_dt / kc)
-            va = 0.0
-            for hh in self._hist:
-                va += hh[j]
-            va = vel[j] + a * (va * inv_m - vel[j])
-            ff[j] = ff_in[j] - kfd[j] * (va - vs[j])
+            vsj = flt[j](v - (f[j] - fp[j]) * inv_dt / kc)
+            vs[j] = vsj
+            if a > 0.0:
+                if m == 2:
+                    va = 0.5 * (hist[0][j] + hist[1][j])
+                else:
+                    va = 0.0
+                    for hh in hist:
+                        va += hh[j]
+                    va /= m
+                v += a * (va - v)
+            ff[j] -= kfd[j] * (v - vsj)
             fp[j] = f[j]
         c.f_ff = ff
         c.v_s = vs

@@ -160,7 +160,7 @@ def test_adaptive_damping_without_an_estimate_and_averaging_is_the_damping_stage
         ours.task_force(a)
         stock.task_force(b)
         assert a.f_ff == pytest.approx(b.f_ff, rel=1e-12, abs=1e-12)
-        assert a.v_s == pytest.approx(b.v_s, rel=1e-12, abs=1e-15)
+        assert a.v_s[0] == pytest.approx(b.v_s[0], rel=1e-12, abs=1e-15)     # along S (the force DOF)
 
 
 def test_central_difference_takes_out_the_nyquist_chatter_and_passes_a_steady_speed():
