@@ -15,24 +15,27 @@ with the surface still, the sensed force and the hand position the encoders give
 so K is the ratio of their changes.  Both are band-passed alike: a first-order washout at
 ``highpass_hz`` takes out the unknown surface offset, the preload and the slow creep of a stuck
 arm (1 um encoder quanta), two first-order low-passes at ``lowpass_hz`` the sensor noise and the
-wrist-hand mode of eq 18, where F / x is not K; what is left is the contact mode's band (25-50 Hz
+wrist-hand mode of eq 18, where F / x is not K.  What is left is the contact mode's band (25-50 Hz
 over Kr 3e5-3e6: the arm on the contact spring), where the force loop's own micro-motion moves
-the hand by a few um whenever the loop is alive, and K is estimated as sqrt(S_ff / S_xx) over an exponentially forgetting window of
-``memory_s`` (the geometric-mean regression: both signals carry noise, the 1 um encoder quantum
-and the gauge noise; the least-squares slope of either on the other is biased towards its own
-noise), only while the two are correlated (``min_correlation``: a spring, not a bounce or the
-hand mode ringing) and bounded by the model's wrist stiffness Kw (the series stiffness of the
-wrist and any surface is below it).  While the surface moves (the surface-velocity estimate ``c.v_s`` of the damping stage
-beyond ``speed_gate``; Fig 8's table) dF = K (dx - dx_surface) does not give K, and the estimate
-is frozen; it is frozen too out of contact (F below ``min_force``) and until the band-passed
-position has moved ``min_motion`` RMS (the estimate stays at the prior: the nominal gains).
+the hand by a few um whenever the loop is alive.  K = sqrt(S_ff / S_xx) over an exponentially
+forgetting window of ``memory_s`` (the geometric-mean regression: both signals carry noise, the
+1 um encoder quantum and the gauge noise, and the least-squares slope of either on the other is
+biased towards its own noise), updated only while the two are correlated (``min_correlation``: a
+spring, not a bounce or the hand mode ringing), and bounded by the model's wrist stiffness Kw (the
+series stiffness of the wrist and any surface is below it).  While the surface moves (the
+surface-velocity estimate ``c.v_s`` of the damping stage beyond ``speed_gate``: Fig 8's table)
+dF = K (dx - dx_surface) does not give K and the estimate is frozen (and ``gate_hold_s`` after);
+it is frozen too out of contact (|F| below ``min_force``) and until the band-passed position has
+moved ``min_motion`` RMS (until then it is the prior: the nominal gains).
 
 Schedule.  The force loop's gain from 15b's torque to the sensed force grows with K (above the
 contact mode, F / tau ~ K / (m s^2)), so on a stiffer surface the same Kfp crosses over higher,
-into the wrist-hand mode (~400 Hz at Kr 3e6), where the sampled loop's lag makes it a limit cycle.
-With K above K0 (1 + ``deadband``), 15b's Kfp is scaled by ((1 + deadband) K0 / K)^``exponent``
-(at least ``min_scale``); never raised (a softer surface keeps the nominal gains).  It scales the
-main gains: in the preset it comes before ``hold``, which blends in its own.
+where the sampled loop and the force filter leave it no phase (Kr 3e6 at 1 kHz: Kfp 3 loses
+contact on every seed; 1.5 is the best single value there, and costs the nominal plant its
+Fig 7 and Fig 8).  With K above (1 + ``deadband``) K0, 15b's Kfp is scaled by
+((1 + deadband) K0 / K)^``exponent`` (at least ``min_scale``); never raised (a softer surface
+keeps the nominal gains).  It scales the main gains: in the preset it comes before ``hold``,
+which blends in its own.
 
 Per cycle: plain float arithmetic on preallocated lists, no allocation.  Why it exists and what
 it measured: docs/controller.md.

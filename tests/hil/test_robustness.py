@@ -37,7 +37,8 @@ def check_point(rate, kr, friction=1.0, mass=1.0, seed=0, which=("fig8", "fig9")
         if name == "fig8":
             s = exp.surface
             m = (run.t >= s.ramp_start + s.ramp_accel_time) & (run.t <= s.ramp_end - s.ramp_accel_time)
-            assert run.contact[m].all(), f"fig8: {np.count_nonzero(~run.contact[m])} ticks out of contact at constant speed"
+            lost = np.count_nonzero(~run.contact[m])
+            assert lost == 0, f"fig8: {lost} ticks out of contact at constant speed"
         else:
             assert run.summary()["contact_lost_s"] == 0.0, "fig9: out of contact"
 
