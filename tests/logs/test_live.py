@@ -57,7 +57,9 @@ class FoxgloveClient:
     """The protocol's client side, as Foxglove speaks it: advertise -> subscribe -> binary message data."""
 
     def __init__(self, url: str) -> None:
-        self.ws = websockets_sync.connect(url, subprotocols=SUBPROTOCOLS, open_timeout=20, max_size=None).__enter__()
+        # close_timeout: the server need not answer the close handshake at once (websockets waits 10 s)
+        self.ws = websockets_sync.connect(url, subprotocols=SUBPROTOCOLS, open_timeout=20, max_size=None,
+                                          close_timeout=1).__enter__()
         assert self.ws.subprotocol in SUBPROTOCOLS
         self.channels: dict[int, dict] = {}
         self.subs: dict[int, int] = {}

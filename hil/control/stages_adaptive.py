@@ -1,0 +1,348 @@
+"""Adaptive stages: what the controller cannot know about the rig, estimated online, and a schedule on it.
+
+    stiffness     the contact stiffness along each force DOF of {C}, estimated from the sensed
+                  force and the hand position there; 15b's Kfp scheduled on it   (hook schedule)
+    damping_adaptive  the damping stage's law with that estimate in its surface-velocity
+                  estimate, and the central-difference velocity on a stiff surface (hook task_force)
+
+The controller's model of the rig (``params.model``, ``RigModel``) gives the PRIOR contact
+stiffness, K0 = Kw Kr / (Kw + Kr) (the wrist and surface springs in series); the truth of a run
+(``--set sim.plant.Kr=3e6``) may differ by a factor of 3 either way.  Along a force DOF j of {C},
+with the surface still, the sensed force and the hand position the encoders give move together,
+
+    F_j = K (x_j - x_surface)          so        dF_j = K dx_j,
+
+so K is the ratio of their changes.  Both are band-passed alike: a first-order washout at
+``highpass_hz`` takes out the unknown surface offset, the preload and the slow creep of a stuck
+arm (1 um encoder quanta), two first-order low-passes at ``lowpass_hz`` the sensor noise and the
+wrist-hand mode of eq 18, where F / x is not K.  What is left is the contact mode's band (25-50 Hz
+over Kr 3e5-3e6: the arm on the contact spring), where the force loop's own micro-motion moves
+the hand by a few um whenever the loop is alive.  K = sqrt(S_ff / S_xx) over an exponentially
+forgetting window of ``memory_s`` (the geometric-mean regression: both signals carry noise, the
+1 um encoder quantum and the gauge noise, and the least-squares slope of either on the other is
+biased towards its own noise), updated only while the two are correlated (``min_correlation``: a
+spring, not a bounce or the hand mode ringing), and bounded by the model's wrist stiffness Kw (the
+series stiffness of the wrist and any surface is below it).  While the surface moves (the
+surface-velocity estimate ``c.v_s`` of the damping stage beyond ``speed_gate``: Fig 8's table)
+dF = K (dx - dx_surface) does not give K and the estimate is frozen (and ``gate_hold_s`` after);
+it is frozen too out of contact (|F| below ``min_force``) and until the band-passed position has
+moved ``min_motion`` RMS (until then it is the prior: the nominal gains).
+
+Schedule.  The force loop's gain from 15b's torque to the sensed force grows with K (above the
+contact mode, F / tau ~ K / (m s^2)), so on a stiffer surface the same Kfp crosses over higher,
+where the sampled loop and the force filter leave it no phase (Kr 3e6 at 1 kHz: Kfp 3 loses
+contact on every seed; 1.5 is the best single value there, and costs the nominal plant its
+Fig 7 and Fig 8).  With K above (1 + ``deadband``) K0, 15b's Kfp is scaled by
+((1 + deadband) K0 / K)^``exponent`` (at least ``min_scale``); never raised (a softer surface
+keeps the nominal gains).  It scales the main gains: in the preset it comes before ``hold``,
+which blends in its own.
+
+Per cycle: plain float arithmetic on preallocated lists, no allocation.  Why it exists and what
+it measured: docs/controller.md.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from hybrid_hil.hil.control.params import check_pos
+from hybrid_hil.hil.control.stages import Stage, StageParams
+
+
+@dataclass(frozen=True)
+class StiffnessParams(StageParams):
+    highpass_hz: float = 10.0
+    """Corner of the first-order washout on F and x, Hz."""
+    lowpass_hz: float = 60.0
+    """Corner of each of the two first-order low-passes on F and x, Hz."""
+    memory_s: float = 0.2
+    """Time constant of the exponentially forgetting sums, s."""
+    min_motion: float = 1.0e-6
+    """RMS of the band-passed position over the memory, m, below which the estimate does not move."""
+    speed_gate: float = 0.001
+    """|surface-velocity estimate| along the DOF, m/s, above which the estimate is frozen."""
+    gate_hold_s: float = 0.2
+    """The estimate stays frozen this long after the surface-velocity estimate is back inside the gate, s."""
+    min_force: float = 0.5
+    """|F| along the DOF, N, below which (out of contact, the approach) the estimate is frozen."""
+    min_correlation: float = 0.9
+    """The estimate moves only while the band-passed force and position are this correlated (a
+    spring: 1; a bounce, the hand mode ringing, noise: less)."""
+    min_ratio: float = 0.3
+    """The estimate stays in [min_ratio, max_ratio] x the model's contact stiffness, and below the
+    model's wrist stiffness Kw (the series stiffness of the wrist and any surface is below Kw)."""
+    max_ratio: float = 4.0
+    deadband: float = 0.1
+    """Kfp keeps its value while K <= (1 + deadband) K0."""
+    exponent: float = 2.3
+    """Kfp x ((1 + deadband) K0 / K)^exponent above the deadband (0: estimate only, no schedule)."""
+    min_scale: float = 0.3
+    """The smallest Kfp scale."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_pos(self, "highpass_hz", "lowpass_hz", "memory_s", "min_motion", "speed_gate", "min_force",
+                  "min_ratio", "max_ratio", "min_scale")
+        check_pos(self, "min_correlation", zero_ok=True)
+        if self.min_correlation > 1.0:
+            raise ValueError(f"min_correlation: must be <= 1, got {self.min_correlation!r}")
+        check_pos(self, "deadband", "exponent", "gate_hold_s", zero_ok=True)
+        if self.highpass_hz >= self.lowpass_hz:
+            raise ValueError(f"lowpass_hz: must be above highpass_hz ({self.highpass_hz!r}), got {self.lowpass_hz!r}")
+        if not self.min_ratio <= 1.0 <= self.max_ratio:
+            raise ValueError(f"max_ratio: min_ratio <= 1 <= max_ratio needed, got {self.min_ratio!r}, "
+                             f"{self.max_ratio!r}")
+        if self.min_scale > 1.0:
+            raise ValueError(f"min_scale: must be <= 1, got {self.min_scale!r}")
+
+
+class ContactStiffness(Stage):
+    """Online estimate of the contact stiffness along each force DOF, and 15b's Kfp scheduled on it.
+
+    ``k`` (per task DOF; the prior along position DOFs) and ``scale`` (the last Kfp scale) are
+    what it publishes; ``excited`` says per DOF whether the estimate has left the prior.
+    """
+
+    Params = StiffnessParams
+
+    def __init__(self, *a) -> None:
+        super().__init__(*a)
+        p, dt, n = self.p, self.dt, self.n
+        self.k0 = float(self.model.contact_stiffness)
+        self._kmin = p.min_ratio * self.k0
+        self._kmax = min(p.max_ratio * self.k0, float(self.model.wrist_stiffness))
+        self._r2 = p.min_correlation * p.min_correlation
+        self._kref = (1.0 + p.deadband) * self.k0
+        self._ah = 1.0 - math.exp(-2.0 * math.pi * p.highpass_hz * dt)
+        self._al = 1.0 - math.exp(-2.0 * math.pi * p.lowpass_hz * dt)
+        self._lam = math.exp(-dt / p.memory_s)
+        # mean square over the memory: S_xx (1 - lam); the excitation threshold on S_xx itself
+        self._sxx_min = p.min_motion * p.min_motion / (1.0 - self._lam)
+        self._idx = ()
+        # per DOF: washout states, two low-pass states each, the sums (preallocated)
+        self._hf = [0.0] * n
+        self._hx = [0.0] * n
+        self._f1 = [0.0] * n
+        self._f2 = [0.0] * n
+        self._x1 = [0.0] * n
+        self._x2 = [0.0] * n
+        self._sff = [0.0] * n
+        self._sxx = [0.0] * n
+        self._sfx = [0.0] * n
+        self.k = [self.k0] * n
+        self.excited = [False] * n
+        self.scale = 1.0
+        self._kfp = [0.0] * n
+        self._hold_n = int(round(p.gate_hold_s / dt))
+        self._vgate, self._fmin = p.speed_gate, p.min_force
+        self._exp, self._smin = p.exponent, p.min_scale
+        self._gate = [0] * n
+
+    def bind(self, law) -> None:
+        super().bind(law)
+        self._idx = tuple(j for j in range(self.n) if law.s[j])
+
+    def reset(self, c) -> None:
+        n = self.n
+        for j in range(n):
+            self._hf[j] = float(c.f_c[j])
+            self._hx[j] = float(c.x_c[j])
+            self._f1[j] = self._f2[j] = self._x1[j] = self._x2[j] = 0.0
+            self._sff[j] = self._sxx[j] = self._sfx[j] = 0.0
+            self.k[j] = self.k0
+            self.excited[j] = False
+            self._gate[j] = 0
+        self.scale = 1.0
+
+    def schedule(self, c) -> None:
+        f_c, x_c, vs = c.f_c, c.x_c, c.v_s
+        ah, al, lam, gate_v, fmin = self._ah, self._al, self._lam, self._vgate, self._fmin
+        hf, hx, f1, f2, x1, x2 = self._hf, self._hx, self._f1, self._f2, self._x1, self._x2
+        sff, sxx, sfx, k, gate = self._sff, self._sxx, self._sfx, self.k, self._gate
+        kmax = self.k0
+        for j in self._idx:
+            f = f_c[j]
+            x = x_c[j]
+            v = vs[j] if vs is not None else 0.0
+            if v >= gate_v or v <= -gate_v or -fmin < f < fmin:
+                # the surface moves (or no contact): restart the band-pass from here, hold the sums
+                if v >= gate_v or v <= -gate_v:
+                    gate[j] = self._hold_n
+                hf[j] = f
+                hx[j] = x
+                f1[j] = f2[j] = x1[j] = x2[j] = 0.0
+            elif gate[j]:
+                gate[j] -= 1
+                hf[j] = f
+                hx[j] = x
+            else:
+                a = hf[j]
+                a += ah * (f - a)
+                hf[j] = a
+                b = hx[j]
+                b += ah * (x - b)
+                hx[j] = b
+                u = f1[j]
+                u += al * (f - a - u)
+                f1[j] = u
+                w = x1[j]
+                w += al * (x - b - w)
+                x1[j] = w
+                fb = f2[j]
+                fb += al * (u - fb)
+                f2[j] = fb
+                xb = x2[j]
+                xb += al * (w - xb)
+                x2[j] = xb
+                s_ff = lam * sff[j] + fb * fb
+                s_xx = lam * sxx[j] + xb * xb
+                s_fx = lam * sfx[j] + fb * xb
+                sff[j] = s_ff
+                sxx[j] = s_xx
+                sfx[j] = s_fx
+                if s_xx > self._sxx_min and s_fx > 0.0 and s_fx * s_fx >= self._r2 * s_ff * s_xx:
+                    est = math.sqrt(s_ff / s_xx)
+                    k[j] = self._kmin if est < self._kmin else (self._kmax if est > self._kmax else est)
+                    self.excited[j] = True
+            if k[j] > kmax:
+                kmax = k[j]
+        if kmax > self._kref and self._exp > 0.0:
+            s = (self._kref / kmax) ** self._exp
+            s = self._smin if s < self._smin else s
+            self.scale = s
+            out, kfp = self._kfp, c.kfp
+            for i in range(self.n):
+                out[i] = kfp[i] * s
+            c.kfp = out
+        else:
+            self.scale = 1.0
+
+
+# ------------------------------------------------------------------------------ damping_adaptive
+
+@dataclass(frozen=True)
+class AdaptiveDampingParams(StageParams):
+    gain: tuple[float, ...] = (3000.0, 0.0)
+    """Damping along each TASK DOF of {C} (used along force DOFs only), N*s/m."""
+    crossover_hz: float = 10.0
+    """Low-pass (2nd-order Butterworth) of the surface-velocity estimate, Hz."""
+    velocity_average: int = 1
+    """The hand velocity the damping acts on: the mean of this many finite-difference samples
+    (1: the raw one; 2: the central difference, a zero at the Nyquist rate)."""
+    stiffness_stage: str = "stiffness"
+    """The stage whose estimate gives K_contact for the surface-velocity estimate ('' or absent:
+    the rig model's)."""
+    average_from_scale: float = 0.0
+    """Scheduling of the averaging on that stage's Kfp scale s (0: the average always): the
+    velocity is v_raw + a (v_avg - v_raw), a = clamp((1 - s) / (1 - average_from_scale), 0, 1),
+    i.e. the raw velocity on a surface as stiff as the model (where the averaging's half-sample
+    lag costs the contact mode its damping) and the average from a scale of average_from_scale down;
+    without the stiffness stage (ablated) s = 1: the model's stiffness."""
+    average_min: float = 0.0
+    """The smallest a (part of the average even on a surface like the model's)."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        from hybrid_hil.hil.control.params import check_vec
+        check_vec("gain", self.gain, nonneg=True)
+        check_pos(self, "crossover_hz", zero_ok=True)
+        if isinstance(self.velocity_average, bool) or self.velocity_average not in (1, 2, 3, 4):
+            raise ValueError(f"velocity_average: must be 1 to 4, got {self.velocity_average!r}")
+        check_pos(self, "average_from_scale", zero_ok=True)
+        check_pos(self, "average_min", zero_ok=True)
+        if self.average_min > 1.0:
+            raise ValueError(f"average_min: must be <= 1, got {self.average_min!r}")
+        if self.average_from_scale >= 1.0:
+            raise ValueError(f"average_from_scale: must be < 1, got {self.average_from_scale!r}")
+
+    def check(self, n: int, model) -> None:
+        if len(self.gain) != n:
+            raise ValueError(f"gain: needs {n} values (one per DOF), got {len(self.gain)}")
+
+
+class AdaptiveDamping(Stage):
+    """The damping stage's law, f_ff -= S D (v_avg - LPF(v_s)), v_s = v - (dF/dt) / K, with K the
+    stiffness stage's online estimate (the model's where there is none), and v_avg the mean of
+    the last ``velocity_average`` finite-difference velocities: the encoder's 1 um quantum makes
+    the raw velocity chatter at up to the Nyquist rate (+/- 1 mm/s at 1 kHz, +/- 3 N through
+    D = 3000 N s/m), right where a stiff surface puts the undamped hand mode (~400 Hz at Kr 3e6).
+    Sets ``c.v_s`` (along the force DOFs; 0 along the position DOFs, where no stage reads it)."""
+
+    Params = AdaptiveDampingParams
+
+    def __init__(self, *a) -> None:
+        from hybrid_hil.hil.control.stages import lowpass
+        super().__init__(*a)
+        n = self.n
+        self._kfd = [0.0] * n
+        self._flt = [lowpass(self.p.crossover_hz, self.rate_hz) for _ in range(n)]
+        self._k_model = float(self.model.contact_stiffness)
+        self._est = None
+        self._m = self.p.velocity_average
+        self._hist = [[0.0] * n for _ in range(self._m)]
+        self._pos = 0
+        self._fp = [0.0] * n
+        self._vs = [0.0] * n
+        self._ff = [0.0] * n
+        self._inv_dt = 1.0 / self.dt
+        p = self.p
+        self._scheduled = p.average_from_scale > 0.0
+        self._a_fixed = 1.0 if p.velocity_average > 1 else 0.0
+        self._a_gain = 1.0 / (1.0 - p.average_from_scale)
+        self._a_min = p.average_min
+        self._idx = ()
+
+    def bind(self, law) -> None:
+        super().bind(law)
+        self._kfd = [k * s for k, s in zip(self.p.gain, law.s)]
+        self._idx = tuple(j for j in range(self.n) if law.s[j])
+        est = law.stages.get(self.p.stiffness_stage) if self.p.stiffness_stage else None
+        self._est = est if isinstance(est, ContactStiffness) else None
+
+    def reset(self, c) -> None:
+        for j in range(self.n):
+            self._fp[j] = float(c.f_c[j])
+            self._vs[j] = 0.0
+            for h in self._hist:
+                h[j] = 0.0
+        for flt in self._flt:
+            flt.seed(0.0)
+
+    def task_force(self, c) -> None:
+        vel, f, fp, kfd, flt = c.vel, c.f, self._fp, self._kfd, self._flt
+        est = self._est
+        k = est.k if est is not None else None
+        inv_dt = self._inv_dt
+        hist = self._hist
+        h = hist[self._pos]
+        self._pos = self._pos + 1 if self._pos + 1 < self._m else 0
+        vs, ff = self._vs, self._ff
+        ff_in = c.f_ff
+        a = self._a_fixed
+        if self._scheduled:
+            # scheduled: no estimate is the model's stiffness (scale 1)
+            a = (1.0 - est.scale) * self._a_gain if est is not None else 0.0
+            am = self._a_min
+            a = am if a < am else (1.0 if a > 1.0 else a)
+        m = self._m
+        for j in range(self.n):
+            ff[j] = ff_in[j]
+        for j in self._idx:
+            v = vel[j]
+            h[j] = v
+            kc = k[j] if k is not None else self._k_model
+            vsj = flt[j](v - (f[j] - fp[j]) * inv_dt / kc)
+            vs[j] = vsj
+            if a > 0.0:
+                if m == 2:
+                    va = 0.5 * (hist[0][j] + hist[1][j])
+                else:
+                    va = 0.0
+                    for hh in hist:
+                        va += hh[j]
+                    va /= m
+                v += a * (va - v)
+            ff[j] -= kfd[j] * (v - vsj)
+            fp[j] = f[j]
+        c.f_ff = ff
+        c.v_s = vs
