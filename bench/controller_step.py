@@ -54,7 +54,8 @@ class Impl:
             self.kin = lambda: __import__("hybrid_hil.drivers.arm3", fromlist=["x"]).Arm3Kinematics(
                 task.model_geometry)
         else:
-            data = to_plain(presets()[preset])
+            table = self.pkg.presets() if getattr(self, "own_presets", False) else presets()
+            data = to_plain(table[preset])
             self.kin = lambda: None
         for a in overrides:
             apply_override(data, a)
@@ -66,7 +67,8 @@ class Impl:
 
 
 def from_revision(rev: str) -> Impl:
-    """hil/control/*.py at ``rev`` as a package of its own (imports rewritten), today's preset YAMLs."""
+    """hil/control/*.py at ``rev`` as a package of its own (imports rewritten), today's preset YAMLs,
+    or the revision's own where today's name a stage kind the revision does not have."""
     root = pathlib.Path(tempfile.mkdtemp(prefix="ctlrev-"))
     atexit.register(shutil.rmtree, root, ignore_errors=True)
     name = "ctlrev_" + "".join(ch for ch in rev if ch.isalnum())
@@ -85,6 +87,18 @@ def from_revision(rev: str) -> Impl:
     sys.path.insert(0, str(root))
     impl = Impl(name)
     impl.name = f"rev {rev}"
+    try:
+        impl.pkg.presets()
+    except Exception as exc:            # today's presets need stages the revision lacks
+        for y in (REPO / "hil/control/preset_files").glob("*.yaml"):
+            text = subprocess.run(["git", "-C", str(REPO), "show", f"{rev}:hil/control/preset_files/{y.name}"],
+                                  capture_output=True, text=True).stdout
+            (pkg / "preset_files" / y.name).write_text(text)
+        impl.pkg._load_presets.cache_clear()
+        impl.name = f"rev {rev} (its own presets)"
+        print(f"note: today's presets do not build at {rev} ({str(exc).splitlines()[0][:80]}): "
+              f"{rev}'s own presets there", flush=True)
+    impl.own_presets = impl.name.endswith("(its own presets)")
     return impl
 
 
