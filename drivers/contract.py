@@ -39,6 +39,10 @@ class EncodeError(HilError, ValueError):
     """A value that the contract cannot carry (out of range, NaN, wrong count)."""
 
 
+class BusBudgetError(HilError, ValueError):
+    """A control rate the contract's cycle cannot carry within the bus-load limit (one line)."""
+
+
 @dataclass(frozen=True)
 class SignalSpec:
     name: str
@@ -211,14 +215,27 @@ class Contract:
     CYCLE = ("Sync", "JointEncoders", "GaugesA", "GaugesB", "ActuatorCommand")
     # On a CAN FD bus: SYNC, all sensors in one frame, the command (every frame FD, with bit-rate switch).
     CYCLE_FD = ("Sync", "SensorsFD", "ActuatorCommand")
+    # The 3-joint rig (Fig 11, q3 the wrist rotation), CAN FD only: SYNC, the three joints and the eight
+    # gauges in one frame, the three torques in one frame.  On classic CAN the third joint would need a
+    # frame each way (its encoder, its torque): 885 bits a cycle worst case, 775 Hz at most at 70 % of
+    # 1 Mbit/s, below the task's 1 kHz (docs/fig11.md); so the 3-joint cycle is FD's.
+    CYCLE3_FD = ("Sync", "SensorsFD3", "ActuatorCommand3")
     SENSOR_FRAMES = ("JointEncoders", "GaugesA", "GaugesB")
     SENSOR_FRAMES_FD = ("SensorsFD",)
+    SENSOR_FRAMES3_FD = ("SensorsFD3",)
 
-    def cycle(self, fd: bool = False) -> tuple[str, ...]:
+    def cycle(self, fd: bool = False, joints: int = 2) -> tuple[str, ...]:
+        if joints == 3:
+            if not fd:
+                raise BusBudgetError("the 3-joint cycle is CAN FD only (SensorsFD3, ActuatorCommand3): "
+                                     "classic CAN has no frames for the third joint")
+            return self.CYCLE3_FD
+        if joints != 2:
+            raise BusBudgetError(f"the contract has cycles for 2 or 3 joints, not {joints}")
         return self.CYCLE_FD if fd else self.CYCLE
 
-    def bits_per_cycle(self) -> int:
-        return sum(self.messages[n].bits_worst_case() for n in self.CYCLE)
+    def bits_per_cycle(self, joints: int = 2) -> int:
+        return sum(self.messages[n].bits_worst_case() for n in self.cycle(False, joints))
 
     def background_bits_per_second(self) -> float:
         """Bus use of the frames with their own cycle time (the device heartbeat)."""
@@ -234,8 +251,9 @@ class Contract:
         nominal, data = fd_frame_bits_worst_case(min(n for n in FD_LENGTHS if n >= length))
         return nominal / bitrate + data / (data_bitrate or FD_DATA_BITRATE)
 
-    def cycle_time_s(self, fd: bool = False, bitrate: float = 1_000_000, data_bitrate: float | None = None) -> float:
-        return sum(self.frame_time_s(n, fd, bitrate, data_bitrate) for n in self.cycle(fd))
+    def cycle_time_s(self, fd: bool = False, bitrate: float = 1_000_000, data_bitrate: float | None = None,
+                     joints: int = 2) -> float:
+        return sum(self.frame_time_s(n, fd, bitrate, data_bitrate) for n in self.cycle(fd, joints))
 
     def background_load(self, fd: bool = False, bitrate: float = 1_000_000,
                         data_bitrate: float | None = None) -> float:
@@ -244,13 +262,35 @@ class Contract:
                    for c in self.messages.values() if c.cycle_time_ms)
 
     def max_rate_hz(self, bitrate: float = 1_000_000, load: float = 0.70, fd: bool = False,
-                    data_bitrate: float | None = None) -> float:
+                    data_bitrate: float | None = None, joints: int = 2) -> float:
         """Highest control rate whose worst-case bus load stays at `load` (classic CAN, or CAN FD with the
         FD cycle at `data_bitrate`, default FD_DATA_BITRATE)."""
         if not fd:
-            return (bitrate * load - self.background_bits_per_second()) / self.bits_per_cycle()
+            return (bitrate * load - self.background_bits_per_second()) / self.bits_per_cycle(joints)
         return (load - self.background_load(True, bitrate, data_bitrate)) / self.cycle_time_s(True, bitrate,
-                                                                                              data_bitrate)
+                                                                                              data_bitrate, joints)
+
+    def bus_load(self, rate_hz: float, fd: bool = False, bitrate: float = 1_000_000,
+                 data_bitrate: float | None = None, joints: int = 2) -> float:
+        """Worst-case fraction of the bus the cycle at `rate_hz` and the background frames take."""
+        return rate_hz * self.cycle_time_s(fd, bitrate, data_bitrate, joints) + self.background_load(
+            fd, bitrate, data_bitrate)
+
+    def check_budget(self, rate_hz: float, fd: bool = False, bitrate: float = 1_000_000,
+                     data_bitrate: float | None = None, joints: int = 2, load: float = 0.70) -> float:
+        """The worst-case bus load of the cycle at `rate_hz` (recomputed from the DBC's frames);
+        BusBudgetError, one line, when it exceeds `load`."""
+        need = self.bus_load(rate_hz, fd, bitrate, data_bitrate, joints)
+        if need > load:
+            frames = self.cycle(fd, joints)
+            bus = (f"CAN FD bus ({bitrate / 1e6:g} Mbit/s, data {(data_bitrate or FD_DATA_BITRATE) / 1e6:g} Mbit/s)"
+                   if fd else f"{bitrate / 1e6:g} Mbit/s classic CAN bus")
+            raise BusBudgetError(
+                f"bus budget: {rate_hz:g} Hz of the {joints}-joint cycle ({', '.join(frames)}: "
+                f"{self.cycle_time_s(fd, bitrate, data_bitrate, joints) * 1e6:.0f} us a cycle worst case) needs "
+                f"{need:.0%} of a {bus}, above the {load:.0%} limit "
+                f"(at most {self.max_rate_hz(bitrate, load, fd, data_bitrate, joints):.0f} Hz)")
+        return need
 
 
 @lru_cache(maxsize=1)

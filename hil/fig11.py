@@ -38,6 +38,7 @@ import numpy as np
 
 from hybrid_hil.drivers.arm3 import Arm3Geometry, Arm3Kinematics
 from hybrid_hil.drivers.calibration import Calibration
+from hybrid_hil.drivers.contract import BusBudgetError, load_contract
 from hybrid_hil.drivers.config import ConfigError, apply_override, build, parse_yaml, to_plain
 from hybrid_hil.hil.controller import ConstraintFrame, ControllerParams, HybridController
 from hybrid_hil.hil.strategy import Strategy, StrategyRunner
@@ -109,6 +110,12 @@ class PegTask:
     wrist: WristParams = field(default_factory=WristParams)
     encoder_resolution: tuple[float, float, float] = (1e-5, 1e-6, 1e-5)
     study: Study = field(default_factory=Study)
+    hole_offset: float = 0.0
+    """``hil run``: the true hole's lateral offset from {C}, m (the study draws its own)."""
+    hole_tilt: float = 0.0
+    """``hil run``: the true hole's tilt against C-X, rad."""
+    seed: int = 0
+    """``hil run``: the wrist's noise seed."""
 
     def __post_init__(self) -> None:
         if not (10.0 <= self.rate_hz <= 5000.0):
@@ -119,6 +126,9 @@ class PegTask:
             raise ValueError("frame: origin needs 3 values (X, Y, theta)")
         if any(not (math.isfinite(r) and r > 0.0) for r in self.encoder_resolution):
             raise ValueError(f"encoder_resolution: values must be > 0, got {self.encoder_resolution!r}")
+        for name in ("hole_offset", "hole_tilt"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"{name}: must be finite, got {getattr(self, name)!r}")
 
     def controller_params(self, selection, overrides: dict | None = None) -> ControllerParams:
         """The controller for one phase: the task's parameters, the phase's S and overrides, {C}."""
@@ -136,6 +146,14 @@ class PegTask:
         peg = dataclasses.replace(self.sim.peg, block_x=o[0] - sa * offset, block_y=o[1] + ca * offset,
                                   block_angle=self.frame.angle + o[2] + tilt)
         return dataclasses.replace(self, sim=dataclasses.replace(self.sim, peg=peg))
+
+
+    def start_tip(self) -> tuple[float, float, float]:
+        """The peg's start pose in {B}: ``start.pose`` (in {C}) through {C}'s origin and angle."""
+        o = self.frame.origin
+        ca, sa = math.cos(self.frame.angle), math.sin(self.frame.angle)
+        sx, sy, sth = self.start.pose
+        return (o[0] + ca * sx - sa * sy, o[1] + sa * sx + ca * sy, self.frame.angle + o[2] + sth)
 
 
 def _deep_merge(base: dict, over: dict) -> dict:
@@ -156,8 +174,11 @@ def load_task(name_or_path: str = "fig11", overrides=()) -> PegTask:
             raise ConfigError(f"{name_or_path}: no such task file or shipped task")
         text, source = path.read_text(), path.name
     data = parse_yaml(text, source)
+    phases = _phases_by_name(data)
     for a in overrides:
         apply_override(data, a)
+    if phases is not None:
+        data["strategy"]["phases"] = [data["strategy"]["phases"][name] for name in phases]
     ctl = data.get("controller")
     if isinstance(ctl, dict):
         ctl = dict(ctl)
@@ -176,7 +197,27 @@ def load_task(name_or_path: str = "fig11", overrides=()) -> PegTask:
         raise ConfigError(f"{source}: {exc}") from None
     except ValueError as exc:
         raise ConfigError(f"{source}: controller: {str(exc).splitlines()[0]}") from None
+    # the bus budget, recomputed from the contract's 3-joint cycle at this rate (CAN FD, 1 / 5 Mbit/s)
+    try:
+        load_contract().check_budget(task.rate_hz, fd=True, joints=3)
+    except BusBudgetError as exc:
+        raise ConfigError(f"{source}: rate_hz: {exc}") from None
     return task
+
+
+def _phases_by_name(data: dict) -> list[str] | None:
+    """The strategy's phase list as a mapping by name (in place), so that ``--set`` reaches a phase:
+    ``strategy.phases.touch.timeout_s=0.5``; returns the names in order (None: no list to convert)."""
+    strat = data.get("strategy")
+    phases = strat.get("phases") if isinstance(strat, dict) else None
+    if not isinstance(phases, list) or not all(isinstance(p, dict) and isinstance(p.get("name"), str)
+                                               for p in phases):
+        return None
+    names = [p["name"] for p in phases]
+    if len(set(names)) != len(names):
+        return None            # duplicates: the Strategy's own check names them
+    strat["phases"] = {p["name"]: p for p in phases}
+    return names
 
 
 # ------------------------------------------------------------------------------ the run

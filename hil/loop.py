@@ -127,7 +127,7 @@ class ControlLoop:
                  lockstep: bool, recorder=None, idle: Callable[[], int] | None = None,
                  frame_timeout_s: float = 0.5, stop: StopRequest | None = None,
                  truth_contact: Callable[[], bool] | None = None,
-                 design: "cal_mod.Calibration | None" = None) -> None:
+                 design: "cal_mod.Calibration | None" = None, task=None) -> None:
         self.port = port
         self.controller = controller
         self.exp = experiment
@@ -140,6 +140,11 @@ class ControlLoop:
         self.truth_contact = truth_contact
         self.design = design
         """The wrist's nominal design (drivers.calibration.nominal_calibration) for the plausibility monitor."""
+        self.task = task
+        """A task-level strategy in place of the trajectories (hil/taskloop.py ``StrategyTask``): it reads
+        the joints and the wrench from the port, gives each cycle's setpoints and controller (a phase
+        change may rebuild it), its own monitors, and ends the run (done, or a phase's timeout: the
+        safe stop, named after the phase)."""
         self.period = 1.0 / experiment.rate_hz
         self.period_ns = round(self.period * NS)
         self.tick = 0
@@ -209,6 +214,7 @@ class ControlLoop:
         port, ctl, lim = self.port, self.controller, self.limits
         traj = exp.trajectory
         sel = exp.selection
+        task = self.task
         rec = self.recorder
         put = rec.put if rec is not None else None
         names = ("q1", "q2")[:n_dof] if n_dof <= 2 else tuple(f"q{i + 1}" for i in range(n_dof))
@@ -291,8 +297,11 @@ class ControlLoop:
             t_in = clock()
             reason = ""
             if got:
-                q = (port.encoders.q1, port.encoders.q2)
-                f_h = wrist.planar_force()
+                if task is None:
+                    q = (port.encoders.q1, port.encoders.q2)
+                    f_h = wrist.planar_force()
+                else:
+                    q, f_h = task.read(port)
                 last_good_tick = tick
                 missed = 0
                 counts = wrist.counts
@@ -379,7 +388,7 @@ class ControlLoop:
             if not got and not reason:
                 # no sample this tick: hold the last command (the device would too) and do not step
                 # the controller on a stale sample (its finite differences would see 0, then 2 steps)
-                port.send_command(tick, last_tau[0], last_tau[1], True)
+                port.send_command(tick, last_tau[0], last_tau[1], True, *last_tau[2:])
                 t_cmd = clock()
                 log((t_exp, tick, x_c, f_c, x_d, f_d, last_tau,
                      truth_contact() if truth_contact is not None else False,
@@ -389,14 +398,35 @@ class ControlLoop:
                 tick += 1
                 k += 1
                 continue
-            te = t_exp if t_exp > 0.0 else 0.0
-            x_d, xd_d, f_d = traj.sample(te)
-            if t_exp < 0.0:
-                xd_d = (0.0,) * n_dof
+            if task is None:
+                te = t_exp if t_exp > 0.0 else 0.0
+                x_d, xd_d, f_d = traj.sample(te)
+                if t_exp < 0.0:
+                    xd_d = (0.0,) * n_dof
+            else:
+                x_d, xd_d, f_d = task.step(t_exp, q, f_h)
+                if task.note:
+                    self._event(20, task.note)
+                if task.end:
+                    if reason:
+                        pass
+                    elif task.end == "done":
+                        self._k = k
+                        self._finish_cleanly()
+                        break
+                    else:
+                        reason = task.end
+                if reason:
+                    self._safe_stop(reason)
+                    break
+                if task.controller is not ctl:   # the phase's S (or gains) differ: rebuilt and re-seeded
+                    ctl = self.controller = task.controller
             out = ctl.step(q, f_h, x_d, xd_d, f_d)
             x_c, f_c = out.x_C, out.f_C
             if not reason:
-                if out.fault:
+                if task is not None:
+                    reason = task.check(q, out)
+                elif out.fault:
                     reason = f"controller fault {out.fault}"
                 elif math.hypot(*f_c) > lim.force_max:
                     reason = f"contact force {math.hypot(*f_c):.1f} N above the limit {lim.force_max:g} N"
@@ -410,7 +440,7 @@ class ControlLoop:
                 break
             # ---- write
             tau = last_tau = out.tau
-            port.send_command(tick, tau[0], tau[1], enabled)
+            port.send_command(tick, tau[0], tau[1], enabled, *tau[2:])
             t_cmd = clock()
             # ---- bookkeeping (one tuple per cycle; the recorder thread does the encoding)
             period_ns = int((start - prev_start) * NS)
@@ -423,13 +453,15 @@ class ControlLoop:
                 ts = self.stamp_ns()
                 put("joint_states", ts, (names, q, (), ()))
                 put("joint_commands", ts, (names, (), (), tau))
-                put("wrench", ts, (f_h[0], f_h[1], 0.0, 0.0, 0.0, 0.0))
+                put("wrench", ts, (f_h[0], f_h[1], 0.0, 0.0, 0.0, f_h[2] if n_dof > 2 else 0.0))
                 put("gauges", ts, wrist.counts)
                 put("controller", ts, (tick, sel, x_d, f_d, x_c, f_c,
                                        tuple((1 - s) * e for s, e in zip(sel, out.x_err)),
                                        tuple(s * e for s, e in zip(sel, out.f_err)),
                                        out.tau_p, out.tau_f, tau))
                 put("timing", ts, (tick, period_ns, lateness_ns, compute_ns, latency_ns, missed, 0))
+                if task is not None:
+                    task.record(put, ts)
             live = self.live
             live["t"] = t_exp
             live["late"] = late

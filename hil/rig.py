@@ -20,14 +20,16 @@ from hybrid_hil.sim_node.node import SimNode
 
 
 class EmbeddedRig:
-    def __init__(self, sim: SimConfig, truth=None, node_tap=None, fd: bool = False, on_failure=None) -> None:
+    def __init__(self, sim: SimConfig, truth=None, node_tap=None, fd: bool = False, on_failure=None,
+                 node_factory=SimNode) -> None:
+        """``node_factory``: the node class (or a partial of one) for another rig, e.g. sim_node/node3.py's."""
         channel = f"hil-rig-{uuid.uuid4().hex[:12]}"
         self.controller_bus = InProcessBus(channel)
         self._node_bus = InProcessBus(channel)
         self.lockstep = sim.node.clock == "lockstep"
         # lockstep: the node runs only inside the loop's cycles, so its heartbeat is defined in simulated
         # time (every status_period_ms of it); on the wall clock it is a device, 100 Hz of wall time
-        self.node = SimNode(self._node_bus, sim, truth=truth, tap=node_tap,
+        self.node = node_factory(self._node_bus, sim, truth=truth, tap=node_tap,
                             heartbeat="sim" if self.lockstep else "wall", fd=fd, on_failure=on_failure)
         self.fd = fd
         if not self.lockstep:

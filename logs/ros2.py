@@ -154,6 +154,25 @@ std_msgs/Header header
 string label
 geometry_msgs/Wrench wrench
 """,
+    "hil_msgs/msg/TaskState": """\
+# The task-level strategy's phase in force at one control cycle (hil/strategy.py, Fig 11).
+std_msgs/Header header
+uint64 tick
+uint32 phase          # index of the phase in the strategy
+string name           # the phase's name
+""",
+    "hil_msgs/msg/PegTruth": """\
+# Ground truth of the simulated peg-in-hole rig (sim_node/peg.py) at one SYNC, base frame {B}.
+std_msgs/Header header
+float64[3] tip              # the peg's tip x, y (m) and the peg's angle (rad)
+float64 depth               # the tip's depth along the hole's axis from its mouth, m (> 0: inside)
+float64 lateral             # the tip across the hole's axis, m
+float64 tilt                # the peg's angle to the hole's axis, rad
+uint32 contacts             # contacts touching
+float64 wall_penetration    # largest wall/side penetration within the last period, m
+float64 normal_force        # largest single-contact normal force within the last period, N
+float64 contact_force       # largest |net contact force| on the peg within the last period, N
+""",
     "hil_msgs/msg/CanFdFrame": """\
 # A CAN FD frame (ros2_socketcan_msgs/FdFrame plus the FD flags); header.frame_id is the CAN channel.
 std_msgs/Header header
@@ -522,6 +541,36 @@ def enc_wrench_reference(frame_id: str) -> Encoder:
     return encode
 
 
+def enc_task_state(frame_id: str) -> Encoder:
+    """hil_msgs/msg/TaskState from (tick, phase, name)."""
+
+    def encode(t_ns: int, p: tuple) -> bytes:
+        tick, phase, name = p
+        b = _Buf()
+        b.header(t_ns, frame_id)
+        b.pack("Q", 8, tick)
+        b.pack("I", 4, phase)
+        b.string(name)
+        return bytes(b.b)
+
+    return encode
+
+
+def enc_peg_truth(frame_id: str) -> Encoder:
+    """hil_msgs/msg/PegTruth from ((x, y, angle), depth, lateral, tilt, contacts, wall_pen, normal_f, contact_f)."""
+
+    def encode(t_ns: int, p: tuple) -> bytes:
+        tip, depth, lateral, tilt, contacts, wall, normal, net = p
+        b = _Buf()
+        b.header(t_ns, frame_id)
+        b.f64s((tip[0], tip[1], tip[2], depth, lateral, tilt))
+        b.pack("I", 4, contacts)
+        b.f64s((wall, normal, net))
+        return bytes(b.b)
+
+    return encode
+
+
 def enc_log(frame_id: str) -> Encoder:
     """rcl_interfaces/msg/Log from (level, name, msg); file/function/line left empty (no header, so frame_id unused)."""
 
@@ -730,6 +779,23 @@ def dec_wrench_reference(data: bytes) -> tuple:
     return (label, r.prim("d", 8, 6))
 
 
+def dec_task_state(data: bytes) -> tuple:
+    r = _Rd(data)
+    r.header()
+    tick = r.prim("Q", 8)[0]
+    phase = r.u32()
+    return (tick, phase, r.string())
+
+
+def dec_peg_truth(data: bytes) -> tuple:
+    r = _Rd(data)
+    r.header()
+    v = r.prim("d", 8, 6)
+    contacts = r.u32()
+    w = r.prim("d", 8, 3)
+    return (v[:3], v[3], v[4], v[5], contacts, w[0], w[1], w[2])
+
+
 def dec_log(data: bytes) -> tuple:
     r = _Rd(data)
     r.p += 8
@@ -759,6 +825,8 @@ ENCODERS: dict[str, Callable[[str], Encoder]] = {
     "hil_msgs/msg/LoopTiming": enc_loop_timing,
     "hil_msgs/msg/SimTruth": enc_sim_truth,
     "hil_msgs/msg/WrenchReference": enc_wrench_reference,
+    "hil_msgs/msg/TaskState": enc_task_state,
+    "hil_msgs/msg/PegTruth": enc_peg_truth,
     "rcl_interfaces/msg/Log": enc_log,
     "diagnostic_msgs/msg/DiagnosticArray": enc_diagnostic_array,
 }
@@ -774,6 +842,8 @@ DECODERS: dict[str, Decoder] = {
     "hil_msgs/msg/LoopTiming": _safe(dec_loop_timing),
     "hil_msgs/msg/SimTruth": _safe(dec_sim_truth),
     "hil_msgs/msg/WrenchReference": _safe(dec_wrench_reference),
+    "hil_msgs/msg/TaskState": _safe(dec_task_state),
+    "hil_msgs/msg/PegTruth": _safe(dec_peg_truth),
     "rcl_interfaces/msg/Log": _safe(dec_log),
     "diagnostic_msgs/msg/DiagnosticArray": _safe(dec_diagnostic_array),
 }

@@ -31,6 +31,9 @@ diagnostics    /diagnostics                 diagnostic_msgs/msg/DiagnosticArray 
 sim_truth      /sim/truth                   hil_msgs/msg/SimTruth                  ((fx, fy, fz, mx, my, mz), position, velocity,
                                                                                     effort, surface_position, contact)
 calib_ref      /calibration/reference       hil_msgs/msg/WrenchReference           (label, (fx, fy, fz, mx, my, mz))
+task           /task/state                  hil_msgs/msg/TaskState                 (tick, phase, name): the strategy's phase
+peg_truth      /sim/peg                     hil_msgs/msg/PegTruth                  ((x, y, angle), depth, lateral, tilt, contacts,
+                                                                                    wall_penetration, normal_force, contact_force)
 =============  ===========================  =====================================  ============================================
 
 Details:
@@ -102,6 +105,9 @@ TOPICS: dict[str, Topic] = {t.key: t for t in (
           "((fx, fy, fz, mx, my, mz), position, velocity, effort, surface_position, contact)"),
     Topic("calib_ref", "/calibration/reference", "hil_msgs/msg/WrenchReference", "H",
           "(label, (fx, fy, fz, mx, my, mz))"),
+    Topic("task", "/task/state", "hil_msgs/msg/TaskState", "C", "(tick, phase, name)"),
+    Topic("peg_truth", "/sim/peg", "hil_msgs/msg/PegTruth", "B",
+          "((x, y, angle), depth, lateral, tilt, contacts, wall_penetration, normal_force, contact_force)"),
 )}
 
 TOPIC_BY_NAME: dict[str, Topic] = {t.topic: t for t in TOPICS.values()}
@@ -121,6 +127,9 @@ FIELDS: dict[str, tuple[str, ...]] = {
     "diagnostic_msgs/msg/DiagnosticArray": ("status",),
     "hil_msgs/msg/SimTruth": ("wrench", "position", "velocity", "effort", "surface_position [m]", "contact"),
     "hil_msgs/msg/WrenchReference": ("label", "wrench"),
+    "hil_msgs/msg/TaskState": ("tick", "phase", "name"),
+    "hil_msgs/msg/PegTruth": ("tip [m, m, rad]", "depth [m]", "lateral [m]", "tilt [rad]", "contacts",
+                              "wall_penetration [m]", "normal_force [N]", "contact_force [N]"),
 }
 
 # Standard names of the self-description records (see Recorder / reader.run_info).

@@ -77,7 +77,16 @@ class Fixture:
 
 
 class SimNode:
-    """The device node on `bus`.  Call ``service()`` / ``pump()`` to process frames, or ``start()`` a thread."""
+    """The device node on `bus`.  Call ``service()`` / ``pump()`` to process frames, or ``start()`` a thread.
+
+    The rig it simulates is the 2-joint arm of the paper's figures; a subclass for another rig
+    (sim_node/node3.py, Fig 11's 3 joints) overrides ``_make_plant``, ``_sense``, ``_on_command``,
+    ``_check_limits`` and the two class attributes below; the state machine, watchdog, heartbeat,
+    fault knobs and calibration fixture are shared."""
+
+    command_frame = "ActuatorCommand"
+    """The contract's frame that carries this rig's torques."""
+    zero_tau: tuple[float, ...] = (0.0, 0.0)
 
     def __init__(self, bus: can.BusABC, config: SimConfig = SimConfig(), truth: TruthHook | None = None,
                  clock: Callable[[], float] = time.perf_counter, tap=None, heartbeat: str = "wall",
@@ -91,11 +100,7 @@ class SimNode:
         self.port = Port(bus, load_contract(), tap=tap, fd=fd)
         self.fd = fd
         """CAN FD: the sensors answer each SYNC in one SensorsFD frame instead of three classic ones."""
-        # compile (or load from numba's cache) the plant's kernel now, not at the first SYNC
-        ArmPlant(config.plant, config.surface).advance_steps((0.0, 0.0), 1)
-        # a whole number of equal integration steps per control period, at any servo rate
-        self.plant = ArmPlant(config.plant, config.surface, tick_hz=self.params.rate_hz)
-        self.plant.place_touching(0.30 if config.start.c_y is None else config.start.c_y, config.start.frame_origin, config.start.preload)
+        self.plant = self._make_plant(config)
         self.wrist = WristSensor(config.wrist)
         if config.faults.stuck_gauge >= 0:
             self.wrist.stuck(config.faults.stuck_gauge, config.faults.stuck_value)
@@ -104,7 +109,7 @@ class SimNode:
         self.period = 1.0 / self.params.rate_hz
         self.state = DeviceState.BOOT
         self.fault = FaultCode.NONE
-        self.tau = (0.0, 0.0)
+        self.tau = self.zero_tau
         self.tick = -1
         self.syncs = 0
         self.watchdog_trips = 0
@@ -137,7 +142,7 @@ class SimNode:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         port = self.port
-        self._cmd_rx = port.listen("ActuatorCommand", self._guarded(self._on_command))
+        self._cmd_rx = port.listen(self.command_frame, self._guarded(self._on_command))
         port.listen("Sync", self._guarded(self._on_sync))
         port.listen("DeviceControl", self._guarded(self._on_control))
         port.listen("EStop", self._guarded(self._on_estop))
@@ -152,6 +157,16 @@ class SimNode:
         self.send_status()
         self._last_status = self.clock()
 
+    def _make_plant(self, config: SimConfig):
+        """The rig's physics, placed where the run starts."""
+        # compile (or load from numba's cache) the plant's kernel now, not at the first SYNC
+        ArmPlant(config.plant, config.surface).advance_steps((0.0, 0.0), 1)
+        # a whole number of equal integration steps per control period, at any servo rate
+        plant = ArmPlant(config.plant, config.surface, tick_hz=self.params.rate_hz)
+        plant.place_touching(0.30 if config.start.c_y is None else config.start.c_y, config.start.frame_origin,
+                             config.start.preload)
+        return plant
+
     # -- the node's own failures ----------------------------------------------------------
     def _guarded(self, handler):
         """``handler`` with every exception turned into the node's internal fault."""
@@ -164,7 +179,7 @@ class SimNode:
 
     def _failed(self, exc: BaseException) -> None:
         """Zero the actuators, latch FAULT (internal), report it; keep and pass on the traceback."""
-        self.tau = (0.0, 0.0)
+        self.tau = self.zero_tau
         self.fixture = None
         self.failures += 1
         first = not self.failure
@@ -185,7 +200,7 @@ class SimNode:
 
     # -- the state machine --------------------------------------------------------------
     def _enter_fault(self, code: FaultCode) -> None:
-        self.tau = (0.0, 0.0)
+        self.tau = self.zero_tau
         if self.state != DeviceState.FAULT:
             self.state = DeviceState.FAULT
             self.fault = code
@@ -205,13 +220,13 @@ class SimNode:
             self._last_command_wall = self._frame_time(t)
         elif request == Request.DISABLE and self.state in (DeviceState.ENABLED, DeviceState.CALIBRATING):
             self.state = DeviceState.READY
-            self.tau = (0.0, 0.0)
+            self.tau = self.zero_tau
             self.fixture = None
         elif request == Request.CLEAR_FAULT and self.state == DeviceState.FAULT:
             # only an explicit request clears a latched fault, and it lands in READY, not ENABLED
             self.state = DeviceState.READY
             self.fault = FaultCode.NONE
-            self.tau = (0.0, 0.0)
+            self.tau = self.zero_tau
         elif request == Request.START_CALIBRATION and self.state == DeviceState.READY:
             from hybrid_hil.drivers.loadsets import default_load_set
             fx = self.config.fixture
@@ -230,7 +245,7 @@ class SimNode:
             self._enter_fault(FaultCode.ESTOP)
 
     def _on_command(self, data: bytes, t: float) -> None:
-        enable, tick, tau1, tau2 = self.port.contract["ActuatorCommand"].unpack(data)
+        enable, tick, *tau = self.port.contract[self.command_frame].unpack(data)
         self._rejected_at_last_good = self._rejected_commands()
         if self.state != DeviceState.ENABLED:
             return
@@ -241,7 +256,7 @@ class SimNode:
                 return             # the watchdog tripped before it landed: the fault stays latched
             self._last_command_wall = arrived
         self._last_command_sync = self.syncs
-        self.tau = (tau1, tau2) if enable else (0.0, 0.0)
+        self.tau = tuple(tau) if enable else self.zero_tau
         self.commands_applied += 1
 
     # -- the cycle ----------------------------------------------------------------------
@@ -303,21 +318,8 @@ class SimNode:
                 and self._rejected_commands() - self._rejected_at_last_good > self.params.max_e2e_errors:
             self._enter_fault(FaultCode.E2E_ERRORS)
         out = plant.outputs()
-        if not (math.isfinite(out.q1) and math.isfinite(out.q2) and math.isfinite(out.wrist_force_Hx)
-                and math.isfinite(out.wrist_force_Hy)):
-            raise FloatingPointError(f"plant state not finite at t = {plant.time:.6f} s: q = ({out.q1}, {out.q2}), "
-                                     f"F = ({out.wrist_force_Hx}, {out.wrist_force_Hy})")
-        self.last_outputs = out
-        self._check_limits(out)
-        # sample the sensors at this instant and answer
-        q1, q2 = quantize(out.q1, out.q2, self.config.encoders)
         fixture = self.fixture
-        if fixture is not None:
-            ref, phase = fixture.current()
-            gauges = tuple(int(v) for v in self.wrist.counts(ref))
-        else:
-            gauges = self.wrist.counts_from_planar(out.wrist_force_Hx, out.wrist_force_Hy)
-        self._send_sensor_frames(tick, q1, q2, gauges)
+        ref, phase = self._sense(tick, out, fixture)
         if fixture is not None:
             seq = fixture.index & 15
             self.port.send("CalibRefForce", seq, *(_clamp(v, 163.8) for v in ref[:3]))
@@ -336,6 +338,25 @@ class SimNode:
             self.send_status()
         if self.truth is not None:
             self.truth(plant.time, out, self.tau, self)
+
+    def _sense(self, tick: int, out: PlantOutputs, fixture: Fixture | None):
+        """Check the plant's outputs, sample the sensors at this instant and answer the SYNC; returns the
+        fixture's (reference wrench, phase) when one runs, else (None, 0)."""
+        if not (math.isfinite(out.q1) and math.isfinite(out.q2) and math.isfinite(out.wrist_force_Hx)
+                and math.isfinite(out.wrist_force_Hy)):
+            raise FloatingPointError(f"plant state not finite at t = {self.plant.time:.6f} s: q = ({out.q1}, {out.q2}), "
+                                     f"F = ({out.wrist_force_Hx}, {out.wrist_force_Hy})")
+        self.last_outputs = out
+        self._check_limits(out)
+        q1, q2 = quantize(out.q1, out.q2, self.config.encoders)
+        ref, phase = None, 0
+        if fixture is not None:
+            ref, phase = fixture.current()
+            gauges = tuple(int(v) for v in self.wrist.counts(ref))
+        else:
+            gauges = self.wrist.counts_from_planar(out.wrist_force_Hx, out.wrist_force_Hy)
+        self._send_sensor_frames(tick, q1, q2, gauges)
+        return ref, phase
 
     def _rejected_commands(self) -> int:
         c = self._cmd_rx.counts

@@ -254,9 +254,22 @@ class Arm3Plant:
         contact(self._g, x[_X_PX] + lt * cp, x[_X_PY] + lt * sp, x[_X_PSI], 0.0, 0.0, 0.0, 0.0,
                 a, f, self._rec, self._cout)
 
+    @property
+    def step_rate(self) -> float:
+        """Integration steps per simulated second (the node's wall clock counts in them)."""
+        return float(self.params.step_hz)
+
+    @property
+    def steps(self) -> int:
+        """Integration steps taken since the reset."""
+        return self._k
+
     def advance(self, tau, duration: float) -> None:
         """Integrate ``duration`` s with joint forces ``tau`` held."""
-        n = int(round(duration * self.params.step_hz))
+        self.advance_steps(tau, int(round(duration * self.params.step_hz)))
+
+    def advance_steps(self, tau, n: int) -> None:
+        """Integrate ``n`` steps of 1 / step_hz with joint forces ``tau`` held."""
         if n <= 0:
             return
         t = self._tau
