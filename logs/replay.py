@@ -40,7 +40,7 @@ from typing import Any, Callable, Iterable
 import numpy as np
 
 from hybrid_hil.drivers.errors import HilError
-from hybrid_hil.logs import metrics, ros2
+from hybrid_hil.logs import metrics, peg_replay, ros2
 from hybrid_hil.logs.reader import LogReader, ReadReport
 from hybrid_hil.logs.topics import FIELDS, METADATA_NAME, TOPICS
 
@@ -318,6 +318,7 @@ def summarize(rep: Replay) -> dict[str, Any]:
         "e2e": {"from_frames": e2e_from_frames(rep), "runtime": _runtime_diagnostics(rep)},
         "timing": timing,
         "metrics": run_metrics(rep),
+        "task": peg_replay.summary(rep),
         "recorder": closing,
         "read": health,
     }
@@ -365,6 +366,7 @@ def format_summary(s: dict[str, Any]) -> str:
                 bad = {k: v for k, v in c.items() if k != "ok" and v}
                 out.append(f"    {direction} {name:16s} ok {c.get('ok', c.get('frames', 0)):7d}"
                            + ("  " + "  ".join(f"{k} {v}" for k, v in bad.items()) if bad else ""))
+    out.extend(peg_replay.format_lines(s.get("task") or {}))
     out.append(f"  events: {len(s['events'])} ({s['faults']} warnings/faults)")
     for e in s["events"][:50]:
         out.append(f"    {e['t_s']:9.3f} s  {e['level']:5s} {e['name']}: {e['msg']}")
@@ -587,6 +589,9 @@ def write_plots(rep: Replay, out_dir: str | os.PathLike, figures: list | None = 
         fig.suptitle(f"{name}: loop timing ({ta['tick'].size} cycles{', lockstep' if lockstep else ''})")
         fig.tight_layout()
         save(fig, "timing.png")
+    task_png = peg_replay.plot(rep, out_dir, plt)
+    if task_png:
+        written.append(task_png)
     return written
 
 
