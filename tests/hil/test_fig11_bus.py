@@ -1,0 +1,106 @@
+"""``hil run fig11``: the peg-in-hole task on the bus (the 3-joint node a real peer), recorded and replayed."""
+import json
+
+import pytest
+
+from hybrid_hil.drivers.contract import load_contract
+from hybrid_hil.hil import cli
+from hybrid_hil.logs.reader import LogReader
+from hybrid_hil.logs.replay import load, summarize
+
+# a short seeded run: the true hole 1.9 mm to the search's side, so the corner finds it after ~0.6 mm
+SHORT = ["--set", "hole_offset=-0.0019", "--set", "seed=5"]
+
+
+def _run(capsys, *argv):
+    rc = cli.main(["run", "fig11", "--quiet", "--json", *argv])
+    out = capsys.readouterr()
+    return rc, json.loads(out.out.strip().splitlines()[-1]), out.err
+
+
+@pytest.fixture(scope="module")
+def inserted(tmp_path_factory):
+    """Two runs of the same seeded insertion: one recorded, one not."""
+    import io
+    from contextlib import redirect_stderr, redirect_stdout
+    d = tmp_path_factory.mktemp("fig11")
+    out = []
+    for extra in (["--out", str(d / "run.mcap")], ["--no-record"]):
+        buf = io.StringIO()
+        with redirect_stdout(buf), redirect_stderr(io.StringIO()):
+            rc = cli.main(["run", "fig11", "--quiet", "--json", *SHORT, *extra])
+        out.append((rc, json.loads(buf.getvalue().strip().splitlines()[-1])))
+    return d / "run.mcap", out
+
+
+def test_hil_run_fig11_inserts_to_the_set_depth(inserted):
+    _, runs = inserted
+    rc, s = runs[0]
+    assert rc == 0 and s["status"] == "completed"
+    m = s["metrics"]
+    assert m["success"] and m["status"] == "done"
+    assert m["final_depth_mm"] >= m["depth_goal_mm"] - 0.1
+    assert m["peak_sensed_force_N"] < 60.0
+    assert m["max_wall_pen_um"] < 2.5          # 10 % of the 25 um clearance
+    names = [p.split(" ", 1)[1] for p in m["phases"]]
+    assert names == ["approach", "touch", "search", "upright", "insert", "hold", "done"]
+    # every frame went over the 3-joint FD cycle, E2E-checked, none rejected
+    assert s["e2e"]["SensorsFD3"]["ok"] >= s["cycles"] and s["counters"]["e2e_errors"] == 0
+    assert "JointEncoders" not in s["e2e"] or s["e2e"]["JointEncoders"]["ok"] == 0
+
+
+def test_the_seeded_lockstep_run_is_deterministic(inserted):
+    _, ((_, a), (_, b)) = inserted
+    keys = ("final_depth_mm", "time_to_depth_s", "insert_time_s", "peak_sensed_force_N", "max_wall_pen_um")
+    assert {k: a["metrics"][k] for k in keys} == {k: b["metrics"][k] for k in keys}
+    assert a["cycles"] == b["cycles"]
+
+
+def test_the_recording_and_its_replay_show_the_task(inserted, tmp_path):
+    path, ((_, s),) = inserted[0], inserted[1][:1]
+    rep = load(path)
+    assert {"task", "peg_truth", "controller", "wrench", "canfd_rx", "canfd_tx"} <= set(rep.messages)
+    summ = summarize(rep)
+    task = summ["task"]
+    for k in ("success", "final_depth_mm", "time_to_depth_s", "insert_time_s", "max_wall_pen_um"):
+        assert task[k] == pytest.approx(s["metrics"][k], rel=1e-9, abs=1e-9), k
+    assert task["phases"][-1].endswith("hold")
+    # the moment is recorded (the wrench's Mz) and the controller state has 3 task DOFs
+    assert any(abs(p[5]) > 0.0 for _, p in rep.messages["wrench"])
+    assert len(rep.messages["controller"][0][1][1]) == 3
+    rc = cli.main(["replay", str(path), "--plot", str(tmp_path)])
+    assert rc == 0 and (tmp_path / "fig11.png").stat().st_size > 10_000
+
+
+def test_a_phase_timeout_is_the_safe_stop_named_after_the_phase(capsys, tmp_path):
+    path = tmp_path / "t.mcap"
+    rc, s, _ = _run(capsys, "--set", "strategy.phases.touch.timeout_s=0.05", "--out", str(path))
+    assert rc == 3
+    assert s["status"] == "safe_stop: phase touch timed out after 0.05 s"
+    stop = [e for e in s["events"] if e.startswith("safe stop")]
+    assert len(stop) == 1 and "phase touch timed out" in stop[0]
+    # zero torque + disable on the bus, and the recording closed with the event in it
+    c = load_contract()
+    tx = [(m.data) for m in LogReader(path) if m.key == "canfd_tx"]
+    cmds = [c["ActuatorCommand3"].unpack(d[5]) for d in tx if d[0] == c["ActuatorCommand3"].frame_id]
+    en, _, t1, t2, t3 = cmds[-1]
+    assert en == 0 and (t1, t2, t3) == (0.0, 0.0, 0.0)
+    requests = [c["DeviceControl"].unpack(d[5])[0] for d in tx if d[0] == c["DeviceControl"].frame_id]
+    assert requests[-1] == 2    # disable
+    rep = load(path)
+    assert rep.report.complete
+    assert any("phase touch timed out" in p[2] for _, p in rep.messages["events"])
+    assert summarize(rep)["task"]["status"].startswith("safe stop: phase touch timed out")
+
+
+def test_a_rate_over_the_bus_budget_is_refused_with_one_line(capsys):
+    rc = cli.main(["run", "fig11", "--rate", "5000", "--no-record", "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1
+    assert err[0].startswith("hil: error: fig11.yaml: rate_hz: bus budget: 5000 Hz of the 3-joint cycle")
+
+
+def test_the_task_refuses_what_it_cannot_run(capsys):
+    rc = cli.main(["run", "fig11", "--clock", "wall", "--no-record", "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "lockstep" in err[0]
