@@ -147,6 +147,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "run" and args.schema:
             return _print_schema()
         if args.command == "run":
+            from hybrid_hil.hil.fig11 import is_task
+            if not args.list and is_task(args.experiment):
+                from hybrid_hil.hil.taskloop import main as task_main
+                return task_main(args)   # a task-level strategy on the 3-joint rig (Fig 11)
             from hybrid_hil.hil.run import main as run_main
             return run_main(args)
         if args.command == "sim":

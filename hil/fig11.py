@@ -163,6 +163,23 @@ def _deep_merge(base: dict, over: dict) -> dict:
     return out
 
 
+def is_task(name: str | None) -> bool:
+    """Whether ``hil run NAME`` names a shipped task (hil/tasks/NAME.yaml) rather than an experiment."""
+    if not name or "/" in name or name.endswith((".yaml", ".yml")):
+        return False
+    return resources.files(TASKS_PACKAGE).joinpath(f"{name}.yaml").is_file()
+
+
+def shipped_tasks() -> dict[str, str]:
+    """name -> one-line description of every task shipped with the package (hil/tasks)."""
+    out = {}
+    for entry in sorted(resources.files(TASKS_PACKAGE).iterdir(), key=lambda e: e.name):
+        if entry.name.endswith(".yaml"):
+            desc = str(parse_yaml(entry.read_text(), entry.name).get("description", "")).strip()
+            out[entry.name[:-5]] = (desc.splitlines()[0] if desc else "") + " [task, 3 joints]"
+    return out
+
+
 def load_task(name_or_path: str = "fig11", overrides=()) -> PegTask:
     """A shipped task (hil/tasks/NAME.yaml) or a file; ``overrides``: KEY.PATH=VALUE."""
     shipped = resources.files(TASKS_PACKAGE).joinpath(f"{name_or_path}.yaml")

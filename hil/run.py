@@ -133,17 +133,13 @@ def _first_line(exc: BaseException) -> str:
 
 
 def main(args) -> int:
-    from hybrid_hil.hil.taskloop import is_task
     if args.list:
         for name, desc in shipped_experiments().items():
             print(f"{name:10s} {desc}")
-        from hybrid_hil.hil.taskloop import shipped_tasks
+        from hybrid_hil.hil.fig11 import shipped_tasks
         for name, desc in shipped_tasks().items():
-            print(f"{name:10s} {desc}")
+            print(f"{name:10s} {desc}")   # tasks: `hil run NAME` runs them through hil/taskloop.py
         return 0
-    if is_task(args.experiment):
-        from hybrid_hil.hil.taskloop import main as task_main
-        return task_main(args)     # a task-level strategy on the 3-joint rig (hil/taskloop.py)
     exp = load_experiment(args.experiment, _overrides(args))
     # a calibration that cannot be right is refused here, before anything touches the bus
     calibration = cal_mod.load(exp.calibration) if exp.calibration else None

@@ -42,26 +42,6 @@ from hybrid_hil.sim_node.config import NodeParams, SimConfig
 from hybrid_hil.sim_node.node3 import Rig3, SimNode3
 
 
-def is_task(name: str | None) -> bool:
-    """Whether ``hil run NAME`` names a shipped task (hil/tasks/NAME.yaml) rather than an experiment."""
-    from importlib import resources
-    if not name or "/" in name or name.endswith((".yaml", ".yml")):
-        return False
-    return resources.files("hybrid_hil.hil.tasks").joinpath(f"{name}.yaml").is_file()
-
-
-def shipped_tasks() -> dict[str, str]:
-    """name -> one-line description of every task shipped with the package (hil/tasks)."""
-    from importlib import resources
-    from hybrid_hil.drivers.config import parse_yaml
-    out = {}
-    for entry in sorted(resources.files("hybrid_hil.hil.tasks").iterdir(), key=lambda e: e.name):
-        if entry.name.endswith(".yaml"):
-            desc = str(parse_yaml(entry.read_text(), entry.name).get("description", "")).strip()
-            out[entry.name[:-5]] = (desc.splitlines()[0] if desc else "") + " [task, 3 joints]"
-    return out
-
-
 class StrategyTask:
     """The loop's task hook (hil/loop.py ``ControlLoop(task=...)``): the strategy in place of trajectories."""
 
