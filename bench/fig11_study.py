@@ -1,12 +1,16 @@
-"""The Fig 11 acceptance study: N seeded peg-in-hole runs on the OFFLINE harness (hil/fig11.py).
+"""The Fig 11 acceptance study: N seeded peg-in-hole runs, offline (hil/fig11.py) or through the bus (--bus).
 
 Each run draws the true hole's lateral offset (uniform +-study.offset_max, 2 mm) and tilt
 (uniform +-study.tilt_max, 1 deg) against the nominal {C} the strategy uses, and a wrist
-noise seed; the task (hil/tasks/fig11.yaml) runs plant + controller + strategy with no bus.
+noise seed; the task (hil/tasks/fig11.yaml) runs plant + controller + strategy with no bus, or
+with ``--bus`` as ``hil run fig11`` does (hil/taskloop.py ``run_bus``: the 3-joint node a peer on
+the in-process CAN FD bus, the wrist calibrated on the fixture and tared, the control loop,
+lockstep; not recorded unless ``--record DIR``).
 Prints one line per run, the summary (success rate, insertion time median / max, longest
 jam, peak forces, largest wall penetration) and writes JSON with --json.
 
     .venv/bin/python bench/fig11_study.py [--runs 50] [--seed 11] [--json out.json] [--set KEY=VALUE ...]
+    .venv/bin/python bench/fig11_study.py --bus [--record DIR] ...
 """
 from __future__ import annotations
 
@@ -27,6 +31,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int)
     ap.add_argument("--json")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--bus", action="store_true", help="through the bus path (hil run fig11's), not offline")
+    ap.add_argument("--record", metavar="DIR", help="--bus: record each run to DIR/run-NN.mcap")
     args = ap.parse_args(argv)
     task = load_task(args.task, args.set)
     st = task.study
@@ -34,8 +40,15 @@ def main(argv=None) -> int:
     rows = []
     t0 = time.perf_counter()
     for i, (off, tilt, seed) in enumerate(draws):
-        r = run_task(task, off, tilt, seed=seed)
-        m = r.metrics(task.depth_goal)
+        if args.bus:
+            import dataclasses
+            import os
+            from hybrid_hil.hil.taskloop import run_bus
+            out = os.path.join(args.record, f"run-{i:02d}.mcap") if args.record else None
+            m = run_bus(dataclasses.replace(task, hole_offset=off, hole_tilt=tilt, seed=seed), out,
+                        source=args.task)["metrics"]
+        else:
+            m = run_task(task, off, tilt, seed=seed).metrics(task.depth_goal)
         m["run"] = i
         m["noise_seed"] = seed
         rows.append(m)
@@ -49,7 +62,8 @@ def main(argv=None) -> int:
     times = [m["time_to_depth_s"] for m in ok]
     ins = [m["insert_time_s"] for m in ok]
     summary = {
-        "harness": "offline (plant + controller + strategy, no bus)",
+        "harness": ("bus (hil run fig11's path: the 3-joint node on the in-process CAN FD bus, lockstep)"
+                    if args.bus else "offline (plant + controller + strategy, no bus)"),
         "runs": len(rows), "successes": len(ok), "success_rate": len(ok) / len(rows),
         "time_to_depth_median_s": statistics.median(times) if times else math.nan,
         "time_to_depth_max_s": max(times) if times else math.nan,

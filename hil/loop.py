@@ -421,6 +421,7 @@ class ControlLoop:
                     break
                 if task.controller is not ctl:   # the phase's S (or gains) differ: rebuilt and re-seeded
                     ctl = self.controller = task.controller
+                sel = task.selection
             out = ctl.step(q, f_h, x_d, xd_d, f_d)
             x_c, f_c = out.x_C, out.f_C
             if not reason:

@@ -37,7 +37,7 @@ from hybrid_hil.hil.experiment import Limits, overrides_to_metadata
 from hybrid_hil.hil.fig11 import PegRun, PegTask, _pose_c, _wrench_c, load_task
 from hybrid_hil.hil.loop import ControlLoop, StartupInterrupted, StopRequest, install_signal_handlers
 from hybrid_hil.hil.strategy import StrategyRunner
-from hybrid_hil.hil.summary import format_table, timing_stats
+from hybrid_hil.hil.summary import timing_stats
 from hybrid_hil.sim_node.config import NodeParams, SimConfig
 from hybrid_hil.sim_node.node3 import Rig3, SimNode3
 
@@ -63,6 +63,11 @@ class StrategyTask:
         self.ticks: list[tuple[float, int]] = []
         """(experiment time, phase index) of every cycle the strategy stepped."""
         self._tick = 0
+
+    @property
+    def selection(self) -> tuple[int, ...]:
+        """S of the phase in force (what the loop records with the controller's state)."""
+        return self.task.strategy.phases[self.phase].selection
 
     def _build(self, phase) -> HybridController:
         return HybridController(self.task.controller_params(phase.selection, phase.controller), kinematics=self.kin)
@@ -208,21 +213,47 @@ def main(args) -> int:
 
 
 def _session(args, task: PegTask, stop: StopRequest) -> int:
+    out_path = None if args.no_record else (args.out if args.out is not None else _default_out_path(task))
+    summary = run_bus(task, out_path, stop=stop, unique=not args.out, overrides=_task_overrides(args),
+                      source=args.experiment, status_line=not (args.quiet or args.json), verbose=not args.json)
+    if args.json:
+        print(json.dumps(summary, default=float))
+    else:
+        from hybrid_hil.hil.summary import format_table
+        print(format_table({**summary, "metrics": {k: v for k, v in summary["metrics"].items() if k != "phases"}}))
+    if summary["status"] != "completed":
+        return 3
+    return 4 if summary["incomplete"] else 0
+
+
+def _default_out_path(task: PegTask) -> str:
+    from hybrid_hil.hil.run import _default_out
+    return _default_out(task)
+
+
+def run_bus(task: PegTask, out_path: str | None = None, stop: StopRequest | None = None, unique: bool = False,
+            overrides=(), source: str = "fig11", status_line: bool = False, verbose: bool = False) -> dict:
+    """One run of ``task`` on the embedded 3-joint rig (module docstring); returns the run's summary.
+
+    ``out_path``: the MCAP recording (None: not recorded).  A user-fixable start-up error (HilError,
+    OSError) is raised after the safe stop, as ``hil run`` does."""
     from hybrid_hil.hil.calibrate import calibrate_embedded, collect_no_load
     from hybrid_hil.hil.rig import EmbeddedRig
-    from hybrid_hil.hil.run import StatusLine, _default_out, _first_line, _startup_safe_stop, _user_errors
+    from hybrid_hil.hil.run import StatusLine, _first_line, _startup_safe_stop, _user_errors
     from hybrid_hil.logs.taps import frame_tap
     from importlib import resources
 
+    stop = stop or StopRequest()
     warnings: list[str] = []
-    warn = lambda m: (warnings.append(m), print(f"hil: warning: {m}", file=sys.stderr))  # noqa: E731
+
+    def warn(m: str) -> None:
+        warnings.append(m)
+        print(f"hil: warning: {m}", file=sys.stderr)
     recorder = None
-    out_path = None if args.no_record else (args.out if args.out is not None else _default_out(task))
     rig = port = result = None
     user_error: BaseException | None = None
     holder: dict = {}
     stamp = lambda: holder["loop"].stamp_ns() if "loop" in holder else time.time_ns()  # noqa: E731
-    overrides = _task_overrides(args)
     sim, rig3, task_h = rig_for(task)
     truth = None
     strategy = None
@@ -230,12 +261,13 @@ def _session(args, task: PegTask, stop: StopRequest) -> int:
         if out_path:
             from hybrid_hil.logs.recorder import Recorder, run_description
             Path(out_path).parent.mkdir(parents=True, exist_ok=True)
-            text = resources.files("hybrid_hil.hil.tasks").joinpath(f"{args.experiment}.yaml").read_text()
+            shipped = resources.files("hybrid_hil.hil.tasks").joinpath(f"{source}.yaml")
+            text = shipped.read_text() if shipped.is_file() else Path(source).read_text()
             meta, att = run_description(config_yaml=text, experiment=task.name,
                                         extra={"overrides": overrides_to_metadata(overrides), "kind": "task",
                                                "rate_hz": task.rate_hz, "clock": "lockstep",
                                                "depth_goal": task.depth_goal, "tare": "on (200 samples)"})
-            recorder = Recorder(out_path, meta, att, backpressure=True, unique=not args.out, on_error=warn,
+            recorder = Recorder(out_path, meta, att, backpressure=True, unique=unique, on_error=warn,
                                 frame_ids={"can_rx": "can0", "can_tx": "can0"})
             recorder.start()
             out_path = recorder.path
@@ -248,9 +280,10 @@ def _session(args, task: PegTask, stop: StopRequest) -> int:
         port = ControllerPort3(rig.controller_bus, tap=tap)
         design = cal_mod.nominal_calibration(sim.wrist)
         t_cal = time.perf_counter()
+        # the paper's automatic calibration on the rig's fixture (all six axes: Mz is used), then the tare
         calibration = calibrate_embedded(sim, port, rig.idle, task.rate_hz, True, stop=stop)
         cal_mod.check_design(calibration, design)
-        if not args.json and not args.quiet:
+        if verbose:
             print(f"hil: wrist calibrated on the rig's fixture in {time.perf_counter() - t_cal:.2f} s", file=sys.stderr)
         port.wrist.calibration = calibration
         calibration = cal_mod.tare(calibration, collect_no_load(port, rig.idle, 200, True, task.rate_hz, stop=stop),
@@ -266,7 +299,7 @@ def _session(args, task: PegTask, stop: StopRequest) -> int:
                            truth_contact=lambda: bool(node.last_outputs is not None and node.last_outputs.contacts),
                            frame_timeout_s=0.5, design=design, task=strategy)
         holder["loop"] = loop
-        status = StatusLine(loop, port, recorder, quiet=args.quiet or args.json)
+        status = StatusLine(loop, port, recorder, quiet=not status_line)
         status.start()
         truth.armed = True
         try:
@@ -302,21 +335,14 @@ def _session(args, task: PegTask, stop: StopRequest) -> int:
     if incomplete:
         warn(incomplete)
     metrics = task_metrics(task, result, strategy, truth) if strategy is not None and truth is not None else {}
-    summary = {
+    return {
         "experiment": task.name, "preset": "task", "rate_hz": task.rate_hz, "clock": "lockstep",
         "status": result.status, "cycles": result.cycles, "metrics": metrics, "windows": {},
         "hole": {"offset_mm": task.hole_offset * 1e3, "tilt_deg": math.degrees(task.hole_tilt)},
         "timing": timing_stats(result.arrays, 1.0 / task.rate_hz, lockstep=True),
         "speed_x_realtime": (result.sim_s / result.wall_s) if result.wall_s > 0 else None,
         "e2e": result.e2e, "counters": result.counters, "events": result.events,
-        "recording": out_path, "warnings": warnings,
+        "recording": out_path, "warnings": warnings, "incomplete": incomplete,
         "recorder": {"written": recorder.written, "dropped": recorder.dropped, "complete": recorder.complete,
                      "error": recorder.error} if recorder is not None else None,
     }
-    if args.json:
-        print(json.dumps(summary, default=float))
-    else:
-        print(format_table({**summary, "metrics": {k: v for k, v in metrics.items() if k != "phases"}}))
-    if result.status != "completed":
-        return 3
-    return 4 if incomplete else 0

@@ -65,8 +65,7 @@ class SimNode3(SimNode):
 
     def _make_plant(self, config: SimConfig) -> Arm3Plant:
         plant = Arm3Plant(self.rig.plant)
-        plant.reset_tip(*self.rig.start_tip)
-        plant.advance((0.0, 0.0, 0.0), 0.0)   # (the kernel compiles, or loads from numba's cache, on import)
+        plant.reset_tip(*self.rig.start_tip)   # (its kernel loads from numba's cache at the first SYNC)
         return plant
 
     def _sense(self, tick: int, out: Arm3Outputs, fixture: Fixture | None):

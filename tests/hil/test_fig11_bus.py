@@ -68,6 +68,8 @@ def test_the_recording_and_its_replay_show_the_task(inserted, tmp_path):
     # the moment is recorded (the wrench's Mz) and the controller state has 3 task DOFs
     assert any(abs(p[5]) > 0.0 for _, p in rep.messages["wrench"])
     assert len(rep.messages["controller"][0][1][1]) == 3
+    # S as each phase set it (approach / hold: position; touch..upright: force along X; insert: all force)
+    assert {tuple(p[1]) for _, p in rep.messages["controller"]} == {(0, 0, 0), (1, 0, 0), (1, 1, 1)}
     rc = cli.main(["replay", str(path), "--plot", str(tmp_path)])
     assert rc == 0 and (tmp_path / "fig11.png").stat().st_size > 10_000
 
