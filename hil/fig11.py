@@ -148,6 +148,11 @@ class PegTask:
         return dataclasses.replace(self, sim=dataclasses.replace(self.sim, peg=peg))
 
 
+    @property
+    def settle_s(self) -> float:
+        """A task has no settle: its strategy starts at the first cycle (what replay asks an experiment)."""
+        return 0.0
+
     def start_tip(self) -> tuple[float, float, float]:
         """The peg's start pose in {B}: ``start.pose`` (in {C}) through {C}'s origin and angle."""
         o = self.frame.origin
@@ -190,6 +195,11 @@ def load_task(name_or_path: str = "fig11", overrides=()) -> PegTask:
         if not path.is_file():
             raise ConfigError(f"{name_or_path}: no such task file or shipped task")
         text, source = path.read_text(), path.name
+    return task_from_text(text, source, overrides)
+
+
+def task_from_text(text: str, source: str = "task.yaml", overrides=()) -> PegTask:
+    """``load_task`` of a task file's text (e.g. the config attached to a recording)."""
     data = parse_yaml(text, source)
     phases = _phases_by_name(data)
     for a in overrides:

@@ -15,8 +15,26 @@ from hybrid_hil.logs.replay import main as _logs_main
 def hooks() -> ReplayHooks:
     from hybrid_hil.hil.experiment import experiment_from_text, overrides_from_metadata
     from hybrid_hil.hil.summary import metric_family
-    return ReplayHooks(experiment=experiment_from_text, metric_family=metric_family,
+    return ReplayHooks(experiment=_experiment_or_task(experiment_from_text), metric_family=_family(metric_family),
                        overrides=overrides_from_metadata)
+
+
+def _experiment_or_task(experiment_from_text):
+    """An experiment's config, or a task's (hil/tasks: a ``strategy``; hil/taskloop.py recorded it)."""
+    def load(text: str, source: str, overrides):
+        from hybrid_hil.drivers.config import parse_yaml
+        if isinstance(parse_yaml(text, source).get("strategy"), dict):
+            from hybrid_hil.hil.fig11 import task_from_text
+            return task_from_text(text, source, overrides)
+        return experiment_from_text(text, source, overrides)
+    return load
+
+
+def _family(metric_family):
+    def family(exp):
+        from hybrid_hil.hil.fig11 import PegTask
+        return (None, {}) if isinstance(exp, PegTask) else metric_family(exp)
+    return family
 
 
 def load_run(path, topics=None):

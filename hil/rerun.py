@@ -44,6 +44,10 @@ def rerun(path: str) -> dict:
     meta = reader.metadata.get("hil", {})
     if "config.yaml" not in att or "calibration.yaml" not in att:
         raise ValueError(f"{path}: the recording has no config.yaml / calibration.yaml attachment to rerun from")
+    if meta.get("kind") == "task":
+        from hybrid_hil.drivers.errors import UsageError
+        raise UsageError(f"{path}: a task run ({meta.get('experiment', 'task')}: a strategy on the 3-joint rig) "
+                         f"cannot be re-driven by --rerun yet; hil replay shows and plots it")
     overrides = overrides_from_metadata(meta.get("overrides", ""))
     exp = experiment_from_text(att["config.yaml"].decode(), meta.get("experiment", "experiment"), overrides)
     calibration = cal_mod.loads(att["calibration.yaml"].decode())

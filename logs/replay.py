@@ -245,8 +245,8 @@ def _events(rep: Replay) -> list[dict[str, Any]]:
 def run_metrics(rep: Replay) -> dict[str, Any]:
     """The experiment's acceptance metrics (logs/metrics.py) from the controller state, in experiment time."""
     c = rep.arrays.get("controller")
-    if c is None or c["tick"].size < 10:
-        return {}
+    if c is None or c["tick"].size < 10 or peg_replay.is_task_run(rep):
+        return {}       # (a task run's metrics: peg_replay.summary, the summary's "task")
     exp = rep.experiment
     t = c.get("t_exp")
     if t is None:  # no experiment: time from the first cycle, no settle known

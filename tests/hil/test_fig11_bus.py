@@ -57,10 +57,15 @@ def test_the_seeded_lockstep_run_is_deterministic(inserted):
 
 
 def test_the_recording_and_its_replay_show_the_task(inserted, tmp_path):
+    from hybrid_hil.hil.replay import hooks
+    rep0 = load(inserted[0], hooks=hooks())
+    assert rep0.experiment.name == "fig11" and rep0.experiment.settle_s == 0.0
     path, ((_, s),) = inserted[0], inserted[1][:1]
-    rep = load(path)
+    rep = rep0
     assert {"task", "peg_truth", "controller", "wrench", "canfd_rx", "canfd_tx"} <= set(rep.messages)
     summ = summarize(rep)
+    assert summ["experiment_error"] is None and summ["experiment"]["name"] == "fig11"
+    assert summ["metrics"] == {}             # no 2-DOF figure metrics for a task: its own, below
     task = summ["task"]
     for k in ("success", "final_depth_mm", "time_to_depth_s", "insert_time_s", "max_wall_pen_um"):
         assert task[k] == pytest.approx(s["metrics"][k], rel=1e-9, abs=1e-9), k
@@ -72,6 +77,13 @@ def test_the_recording_and_its_replay_show_the_task(inserted, tmp_path):
     assert {tuple(p[1]) for _, p in rep.messages["controller"]} == {(0, 0, 0), (1, 0, 0), (1, 1, 1)}
     rc = cli.main(["replay", str(path), "--plot", str(tmp_path)])
     assert rc == 0 and (tmp_path / "fig11.png").stat().st_size > 10_000
+
+
+def test_rerun_of_a_task_run_is_refused_with_one_line(inserted, capsys):
+    path = inserted[0]
+    rc = cli.main(["replay", str(path), "--rerun"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "task run" in err[0]
 
 
 def test_a_phase_timeout_is_the_safe_stop_named_after_the_phase(capsys, tmp_path):
