@@ -202,6 +202,15 @@ def main(args) -> int:
     if refused:
         raise UsageError(f"hil run {args.experiment}: {', '.join(refused)}: the 3-joint task runs on the embedded "
                          f"rig, in lockstep, only")
+    ignored = [f"--{o.replace('_', '-')}" for o in ("preset", "calibration", "live", "frame_deadline")
+               if getattr(args, o, None) is not None]
+    if ignored:
+        raise UsageError(f"hil run {args.experiment}: {', '.join(ignored)}: not for a task (its controller is the "
+                         f"task file's, the wrist is calibrated on the rig's fixture, lockstep has no deadline, "
+                         f"no live view yet)")
+    if getattr(args, "realtime", False):
+        from hybrid_hil.hil.loop import apply_realtime
+        apply_realtime(lambda m: print(f"hil: warning: {m}", file=sys.stderr))
     task = load_task(args.experiment, _task_overrides(args))
     stop = StopRequest()
     previous = install_signal_handlers(stop)

@@ -80,9 +80,9 @@ class SimNode:
     """The device node on `bus`.  Call ``service()`` / ``pump()`` to process frames, or ``start()`` a thread.
 
     The rig it simulates is the 2-joint arm of the paper's figures; a subclass for another rig
-    (sim_node/node3.py, Fig 11's 3 joints) overrides ``_make_plant``, ``_sense``, ``_on_command``,
-    ``_check_limits`` and the two class attributes below; the state machine, watchdog, heartbeat,
-    fault knobs and calibration fixture are shared."""
+    (sim_node/node3.py, Fig 11's 3 joints) overrides ``_make_plant``, ``_sense``, ``_check_limits``
+    and the two class attributes below; the state machine, the command handling and its watchdog,
+    the heartbeat, the fault knobs and the calibration fixture are shared."""
 
     command_frame = "ActuatorCommand"
     """The contract's frame that carries this rig's torques."""

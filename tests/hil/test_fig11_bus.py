@@ -114,7 +114,9 @@ def test_a_rate_over_the_bus_budget_is_refused_with_one_line(capsys):
     assert err[0].startswith("hil: error: fig11.yaml: rate_hz: bus budget: 5000 Hz of the 3-joint cycle")
 
 
-def test_the_task_refuses_what_it_cannot_run(capsys):
-    rc = cli.main(["run", "fig11", "--clock", "wall", "--no-record", "--quiet"])
+@pytest.mark.parametrize("argv, word", [(["--clock", "wall"], "lockstep"), (["--preset", "paper"], "--preset"),
+                                        (["--live"], "--live"), (["-i", "virtual", "-c", "x"], "embedded")])
+def test_the_task_refuses_what_it_cannot_run(capsys, argv, word):
+    rc = cli.main(["run", "fig11", *argv, "--no-record", "--quiet"])
     err = capsys.readouterr().err.strip().splitlines()
-    assert rc == 2 and len(err) == 1 and "lockstep" in err[0]
+    assert rc == 2 and len(err) == 1 and word in err[0]
