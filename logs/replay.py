@@ -452,6 +452,12 @@ def _csv_rows(rep: Replay, key: str) -> tuple[list[str], list[list[Any]]] | None
     if typ == "hil_msgs/msg/WrenchReference":
         return (["t [s]", "label", "fx [N]", "fy [N]", "fz [N]", "mx [N*m]", "my [N*m]", "mz [N*m]"],
                 [[ti, p[0], *p[1]] for ti, (_, p) in zip(t, msgs)])
+    if typ == "hil_msgs/msg/TaskState":
+        return ["t [s]", "tick", "phase", "name"], [[ti, *p] for ti, (_, p) in zip(t, msgs)]
+    if typ == "hil_msgs/msg/PegTruth":
+        return (["t [s]", "tip_x [m]", "tip_y [m]", "angle [rad]", "depth [m]", "lateral [m]", "tilt [rad]",
+                 "contacts", "wall_penetration [m]", "normal_force [N]", "contact_force [N]"],
+                [[ti, *p[0], *p[1:]] for ti, (_, p) in zip(t, msgs)])
     return None
 
 

@@ -77,6 +77,11 @@ def test_the_recording_and_its_replay_show_the_task(inserted, tmp_path):
     assert {tuple(p[1]) for _, p in rep.messages["controller"]} == {(0, 0, 0), (1, 0, 0), (1, 1, 1)}
     rc = cli.main(["replay", str(path), "--plot", str(tmp_path)])
     assert rc == 0 and (tmp_path / "fig11.png").stat().st_size > 10_000
+    rc = cli.main(["replay", str(path), "--csv", str(tmp_path / "csv")])
+    assert rc == 0
+    peg = (tmp_path / "csv" / "peg_truth.csv").read_text().splitlines()
+    assert peg[0].startswith("t [s],tip_x [m]") and len(peg) > s["cycles"]
+    assert (tmp_path / "csv" / "task.csv").read_text().splitlines()[-1].endswith(",hold")
 
 
 def test_rerun_of_a_task_run_is_refused_with_one_line(inserted, capsys):
