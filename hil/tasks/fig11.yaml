@@ -1,4 +1,8 @@
 description: "Fig 11: 3-DOF (X, Y, theta) peg-in-hole, 15.9 mm peg, 0.025 mm clearance, no chamfer (Inoue's strategy)"
+# `hil run fig11` runs it on the embedded 3-joint rig over CAN FD (hil/taskloop.py; docs/fig11.md);
+# `--set hole_offset=M --set hole_tilt=RAD --set seed=N` place one run's true hole and the wrist's
+# noise; `--set strategy.phases.NAME.KEY=VALUE` reaches a phase by its name.
+# The bus budget of the 3-joint cycle at rate_hz is checked when the file loads.
 rate_hz: 1000
 duration_s: 20.0
 depth_goal: 0.010
