@@ -142,9 +142,11 @@ class ControlLoop:
         """The wrist's nominal design (drivers.calibration.nominal_calibration) for the plausibility monitor."""
         self.task = task
         """A task-level strategy in place of the trajectories (hil/taskloop.py ``StrategyTask``): it reads
-        the joints and the wrench from the port, gives each cycle's setpoints and controller (a phase
-        change may rebuild it), its own monitors, and ends the run (done, or a phase's timeout: the
-        safe stop, named after the phase)."""
+        the joints and the wrench from the port (``read``), gives each cycle's setpoints (``step``), its
+        controller and S (``controller``, ``selection``: a phase change may rebuild it), an event to
+        record (``note``), its own monitors (``check``) and its record (``record``), and ends the run
+        (``end``: "done", or a phase's timeout: the safe stop, named after the phase; running out of
+        ``duration_s`` before either is a safe stop too, naming ``names[phase]``)."""
         self.period = 1.0 / experiment.rate_hz
         self.period_ns = round(self.period * NS)
         self.tick = 0
@@ -476,7 +478,11 @@ class ControlLoop:
             k += 1
         else:
             self._k = k
-            self._finish_cleanly()
+            if task is None:
+                self._finish_cleanly()
+            else:          # the task's own end is "done" or a phase's timeout: running out of time is neither
+                self._safe_stop(f"duration_s ({exp.duration_s:g} s) reached in phase {task.names[task.phase]} "
+                                f"before the task ended")
         self._k = k
         return k
 

@@ -112,6 +112,13 @@ def test_a_phase_timeout_is_the_safe_stop_named_after_the_phase(capsys, tmp_path
     assert summarize(rep)["task"]["status"].startswith("safe stop: phase touch timed out")
 
 
+def test_running_out_of_time_before_the_task_ends_is_a_safe_stop(capsys):
+    rc, s, _ = _run(capsys, "--duration", "0.3", "--no-record")
+    assert rc == 3
+    assert s["status"] == "safe_stop: duration_s (0.3 s) reached in phase approach before the task ended"
+    assert s["metrics"]["success"] is False
+
+
 def test_a_rate_over_the_bus_budget_is_refused_with_one_line(capsys):
     rc = cli.main(["run", "fig11", "--rate", "5000", "--no-record", "--quiet"])
     err = capsys.readouterr().err.strip().splitlines()
