@@ -229,7 +229,8 @@ def _session(args, task: PegTask, stop: StopRequest) -> int:
         print(json.dumps(summary, default=float))
     else:
         from hybrid_hil.hil.summary import format_table
-        print(format_table({**summary, "metrics": {k: v for k, v in summary["metrics"].items() if k != "phases"}}))
+        print(format_table({**summary, "metrics": {k: v for k, v in summary["metrics"].items()
+                                                   if k not in ("phases", "status")}}))
     if summary["status"] != "completed":
         return 3
     return 4 if summary["incomplete"] else 0
