@@ -464,7 +464,7 @@ class ControlLoop:
                                        out.tau_p, out.tau_f, tau))
                 put("timing", ts, (tick, period_ns, lateness_ns, compute_ns, latency_ns, missed, 0))
                 if task is not None:
-                    task.record(put, ts)
+                    task.record(put, ts, tick)
             live = self.live
             live["t"] = t_exp
             live["late"] = late

@@ -62,7 +62,6 @@ class StrategyTask:
         self.limits = (joint_q1, joint_q2, joint_q3)
         self.ticks: list[tuple[float, int]] = []
         """(experiment time, phase index) of every cycle the strategy stepped."""
-        self._tick = 0
 
     @property
     def selection(self) -> tuple[int, ...]:
@@ -112,9 +111,8 @@ class StrategyTask:
                 return f"joint q{i + 1} = {q[i]:.4f} beyond its limits [{lo:g}, {hi:g}] in phase {name}"
         return ""
 
-    def record(self, put, ts: int) -> None:
-        put("task", ts, (self._tick, self.phase, self.names[self.phase]))
-        self._tick += 1
+    def record(self, put, ts: int, tick: int) -> None:
+        put("task", ts, (tick, self.phase, self.names[self.phase]))
 
 
 @dataclass

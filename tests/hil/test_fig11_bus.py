@@ -70,6 +70,8 @@ def test_the_recording_and_its_replay_show_the_task(inserted, tmp_path):
     for k in ("success", "final_depth_mm", "time_to_depth_s", "insert_time_s", "max_wall_pen_um"):
         assert task[k] == pytest.approx(s["metrics"][k], rel=1e-9, abs=1e-9), k
     assert task["phases"][-1].endswith("hold")
+    ticks = [p[0] for _, p in rep.messages["task"]]
+    assert ticks == [p[0] for _, p in rep.messages["controller"]]   # the loop's tick, cycle by cycle
     # the moment is recorded (the wrench's Mz) and the controller state has 3 task DOFs
     assert any(abs(p[5]) > 0.0 for _, p in rep.messages["wrench"])
     assert len(rep.messages["controller"][0][1][1]) == 3
