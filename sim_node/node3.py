@@ -64,7 +64,7 @@ class SimNode3(SimNode):
         self._sfd3 = self.port.contract["SensorsFD3"]
 
     def _make_plant(self, config: SimConfig) -> Arm3Plant:
-        plant = Arm3Plant(self.rig.plant)
+        plant = Arm3Plant(self.rig.plant, tick_hz=self.params.rate_hz)
         plant.reset_tip(*self.rig.start_tip)   # (its kernel loads from numba's cache at the first SYNC)
         return plant
 

@@ -205,9 +205,12 @@ def _integrate3(n, h, x, stuck, tau, p, g, anchor, sfeat, rec, cout, stats):
 class Arm3Plant:
     """The simulated 3-joint arm with the peg (module docstring).  ``reset`` places it."""
 
-    def __init__(self, params: Arm3PlantParams = Arm3PlantParams()) -> None:
+    def __init__(self, params: Arm3PlantParams = Arm3PlantParams(), tick_hz: float | None = None) -> None:
+        """``tick_hz``: the control rate a node advances it by (``steps_per_tick`` steps a period, as
+        ``advance(tau, 1 / tick_hz)`` rounds it); None: 0 (no tick)."""
         if not isinstance(params, Arm3PlantParams):
             raise ValueError(f"params: must be Arm3PlantParams, got {type(params).__name__}")
+        self.steps_per_tick = 0 if tick_hz is None else max(1, int(round(params.step_hz / tick_hz)))
         self.params = params
         self._h = 1.0 / params.step_hz
         fr = params.friction
