@@ -390,8 +390,15 @@ def _build_study(text: str, source: str, folder: Path | None, extra_sets: list[s
         candidate = (folder / exp_name)
         if candidate.is_file():
             exp_name = str(candidate.resolve())
+    from hybrid_hil.hil.fig11 import TASKS_PACKAGE, is_task, task_from_text
+    task = is_task(exp_name)     # a shipped task (hil/tasks: the 3-joint rig's strategy) rather than an experiment
     try:
-        exp_text, exp_source = experiment_text(exp_name)
+        if task:
+            from importlib import resources
+            exp_text, exp_source = resources.files(TASKS_PACKAGE).joinpath(f"{exp_name}.yaml").read_text(), \
+                f"{exp_name}.yaml"
+        else:
+            exp_text, exp_source = experiment_text(exp_name)
     except ConfigError as exc:
         raise StudyError(f"{source}: experiment: {str(exc).splitlines()[0]}") from None
     if ("/" in exp_name or exp_name.endswith((".yaml", ".yml"))) and Path(exp_name).is_file():
@@ -412,13 +419,16 @@ def _build_study(text: str, source: str, folder: Path | None, extra_sets: list[s
 
     def load(overrides: list[str], where: str):
         try:
+            if task:
+                return task_from_text(exp_text, exp_source, overrides)
             return experiment_from_text(exp_text, exp_source, overrides)
         except ConfigError as exc:
             raise StudyError(f"{source}: {where}: {str(exc).splitlines()[0]}") from None
 
     base = load(fixed, "set")
     base_tree = to_plain(base)
-    base_tree["controller"] = to_plain(base.controller_params())   # scale a gain by the preset's value
+    if not task:
+        base_tree["controller"] = to_plain(base.controller_params())   # scale a gain by the preset's value
 
     axes_raw, points_raw = data.get("axes"), data.get("points")
     if (axes_raw is None) == (points_raw is None):
@@ -493,6 +503,8 @@ def _build_study(text: str, source: str, folder: Path | None, extra_sets: list[s
         points.append(p)
     def lockstep(exp, where: str) -> None:
         # points run side by side on shared cores: only the lockstep rig's results do not depend on that
+        if task:
+            return         # a task runs on the embedded rig in lockstep only (hil/taskloop.py)
         if exp.clock != "lockstep":
             raise StudyError(f"{source}: {where}: clock: {exp.clock!r}: a sweep runs lockstep points on the embedded "
                              f"rig (set clock=lockstep)")

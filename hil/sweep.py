@@ -99,8 +99,12 @@ def run_point(task: dict[str, Any]) -> dict[str, Any]:
     try:
         if recording:
             Path(recording).parent.mkdir(parents=True, exist_ok=True)
+        from hybrid_hil.hil.fig11 import is_task
+        main = run_mod.main
+        if is_task(task["args"].experiment):
+            from hybrid_hil.hil.taskloop import main   # a task's point (hil/tasks): as `hil run TASK` runs it
         with redirect_stdout(out), redirect_stderr(err):
-            rc = run_mod.main(task["args"])
+            rc = main(task["args"])
         summary = json.loads(out.getvalue())
     except SystemExit as exc:
         summary, rc = None, exc.code

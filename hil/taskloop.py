@@ -179,7 +179,7 @@ def task_metrics(task: PegTask, result, strategy: StrategyTask, truth: PegTruthL
                  phase_names=strategy.names, hole=(task.hole_offset, task.hole_tilt))
     m = run.metrics(task.depth_goal)
     m["depth_goal_mm"] = task.depth_goal * 1e3
-    m["phases"] = [f"{tt:.3f} {n}" for tt, n in strategy.runner.transitions]
+    m["task_status"] = m.pop("status")      # ("status" is the run's: completed / safe_stop, e.g. in hil sweep's table)
     return m
 
 
@@ -227,8 +227,8 @@ def _session(args, task: PegTask, stop: StopRequest) -> int:
         print(json.dumps(summary, default=float))
     else:
         from hybrid_hil.hil.summary import format_table
-        print(format_table({**summary, "metrics": {k: v for k, v in summary["metrics"].items()
-                                                   if k not in ("phases", "status")}}))
+        print(format_table(summary))
+        print("  phases                 " + ", ".join(summary["phases"]))
     if summary["status"] != "completed":
         return 3
     return 4 if summary["incomplete"] else 0
@@ -346,6 +346,7 @@ def run_bus(task: PegTask, out_path: str | None = None, stop: StopRequest | None
     return {
         "experiment": task.name, "preset": "task", "rate_hz": task.rate_hz, "clock": "lockstep",
         "status": result.status, "cycles": result.cycles, "metrics": metrics, "windows": {},
+        "phases": [f"{tt:.3f} {n}" for tt, n in strategy.runner.transitions] if strategy is not None else [],
         "hole": {"offset_mm": task.hole_offset * 1e3, "tilt_deg": math.degrees(task.hole_tilt)},
         "timing": timing_stats(result.arrays, 1.0 / task.rate_hz, lockstep=True),
         "speed_x_realtime": (result.sim_s / result.wall_s) if result.wall_s > 0 else None,

@@ -38,11 +38,11 @@ def test_hil_run_fig11_inserts_to_the_set_depth(inserted):
     rc, s = runs[0]
     assert rc == 0 and s["status"] == "completed"
     m = s["metrics"]
-    assert m["success"] and m["status"] == "done"
+    assert m["success"] and m["task_status"] == "done"
     assert m["final_depth_mm"] >= m["depth_goal_mm"] - 0.1
     assert m["peak_sensed_force_N"] < 60.0
     assert m["max_wall_pen_um"] < 2.5          # 10 % of the 25 um clearance
-    names = [p.split(" ", 1)[1] for p in m["phases"]]
+    names = [p.split(" ", 1)[1] for p in s["phases"]]
     assert names == ["approach", "touch", "search", "upright", "insert", "hold", "done"]
     # every frame went over the 3-joint FD cycle, E2E-checked, none rejected
     assert s["e2e"]["SensorsFD3"]["ok"] >= s["cycles"] and s["counters"]["e2e_errors"] == 0
@@ -134,3 +134,17 @@ def test_the_task_refuses_what_it_cannot_run(capsys, argv, word):
     rc = cli.main(["run", "fig11", *argv, "--no-record", "--quiet"])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and word in err[0]
+
+
+def test_hil_sweep_runs_a_task_study(tmp_path, capsys):
+    """A study over the task (its points as `hil run fig11` runs them): completed rows with the task's metrics."""
+    study = tmp_path / "holes.yaml"
+    study.write_text("experiment: fig11\nbounds: {max_wall_pen_um: 2.5}\n"
+                     "points:\n  - {hole_offset: -0.0019, seed: 1}\n  - {hole_offset: -0.0015, seed: 2}\n")
+    rc = cli.main(["sweep", str(study), "--workers", "1", "--out", str(tmp_path / "out"), "--quiet", "--json"])
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert rc == 0
+    rows = out["rows"]
+    assert [r["status"] for r in rows] == ["completed", "completed"]
+    assert all(r["success"] and r["within_bounds"] and r["final_depth_mm"] >= 9.9 for r in rows)
+    assert cli.main(["sweep", "fig11-holes", "--dry-run"]) == 0
