@@ -50,8 +50,10 @@ from hybrid_hil.drivers.ports import ControllerPort, DeviceState, EStopReason, R
 from hybrid_hil.hil.controller import HybridController
 from hybrid_hil.hil.cyclelog import CHUNK, COLUMNS, CycleLog, columns
 from hybrid_hil.hil.experiment import Experiment, Limits
+from hybrid_hil.logs.taps import cycle_recorder, task_cycle_recorder
 
 NS = 1_000_000_000
+_FAULT, _ENABLED = DeviceState.FAULT, DeviceState.ENABLED   # per-cycle compares (enum look-ups cost ~0.2 us each)
 STUCK_MIN_SAMPLES = 20
 """A healthy gauge with ~1.5 counts of noise repeats its count with p ~ 0.2: 20 in a row is p ~ 1e-14."""
 PLAUSIBILITY_REL = 0.5
@@ -72,6 +74,8 @@ class LoopResult:
     events: list[str] = field(default_factory=list)
     wall_s: float = 0.0
     sim_s: float = 0.0
+    cpu_s: float = 0.0
+    """CPU time of the whole process over the cycles (every thread: loop, recorder, embedded node), s."""
 
 
 class StopRequest:
@@ -144,7 +148,8 @@ class ControlLoop:
         """A task-level strategy in place of the trajectories (hil/taskloop.py ``StrategyTask``): it reads
         the joints and the wrench from the port (``read``), gives each cycle's setpoints (``step``), its
         controller and S (``controller``, ``selection``: a phase change may rebuild it), an event to
-        record (``note``), its own monitors (``check``) and its record (``record``), and ends the run
+        record (``note``), its own monitors (``check``) and its part of the cycle's record (``row``: S,
+        the phase; logs/taps.py ``task_cycle_recorder``), and ends the run
         (``end``: "done", or a phase's timeout: the safe stop, named after the phase; running out of
         ``duration_s`` before either is a safe stop too, naming ``names[phase]``)."""
         self.period = 1.0 / experiment.rate_hz
@@ -185,6 +190,7 @@ class ControlLoop:
         log = CycleLog(n_dof, chunk=self.cycle_chunk)
         self._log = log
         clock = time.perf_counter
+        cpu_start = time.process_time()
         wall_start = clock()
         k = 0
         try:
@@ -197,6 +203,7 @@ class ControlLoop:
                 raise                  # KeyboardInterrupt / SystemExit: stopped safely, then on their way
             k = self._k
         wall = clock() - wall_start
+        cpu = time.process_time() - cpu_start
         try:
             cut = log.arrays()
         except OSError as exc:
@@ -205,7 +212,8 @@ class ControlLoop:
         port = self.port
         return LoopResult(cycles=k, status="completed" if not self.stopped else f"safe_stop: {self.stop_reason}",
                           stop_reason=self.stop_reason, arrays=cut, counters=port.counters(),
-                          e2e=port.e2e_counts(), events=list(self.events), wall_s=wall, sim_s=k * self.period)
+                          e2e=port.e2e_counts(), events=list(self.events), wall_s=wall, sim_s=k * self.period,
+                          cpu_s=cpu)
 
     def _cycles(self, cyc: CycleLog, wall_start: float) -> int:
         """The cycles; returns how many ran.  An exception here is the caller's safe stop."""
@@ -218,8 +226,11 @@ class ControlLoop:
         sel = exp.selection
         task = self.task
         rec = self.recorder
-        put = rec.put if rec is not None else None
         names = ("q1", "q2")[:n_dof] if n_dof <= 2 else tuple(f"q{i + 1}" for i in range(n_dof))
+        # one queue entry per cycle; the recorder thread builds the six messages (logs/taps.py)
+        put_cycle = cycle_recorder(rec, names, sel) if rec is not None else None
+        if task is not None and rec is not None:
+            put_cycle = task_cycle_recorder(rec, names)     # S per phase, and the phase (logs/taps.py)
         clock = time.perf_counter
         period = self.period
         lockstep = self.lockstep
@@ -355,7 +366,7 @@ class ControlLoop:
                 reason = f"sensor frames missing for {(tick - last_good_tick) * period * 1e3:.0f} ms"
             elif port.status.estop:
                 reason = "emergency stop from the device"
-            elif port.status.state == DeviceState.FAULT and port.status.samples:
+            elif port.status.state == _FAULT and port.status.samples:
                 reason = f"device fault: {port.status.fault.name.lower()}"
             elif tick - last_status_tick >= status_timeout_ticks:
                 reason = f"device heartbeat missing for {(tick - last_status_tick) * period * 1e3:.0f} ms"
@@ -367,7 +378,7 @@ class ControlLoop:
                 if errs - e2e_marks[0][1] > lim.e2e_errors_max:
                     reason = f"{errs - e2e_marks[0][1]} E2E errors within {lim.e2e_window_s:g} s"
             if not enabled and not reason:
-                if got and port.status.state == DeviceState.ENABLED:
+                if got and port.status.state == _ENABLED:
                     ctl.reset(q, f_h)   # references re-seeded from the measured state
                     enabled = True
                 elif tick - enable_sent_tick >= status_timeout_ticks:
@@ -423,7 +434,6 @@ class ControlLoop:
                     break
                 if task.controller is not ctl:   # the phase's S (or gains) differ: rebuilt and re-seeded
                     ctl = self.controller = task.controller
-                sel = task.selection
             out = ctl.step(q, f_h, x_d, xd_d, f_d)
             x_c, f_c = out.x_C, out.f_C
             if not reason:
@@ -452,19 +462,10 @@ class ControlLoop:
             latency_ns = int((t_cmd - t_sync) * NS)
             log((t_exp, tick, x_c, f_c, x_d, f_d, tau, truth_contact() if truth_contact is not None else False,
                  period_ns, lateness_ns, compute_ns, latency_ns, missed))
-            if put is not None:
-                ts = self.stamp_ns()
-                put("joint_states", ts, (names, q, (), ()))
-                put("joint_commands", ts, (names, (), (), tau))
-                put("wrench", ts, (f_h[0], f_h[1], 0.0, 0.0, 0.0, f_h[2] if n_dof > 2 else 0.0))
-                put("gauges", ts, wrist.counts)
-                put("controller", ts, (tick, sel, x_d, f_d, x_c, f_c,
-                                       tuple((1 - s) * e for s, e in zip(sel, out.x_err)),
-                                       tuple(s * e for s, e in zip(sel, out.f_err)),
-                                       out.tau_p, out.tau_f, tau))
-                put("timing", ts, (tick, period_ns, lateness_ns, compute_ns, latency_ns, missed, 0))
-                if task is not None:
-                    task.record(put, ts, tick)
+            if put_cycle is not None:
+                row = (q, tau, f_h, wrist.counts, tick, x_d, f_d, x_c, f_c, out.x_err, out.f_err, out.tau_p,
+                       out.tau_f, period_ns, lateness_ns, compute_ns, latency_ns, missed)
+                put_cycle(self.stamp_ns(), row if task is None else row + task.row())
             live = self.live
             live["t"] = t_exp
             live["late"] = late

@@ -111,8 +111,11 @@ class StrategyTask:
                 return f"joint q{i + 1} = {q[i]:.4f} beyond its limits [{lo:g}, {hi:g}] in phase {name}"
         return ""
 
-    def record(self, put, ts: int, tick: int) -> None:
-        put("task", ts, (tick, self.phase, self.names[self.phase]))
+    def row(self) -> tuple:
+        """What the loop's cycle record carries for the task (logs/taps.py ``task_cycle_recorder``):
+        the phase's S, its index and its name."""
+        p = self.phase
+        return (self.task.strategy.phases[p].selection, p, self.names[p])
 
 
 @dataclass

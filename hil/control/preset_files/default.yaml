@@ -2,7 +2,7 @@
 # sum 16) with the stages below, in the order they act; each carries the servo-rate band it is
 # tuned for (min_rate_hz <= rate < max_rate_hz).  Why each one and what it measured:
 # docs/controller.md.  Ablate one with --set controller.stages.NAME.enabled=false.
-description: "the paper's law with damping, force filtering, friction and inertia feed-forward, hold gains"
+description: "the paper's law with damping, force filtering, friction and inertia feed-forward, hold gains, an online contact-stiffness estimate"
 rate_hz: 1000
 # ~15 Hz joint-space position servo (paper: 460/1650, 1.3/1200, 30/250)
 position: {kp: [20000.0, 20000.0], ki: [1000.0, 1000.0], kd: [300.0, 300.0]}
@@ -23,12 +23,22 @@ stages:
   # >= 600 Hz: on a surface stiffer than the model the force loop's P drives the wrist-hand mode
   # (~400 Hz at Kr 3e6) into a limit cycle: scale Kfp down while the force rings above 150 Hz.
   # OFF: it keeps Fig 9 in contact at Kr 3e6 but costs the nominal Fig 8 its hold after the stop
-  # (0.31 N on the stack vs 0.13 N); for a stiff surface: --set controller.stages.governor.enabled=true
+  # (0.31 N on the stack vs 0.13 N); the stiffness stage below schedules Kfp on an estimate instead
   governor: {enabled: false, min_rate_hz: 600.0, band_hz: 150.0, level: 0.4, min_scale: 0.33, recover_s: 2.0,
              reference_gate: 0.5, gate_hold_s: 0.3}
+  # >= 600 Hz: the contact stiffness along S estimated online (10-60 Hz band of the sensed force and
+  # the hand position along S, frozen while the surface moves; prior: controller.model), and the
+  # main 15b Kfp scaled down on a surface stiffer than the model (hil/control/stages_adaptive.py)
+  stiffness: {min_rate_hz: 600.0, highpass_hz: 10.0, lowpass_hz: 60.0, memory_s: 0.2, min_motion: 1.0e-6,
+              deadband: 0.1, exponent: 2.3, min_scale: 0.3}
   hold: {min_rate_hz: 600.0, kp: [1.0, 1.0], ki: [40.0, 40.0], cutoff_hz: 15.0, error_band: 0.6,
          velocity_band: 0.002, release_s: 0.02}
-  damping: {min_rate_hz: 600.0, gain: [3000.0, 0.0], crossover_hz: 10.0}
+  # >= 600 Hz: damping along S relative to the surface (stages_adaptive.py: the damping stage's law
+  # with the estimated K in its surface-velocity estimate, and on a surface the estimate finds
+  # stiff the central-difference velocity, which has no Nyquist-rate encoder chatter to drive the
+  # hand mode that the surface puts near 400 Hz)
+  damping: {kind: damping_adaptive, min_rate_hz: 600.0, gain: [3000.0, 0.0], crossover_hz: 15.0,
+            velocity_average: 2, average_from_scale: 0.6}
   # 180-600 Hz: damping along S on the encoder velocity through a washout
   washout: {min_rate_hz: 180.0, max_rate_hz: 600.0, gain: [300.0, 0.0], washout_hz: 2.0}
   # below 180 Hz the servo's ~1-sample lag puts the contact mode (25-50 Hz over Kr 3e5-3e6)
@@ -37,5 +47,9 @@ stages:
   washout_slow: {kind: washout, max_rate_hz: 180.0, signal: position, order: 2, gain: [-20000.0, 0.0],
                  washout_hz: 4.0}
   inertia_ff: {}
-  friction_ff: {band: [0.01, 0.005]}
+  friction_ff: {min_rate_hz: 180.0, band: [0.01, 0.005]}
+  # below 180 Hz 15% over the model's Coulomb friction: with the integral-only force loop a joint
+  # friction above the model's (x1.3 on the grid) lets Fig 9 bounce at Kr 9e5 (3 of 15 subset
+  # points); 15% more than the model costs the nominal Fig 9 0.06 mm of C-Y RMS (0.21 -> 0.27 mm)
+  friction_ff_slow: {kind: friction_ff, max_rate_hz: 180.0, band: [0.01, 0.005], scale: 1.15}
   anti_windup: {integral_limit: [20.0, 50.0], position_integral_limit: [20.0, 50.0]}
