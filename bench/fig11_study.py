@@ -45,8 +45,14 @@ def main(argv=None) -> int:
             import os
             from hybrid_hil.hil.taskloop import run_bus
             out = os.path.join(args.record, f"run-{i:02d}.mcap") if args.record else None
-            m = run_bus(dataclasses.replace(task, hole_offset=off, hole_tilt=tilt, seed=seed), out,
-                        source=args.task)["metrics"]
+            summary = run_bus(dataclasses.replace(task, hole_offset=off, hole_tilt=tilt, seed=seed), out,
+                              source=args.task)
+            m = dict(summary["metrics"])
+            if not m:      # stopped before a cycle ran: a failure with no figures
+                m = dict.fromkeys(("time_to_depth_s", "insert_time_s", "longest_jam_s", "peak_sensed_force_N",
+                                   "peak_contact_force_N", "peak_normal_force_N", "max_wall_pen_um"), math.nan)
+                m.update(success=False, hole_offset_mm=off * 1e3, hole_tilt_deg=math.degrees(tilt))
+            m["status"] = m.pop("task_status", summary["status"])
         else:
             m = run_task(task, off, tilt, seed=seed).metrics(task.depth_goal)
         m["run"] = i
