@@ -205,9 +205,12 @@ def _integrate3(n, h, x, stuck, tau, p, g, anchor, sfeat, rec, cout, stats):
 class Arm3Plant:
     """The simulated 3-joint arm with the peg (module docstring).  ``reset`` places it."""
 
-    def __init__(self, params: Arm3PlantParams = Arm3PlantParams()) -> None:
+    def __init__(self, params: Arm3PlantParams = Arm3PlantParams(), tick_hz: float | None = None) -> None:
+        """``tick_hz``: the control rate a node advances it by (``steps_per_tick`` steps a period, as
+        ``advance(tau, 1 / tick_hz)`` rounds it); None: 0 (no tick)."""
         if not isinstance(params, Arm3PlantParams):
             raise ValueError(f"params: must be Arm3PlantParams, got {type(params).__name__}")
+        self.steps_per_tick = 0 if tick_hz is None else max(1, int(round(params.step_hz / tick_hz)))
         self.params = params
         self._h = 1.0 / params.step_hz
         fr = params.friction
@@ -254,9 +257,22 @@ class Arm3Plant:
         contact(self._g, x[_X_PX] + lt * cp, x[_X_PY] + lt * sp, x[_X_PSI], 0.0, 0.0, 0.0, 0.0,
                 a, f, self._rec, self._cout)
 
+    @property
+    def step_rate(self) -> float:
+        """Integration steps per simulated second (the node's wall clock counts in them)."""
+        return float(self.params.step_hz)
+
+    @property
+    def steps(self) -> int:
+        """Integration steps taken since the reset."""
+        return self._k
+
     def advance(self, tau, duration: float) -> None:
         """Integrate ``duration`` s with joint forces ``tau`` held."""
-        n = int(round(duration * self.params.step_hz))
+        self.advance_steps(tau, int(round(duration * self.params.step_hz)))
+
+    def advance_steps(self, tau, n: int) -> None:
+        """Integrate ``n`` steps of 1 / step_hz with joint forces ``tau`` held."""
         if n <= 0:
             return
         t = self._tau
