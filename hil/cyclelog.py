@@ -92,6 +92,26 @@ class CycleLog:
         self._q.put(full)
         self.spilled += len(full)
 
+    def write_columns(self, cols: dict[str, np.ndarray]) -> None:
+        """Append one block given as columns (each ``COLUMNS`` name, vectors n x N), synchronously.
+
+        For benches and tests that build a long log without the loop's tuples; the
+        loop itself only calls ``add``.  Mixing it with ``add`` is not supported.
+        """
+        if self._files is None:
+            self._files = {c: tempfile.TemporaryFile(prefix=f"hil-cycles-{c}-") for c in COLUMNS}
+            self._thread = threading.Thread(target=self._spill_loop, name="hil-cyclelog", daemon=True)
+            self._q = queue.Queue(maxsize=4)
+            self._thread.start()
+        n = len(cols["t"])
+        for name in COLUMNS:
+            a = np.ascontiguousarray(cols[name], dtype=_dtype(name))
+            if name in VECTORS:
+                a = a.reshape(n, -1)
+                self._widths[name] = a.shape[1]
+            self._files[name].write(a.tobytes())
+        self.spilled += n
+
     # -- the spill thread -----------------------------------------------------------------
     def _spill_loop(self) -> None:
         while True:
