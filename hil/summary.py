@@ -3,6 +3,13 @@
 The metric functions are logs/metrics.py's (the same ones ``hil replay``
 prints); this module only decides which family fits an experiment, from the
 shape of its trajectories, and pulls their parameters out of the config.
+
+A long run's columns come back from hil/cyclelog.py as memory-mapped files;
+their summary is computed block by block (logs/streaming.py: the same floats
+as the whole-array functions, bit for bit, with a few blocks in memory and
+the pages read dropped again) so that the end of a 1 h run does not hold the
+hour's columns at once (issue 10).  fig7's metrics (crossing searches) are
+still taken on whole arrays.
 """
 from __future__ import annotations
 
@@ -12,7 +19,7 @@ import numpy as np
 
 from hybrid_hil.hil.experiment import Experiment
 from hybrid_hil.hil.trajectory import Ramp, Sinusoid, Step
-from hybrid_hil.logs import metrics
+from hybrid_hil.logs import metrics, streaming
 
 
 def metric_family(exp: Experiment) -> tuple[str | None, dict[str, float]]:
@@ -32,13 +39,37 @@ def metric_family(exp: Experiment) -> tuple[str | None, dict[str, float]]:
     return None, {}
 
 
+def blockwise_default(arrays: dict[str, np.ndarray]) -> bool:
+    """Whether the summary goes block by block: the columns are memory-mapped (a long run)."""
+    return isinstance(arrays.get("t"), np.memmap)
+
+
+def _source(arrays: dict[str, np.ndarray], have_truth: bool) -> streaming.ColumnSource:
+    cols = {"t": (arrays["t"], None), "force_x": (arrays["f"], 0), "force_x_d": (arrays["f_d"], 0),
+            "pos_y": (arrays["x"], arrays["x"].shape[1] - 1), "pos_y_d": (arrays["x_d"], arrays["x_d"].shape[1] - 1)}
+    if have_truth:
+        cols["contact"] = (arrays["contact"], None)
+    return streaming.ColumnSource(cols)
+
+
 def run_metrics(exp: Experiment, arrays: dict[str, np.ndarray], have_truth: bool,
-                windows: dict | None = None) -> dict[str, float]:
-    """The run's acceptance metrics; ``windows`` (a dict) receives each metric's [t0, t1], experiment time."""
+                windows: dict | None = None, blockwise: bool | None = None) -> dict[str, float]:
+    """The run's acceptance metrics; ``windows`` (a dict) receives each metric's [t0, t1], experiment time.
+
+    ``blockwise``: over blocks of the columns (the same floats, bounded memory); None: when
+    the columns are memory-mapped.
+    """
     t = arrays["t"]
     if t.size < 10:
         return {}
     family, params = metric_family(exp)
+    if blockwise is None:
+        blockwise = blockwise_default(arrays)
+    if blockwise and family in streaming.STREAMED:
+        try:
+            return streaming.summarize_blocks(family, _source(arrays, have_truth), windows=windows, **params)
+        except metrics.MetricError as exc:
+            return {"error": str(exc)}
     run = metrics.RunArrays(t=t, force_x=arrays["f"][:, 0], force_x_d=arrays["f_d"][:, 0],
                             pos_y=arrays["x"][:, -1], pos_y_d=arrays["x_d"][:, -1],
                             contact=arrays["contact"] if have_truth else None)
@@ -53,9 +84,13 @@ def run_metrics(exp: Experiment, arrays: dict[str, np.ndarray], have_truth: bool
         return {"error": str(exc)}
 
 
-def timing_stats(arrays: dict[str, np.ndarray], period_s: float, lockstep: bool) -> dict[str, float]:
+def timing_stats(arrays: dict[str, np.ndarray], period_s: float, lockstep: bool,
+                 blockwise: bool | None = None) -> dict[str, float]:
+    """Timing percentiles of the run; ``blockwise`` as in ``run_metrics`` (exact order statistics)."""
     if arrays["t"].size < 2:
         return {}
+    if blockwise if blockwise is not None else blockwise_default(arrays):
+        return _timing_blocks(arrays, period_s, lockstep)
     lat = arrays["latency_ns"] / 1e3
     comp = arrays["compute_ns"] / 1e3
     late = arrays["lateness_ns"] / 1e3
@@ -75,6 +110,40 @@ def timing_stats(arrays: dict[str, np.ndarray], period_s: float, lockstep: bool)
                     "lateness_median_us": float(np.median(late)), "lateness_p99_us": float(np.percentile(late, 99)),
                     "period_p01_us": float(np.percentile(arrays["period_ns"][1:] / 1e3, 1)),
                     "period_p99_us": float(np.percentile(arrays["period_ns"][1:] / 1e3, 99))})
+    return out
+
+
+def _us(v) -> np.float64:
+    return np.float64(v) / 1e3
+
+
+def _timing_blocks(arrays: dict[str, np.ndarray], period_s: float, lockstep: bool) -> dict[str, float]:
+    """``timing_stats`` block by block: the same figures (order statistics exact, logs/streaming.py)."""
+    names = ("latency_ns", "compute_ns", "missed") + (() if lockstep else ("lateness_ns", "period_ns"))
+    src = streaming.ColumnSource({k: (arrays[k], None) for k in names})
+    stats = {k: streaming.OrderStats() for k in names if k != "missed"}
+    missed = met = prompt = 0
+    period_us = period_s * 1e6
+    for i, j in src.ranges():
+        blk = {k: src.read(k, i, j, dtype=np.int64) for k in names}
+        missed += int(blk["missed"].sum())
+        for k in ("latency_ns", "compute_ns", "lateness_ns"):
+            if k in stats:
+                stats[k].add(blk[k])
+        if not lockstep:
+            stats["period_ns"].add(blk["period_ns"][1:] if i == 0 else blk["period_ns"])
+            late, lat = blk["lateness_ns"] / 1e3, blk["latency_ns"] / 1e3
+            met += int(np.count_nonzero((late + lat < period_us) & (blk["missed"] == 0)))
+            prompt += int(np.count_nonzero(late <= 0.1 * period_us))
+    lat, comp = stats["latency_ns"], stats["compute_ns"]
+    out = {"sync_to_cmd_median_us": lat.median(_us), "sync_to_cmd_p99_us": lat.percentile(99, _us),
+           "compute_median_us": comp.median(_us), "compute_p99_us": comp.percentile(99, _us),
+           "missed_cycles": missed}
+    if not lockstep:
+        n, late, per = src.n, stats["lateness_ns"], stats["period_ns"]
+        out.update({"on_time_fraction": met / n, "start_within_10pct_fraction": prompt / n,
+                    "lateness_median_us": late.median(_us), "lateness_p99_us": late.percentile(99, _us),
+                    "period_p01_us": per.percentile(1, _us), "period_p99_us": per.percentile(99, _us)})
     return out
 
 

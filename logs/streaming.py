@@ -240,3 +240,211 @@ class Biquad:
             y[i] = yi
         self.state = (x1, x2, y1, y2)
         return y
+
+
+# -- the acceptance metrics over blocks -------------------------------------------------------
+
+STREAMED = ("fig8", "fig9", "fig10")
+"""Families ``summarize_blocks`` computes; fig7 (crossing searches) is left to logs/metrics.summarize."""
+
+
+class _Scratch:
+    """A float64 column in an unlinked temporary file: written at row offsets, read in blocks."""
+
+    def __init__(self, n: int) -> None:
+        import tempfile
+        self.n = n
+        self.f = tempfile.TemporaryFile(prefix="hil-summary-")
+
+    def write(self, i: int, a: np.ndarray) -> None:
+        self.f.seek(i * 8)
+        self.f.write(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+
+    def read(self, i: int, j: int) -> np.ndarray:
+        self.f.seek(i * 8)
+        return np.frombuffer(self.f.read((j - i) * 8), dtype=np.float64).copy()
+
+    def close(self) -> None:
+        self.f.close()
+
+
+def lowpass_zero_phase_blocks(src: ColumnSource, name: str, fs: float, fc: float = 12.0) -> _Scratch:
+    """``metrics.lowpass_zero_phase`` of column ``name``, bit for bit, into a scratch file."""
+    from hybrid_hil.logs.metrics import butter2_lowpass_coeffs
+    b, a = butter2_lowpass_coeffs(fs, fc)
+    fwd, out = _Scratch(src.n), _Scratch(src.n)
+    try:
+        bq = Biquad(b, a)
+        for i, j in src.ranges():
+            fwd.write(i, bq.run(src.read(name, i, j)))
+        bq = Biquad(b, a)
+        for i, j in reversed(list(src.ranges())):
+            out.write(i, bq.run(fwd.read(i, j)[::-1].copy())[::-1])
+    finally:
+        fwd.close()
+    return out
+
+
+def summarize_blocks(experiment: str, src: ColumnSource, windows: dict | None = None,
+                     **params: float) -> dict[str, float]:
+    """``metrics.summarize`` for fig8 / fig9 / fig10 over a ``ColumnSource``, the same floats.
+
+    ``src`` names "t", "force_x", "force_x_d", "pos_y", "pos_y_d" and, where the truth
+    is known, "contact".  Memory: a few blocks, the filtered force in a scratch file.
+    """
+    from hybrid_hil.logs.metrics import MetricError
+    if experiment not in STREAMED:
+        raise MetricError(f"experiment: {experiment!r} is not one of {STREAMED} (blockwise)")
+    n = src.n
+    if n == 0:
+        raise MetricError("empty arrays")
+    if n < 2:
+        raise MetricError("need at least two samples for a sample rate")
+    # the sample rate and the last sample's interval: the median spacing (metrics.sample_rate)
+    spacing, prev = OrderStats(), None
+    t_first_contact = None
+    have_contact = "contact" in src.columns
+    for i, j in src.ranges():
+        t = src.read("t", i, j)
+        spacing.add(np.diff(t) if prev is None else np.diff(t, prepend=prev))
+        prev = t[-1]
+        if t_first_contact is None:
+            flag = (src.read("contact", i, j) != 0) if have_contact else (src.read("force_x", i, j) > 0.0)
+            hit = np.flatnonzero(flag & (t >= 0.0))
+            if hit.size:
+                t_first_contact = float(t[hit[0]])
+    end = float(prev)
+    med = spacing.median()
+    if not med > 0:
+        raise MetricError("time must increase")
+    fs = 1.0 / med
+    t_first = t_first_contact if t_first_contact is not None else 0.0
+    filtered = lowpass_zero_phase_blocks(src, "force_x", fs, 12.0) if fs > 24.0 else None
+    try:
+        def fx(i, j):
+            return filtered.read(i, j) if filtered is not None else src.read("force_x", i, j)
+        return _summarize_blocks(experiment, src, fx, t_first, end, med, windows, params)
+    finally:
+        if filtered is not None:
+            filtered.close()
+
+
+def _window_mask(t: np.ndarray, t0: float | None, t1: float | None) -> np.ndarray:
+    lo = -np.inf if t0 is None else t0
+    hi = np.inf if t1 is None else t1
+    return (t >= lo) & (t <= hi)
+
+
+def _no_samples(t0, t1):
+    from hybrid_hil.logs.metrics import MetricError
+    lo = -np.inf if t0 is None else t0
+    hi = np.inf if t1 is None else t1
+    return MetricError(f"no samples in the window [{lo}, {hi}] s")
+
+
+def _summarize_blocks(experiment, src, fx, t_first, end, med, windows, params):
+    from hybrid_hil.logs.metrics import MetricError
+    settle = params.get("settle", 0.5)
+    have_contact = "contact" in src.columns
+    # what each metric needs, by pass: pass 1 counts windows and takes the maxima and the
+    # coupling's samples; pass 2 feeds the pairwise sums (their counts known after pass 1)
+    maxes: dict[str, tuple[float | None, float | None, str]] = {}   # name -> (t0, t1, "force"|"pos")
+    rms: dict[str, tuple[float | None, float | None, str]] = {}
+    win: dict[str, list[float]] = {}
+    if experiment == "fig8":
+        m0, m1 = params.get("motion_start", 1.0), params.get("motion_end", 3.0)
+        edge = params.get("edge", 0.1)
+        maxes.update(max_err_moving_N=(m0 + edge, m1 - edge, "force"),
+                     max_err_moving_incl_edges_N=(m0, m1 + edge, "force"),
+                     max_err_after_N=(m1 + settle, None, "force"))
+        win.update(max_err_moving_N=[m0 + edge, m1 - edge], max_err_moving_incl_edges_N=[m0, m1 + edge],
+                   max_err_after_N=[m1 + settle, end])
+        order = ["max_err_moving_N", "max_err_moving_incl_edges_N", "max_err_after_N"]
+    elif experiment == "fig9":
+        t_step = params.get("step_at", 1.0)
+        rms["pos_rms_m"] = (0.0, None, "pos")
+        maxes["pos_max_m"] = (0.0, None, "pos")
+        maxes["force_err_settled_N"] = (t_step + settle, None, "force")
+        win.update(pos_rms_m=[0.0, end], pos_max_m=[0.0, end], coupling_m=[t_step - 0.2, t_step + 0.3],
+                   force_err_settled_N=[t_step + settle, end])
+        order = ["pos_rms_m", "pos_max_m", "coupling_m", "force_err_settled_N"]
+    else:   # fig10
+        rms["rms_err_N"] = (0.0, None, "force")
+        maxes["max_err_N"] = (0.0, None, "force")
+        win.update(rms_err_N=[0.0, end], max_err_N=[0.0, end])
+        order = ["rms_err_N", "max_err_N"]
+    counts = {k: 0 for k in rms}
+    best = {k: None for k in maxes}
+    seen = {k: False for k in maxes}
+    pre_t, pre_e, post_t, post_e = [], [], [], []
+    lost_n = after_first = 0
+    for i, j in src.ranges():
+        t = src.read("t", i, j)
+        e = {"force": fx(i, j) - src.read("force_x_d", i, j)}
+        if experiment == "fig9":
+            e["pos"] = src.read("pos_y", i, j) - src.read("pos_y_d", i, j)
+            pre = _window_mask(t, t_step - 0.2, t_step)
+            post = (t > t_step) & (t <= t_step + 0.3)
+            if pre.any():
+                pre_t.append(t[pre]), pre_e.append(e["pos"][pre])
+            if post.any():
+                post_t.append(t[post]), post_e.append(e["pos"][post])
+        for k, (t0, t1, what) in maxes.items():
+            m = _window_mask(t, t0, t1)
+            if m.any():
+                v = np.abs(e[what][m]).max()
+                best[k] = v if best[k] is None else np.maximum(best[k], v)
+                seen[k] = True
+        for k, (t0, t1, _) in rms.items():
+            counts[k] += int(np.count_nonzero(_window_mask(t, t0, t1)))
+        flag = (src.read("contact", i, j) != 0) if have_contact else (src.read("force_x", i, j) > 0.0)
+        lost_n += int(np.count_nonzero(~flag & (t >= t_first)))
+        after_first += int(np.count_nonzero(t >= t_first))
+    if after_first == 0:
+        raise _no_samples(t_first, None)
+    out: dict[str, float] = {}
+    for k, (t0, t1, _) in maxes.items():
+        if not seen[k]:
+            raise _no_samples(t0, t1)
+        out[k] = float(best[k])
+    sums = {}
+    for k, (t0, t1, _) in rms.items():
+        if counts[k] == 0:
+            raise _no_samples(t0, t1)
+        sums[k] = PairwiseSum(counts[k])
+    lost = PairwiseSum(lost_n)
+    for i, j in src.ranges():
+        t = src.read("t", i, j)
+        for k, (t0, t1, what) in rms.items():
+            m = _window_mask(t, t0, t1)
+            ev = (fx(i, j) - src.read("force_x_d", i, j)) if what == "force" else \
+                (src.read("pos_y", i, j) - src.read("pos_y_d", i, j))
+            ev = ev[m]
+            sums[k].add(ev * ev)
+        if lost_n:
+            flag = (src.read("contact", i, j) != 0) if have_contact else (src.read("force_x", i, j) > 0.0)
+            # each sample's interval to the next (the last: the median spacing), metrics.time_out_of_contact
+            tn = src.read("t", i + 1, min(j + 1, src.n))
+            if tn.size < t.size:
+                tn = np.append(tn, t[-1] + med)
+            dt = tn - t
+            lost.add(dt[~flag & (t >= t_first)])
+    for k in rms:
+        out[k] = float(np.sqrt(sums[k].total() / counts[k]))
+    if experiment == "fig9":
+        if not pre_t:
+            raise _no_samples(t_step - 0.2, t_step)
+        ta, ea = np.concatenate(pre_t), np.concatenate(pre_e)
+        if ta.size < 2:
+            raise MetricError("coupling: fewer than two samples before the step")
+        if not post_t:
+            raise MetricError("coupling: no samples after the step")
+        slope, icpt = np.polyfit(ta - t_step, ea, 1)
+        tp, ep = np.concatenate(post_t), np.concatenate(post_e)
+        out["coupling_m"] = float(np.abs(ep - (icpt + slope * (tp - t_step))).max())
+    out = {k: out[k] for k in order}
+    out["contact_lost_s"] = float(lost.total())
+    win["contact_lost_s"] = [t_first, end]
+    if windows is not None:
+        windows.update({k: [float(a), float(b)] for k, (a, b) in win.items()})
+    return out
