@@ -35,8 +35,11 @@ def _status(key: str) -> float:
     return float("nan")
 
 
-def synthetic_log(rows: int, seed: int = 7, block: int = 1 << 16):
-    """A fig9-like CycleLog of ``rows`` rows, spilled to its column files (memory-mapped at the end)."""
+def synthetic_log(rows: int, seed: int = 7, block: int = 1 << 16, ns_spread: int = 1):
+    """A fig9-like CycleLog of ``rows`` rows, spilled to its column files (memory-mapped at the end).
+
+    ``ns_spread`` > 1 rounds the timing columns to multiples of it (fewer distinct values).
+    """
     import numpy as np
 
     from hybrid_hil.hil.cyclelog import CycleLog
@@ -52,11 +55,14 @@ def synthetic_log(rows: int, seed: int = 7, block: int = 1 << 16):
         x = np.column_stack([0.5 + 1e-4 * rng.standard_normal(n), pos_d + 2e-4 * rng.standard_normal(n)])
         f = np.column_stack([f_d + 0.5 * rng.standard_normal(n), 0.1 * rng.standard_normal(n)])
         contact = (t < 0.0) | (rng.random(n) > 1e-4)
+
+        def ns(lo, hi):
+            return rng.integers(lo, hi, n) // ns_spread * ns_spread
         log.write_columns({
             "t": t, "tick": tick, "x": x, "f": f, "x_d": np.column_stack([np.full(n, 0.5), pos_d]),
             "f_d": np.column_stack([f_d, np.zeros(n)]), "tau": rng.standard_normal((n, 2)), "contact": contact,
-            "period_ns": rng.integers(990_000, 1_010_000, n), "lateness_ns": rng.integers(0, 200_000, n),
-            "compute_ns": rng.integers(20_000, 90_000, n), "latency_ns": rng.integers(40_000, 400_000, n),
+            "period_ns": ns(990_000, 1_010_000), "lateness_ns": ns(0, 200_000),
+            "compute_ns": ns(20_000, 90_000), "latency_ns": ns(40_000, 400_000),
             "missed": (rng.random(n) < 1e-5).astype(np.int64)})
     return log
 

@@ -118,22 +118,21 @@ def _us(v) -> np.float64:
 
 
 def _timing_blocks(arrays: dict[str, np.ndarray], period_s: float, lockstep: bool) -> dict[str, float]:
-    """``timing_stats`` block by block: the same figures (order statistics exact, logs/streaming.py)."""
+    """``timing_stats`` block by block, one column at a time: the same figures (exact order statistics)."""
     names = ("latency_ns", "compute_ns", "missed") + (() if lockstep else ("lateness_ns", "period_ns"))
     src = streaming.ColumnSource({k: (arrays[k], None) for k in names})
     stats = {k: streaming.OrderStats() for k in names if k != "missed"}
+    for k, acc in stats.items():
+        for i, j in src.ranges(1 if k == "period_ns" else 0):
+            acc.add(src.read(k, i, j, dtype=np.int64))
     missed = met = prompt = 0
     period_us = period_s * 1e6
     for i, j in src.ranges():
-        blk = {k: src.read(k, i, j, dtype=np.int64) for k in names}
-        missed += int(blk["missed"].sum())
-        for k in ("latency_ns", "compute_ns", "lateness_ns"):
-            if k in stats:
-                stats[k].add(blk[k])
+        miss = src.read("missed", i, j, dtype=np.int64)
+        missed += int(miss.sum())
         if not lockstep:
-            stats["period_ns"].add(blk["period_ns"][1:] if i == 0 else blk["period_ns"])
-            late, lat = blk["lateness_ns"] / 1e3, blk["latency_ns"] / 1e3
-            met += int(np.count_nonzero((late + lat < period_us) & (blk["missed"] == 0)))
+            late, lat = src.read("lateness_ns", i, j, np.int64) / 1e3, src.read("latency_ns", i, j, np.int64) / 1e3
+            met += int(np.count_nonzero((late + lat < period_us) & (miss == 0)))
             prompt += int(np.count_nonzero(late <= 0.1 * period_us))
     lat, comp = stats["latency_ns"], stats["compute_ns"]
     out = {"sync_to_cmd_median_us": lat.median(_us), "sync_to_cmd_p99_us": lat.percentile(99, _us),

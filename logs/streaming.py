@@ -233,11 +233,12 @@ class Biquad:
             v = float(x[0])
             self.state = (v, v, v, v)
         x1, x2, y1, y2 = self.state
-        for i, xi in enumerate(x.tolist()):
-            yi = b0 * xi + b1 * x1 + b2 * x2 - a1 * y1 - a2 * y2
-            x2, x1 = x1, xi
-            y2, y1 = y1, yi
-            y[i] = yi
+        for k in range(0, x.size, 8192):          # Python floats for 8 k samples at a time
+            for i, xi in enumerate(x[k:k + 8192].tolist(), k):
+                yi = b0 * xi + b1 * x1 + b2 * x2 - a1 * y1 - a2 * y2
+                x2, x1 = x1, xi
+                y2, y1 = y1, yi
+                y[i] = yi
         self.state = (x1, x2, y1, y2)
         return y
 
