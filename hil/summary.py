@@ -121,10 +121,9 @@ def _timing_blocks(arrays: dict[str, np.ndarray], period_s: float, lockstep: boo
     """``timing_stats`` block by block, one column at a time: the same figures (exact order statistics)."""
     names = ("latency_ns", "compute_ns", "missed") + (() if lockstep else ("lateness_ns", "period_ns"))
     src = streaming.ColumnSource({k: (arrays[k], None) for k in names})
-    stats = {k: streaming.OrderStats() for k in names if k != "missed"}
-    for k, acc in stats.items():
-        for i, j in src.ranges(1 if k == "period_ns" else 0):
-            acc.add(src.read(k, i, j, dtype=np.int64))
+    def column(k):
+        return lambda: (src.read(k, i, j) for i, j in src.ranges(1 if k == "period_ns" else 0))
+    stats = {k: streaming.OrderStats(column(k)) for k in names if k != "missed"}
     missed = met = prompt = 0
     period_us = period_s * 1e6
     for i, j in src.ranges():

@@ -9,13 +9,11 @@ not hold whole columns (issue 10):
   summed 8-wide); fed the same values in the same order with their count
   known up front, this gives the same float by summing leaves of at most
   ``LEAF`` values with ``np.add.reduce`` and adding them up the same tree.
-- ``OrderStats``: the exact multiset of a column's values (sorted distinct
-  values and their counts, merged block by block), from which ``median`` and
-  ``percentile`` (numpy's default 'linear' method) pick the same order
-  statistics numpy's partition would, and interpolate with numpy's formulas.
-  Memory: 16 bytes per DISTINCT value (timing columns in ns have far fewer
-  distinct values than rows; a column of all-distinct values costs as much
-  as the column itself, never more than twice).
+- ``OrderStats``: exact order statistics by histogram refinement over
+  several passes (its docstring), from which ``median`` and ``percentile``
+  (numpy's default 'linear' method) take the same order statistics numpy's
+  partition would and interpolate with numpy's own formulas.  Memory: a
+  4096-bin histogram, one block and at most 64 k values, whatever the data.
 - ``Biquad``: the 2nd-order section of logs/metrics.py's low-pass, one block
   at a time with its state carried (the same Python float arithmetic).
 
@@ -29,7 +27,7 @@ compare each reduction with numpy's own over many sizes.
 from __future__ import annotations
 
 import mmap
-from typing import Callable, Iterator
+from typing import Callable, Iterable, Iterator
 
 import numpy as np
 
@@ -141,71 +139,126 @@ class PairwiseSum:
 # -- order statistics ------------------------------------------------------------------------
 
 class OrderStats:
-    """The exact multiset of the values fed (sorted distinct values, counts), for median / percentile."""
+    """Exact order statistics of a column read in blocks (several passes), for median / percentile.
 
-    def __init__(self) -> None:
-        self.values = np.zeros(0)
-        self.counts = np.zeros(0, dtype=np.int64)
-        self.n = 0
-        self.nan = False
+    ``blocks()`` gives a fresh iterator over the column's blocks each time it is called.
+    The k-th smallest value is found by refinement: count the values per bin of a fixed
+    histogram (``BINS`` bins over the range still in question), keep the bin that holds
+    rank k, repeat inside it until at most ``COLLECT`` values are left (or they are all
+    equal), then sort those few.  Exact for any data (the same value numpy's partition
+    puts at k); memory: the histogram, one block and at most ``COLLECT`` values; each
+    refinement level is one more pass over the column.  Values are compared as float64
+    (integers below 2**53, such as the timing columns in ns, exactly).
+    """
 
-    def add(self, values: np.ndarray) -> None:
-        values = np.asarray(values)
-        if values.size == 0:
-            return
-        if values.dtype.kind == "f" and np.isnan(values).any():
-            self.nan = True
-            values = values[~np.isnan(values)]
-        self.n += values.size
-        u, c = np.unique(values, return_counts=True)
-        if self.values.size == 0:
-            self.values, self.counts = u, c.astype(np.int64)
-            return
-        allv = np.concatenate((self.values.astype(u.dtype, copy=False) if self.values.dtype != u.dtype
-                               else self.values, u))
-        allc = np.concatenate((self.counts, c))
-        order = np.argsort(allv, kind="stable")
-        allv, allc = allv[order], allc[order]
-        start = np.flatnonzero(np.concatenate(([True], allv[1:] != allv[:-1])))
-        self.values, self.counts = allv[start], np.add.reduceat(allc, start)
+    BINS = 4096
+    COLLECT = 1 << 16
 
-    def kth(self, k: int):
-        """The k-th smallest value (0-based), as numpy's partition would place it."""
-        cum = np.cumsum(self.counts)
-        return self.values[int(np.searchsorted(cum, k, side="right"))]
+    def __init__(self, blocks: Callable[[], Iterable[np.ndarray]]) -> None:
+        self.blocks = blocks
+        self.n, self.nan = 0, False
+        lo, hi = np.inf, -np.inf
+        for blk in blocks():
+            blk = np.asarray(blk, dtype=np.float64)
+            if blk.size == 0:
+                continue
+            if np.isnan(blk).any():
+                self.nan = True
+                blk = blk[~np.isnan(blk)]
+                if blk.size == 0:
+                    continue
+            self.n += blk.size
+            lo, hi = min(lo, float(blk.min())), max(hi, float(blk.max()))
+        self.lo, self.hi = lo, hi
+        self._cache: dict[int, float] = {}
 
-    def _convert(self, v, scale: Callable | None):
-        return scale(v) if scale is not None else np.float64(v)
+    def _in(self, v: np.ndarray, a: float, b: float, closed: bool) -> np.ndarray:
+        return (v >= a) & ((v <= b) if closed else (v < b))
+
+    def kth(self, k: int) -> float:
+        """The k-th smallest value (0-based; NaN left out), as numpy's partition would place it."""
+        if k in self._cache:
+            return self._cache[k]
+        if not 0 <= k < self.n:
+            raise IndexError(f"order statistic {k} of {self.n} values")
+        a, b, closed, r = self.lo, self.hi, True, k
+        while True:
+            if a == b:
+                break
+            edges = np.linspace(a, b, self.BINS + 1)
+            counts = np.zeros(self.BINS, dtype=np.int64)
+            vmin, vmax, total = np.inf, -np.inf, 0
+            for blk in self.blocks():
+                v = np.asarray(blk, dtype=np.float64)
+                v = v[self._in(v, a, b, closed)]
+                if v.size == 0:
+                    continue
+                total += v.size
+                vmin, vmax = min(vmin, float(v.min())), max(vmax, float(v.max()))
+                idx = np.clip(np.searchsorted(edges, v, side="right") - 1, 0, self.BINS - 1)
+                counts += np.bincount(idx, minlength=self.BINS)
+            if vmin == vmax:
+                a = b = vmin
+                break
+            if total <= self.COLLECT:
+                got = [np.asarray(blk, dtype=np.float64) for blk in self.blocks()]
+                vals = np.sort(np.concatenate([v[self._in(v, a, b, closed)] for v in got]))
+                self._cache[k] = float(vals[r])
+                return self._cache[k]
+            cum = np.cumsum(counts)
+            i = int(np.searchsorted(cum, r, side="right"))
+            r -= int(cum[i - 1]) if i else 0
+            last = i == self.BINS - 1
+            na, nb, nclosed = float(edges[i]), float(edges[i + 1]), closed if last else False
+            if (na, nb, nclosed) == (a, b, closed):
+                # a range a few ulps wide that the bins cannot split: its few distinct values, counted
+                self._cache[k] = self._by_counts(a, b, closed, r)
+                return self._cache[k]
+            a, b, closed = na, nb, nclosed
+        self._cache[k] = float(a)
+        return self._cache[k]
+
+    def _by_counts(self, a: float, b: float, closed: bool, r: int) -> float:
+        counts: dict[float, int] = {}
+        for blk in self.blocks():
+            v = np.asarray(blk, dtype=np.float64)
+            u, c = np.unique(v[self._in(v, a, b, closed)], return_counts=True)
+            for x, m in zip(u.tolist(), c.tolist()):
+                counts[x] = counts.get(x, 0) + m
+        for x in sorted(counts):
+            if r < counts[x]:
+                return x
+            r -= counts[x]
+        raise AssertionError("rank beyond the values counted")
 
     def median(self, scale: Callable | None = None) -> float:
         """``np.median`` of the values (after ``scale``, a monotone map such as ``v / 1e3``)."""
-        if self.nan:
+        if self.nan or self.n == 0:
             return float("nan")
         n = self.n
-        if n == 0:
-            return float("nan")
+        conv = scale if scale is not None else np.float64
         if n % 2:
-            return float(self._convert(self.kth(n // 2), scale))
-        a, b = self._convert(self.kth(n // 2 - 1), scale), self._convert(self.kth(n // 2), scale)
+            return float(conv(np.float64(self.kth(n // 2))))
+        a, b = conv(np.float64(self.kth(n // 2 - 1))), conv(np.float64(self.kth(n // 2)))
         return float(np.add.reduce(np.array([a, b], dtype=np.float64)) / 2)
 
     def percentile(self, q: float, scale: Callable | None = None) -> float:
         """``np.percentile(values, q)`` (method 'linear'), values after ``scale`` (monotone)."""
-        if self.nan:
+        if self.nan or self.n == 0:
             return float("nan")
         n = self.n
+        conv = scale if scale is not None else np.float64
         quant = np.true_divide(q, 100)
         virtual = np.asanyarray((n - 1) * quant)
         prev = np.floor(virtual)
-        nxt = prev + 1
         if virtual >= n - 1:
             ip = inx = n - 1
         elif virtual < 0:
             ip = inx = 0
         else:
-            ip, inx = int(prev), int(nxt)
-        a = np.float64(self._convert(self.kth(ip), scale))
-        b = np.float64(self._convert(self.kth(inx), scale))
+            ip, inx = int(prev), int(prev) + 1
+        a = np.float64(conv(np.float64(self.kth(ip))))
+        b = np.float64(conv(np.float64(self.kth(inx))))
         gamma = np.asanyarray(virtual - prev, dtype=virtual.dtype)
         diff = b - a
         out = a + diff * gamma
@@ -302,18 +355,24 @@ def summarize_blocks(experiment: str, src: ColumnSource, windows: dict | None = 
     if n < 2:
         raise MetricError("need at least two samples for a sample rate")
     # the sample rate and the last sample's interval: the median spacing (metrics.sample_rate)
-    spacing, prev = OrderStats(), None
+    def spacings():
+        prev = None
+        for i, j in src.ranges():
+            t = src.read("t", i, j)
+            yield np.diff(t) if prev is None else np.diff(t, prepend=prev)
+            prev = t[-1]
+    spacing = OrderStats(spacings)
     t_first_contact = None
     have_contact = "contact" in src.columns
     for i, j in src.ranges():
         t = src.read("t", i, j)
-        spacing.add(np.diff(t) if prev is None else np.diff(t, prepend=prev))
         prev = t[-1]
-        if t_first_contact is None:
-            flag = (src.read("contact", i, j) != 0) if have_contact else (src.read("force_x", i, j) > 0.0)
-            hit = np.flatnonzero(flag & (t >= 0.0))
-            if hit.size:
-                t_first_contact = float(t[hit[0]])
+        flag = (src.read("contact", i, j) != 0) if have_contact else (src.read("force_x", i, j) > 0.0)
+        hit = np.flatnonzero(flag & (t >= 0.0))
+        if hit.size:
+            t_first_contact = float(t[hit[0]])
+            break
+    prev = src.read("t", src.n - 1, src.n)[0]
     end = float(prev)
     med = spacing.median()
     if not med > 0:

@@ -36,25 +36,44 @@ def test_pairwise_sum_checks_its_count():
         acc.add(np.ones(7))
 
 
+def _stats(a, block):
+    return OrderStats(lambda: (a[i:i + block] for i in range(0, a.size, block)))
+
+
 @pytest.mark.parametrize("n", [1, 2, 3, 10, 101, 1000, 65537, 300_001])
 def test_order_stats_equal_numpy(n):
     rng = np.random.default_rng(n + 1)
-    for ns in (rng.integers(40_000, 400_000, n), rng.integers(0, 50, n), np.full(n, 1234)):
-        acc = _feed(OrderStats(), ns, 7919)
+    for ns in (rng.integers(40_000, 400_000, n), rng.integers(0, 50, n), np.full(n, 1234),
+               # a narrow bulk and one far outlier: the refinement must go several levels down
+               np.where(rng.random(n) < 1e-4, 50_000_000, rng.integers(40_000, 40_100, n))):
+        acc = _stats(ns, 7919)
         us = ns / 1e3
         scale = lambda v: v / 1e3          # noqa: E731 - the summary's ns -> us
         assert acc.median(scale) == np.median(us)
         for q in (1, 50, 99, 99.9, 0, 100):
             assert acc.percentile(q, scale) == np.percentile(us, q)
     f = rng.standard_normal(n)
-    acc = _feed(OrderStats(), f, 1000)
+    acc = _stats(f, 1000)
     assert acc.median() == np.median(f) and acc.percentile(99) == np.percentile(f, 99)
+
+
+def test_order_stats_small_collect_and_adjacent_floats():
+    rng = np.random.default_rng(5)
+    x = 1.0 + np.spacing(1.0) * rng.integers(0, 3, 200_000)     # three adjacent floats, many ties
+    y = np.concatenate([x, rng.standard_normal(1000) * 1e6])
+    for a in (x, y):
+        acc = _stats(a, 4096)
+        acc.COLLECT = 64                      # force the refinement all the way down
+        for k in (0, 1, a.size // 2, a.size - 1):
+            assert acc.kth(k) == np.partition(a, k)[k]
+        assert acc.median() == np.median(a) and acc.percentile(99) == np.percentile(a, 99)
 
 
 def test_order_stats_nan_like_numpy():
     a = np.array([1.0, np.nan, 3.0])
-    acc = _feed(OrderStats(), a, 2)
+    acc = _stats(a, 2)
     assert np.isnan(acc.median()) and np.isnan(np.median(a))
+    assert np.isnan(acc.percentile(99)) and np.isnan(np.percentile(a, 99))
 
 
 def test_biquad_in_blocks_equals_the_zero_phase_filter():
