@@ -201,8 +201,11 @@ class OrderStats:
                 a = b = vmin
                 break
             if total <= self.COLLECT:
-                got = [np.asarray(blk, dtype=np.float64) for blk in self.blocks()]
-                vals = np.sort(np.concatenate([v[self._in(v, a, b, closed)] for v in got]))
+                keep = []
+                for blk in self.blocks():
+                    v = np.asarray(blk, dtype=np.float64)
+                    keep.append(v[self._in(v, a, b, closed)])
+                vals = np.sort(np.concatenate(keep))
                 self._cache[k] = float(vals[r])
                 return self._cache[k]
             cum = np.cumsum(counts)

@@ -91,7 +91,7 @@ def _traced_peak(fn) -> int:
 
 
 def _peaks(rows):
-    arrays = summary_memory.synthetic_log(rows, ns_spread=100).arrays()
+    arrays = summary_memory.synthetic_log(rows).arrays()
     exp = load_experiment("fig9")
     return (_traced_peak(lambda: run_metrics(exp, arrays, have_truth=True)),
             _traced_peak(lambda: timing_stats(arrays, 1e-3, lockstep=False)), arrays, exp)
@@ -104,7 +104,7 @@ def test_the_block_wise_summary_does_not_hold_whole_columns():
     block = streaming.BLOCK * 8                                 # one block of one column, bytes
     # a few blocks of 64 k rows at a time (the filter's Python floats included), not the columns
     assert metrics_peak < 12 * block, metrics_peak / block
-    # the order statistics hold the distinct values (<= 3 600 per column here) and a few blocks
+    # the order statistics: a histogram, a block and at most 64 k collected values
     assert timing_peak < 12 * block, timing_peak / block
     # flat in the length of the run: a quarter of the rows needs about as much
     small_metrics, small_timing, _, _ = _peaks(rows // 4)
