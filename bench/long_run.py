@@ -26,16 +26,20 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
-def rss_mb() -> float | None:
-    """This process's resident set, MB (VmRSS)."""
+def _status_mb(key: str) -> float | None:
     try:
         with open("/proc/self/status") as f:
             for line in f:
-                if line.startswith("VmRSS:"):
+                if line.startswith(key + ":"):
                     return int(line.split()[1]) / 1024.0
     except OSError:
         return None
     return None
+
+
+def rss_mb() -> float | None:
+    """This process's resident set, MB (VmRSS)."""
+    return _status_mb("VmRSS")
 
 
 def run(experiment: str, duration: float, every: float, out: Path, rate: float) -> dict:
@@ -68,12 +72,13 @@ def run(experiment: str, duration: float, every: float, out: Path, rate: float) 
                        "--json"])
     done.set()
     th.join()
+    hwm = _status_mb("VmHWM")     # the true peak of the whole process, summary included
     loop_mod.ControlLoop.__init__ = init
     try:
         summary = json.loads(buf.getvalue().strip().splitlines()[-1])
     except (json.JSONDecodeError, IndexError):
         summary = {"status": f"no summary (exit {rc})"}
-    return {"samples": samples, "summary": summary, "rc": rc, "wall_s": time.monotonic() - t0,
+    return {"samples": samples, "summary": summary, "rc": rc, "vmhwm_mb": hwm, "wall_s": time.monotonic() - t0,
             "recording_bytes": out.stat().st_size if out.exists() else 0}
 
 
@@ -93,7 +98,7 @@ def analyse(res: dict) -> dict:
         den = sum((t - mt) ** 2 for t, _ in after)
         slope = 60.0 * sum((t - mt) * (r - mr) for t, r in after) / den if den > 0 else float("nan")
     rec = res["summary"].get("recorder") or {}
-    return {"peak_rss_mb": peak, "rss_by_sim_minute_mb": per_minute, "slope_mb_per_sim_minute_after_1min": slope,
+    return {"peak_rss_mb": peak, "vmhwm_mb": res.get("vmhwm_mb"), "rss_by_sim_minute_mb": per_minute, "slope_mb_per_sim_minute_after_1min": slope,
             "rss_at_1min_mb": per_minute.get(1), "rss_last_mb": s[-1][2] if s else None,
             "written": rec.get("written"), "dropped": rec.get("dropped"), "status": res["summary"].get("status"),
             "cycles": res["summary"].get("cycles"), "wall_s": res["wall_s"], "rc": res["rc"],
@@ -122,7 +127,8 @@ def main() -> int:
     print("simulated minute | peak RSS in it (MB)")
     for m, r in sorted(a["rss_by_sim_minute_mb"].items()):
         print(f"{m:16d} | {r:8.1f}")
-    print(f"peak RSS {a['peak_rss_mb']:.1f} MB (goal < 250); growth after the first minute "
+    print(f"peak RSS {a['peak_rss_mb']:.1f} MB sampled, {a['vmhwm_mb'] or float('nan'):.1f} MB VmHWM "
+          f"(goal < 250); growth after the first minute "
           f"{a['slope_mb_per_sim_minute_after_1min']:+.2f} MB per simulated minute (goal: flat); "
           f"messages written {a['written']}, dropped {a['dropped']} (goal 0)")
     return 0
