@@ -98,7 +98,8 @@ def analyse(res: dict) -> dict:
         den = sum((t - mt) ** 2 for t, _ in after)
         slope = 60.0 * sum((t - mt) * (r - mr) for t, r in after) / den if den > 0 else float("nan")
     rec = res["summary"].get("recorder") or {}
-    return {"peak_rss_mb": peak, "vmhwm_mb": res.get("vmhwm_mb"), "rss_by_sim_minute_mb": per_minute, "slope_mb_per_sim_minute_after_1min": slope,
+    return {"peak_rss_mb": peak, "vmhwm_mb": res.get("vmhwm_mb"), "rss_by_sim_minute_mb": per_minute,
+            "slope_mb_per_sim_minute_after_1min": slope,
             "rss_at_1min_mb": per_minute.get(1), "rss_last_mb": s[-1][2] if s else None,
             "written": rec.get("written"), "dropped": rec.get("dropped"), "status": res["summary"].get("status"),
             "cycles": res["summary"].get("cycles"), "wall_s": res["wall_s"], "rc": res["rc"],

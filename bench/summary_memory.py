@@ -2,6 +2,7 @@
 
     .venv/bin/python bench/summary_memory.py --minutes 60          # a 1 h fig9 log, 3.6 M rows
     .venv/bin/python bench/summary_memory.py --minutes 5 10 30 60 --json
+    .venv/bin/python bench/summary_memory.py --real 10                 # a real 10 min run, both ways
 
 Each size runs in a fresh child process: a synthetic fig9-like cycle log of
 ``minutes`` x 60 000 rows (1 kHz, 0.5 s settle; the loop's own t and tick
@@ -96,6 +97,57 @@ def child(minutes: float, lockstep: bool, trace: bool) -> dict:
             "column_mb": rows * 8 / 2**20, "metrics": met, "windows": windows, "timing": tim}
 
 
+def lockstep_run(exp):
+    """The control loop over the embedded rig, lockstep, no recording: its LoopResult."""
+    from hybrid_hil.drivers.calibration import nominal_calibration
+    from hybrid_hil.drivers.ports import ControllerPort
+    from hybrid_hil.hil.controller import HybridController
+    from hybrid_hil.hil.loop import ControlLoop
+    from hybrid_hil.hil.rig import EmbeddedRig
+    sim = exp.sim_config()
+    rig = EmbeddedRig(sim)
+    port = ControllerPort(rig.controller_bus, calibration=nominal_calibration(sim.wrist))
+    loop = ControlLoop(port, HybridController(exp.controller_params()), exp, lockstep=rig.lockstep,
+                       idle=rig.idle, truth_contact=rig.contact, frame_timeout_s=0.5)
+    try:
+        return loop.run()
+    finally:
+        rig.close()
+
+
+def real(minutes: float) -> dict:
+    """A real lockstep fig9 run of ``minutes`` (embedded rig, no recording), then its summary both ways.
+
+    The loop's columns come back memory-mapped when long enough (> 64 MB: ~8 simulated
+    minutes); the whole-array path (``blockwise=False``, the code before this change) and
+    the block-wise one are run on the same columns, each after a VmHWM reset: their
+    figures compared for equality and their extra peaks side by side.
+    """
+    import gc
+
+    import numpy as np
+
+    from hybrid_hil.hil.experiment import load_experiment
+    from hybrid_hil.hil.summary import run_metrics, timing_stats
+    exp = load_experiment("fig9", [f"duration_s={minutes * 60.0}"])
+    result = lockstep_run(exp)
+    arrays = result.arrays
+    out = {"minutes": minutes, "rows": int(arrays["t"].size), "status": result.status,
+           "memory_mapped": isinstance(arrays["t"], np.memmap)}
+    for label, blockwise in (("whole", False), ("blocks", True)):
+        gc.collect()
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        before = _status("VmRSS")
+        windows: dict = {}
+        fig = {"metrics": run_metrics(exp, arrays, have_truth=True, windows=windows, blockwise=blockwise),
+               "windows": windows,
+               "timing": timing_stats(arrays, 1.0 / exp.rate_hz, lockstep=True, blockwise=blockwise)}
+        out[label] = {"rss_before_mb": before, "extra_peak_mb": _status("VmHWM") - before, **fig}
+    out["same_figures"] = all(out["whole"][k] == out["blocks"][k] for k in ("metrics", "windows", "timing"))
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, nargs="+", default=[60.0])
@@ -104,8 +156,13 @@ def main() -> int:
                     help="also trace the summary's Python/numpy allocations (tracemalloc: its own overhead"
                          " inflates the RSS figures, so a separate pass)")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--real", type=float, metavar="MINUTES",
+                    help="instead: a real lockstep fig9 run of MINUTES, its summary both ways (figures, peaks)")
     ap.add_argument("--child", type=float, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.real is not None:
+        print(json.dumps(real(args.real)))
+        return 0
     if args.child is not None:
         print(json.dumps(child(args.child, not args.free_run, args.trace)))
         return 0

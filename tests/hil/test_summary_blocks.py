@@ -15,13 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hybrid_hil.drivers.calibration import nominal_calibration
-from hybrid_hil.drivers.ports import ControllerPort
-from hybrid_hil.hil.controller import HybridController
 from hybrid_hil.hil.cyclelog import COLUMNS, CycleLog
 from hybrid_hil.hil.experiment import load_experiment
-from hybrid_hil.hil.loop import ControlLoop
-from hybrid_hil.hil.rig import EmbeddedRig
 from hybrid_hil.hil.summary import run_metrics, timing_stats
 from hybrid_hil.logs import streaming
 
@@ -33,13 +28,7 @@ _spec.loader.exec_module(summary_memory)
 
 def _lockstep(name, overrides=()):
     exp = load_experiment(name, list(overrides))
-    sim = exp.sim_config()
-    rig = EmbeddedRig(sim)
-    port = ControllerPort(rig.controller_bus, calibration=nominal_calibration(sim.wrist))
-    loop = ControlLoop(port, HybridController(exp.controller_params()), exp, lockstep=rig.lockstep,
-                       idle=rig.idle, truth_contact=rig.contact, frame_timeout_s=0.5)
-    result = loop.run()
-    rig.close()
+    result = summary_memory.lockstep_run(exp)
     assert result.status == "completed"
     return exp, result.arrays
 
