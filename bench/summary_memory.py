@@ -134,7 +134,7 @@ def real(minutes: float) -> dict:
     arrays = result.arrays
     out = {"minutes": minutes, "rows": int(arrays["t"].size), "status": result.status,
            "memory_mapped": isinstance(arrays["t"], np.memmap)}
-    for label, blockwise in (("whole", False), ("blocks", True)):
+    for label, blockwise in (("blocks", True), ("whole", False)):     # blocks first: whole keeps pages
         gc.collect()
         with open("/proc/self/clear_refs", "w") as f:
             f.write("5")
