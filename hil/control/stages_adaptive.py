@@ -104,6 +104,7 @@ class ContactStiffness(Stage):
     """
 
     Params = StiffnessParams
+    reads = ("f_c", "x_c", "v_s", "kfp")
 
     def __init__(self, *a) -> None:
         super().__init__(*a)
@@ -269,6 +270,7 @@ class AdaptiveDamping(Stage):
     Sets ``c.v_s`` (along the force DOFs; 0 along the position DOFs, where no stage reads it)."""
 
     Params = AdaptiveDampingParams
+    reads = ("vel", "f", "f_ff")
 
     def __init__(self, *a) -> None:
         from hybrid_hil.hil.control.stages import lowpass
