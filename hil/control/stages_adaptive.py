@@ -120,6 +120,7 @@ class ContactStiffness(Stage):
         # mean square over the memory: S_xx (1 - lam); the excitation threshold on S_xx itself
         self._sxx_min = p.min_motion * p.min_motion / (1.0 - self._lam)
         self._idx = ()
+        self._one = None
         # per DOF: washout states, two low-pass states each, the sums (preallocated)
         self._hf = [0.0] * n
         self._hx = [0.0] * n
@@ -142,6 +143,7 @@ class ContactStiffness(Stage):
     def bind(self, law) -> None:
         super().bind(law)
         self._idx = tuple(j for j in range(self.n) if law.s[j])
+        self._one = self._idx[0] if len(self._idx) == 1 else None
 
     def reset(self, c) -> None:
         n = self.n
@@ -156,6 +158,9 @@ class ContactStiffness(Stage):
         self.scale = 1.0
 
     def schedule(self, c) -> None:
+        if self._one is not None:
+            self._schedule1(c)
+            return
         f_c, x_c, vs = c.f_c, c.x_c, c.v_s
         ah, al, lam, gate_v, fmin = self._ah, self._al, self._lam, self._vgate, self._fmin
         hf, hx, f1, f2, x1, x2 = self._hf, self._hx, self._f1, self._f2, self._x1, self._x2
@@ -214,6 +219,56 @@ class ContactStiffness(Stage):
             out, kfp = self._kfp, c.kfp
             for i in range(self.n):
                 out[i] = kfp[i] * s
+            c.kfp = out
+        else:
+            self.scale = 1.0
+
+
+    def _schedule1(self, c) -> None:
+        """``schedule`` for the common case of one force DOF (the same arithmetic on scalars)."""
+        j = self._one
+        f = c.f_c[j]
+        x = c.x_c[j]
+        vs = c.v_s
+        v = vs[j] if vs is not None else 0.0
+        gate_v, fmin = self._vgate, self._fmin
+        if v >= gate_v or v <= -gate_v or -fmin < f < fmin:
+            if v >= gate_v or v <= -gate_v:
+                self._gate[j] = self._hold_n
+            self._hf[j] = f
+            self._hx[j] = x
+            self._f1[j] = self._f2[j] = self._x1[j] = self._x2[j] = 0.0
+        elif self._gate[j]:
+            self._gate[j] -= 1
+            self._hf[j] = f
+            self._hx[j] = x
+        else:
+            ah, al, lam = self._ah, self._al, self._lam
+            hf, hx, f1, f2, x1, x2 = self._hf, self._hx, self._f1, self._f2, self._x1, self._x2
+            a = hf[j] + ah * (f - hf[j])
+            b = hx[j] + ah * (x - hx[j])
+            u = f1[j] + al * (f - a - f1[j])
+            w = x1[j] + al * (x - b - x1[j])
+            fb = f2[j] + al * (u - f2[j])
+            xb = x2[j] + al * (w - x2[j])
+            hf[j], hx[j], f1[j], x1[j], f2[j], x2[j] = a, b, u, w, fb, xb
+            sff, sxx, sfx = self._sff, self._sxx, self._sfx
+            s_ff = lam * sff[j] + fb * fb
+            s_xx = lam * sxx[j] + xb * xb
+            s_fx = lam * sfx[j] + fb * xb
+            sff[j], sxx[j], sfx[j] = s_ff, s_xx, s_fx
+            if s_xx > self._sxx_min and s_fx > 0.0 and s_fx * s_fx >= self._r2 * s_ff * s_xx:
+                est = math.sqrt(s_ff / s_xx)
+                self.k[j] = self._kmin if est < self._kmin else (self._kmax if est > self._kmax else est)
+                self.excited[j] = True
+        kmax = self.k[j]
+        if kmax > self._kref and self._exp > 0.0:
+            sc = (self._kref / kmax) ** self._exp
+            sc = self._smin if sc < self._smin else sc
+            self.scale = sc
+            out, kfp = self._kfp, c.kfp
+            for i in range(self.n):
+                out[i] = kfp[i] * sc
             c.kfp = out
         else:
             self.scale = 1.0
@@ -293,13 +348,29 @@ class AdaptiveDamping(Stage):
         self._a_gain = 1.0 / (1.0 - p.average_from_scale)
         self._a_min = p.average_min
         self._idx = ()
+        self._one = None
+        self._flt1 = None
 
     def bind(self, law) -> None:
         super().bind(law)
         self._kfd = [k * s for k, s in zip(self.p.gain, law.s)]
         self._idx = tuple(j for j in range(self.n) if law.s[j])
+        self._one = self._idx[0] if len(self._idx) == 1 and self._m <= 2 else None
+        if self._one is not None:
+            self._flt1 = self._flt[self._one]
+            if self._m == 1:
+                self._hist = [[0.0] * self.n]
         est = law.stages.get(self.p.stiffness_stage) if self.p.stiffness_stage else None
         self._est = est if isinstance(est, ContactStiffness) else None
+
+    def _weight(self) -> float:
+        """a: how much of the averaged velocity the damping uses this cycle."""
+        if self._scheduled:
+            est = self._est
+            a = (1.0 - est.scale) * self._a_gain if est is not None else 0.0
+            am = self._a_min
+            return am if a < am else (1.0 if a > 1.0 else a)
+        return self._a_fixed
 
     def reset(self, c) -> None:
         for j in range(self.n):
@@ -311,6 +382,28 @@ class AdaptiveDamping(Stage):
             flt.seed(0.0)
 
     def task_force(self, c) -> None:
+        j = self._one
+        if j is not None:
+            # one force DOF, the mean of two (the common case): the same arithmetic on scalars
+            v = c.vel[j]
+            fj = c.f[j]
+            est = self._est
+            kc = est.k[j] if est is not None else self._k_model
+            vsj = self._flt1(v - (fj - self._fp[j]) * self._inv_dt / kc)
+            self._fp[j] = fj
+            a = self._weight()
+            vp = self._hist[0][j]
+            self._hist[0][j] = v
+            if a > 0.0:
+                v += a * (0.5 * (v + vp) - v)
+            vs, ff, ff_in = self._vs, self._ff, c.f_ff
+            vs[j] = vsj
+            for i in range(self.n):
+                ff[i] = ff_in[i]
+            ff[j] -= self._kfd[j] * (v - vsj)
+            c.f_ff = ff
+            c.v_s = vs
+            return
         vel, f, fp, kfd, flt = c.vel, c.f, self._fp, self._kfd, self._flt
         est = self._est
         k = est.k if est is not None else None
@@ -320,12 +413,7 @@ class AdaptiveDamping(Stage):
         self._pos = self._pos + 1 if self._pos + 1 < self._m else 0
         vs, ff = self._vs, self._ff
         ff_in = c.f_ff
-        a = self._a_fixed
-        if self._scheduled:
-            # scheduled: no estimate is the model's stiffness (scale 1)
-            a = (1.0 - est.scale) * self._a_gain if est is not None else 0.0
-            am = self._a_min
-            a = am if a < am else (1.0 if a > 1.0 else a)
+        a = self._weight()          # scheduled: no estimate is the model's stiffness (scale 1)
         m = self._m
         for j in range(self.n):
             ff[j] = ff_in[j]
