@@ -121,6 +121,9 @@ class ContactStiffness(Stage):
         self._sxx_min = p.min_motion * p.min_motion / (1.0 - self._lam)
         self._idx = ()
         self._one = None
+        self._st = [0.0] * 9 + [0]
+        self._k_last = -1.0
+        self._s_last = 1.0
         # per DOF: washout states, two low-pass states each, the sums (preallocated)
         self._hf = [0.0] * n
         self._hx = [0.0] * n
@@ -143,7 +146,9 @@ class ContactStiffness(Stage):
     def bind(self, law) -> None:
         super().bind(law)
         self._idx = tuple(j for j in range(self.n) if law.s[j])
-        self._one = self._idx[0] if len(self._idx) == 1 else None
+        self._one = self._idx[0] if len(self._idx) == 1 and self.n == 2 else None
+        if self._one is not None:
+            self.schedule = self._schedule1     # the hook the law collects (after bind)
 
     def reset(self, c) -> None:
         n = self.n
@@ -155,12 +160,14 @@ class ContactStiffness(Stage):
             self.k[j] = self.k0
             self.excited[j] = False
             self._gate[j] = 0
+        if self._one is not None:
+            j = self._one
+            self._st[:] = [float(c.f_c[j]), float(c.x_c[j]), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0]
+        self._k_last = -1.0
+        self._s_last = 1.0
         self.scale = 1.0
 
     def schedule(self, c) -> None:
-        if self._one is not None:
-            self._schedule1(c)
-            return
         f_c, x_c, vs = c.f_c, c.x_c, c.v_s
         ah, al, lam, gate_v, fmin = self._ah, self._al, self._lam, self._vgate, self._fmin
         hf, hx, f1, f2, x1, x2 = self._hf, self._hx, self._f1, self._f2, self._x1, self._x2
@@ -231,44 +238,61 @@ class ContactStiffness(Stage):
         x = c.x_c[j]
         vs = c.v_s
         v = vs[j] if vs is not None else 0.0
-        gate_v, fmin = self._vgate, self._fmin
-        if v >= gate_v or v <= -gate_v or -fmin < f < fmin:
+        st = self._st          # [hf, hx, f1, x1, f2, x2, sff, sxx, sfx, gate]
+        gate_v = self._vgate
+        if v >= gate_v or v <= -gate_v or -self._fmin < f < self._fmin:
             if v >= gate_v or v <= -gate_v:
-                self._gate[j] = self._hold_n
-            self._hf[j] = f
-            self._hx[j] = x
-            self._f1[j] = self._f2[j] = self._x1[j] = self._x2[j] = 0.0
-        elif self._gate[j]:
-            self._gate[j] -= 1
-            self._hf[j] = f
-            self._hx[j] = x
+                st[9] = self._hold_n
+            st[0] = f
+            st[1] = x
+            st[2] = st[3] = st[4] = st[5] = 0.0
+        elif st[9]:
+            st[9] -= 1
+            st[0] = f
+            st[1] = x
         else:
-            ah, al, lam = self._ah, self._al, self._lam
-            hf, hx, f1, f2, x1, x2 = self._hf, self._hx, self._f1, self._f2, self._x1, self._x2
-            a = hf[j] + ah * (f - hf[j])
-            b = hx[j] + ah * (x - hx[j])
-            u = f1[j] + al * (f - a - f1[j])
-            w = x1[j] + al * (x - b - x1[j])
-            fb = f2[j] + al * (u - f2[j])
-            xb = x2[j] + al * (w - x2[j])
-            hf[j], hx[j], f1[j], x1[j], f2[j], x2[j] = a, b, u, w, fb, xb
-            sff, sxx, sfx = self._sff, self._sxx, self._sfx
-            s_ff = lam * sff[j] + fb * fb
-            s_xx = lam * sxx[j] + xb * xb
-            s_fx = lam * sfx[j] + fb * xb
-            sff[j], sxx[j], sfx[j] = s_ff, s_xx, s_fx
+            ah = self._ah
+            al = self._al
+            lam = self._lam
+            a = st[0]
+            a += ah * (f - a)
+            b = st[1]
+            b += ah * (x - b)
+            u = st[2]
+            u += al * (f - a - u)
+            w = st[3]
+            w += al * (x - b - w)
+            fb = st[4]
+            fb += al * (u - fb)
+            xb = st[5]
+            xb += al * (w - xb)
+            s_ff = lam * st[6] + fb * fb
+            s_xx = lam * st[7] + xb * xb
+            s_fx = lam * st[8] + fb * xb
+            st[0] = a
+            st[1] = b
+            st[2] = u
+            st[3] = w
+            st[4] = fb
+            st[5] = xb
+            st[6] = s_ff
+            st[7] = s_xx
+            st[8] = s_fx
             if s_xx > self._sxx_min and s_fx > 0.0 and s_fx * s_fx >= self._r2 * s_ff * s_xx:
                 est = math.sqrt(s_ff / s_xx)
                 self.k[j] = self._kmin if est < self._kmin else (self._kmax if est > self._kmax else est)
                 self.excited[j] = True
         kmax = self.k[j]
         if kmax > self._kref and self._exp > 0.0:
-            sc = (self._kref / kmax) ** self._exp
-            sc = self._smin if sc < self._smin else sc
+            if kmax != self._k_last:
+                sc = (self._kref / kmax) ** self._exp
+                self._s_last = self._smin if sc < self._smin else sc
+                self._k_last = kmax
+            sc = self._s_last
             self.scale = sc
             out, kfp = self._kfp, c.kfp
-            for i in range(self.n):
-                out[i] = kfp[i] * sc
+            out[0] = kfp[0] * sc
+            out[1] = kfp[1] * sc
             c.kfp = out
         else:
             self.scale = 1.0
@@ -343,23 +367,27 @@ class AdaptiveDamping(Stage):
         self._ff = [0.0] * n
         self._inv_dt = 1.0 / self.dt
         p = self.p
-        self._scheduled = p.average_from_scale > 0.0
+        # the mean of one sample is the raw velocity: nothing to blend or schedule
+        self._scheduled = p.average_from_scale > 0.0 and p.velocity_average > 1
         self._a_fixed = 1.0 if p.velocity_average > 1 else 0.0
         self._a_gain = 1.0 / (1.0 - p.average_from_scale)
         self._a_min = p.average_min
         self._idx = ()
         self._one = None
         self._flt1 = None
+        self._kfdj = 0.0
+        self._fpj = 0.0
+        self._vpj = 0.0
 
     def bind(self, law) -> None:
         super().bind(law)
         self._kfd = [k * s for k, s in zip(self.p.gain, law.s)]
         self._idx = tuple(j for j in range(self.n) if law.s[j])
-        self._one = self._idx[0] if len(self._idx) == 1 and self._m <= 2 else None
+        self._one = self._idx[0] if len(self._idx) == 1 and self._m <= 2 and self.n == 2 else None
         if self._one is not None:
             self._flt1 = self._flt[self._one]
-            if self._m == 1:
-                self._hist = [[0.0] * self.n]
+            self._kfdj = self._kfd[self._one]
+            self.task_force = self._task_force1     # the hook the law collects (after bind)
         est = law.stages.get(self.p.stiffness_stage) if self.p.stiffness_stage else None
         self._est = est if isinstance(est, ContactStiffness) else None
 
@@ -373,6 +401,9 @@ class AdaptiveDamping(Stage):
         return self._a_fixed
 
     def reset(self, c) -> None:
+        if self._one is not None:
+            self._fpj = float(c.f_c[self._one])
+            self._vpj = 0.0
         for j in range(self.n):
             self._fp[j] = float(c.f_c[j])
             self._vs[j] = 0.0
@@ -381,29 +412,34 @@ class AdaptiveDamping(Stage):
         for flt in self._flt:
             flt.seed(0.0)
 
-    def task_force(self, c) -> None:
+    def _task_force1(self, c) -> None:
+        """``task_force`` for one force DOF of two, the mean of at most two (the same arithmetic)."""
         j = self._one
-        if j is not None:
-            # one force DOF, the mean of two (the common case): the same arithmetic on scalars
-            v = c.vel[j]
-            fj = c.f[j]
-            est = self._est
-            kc = est.k[j] if est is not None else self._k_model
-            vsj = self._flt1(v - (fj - self._fp[j]) * self._inv_dt / kc)
-            self._fp[j] = fj
-            a = self._weight()
-            vp = self._hist[0][j]
-            self._hist[0][j] = v
-            if a > 0.0:
-                v += a * (0.5 * (v + vp) - v)
-            vs, ff, ff_in = self._vs, self._ff, c.f_ff
-            vs[j] = vsj
-            for i in range(self.n):
-                ff[i] = ff_in[i]
-            ff[j] -= self._kfd[j] * (v - vsj)
-            c.f_ff = ff
-            c.v_s = vs
-            return
+        v = c.vel[j]
+        fj = c.f[j]
+        est = self._est
+        kc = est.k[j] if est is not None else self._k_model
+        vsj = self._flt1(v - (fj - self._fpj) * self._inv_dt / kc)
+        self._fpj = fj
+        if self._scheduled:
+            a = (1.0 - est.scale) * self._a_gain if est is not None else 0.0
+            am = self._a_min
+            a = am if a < am else (1.0 if a > 1.0 else a)
+        else:
+            a = self._a_fixed
+        vp = self._vpj
+        self._vpj = v
+        if a > 0.0:
+            v += a * (0.5 * (v + vp) - v)
+        vs, ff, ff_in = self._vs, self._ff, c.f_ff
+        vs[j] = vsj
+        ff[0] = ff_in[0]
+        ff[1] = ff_in[1]
+        ff[j] -= self._kfdj * (v - vsj)
+        c.f_ff = ff
+        c.v_s = vs
+
+    def task_force(self, c) -> None:
         vel, f, fp, kfd, flt = c.vel, c.f, self._fp, self._kfd, self._flt
         est = self._est
         k = est.k if est is not None else None

@@ -234,3 +234,45 @@ def test_scheduled_averaging_without_the_stiffness_stage_is_the_raw_velocity():
         c = dcycle(1e-3 if k % 2 else -1e-3, 5.0)
         always.task_force(c)
     assert abs(c.f_ff[0] - 5.0) < 0.05
+
+
+def test_the_scalar_path_and_the_general_path_give_the_same_estimate():
+    """The one-force-DOF path (installed at bind) against the general per-DOF loop, same signals."""
+    from hybrid_hil.hil.control.stages_adaptive import ContactStiffness
+    fast = law_with(deadband=0.1, exponent=2.3).stages["stiffness"]
+    slow = law_with(deadband=0.1, exponent=2.3).stages["stiffness"]
+    assert fast.schedule.__func__ is ContactStiffness._schedule1
+    rng = np.random.default_rng(3)
+    for st in (fast, slow):
+        st.reset(cycle(10.0, 0.7))
+    for k in range(3000):
+        dx = 10e-6 * math.sin(2.0 * math.pi * 3.0 * k / RATE)
+        f = 10.0 + 1.5 * st.k0 * dx + 0.17 * rng.standard_normal()
+        vs = [0.002 if 1000 <= k < 1200 else 0.0, 0.0]
+        a, b = cycle(f, 0.7 + dx, vs), cycle(f, 0.7 + dx, vs)
+        fast.schedule(a)
+        ContactStiffness.schedule(slow, b)
+        assert fast.k == slow.k and fast.scale == slow.scale and a.kfp == b.kfp
+    assert fast.excited[0] and fast.scale < 1.0
+
+
+@pytest.mark.parametrize("kw", [{"velocity_average": 2, "average_from_scale": 0.6}, {"velocity_average": 2},
+                                {"velocity_average": 1, "average_from_scale": 0.6}, {"velocity_average": 1}])
+def test_damping_scalar_path_and_general_path_agree(kw):
+    from hybrid_hil.hil.control.stages_adaptive import AdaptiveDamping
+    laws = [damping_law({"stiffness": {}}, **kw) for _ in range(2)]
+    fast, slow = (lw.stages["damping"] for lw in laws)
+    assert fast.task_force.__func__ is AdaptiveDamping._task_force1
+    rng = np.random.default_rng(5)
+    for st in (fast, slow):
+        st.reset(dcycle(0.0, 5.0))
+    for k in range(400):
+        scale = 1.0 if k < 200 else 0.5
+        for lw in laws:
+            lw.stages["stiffness"].scale = scale
+            lw.stages["stiffness"].k[0] = 4e5 if k < 300 else 6e5
+        v, f = 1e-3 * rng.standard_normal(), 5.0 + 0.3 * rng.standard_normal()
+        a, b = dcycle(v, f), dcycle(v, f)
+        fast.task_force(a)
+        AdaptiveDamping.task_force(slow, b)
+        assert a.f_ff == b.f_ff and a.v_s[0] == b.v_s[0]
