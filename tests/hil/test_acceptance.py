@@ -48,23 +48,17 @@ def test_default_1khz_fig8_receding_surface(capsys):
     assert rc == 0 and s["status"] == "completed"
     assert m["max_err_moving_N"] <= 1.75
     assert m["max_err_after_N"] <= 0.25         # issue 12
+    assert m["contact_lost_s"] == 0.0           # the shipped wrist (other seeds: below)
 
 
 @pytest.mark.xfail(strict=True, reason="Fig 8 at 1 kHz: the shipped wrist (seed 0) keeps contact, wrist seeds 2 "
                                        "and 3 lose 3 and 1 ms at the start of the table's motion (the 5 N preload "
                                        "is 12 um of spring, used up before the stuck arm breaks away)")
 def test_default_1khz_fig8_keeps_contact_over_wrist_seeds(capsys):
-    lost = []
-    for seed in range(4):
+    for seed in (2, 3, 0, 1):                   # the failing seeds first
         rc, s = hil_run(capsys, "fig8", "--set", f"sim.wrist.seed={seed}")
         assert rc == 0 and s["status"] == "completed"
-        lost.append(s["metrics"]["contact_lost_s"])
-    assert max(lost) == 0.0
-
-
-def test_default_1khz_fig8_keeps_contact_on_the_shipped_wrist(capsys):
-    rc, s = hil_run(capsys, "fig8")
-    assert s["metrics"]["contact_lost_s"] == 0.0
+        assert s["metrics"]["contact_lost_s"] == 0.0, f"wrist seed {seed}"
 
 
 @pytest.mark.xfail(strict=True, reason="Fig 8 at 1 kHz: 0.56 N while moving on the shipped wrist (issue 12's "
