@@ -136,6 +136,9 @@ def main(args) -> int:
     if args.list:
         for name, desc in shipped_experiments().items():
             print(f"{name:10s} {desc}")
+        from hybrid_hil.hil.fig11 import shipped_tasks
+        for name, desc in shipped_tasks().items():
+            print(f"{name:10s} {desc}")   # tasks: `hil run NAME` runs them through hil/taskloop.py
         return 0
     exp = load_experiment(args.experiment, _overrides(args))
     # a calibration that cannot be right is refused here, before anything touches the bus

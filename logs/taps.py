@@ -78,15 +78,34 @@ def cycle_recorder(recorder, names: tuple[str, ...], selection: tuple[float, ...
     names = tuple(names)
 
     def expand(ts: int, row):
-        (q, tau, f_h, counts, tick, x_d, f_d, x_c, f_c, x_err, f_err, tau_p, tau_f,
-         period_ns, lateness_ns, compute_ns, latency_ns, missed) = row
-        return (("joint_states", ts, (names, q, (), ())),
-                ("joint_commands", ts, (names, (), (), tau)),
-                ("wrench", ts, (f_h[0], f_h[1], 0.0, 0.0, 0.0, f_h[2] if len(f_h) > 2 else 0.0)),
-                ("gauges", ts, counts),
-                ("controller", ts, (tick, sel, x_d, f_d, x_c, f_c,
-                                    tuple((1 - s) * e for s, e in zip(sel, x_err)),
-                                    tuple(s * e for s, e in zip(sel, f_err)),
-                                    tau_p, tau_f, tau)),
-                ("timing", ts, (tick, period_ns, lateness_ns, compute_ns, latency_ns, missed, 0)))
+        return _cycle_messages(ts, row, names, sel)
     return recorder.deferred(CYCLE_KEYS, expand)
+
+
+def _cycle_messages(ts: int, row, names, sel):
+    (q, tau, f_h, counts, tick, x_d, f_d, x_c, f_c, x_err, f_err, tau_p, tau_f,
+     period_ns, lateness_ns, compute_ns, latency_ns, missed) = row
+    return (("joint_states", ts, (names, q, (), ())),
+            ("joint_commands", ts, (names, (), (), tau)),
+            ("wrench", ts, (f_h[0], f_h[1], 0.0, 0.0, 0.0, f_h[2] if len(f_h) > 2 else 0.0)),
+            ("gauges", ts, counts),
+            ("controller", ts, (tick, sel, x_d, f_d, x_c, f_c,
+                                tuple((1 - s) * e for s, e in zip(sel, x_err)),
+                                tuple(s * e for s, e in zip(sel, f_err)),
+                                tau_p, tau_f, tau)),
+            ("timing", ts, (tick, period_ns, lateness_ns, compute_ns, latency_ns, missed, 0)))
+
+
+TASK_CYCLE_KEYS = CYCLE_KEYS + ("task",)
+
+
+def task_cycle_recorder(recorder, names: tuple[str, ...]):
+    """``cycle_recorder`` for a task run (hil/taskloop.py): the row carries, after the 18 items above,
+    the phase's S, the phase's index and its name; S is the phase's (it changes with the phase), and
+    the phase goes to the ``task`` topic."""
+    names = tuple(names)
+
+    def expand(ts: int, row):
+        sel, phase, name = row[18], row[19], row[20]
+        return _cycle_messages(ts, row[:18], names, sel) + (("task", ts, (row[4], phase, name)),)
+    return recorder.deferred(TASK_CYCLE_KEYS, expand)
