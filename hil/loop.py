@@ -50,7 +50,7 @@ from hybrid_hil.drivers.ports import ControllerPort, DeviceState, EStopReason, R
 from hybrid_hil.hil.controller import HybridController
 from hybrid_hil.hil.cyclelog import CHUNK, COLUMNS, CycleLog, columns
 from hybrid_hil.hil.experiment import Experiment, Limits
-from hybrid_hil.logs.taps import cycle_recorder
+from hybrid_hil.logs.taps import cycle_recorder, task_cycle_recorder
 
 NS = 1_000_000_000
 _FAULT, _ENABLED = DeviceState.FAULT, DeviceState.ENABLED   # per-cycle compares (enum look-ups cost ~0.2 us each)
@@ -131,7 +131,7 @@ class ControlLoop:
                  lockstep: bool, recorder=None, idle: Callable[[], int] | None = None,
                  frame_timeout_s: float = 0.5, stop: StopRequest | None = None,
                  truth_contact: Callable[[], bool] | None = None,
-                 design: "cal_mod.Calibration | None" = None) -> None:
+                 design: "cal_mod.Calibration | None" = None, task=None) -> None:
         self.port = port
         self.controller = controller
         self.exp = experiment
@@ -144,6 +144,14 @@ class ControlLoop:
         self.truth_contact = truth_contact
         self.design = design
         """The wrist's nominal design (drivers.calibration.nominal_calibration) for the plausibility monitor."""
+        self.task = task
+        """A task-level strategy in place of the trajectories (hil/taskloop.py ``StrategyTask``): it reads
+        the joints and the wrench from the port (``read``), gives each cycle's setpoints (``step``), its
+        controller and S (``controller``, ``selection``: a phase change may rebuild it), an event to
+        record (``note``), its own monitors (``check``) and its part of the cycle's record (``row``: S,
+        the phase; logs/taps.py ``task_cycle_recorder``), and ends the run
+        (``end``: "done", or a phase's timeout: the safe stop, named after the phase; running out of
+        ``duration_s`` before either is a safe stop too, naming ``names[phase]``)."""
         self.period = 1.0 / experiment.rate_hz
         self.period_ns = round(self.period * NS)
         self.tick = 0
@@ -216,10 +224,13 @@ class ControlLoop:
         port, ctl, lim = self.port, self.controller, self.limits
         traj = exp.trajectory
         sel = exp.selection
+        task = self.task
         rec = self.recorder
         names = ("q1", "q2")[:n_dof] if n_dof <= 2 else tuple(f"q{i + 1}" for i in range(n_dof))
         # one queue entry per cycle; the recorder thread builds the six messages (logs/taps.py)
         put_cycle = cycle_recorder(rec, names, sel) if rec is not None else None
+        if task is not None and rec is not None:
+            put_cycle = task_cycle_recorder(rec, names)     # S per phase, and the phase (logs/taps.py)
         clock = time.perf_counter
         period = self.period
         lockstep = self.lockstep
@@ -299,8 +310,11 @@ class ControlLoop:
             t_in = clock()
             reason = ""
             if got:
-                q = (port.encoders.q1, port.encoders.q2)
-                f_h = wrist.planar_force()
+                if task is None:
+                    q = (port.encoders.q1, port.encoders.q2)
+                    f_h = wrist.planar_force()
+                else:
+                    q, f_h = task.read(port)
                 last_good_tick = tick
                 missed = 0
                 counts = wrist.counts
@@ -387,7 +401,7 @@ class ControlLoop:
             if not got and not reason:
                 # no sample this tick: hold the last command (the device would too) and do not step
                 # the controller on a stale sample (its finite differences would see 0, then 2 steps)
-                port.send_command(tick, last_tau[0], last_tau[1], True)
+                port.send_command(tick, last_tau[0], last_tau[1], True, *last_tau[2:])
                 t_cmd = clock()
                 log((t_exp, tick, x_c, f_c, x_d, f_d, last_tau,
                      truth_contact() if truth_contact is not None else False,
@@ -397,14 +411,35 @@ class ControlLoop:
                 tick += 1
                 k += 1
                 continue
-            te = t_exp if t_exp > 0.0 else 0.0
-            x_d, xd_d, f_d = traj.sample(te)
-            if t_exp < 0.0:
-                xd_d = (0.0,) * n_dof
+            if task is None:
+                te = t_exp if t_exp > 0.0 else 0.0
+                x_d, xd_d, f_d = traj.sample(te)
+                if t_exp < 0.0:
+                    xd_d = (0.0,) * n_dof
+            else:
+                x_d, xd_d, f_d = task.step(t_exp, q, f_h)
+                if task.note:
+                    self._event(20, task.note)
+                if task.end:
+                    if reason:
+                        pass
+                    elif task.end == "done":
+                        self._k = k
+                        self._finish_cleanly()
+                        break
+                    else:
+                        reason = task.end
+                if reason:
+                    self._safe_stop(reason)
+                    break
+                if task.controller is not ctl:   # the phase's S (or gains) differ: rebuilt and re-seeded
+                    ctl = self.controller = task.controller
             out = ctl.step(q, f_h, x_d, xd_d, f_d)
             x_c, f_c = out.x_C, out.f_C
             if not reason:
-                if out.fault:
+                if task is not None:
+                    reason = task.check(q, out)
+                elif out.fault:
                     reason = f"controller fault {out.fault}"
                 elif math.hypot(*f_c) > lim.force_max:
                     reason = f"contact force {math.hypot(*f_c):.1f} N above the limit {lim.force_max:g} N"
@@ -418,7 +453,7 @@ class ControlLoop:
                 break
             # ---- write
             tau = last_tau = out.tau
-            port.send_command(tick, tau[0], tau[1], enabled)
+            port.send_command(tick, tau[0], tau[1], enabled, *tau[2:])
             t_cmd = clock()
             # ---- bookkeeping (one tuple per cycle; the recorder thread does the encoding)
             period_ns = int((start - prev_start) * NS)
@@ -428,9 +463,9 @@ class ControlLoop:
             log((t_exp, tick, x_c, f_c, x_d, f_d, tau, truth_contact() if truth_contact is not None else False,
                  period_ns, lateness_ns, compute_ns, latency_ns, missed))
             if put_cycle is not None:
-                put_cycle(self.stamp_ns(), (q, tau, f_h, wrist.counts, tick, x_d, f_d, x_c, f_c, out.x_err,
-                                            out.f_err, out.tau_p, out.tau_f, period_ns, lateness_ns, compute_ns,
-                                            latency_ns, missed))
+                row = (q, tau, f_h, wrist.counts, tick, x_d, f_d, x_c, f_c, out.x_err, out.f_err, out.tau_p,
+                       out.tau_f, period_ns, lateness_ns, compute_ns, latency_ns, missed)
+                put_cycle(self.stamp_ns(), row if task is None else row + task.row())
             live = self.live
             live["t"] = t_exp
             live["late"] = late
@@ -444,7 +479,11 @@ class ControlLoop:
             k += 1
         else:
             self._k = k
-            self._finish_cleanly()
+            if task is None:
+                self._finish_cleanly()
+            else:          # the task's own end is "done" or a phase's timeout: running out of time is neither
+                self._safe_stop(f"duration_s ({exp.duration_s:g} s) reached in phase {task.names[task.phase]} "
+                                f"before the task ended")
         self._k = k
         return k
 

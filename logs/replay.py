@@ -40,7 +40,7 @@ from typing import Any, Callable, Iterable
 import numpy as np
 
 from hybrid_hil.drivers.errors import HilError
-from hybrid_hil.logs import metrics, ros2
+from hybrid_hil.logs import metrics, peg_replay, ros2
 from hybrid_hil.logs.reader import LogReader, ReadReport
 from hybrid_hil.logs.topics import FIELDS, METADATA_NAME, TOPICS
 
@@ -243,8 +243,8 @@ def _events(rep: Replay) -> list[dict[str, Any]]:
 def run_metrics(rep: Replay) -> dict[str, Any]:
     """The experiment's acceptance metrics (logs/metrics.py) from the controller state, in experiment time."""
     c = rep.arrays.get("controller")
-    if c is None or c["tick"].size < 10:
-        return {}
+    if c is None or c["tick"].size < 10 or peg_replay.is_task_run(rep):
+        return {}       # (a task run's metrics: peg_replay.summary, the summary's "task")
     exp = rep.experiment
     t = c.get("t_exp")
     if t is None:  # no experiment: time from the first cycle, no settle known
@@ -316,6 +316,7 @@ def summarize(rep: Replay) -> dict[str, Any]:
         "e2e": {"from_frames": e2e_from_frames(rep), "runtime": _runtime_diagnostics(rep)},
         "timing": timing,
         "metrics": run_metrics(rep),
+        "task": peg_replay.summary(rep),
         "recorder": closing,
         "read": health,
     }
@@ -363,6 +364,7 @@ def format_summary(s: dict[str, Any]) -> str:
                 bad = {k: v for k, v in c.items() if k != "ok" and v}
                 out.append(f"    {direction} {name:16s} ok {c.get('ok', c.get('frames', 0)):7d}"
                            + ("  " + "  ".join(f"{k} {v}" for k, v in bad.items()) if bad else ""))
+    out.extend(peg_replay.format_lines(s.get("task") or {}))
     out.append(f"  events: {len(s['events'])} ({s['faults']} warnings/faults)")
     for e in s["events"][:50]:
         out.append(f"    {e['t_s']:9.3f} s  {e['level']:5s} {e['name']}: {e['msg']}")
@@ -448,6 +450,12 @@ def _csv_rows(rep: Replay, key: str) -> tuple[list[str], list[list[Any]]] | None
     if typ == "hil_msgs/msg/WrenchReference":
         return (["t [s]", "label", "fx [N]", "fy [N]", "fz [N]", "mx [N*m]", "my [N*m]", "mz [N*m]"],
                 [[ti, p[0], *p[1]] for ti, (_, p) in zip(t, msgs)])
+    if typ == "hil_msgs/msg/TaskState":
+        return ["t [s]", "tick", "phase", "name"], [[ti, *p] for ti, (_, p) in zip(t, msgs)]
+    if typ == "hil_msgs/msg/PegTruth":
+        return (["t [s]", "tip_x [m]", "tip_y [m]", "angle [rad]", "depth [m]", "lateral [m]", "tilt [rad]",
+                 "contacts", "wall_penetration [m]", "normal_force [N]", "contact_force [N]"],
+                [[ti, *p[0], *p[1:]] for ti, (_, p) in zip(t, msgs)])
     return None
 
 
@@ -585,6 +593,9 @@ def write_plots(rep: Replay, out_dir: str | os.PathLike, figures: list | None = 
         fig.suptitle(f"{name}: loop timing ({ta['tick'].size} cycles{', lockstep' if lockstep else ''})")
         fig.tight_layout()
         save(fig, "timing.png")
+    task_png = peg_replay.plot(rep, out_dir, plt)
+    if task_png:
+        written.append(task_png)
     return written
 
 
