@@ -104,6 +104,7 @@ class ContactStiffness(Stage):
     """
 
     Params = StiffnessParams
+    reads = ("f_c", "x_c", "v_s", "kfp")
 
     def __init__(self, *a) -> None:
         super().__init__(*a)
@@ -119,6 +120,10 @@ class ContactStiffness(Stage):
         # mean square over the memory: S_xx (1 - lam); the excitation threshold on S_xx itself
         self._sxx_min = p.min_motion * p.min_motion / (1.0 - self._lam)
         self._idx = ()
+        self._one = None
+        self._st = [0.0] * 9 + [0]
+        self._k_last = -1.0
+        self._s_last = 1.0
         # per DOF: washout states, two low-pass states each, the sums (preallocated)
         self._hf = [0.0] * n
         self._hx = [0.0] * n
@@ -141,6 +146,9 @@ class ContactStiffness(Stage):
     def bind(self, law) -> None:
         super().bind(law)
         self._idx = tuple(j for j in range(self.n) if law.s[j])
+        self._one = self._idx[0] if len(self._idx) == 1 and self.n == 2 else None
+        if self._one is not None:
+            self.schedule = self._schedule1     # the hook the law collects (after bind)
 
     def reset(self, c) -> None:
         n = self.n
@@ -152,6 +160,11 @@ class ContactStiffness(Stage):
             self.k[j] = self.k0
             self.excited[j] = False
             self._gate[j] = 0
+        if self._one is not None:
+            j = self._one
+            self._st[:] = [float(c.f_c[j]), float(c.x_c[j]), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0]
+        self._k_last = -1.0
+        self._s_last = 1.0
         self.scale = 1.0
 
     def schedule(self, c) -> None:
@@ -218,6 +231,73 @@ class ContactStiffness(Stage):
             self.scale = 1.0
 
 
+    def _schedule1(self, c) -> None:
+        """``schedule`` for the common case of one force DOF (the same arithmetic on scalars)."""
+        j = self._one
+        f = c.f_c[j]
+        x = c.x_c[j]
+        vs = c.v_s
+        v = vs[j] if vs is not None else 0.0
+        st = self._st          # [hf, hx, f1, x1, f2, x2, sff, sxx, sfx, gate]
+        gate_v = self._vgate
+        if v >= gate_v or v <= -gate_v or -self._fmin < f < self._fmin:
+            if v >= gate_v or v <= -gate_v:
+                st[9] = self._hold_n
+            st[0] = f
+            st[1] = x
+            st[2] = st[3] = st[4] = st[5] = 0.0
+        elif st[9]:
+            st[9] -= 1
+            st[0] = f
+            st[1] = x
+        else:
+            ah = self._ah
+            al = self._al
+            lam = self._lam
+            a = st[0]
+            a += ah * (f - a)
+            b = st[1]
+            b += ah * (x - b)
+            u = st[2]
+            u += al * (f - a - u)
+            w = st[3]
+            w += al * (x - b - w)
+            fb = st[4]
+            fb += al * (u - fb)
+            xb = st[5]
+            xb += al * (w - xb)
+            s_ff = lam * st[6] + fb * fb
+            s_xx = lam * st[7] + xb * xb
+            s_fx = lam * st[8] + fb * xb
+            st[0] = a
+            st[1] = b
+            st[2] = u
+            st[3] = w
+            st[4] = fb
+            st[5] = xb
+            st[6] = s_ff
+            st[7] = s_xx
+            st[8] = s_fx
+            if s_xx > self._sxx_min and s_fx > 0.0 and s_fx * s_fx >= self._r2 * s_ff * s_xx:
+                est = math.sqrt(s_ff / s_xx)
+                self.k[j] = self._kmin if est < self._kmin else (self._kmax if est > self._kmax else est)
+                self.excited[j] = True
+        kmax = self.k[j]
+        if kmax > self._kref and self._exp > 0.0:
+            if kmax != self._k_last:
+                sc = (self._kref / kmax) ** self._exp
+                self._s_last = self._smin if sc < self._smin else sc
+                self._k_last = kmax
+            sc = self._s_last
+            self.scale = sc
+            out, kfp = self._kfp, c.kfp
+            out[0] = kfp[0] * sc
+            out[1] = kfp[1] * sc
+            c.kfp = out
+        else:
+            self.scale = 1.0
+
+
 # ------------------------------------------------------------------------------ damping_adaptive
 
 @dataclass(frozen=True)
@@ -269,6 +349,7 @@ class AdaptiveDamping(Stage):
     Sets ``c.v_s`` (along the force DOFs; 0 along the position DOFs, where no stage reads it)."""
 
     Params = AdaptiveDampingParams
+    reads = ("vel", "f", "f_ff")
 
     def __init__(self, *a) -> None:
         from hybrid_hil.hil.control.stages import lowpass
@@ -286,20 +367,43 @@ class AdaptiveDamping(Stage):
         self._ff = [0.0] * n
         self._inv_dt = 1.0 / self.dt
         p = self.p
-        self._scheduled = p.average_from_scale > 0.0
+        # the mean of one sample is the raw velocity: nothing to blend or schedule
+        self._scheduled = p.average_from_scale > 0.0 and p.velocity_average > 1
         self._a_fixed = 1.0 if p.velocity_average > 1 else 0.0
         self._a_gain = 1.0 / (1.0 - p.average_from_scale)
         self._a_min = p.average_min
         self._idx = ()
+        self._one = None
+        self._flt1 = None
+        self._kfdj = 0.0
+        self._fpj = 0.0
+        self._vpj = 0.0
 
     def bind(self, law) -> None:
         super().bind(law)
         self._kfd = [k * s for k, s in zip(self.p.gain, law.s)]
         self._idx = tuple(j for j in range(self.n) if law.s[j])
+        self._one = self._idx[0] if len(self._idx) == 1 and self._m <= 2 and self.n == 2 else None
+        if self._one is not None:
+            self._flt1 = self._flt[self._one]
+            self._kfdj = self._kfd[self._one]
+            self.task_force = self._task_force1     # the hook the law collects (after bind)
         est = law.stages.get(self.p.stiffness_stage) if self.p.stiffness_stage else None
         self._est = est if isinstance(est, ContactStiffness) else None
 
+    def _weight(self) -> float:
+        """a: how much of the averaged velocity the damping uses this cycle."""
+        if self._scheduled:
+            est = self._est
+            a = (1.0 - est.scale) * self._a_gain if est is not None else 0.0
+            am = self._a_min
+            return am if a < am else (1.0 if a > 1.0 else a)
+        return self._a_fixed
+
     def reset(self, c) -> None:
+        if self._one is not None:
+            self._fpj = float(c.f_c[self._one])
+            self._vpj = 0.0
         for j in range(self.n):
             self._fp[j] = float(c.f_c[j])
             self._vs[j] = 0.0
@@ -307,6 +411,33 @@ class AdaptiveDamping(Stage):
                 h[j] = 0.0
         for flt in self._flt:
             flt.seed(0.0)
+
+    def _task_force1(self, c) -> None:
+        """``task_force`` for one force DOF of two, the mean of at most two (the same arithmetic)."""
+        j = self._one
+        v = c.vel[j]
+        fj = c.f[j]
+        est = self._est
+        kc = est.k[j] if est is not None else self._k_model
+        vsj = self._flt1(v - (fj - self._fpj) * self._inv_dt / kc)
+        self._fpj = fj
+        if self._scheduled:
+            a = (1.0 - est.scale) * self._a_gain if est is not None else 0.0
+            am = self._a_min
+            a = am if a < am else (1.0 if a > 1.0 else a)
+        else:
+            a = self._a_fixed
+        vp = self._vpj
+        self._vpj = v
+        if a > 0.0:
+            v += a * (0.5 * (v + vp) - v)
+        vs, ff, ff_in = self._vs, self._ff, c.f_ff
+        vs[j] = vsj
+        ff[0] = ff_in[0]
+        ff[1] = ff_in[1]
+        ff[j] -= self._kfdj * (v - vsj)
+        c.f_ff = ff
+        c.v_s = vs
 
     def task_force(self, c) -> None:
         vel, f, fp, kfd, flt = c.vel, c.f, self._fp, self._kfd, self._flt
@@ -318,12 +449,7 @@ class AdaptiveDamping(Stage):
         self._pos = self._pos + 1 if self._pos + 1 < self._m else 0
         vs, ff = self._vs, self._ff
         ff_in = c.f_ff
-        a = self._a_fixed
-        if self._scheduled:
-            # scheduled: no estimate is the model's stiffness (scale 1)
-            a = (1.0 - est.scale) * self._a_gain if est is not None else 0.0
-            am = self._a_min
-            a = am if a < am else (1.0 if a > 1.0 else a)
+        a = self._weight()          # scheduled: no estimate is the model's stiffness (scale 1)
         m = self._m
         for j in range(self.n):
             ff[j] = ff_in[j]
