@@ -65,6 +65,13 @@ def run_metrics(exp: Experiment, arrays: dict[str, np.ndarray], have_truth: bool
     family, params = metric_family(exp)
     if blockwise is None:
         blockwise = blockwise_default(arrays)
+    if blockwise and family is None:
+        src = _source(arrays, have_truth)
+        end = float(src.read("t", src.n - 1, src.n)[0])
+        if windows is not None:
+            windows.update(force_rms_err_N=[0.0, end], pos_rms_err_m=[0.0, end])
+        return {"force_rms_err_N": streaming.tracking_rms_blocks(src, "force_x", "force_x_d", 0.0, None),
+                "pos_rms_err_m": streaming.tracking_rms_blocks(src, "pos_y", "pos_y_d", 0.0, None)}
     if blockwise and family in streaming.STREAMED:
         try:
             return streaming.summarize_blocks(family, _source(arrays, have_truth), windows=windows, **params)

@@ -392,6 +392,25 @@ def summarize_blocks(experiment: str, src: ColumnSource, windows: dict | None = 
             filtered.close()
 
 
+def tracking_rms_blocks(src: ColumnSource, y: str, setpoint: str, t0: float | None = None,
+                        t1: float | None = None) -> float:
+    """``metrics.tracking_rms(t, y, setpoint, t0, t1)`` over a ``ColumnSource``, the same float."""
+    count = 0
+    for i, j in src.ranges():
+        count += int(np.count_nonzero(_window_mask(src.read("t", i, j), t0, t1)))
+    if src.n == 0:
+        from hybrid_hil.logs.metrics import MetricError
+        raise MetricError("empty arrays")
+    if count == 0:
+        raise _no_samples(t0, t1)
+    acc = PairwiseSum(count)
+    for i, j in src.ranges():
+        m = _window_mask(src.read("t", i, j), t0, t1)
+        e = src.read(y, i, j)[m] - src.read(setpoint, i, j)[m]
+        acc.add(e * e)
+    return float(np.sqrt(acc.total() / count))
+
+
 def _window_mask(t: np.ndarray, t0: float | None, t1: float | None) -> np.ndarray:
     lo = -np.inf if t0 is None else t0
     hi = np.inf if t1 is None else t1

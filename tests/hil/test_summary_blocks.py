@@ -70,6 +70,16 @@ def test_a_long_synthetic_logs_summary_is_the_same_block_by_block():
         assert _summary(exp, arrays) == _summary(exp, mem, blockwise=False)
 
 
+def test_the_no_family_fallback_is_the_same_block_by_block(monkeypatch):
+    from hybrid_hil.hil import summary
+    arrays = summary_memory.synthetic_log(100_000).arrays()
+    mem = {k: np.array(v) for k, v in arrays.items()}
+    monkeypatch.setattr(summary, "metric_family", lambda exp: (None, {}))
+    exp = load_experiment("fig9")
+    got, want = _summary(exp, arrays), _summary(exp, mem, blockwise=False)
+    assert set(got[0]) == {"force_rms_err_N", "pos_rms_err_m"} and got == want
+
+
 def _traced_peak(fn) -> int:
     tracemalloc.start()
     try:
