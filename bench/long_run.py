@@ -10,6 +10,8 @@ the loop's simulated time (its live values).  Prints the RSS curve (one
 row per simulated minute), the peak, the growth after the first simulated
 minute (MB per simulated minute, least squares), and the recorder's
 written / dropped counts and the run's status from the JSON summary.
+Also the process's VmHWM (its true peak) and, with VmHWM reset just before the
+end-of-run summary, the summary's own peak.
 Goals (issue 10): peak < 250 MB, flat after the first minute, 0 dropped.
 """
 from __future__ import annotations
@@ -56,6 +58,26 @@ def run(experiment: str, duration: float, every: float, out: Path, rate: float) 
         init(self, *a, **kw)
         loops.append(self)
     loop_mod.ControlLoop.__init__ = spy
+    # the end-of-run summary on its own: VmHWM reset just before run_metrics, read after timing_stats
+    from hybrid_hil.hil import run as run_mod
+    phase = {}
+    metrics_fn, timing_fn = run_mod.run_metrics, run_mod.timing_stats
+
+    def metrics_spy(*a, **kw):
+        phase["before_summary_hwm_mb"] = _status_mb("VmHWM")
+        phase["before_summary_rss_mb"] = _status_mb("VmRSS")
+        try:
+            with open("/proc/self/clear_refs", "w") as f:
+                f.write("5")
+        except OSError:
+            pass
+        return metrics_fn(*a, **kw)
+
+    def timing_spy(*a, **kw):
+        out = timing_fn(*a, **kw)
+        phase["summary_peak_mb"] = _status_mb("VmHWM")
+        return out
+    run_mod.run_metrics, run_mod.timing_stats = metrics_spy, timing_spy
     samples = []   # (wall s, sim t or None, rss MB)
     done = threading.Event()
     t0 = time.monotonic()
@@ -72,13 +94,16 @@ def run(experiment: str, duration: float, every: float, out: Path, rate: float) 
                        "--json"])
     done.set()
     th.join()
-    hwm = _status_mb("VmHWM")     # the true peak of the whole process, summary included
+    run_mod.run_metrics, run_mod.timing_stats = metrics_fn, timing_fn
+    # the whole process's peak (VmHWM is reset before the summary; the kernel updates it lazily)
+    hwm = max(_status_mb("VmHWM") or 0.0, phase.get("before_summary_hwm_mb") or 0.0,
+              phase.get("summary_peak_mb") or 0.0)
     loop_mod.ControlLoop.__init__ = init
     try:
         summary = json.loads(buf.getvalue().strip().splitlines()[-1])
     except (json.JSONDecodeError, IndexError):
         summary = {"status": f"no summary (exit {rc})"}
-    return {"samples": samples, "summary": summary, "rc": rc, "vmhwm_mb": hwm, "wall_s": time.monotonic() - t0,
+    return {"samples": samples, "summary": summary, "rc": rc, "vmhwm_mb": hwm, "phase": phase, "wall_s": time.monotonic() - t0,
             "recording_bytes": out.stat().st_size if out.exists() else 0}
 
 
@@ -98,7 +123,8 @@ def analyse(res: dict) -> dict:
         den = sum((t - mt) ** 2 for t, _ in after)
         slope = 60.0 * sum((t - mt) * (r - mr) for t, r in after) / den if den > 0 else float("nan")
     rec = res["summary"].get("recorder") or {}
-    return {"peak_rss_mb": peak, "vmhwm_mb": res.get("vmhwm_mb"), "rss_by_sim_minute_mb": per_minute,
+    return {"peak_rss_mb": peak, "vmhwm_mb": res.get("vmhwm_mb"), **res.get("phase", {}),
+            "rss_by_sim_minute_mb": per_minute,
             "slope_mb_per_sim_minute_after_1min": slope,
             "rss_at_1min_mb": per_minute.get(1), "rss_last_mb": s[-1][2] if s else None,
             "written": rec.get("written"), "dropped": rec.get("dropped"), "status": res["summary"].get("status"),
@@ -129,7 +155,9 @@ def main() -> int:
     for m, r in sorted(a["rss_by_sim_minute_mb"].items()):
         print(f"{m:16d} | {r:8.1f}")
     print(f"peak RSS {a['peak_rss_mb']:.1f} MB sampled, {a['vmhwm_mb'] or float('nan'):.1f} MB VmHWM "
-          f"(goal < 250); growth after the first minute "
+          f"(goal < 250): before the summary {a.get('before_summary_hwm_mb') or float('nan'):.1f} MB, "
+          f"the summary alone {a.get('before_summary_rss_mb') or float('nan'):.1f} -> "
+          f"{a.get('summary_peak_mb') or float('nan'):.1f} MB; growth after the first minute "
           f"{a['slope_mb_per_sim_minute_after_1min']:+.2f} MB per simulated minute (goal: flat); "
           f"messages written {a['written']}, dropped {a['dropped']} (goal 0)")
     return 0
