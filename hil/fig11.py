@@ -32,14 +32,15 @@ import math
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 
 from hybrid_hil.drivers.arm3 import Arm3Geometry, Arm3Kinematics
 from hybrid_hil.drivers.calibration import Calibration
 from hybrid_hil.drivers.contract import BusBudgetError, load_contract
-from hybrid_hil.drivers.config import ConfigError, apply_override, build, parse_yaml, to_plain
+from hybrid_hil.drivers.config import (NON_NEGATIVE, POSITIVE, ConfigError, Range, apply_override, build,
+                                      check_fields, parse_yaml, short_repr, to_plain)
 from hybrid_hil.hil.controller import ConstraintFrame, ControllerParams, HybridController
 from hybrid_hil.hil.strategy import Strategy, StrategyRunner
 from hybrid_hil.sim_node.plant3 import Arm3Plant, Arm3PlantParams
@@ -92,9 +93,9 @@ class PegTask:
     name: str = "fig11"
     description: str = ""
     rate_hz: float = 1000.0
-    duration_s: float = 20.0
+    duration_s: Annotated[float, Range(gt=0, le=1e7)] = 20.0
     """Hard end of a run, s (the phases' timeouts come first)."""
-    depth_goal: float = 0.010
+    depth_goal: Annotated[float, POSITIVE] = 0.010
     """Insertion depth that counts as success, m (true tip depth along the hole's axis)."""
     frame: ConstraintFrame = field(default_factory=lambda: ConstraintFrame(origin=(0.80, 0.0, 0.0)))
     model_geometry: Arm3Geometry = field(default_factory=Arm3Geometry)
@@ -114,12 +115,19 @@ class PegTask:
     """``hil run``: the true hole's lateral offset from {C}, m (the study draws its own)."""
     hole_tilt: float = 0.0
     """``hil run``: the true hole's tilt against C-X, rad."""
-    seed: int = 0
+    seed: Annotated[int, NON_NEGATIVE] = 0
     """``hil run``: the wrist's noise seed."""
 
     def __post_init__(self) -> None:
+        check_fields(self)
+        if self.depth_goal >= self.sim.peg.hole_depth:
+            raise ValueError(f"depth_goal: {self.depth_goal:g} m is not inside the hole "
+                             f"(sim.peg.hole_depth = {self.sim.peg.hole_depth:g} m)")
         if not (10.0 <= self.rate_hz <= 5000.0):
             raise ValueError(f"rate_hz: {self.rate_hz} outside 10..5000 Hz")
+        if self.duration_s * self.rate_hz < 1.0:
+            raise ValueError(f"duration_s: {self.duration_s:g} s is shorter than one control period "
+                             f"(1/{self.rate_hz:g} s)")
         if self.strategy.n != 3:
             raise ValueError(f"strategy: the peg task has 3 task DOFs (X, Y, theta), got {self.strategy.n}")
         if len(self.frame.origin) != 3:
@@ -202,12 +210,20 @@ def task_from_text(text: str, source: str = "task.yaml", overrides=()) -> PegTas
     """``load_task`` of a task file's text (e.g. the config attached to a recording)."""
     data = parse_yaml(text, source)
     phases = _phases_by_name(data)
+    ctl0 = data.get("controller")
+    file_rate = ctl0.get("rate_hz") if isinstance(ctl0, dict) else None
     for a in overrides:
         apply_override(data, a)
     if phases is not None:
-        data["strategy"]["phases"] = [data["strategy"]["phases"][name] for name in phases]
+        data["strategy"]["phases"] = _phases_as_list(data, phases, source)
     ctl = data.get("controller")
     if isinstance(ctl, dict):
+        # what the task sets itself (as an experiment refuses them: hil/experiment.py CONTROLLER_OWN_KEYS)
+        for key, owner in (("selection", "each phase's selection"), ("frame", "the task's top-level frame")):
+            if key in ctl:
+                raise ConfigError(f"{source}: controller.{key}: set by {owner}; give it there")
+        if ctl.get("rate_hz", file_rate) != file_rate:
+            raise ConfigError(f"{source}: controller.rate_hz: set by the task's top-level rate_hz; give it there")
         ctl = dict(ctl)
         ctl.setdefault("selection", [0, 0, 0])
         ctl.setdefault("frame", data.get("frame", {"origin": [0.8, 0.0, 0.0]}))
@@ -215,6 +231,10 @@ def task_from_text(text: str, source: str = "task.yaml", overrides=()) -> PegTas
     try:
         task = build(PegTask, data)
         for ph in task.strategy.phases:
+            own = [k for k in ("selection", "frame", "rate_hz") if k in ph.controller]
+            if own:
+                raise ConfigError(f"strategy.phases.{ph.name}.controller.{own[0]}: set by the task (the phase's "
+                                  f"selection, the top-level frame and rate_hz); give it there")
             try:
                 HybridController(task.controller_params(ph.selection, ph.controller),
                                  kinematics=Arm3Kinematics(task.model_geometry))
@@ -245,6 +265,22 @@ def _phases_by_name(data: dict) -> list[str] | None:
         return None            # duplicates: the Strategy's own check names them
     strat["phases"] = {p["name"]: p for p in phases}
     return names
+
+
+def _phases_as_list(data: dict, names: list[str], source: str) -> list:
+    """The phases back as the list the Strategy reads, after the overrides; an override that named a phase
+    the file lacks (``strategy.phases.nosuch.timeout_s``) or replaced the mapping is a ConfigError."""
+    strat = data.get("strategy")
+    phases = strat.get("phases") if isinstance(strat, dict) else None
+    if not isinstance(phases, dict):
+        return phases          # replaced by an override: the Strategy's own type check names it
+    unknown = [k for k in phases if k not in names]
+    if unknown:
+        key = unknown[0]
+        shown = key if isinstance(key, str) and key.isprintable() and 0 < len(key) <= 40 else short_repr(key)
+        raise ConfigError(f"{source}: strategy.phases.{shown}: no such phase "
+                          f"(the task's phases: {', '.join(names)})")
+    return [phases[name] for name in names]
 
 
 # ------------------------------------------------------------------------------ the run

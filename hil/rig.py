@@ -29,8 +29,12 @@ class EmbeddedRig:
         self.lockstep = sim.node.clock == "lockstep"
         # lockstep: the node runs only inside the loop's cycles, so its heartbeat is defined in simulated
         # time (every status_period_ms of it); on the wall clock it is a device, 100 Hz of wall time
-        self.node = node_factory(self._node_bus, sim, truth=truth, tap=node_tap,
-                            heartbeat="sim" if self.lockstep else "wall", fd=fd, on_failure=on_failure)
+        try:
+            self.node = node_factory(self._node_bus, sim, truth=truth, tap=node_tap,
+                                     heartbeat="sim" if self.lockstep else "wall", fd=fd, on_failure=on_failure)
+        except BaseException:
+            self._shutdown_buses()      # no rig to close: the caller never gets one
+            raise
         self.fd = fd
         if not self.lockstep:
             # the node thread and the loop share the GIL: hand it over within 0.5 ms, not 5
@@ -55,6 +59,9 @@ class EmbeddedRig:
             except Exception:   # noqa: BLE001 - closing; the node's handlers are guarded anyway
                 pass
         time.sleep(0)
+        self._shutdown_buses()
+
+    def _shutdown_buses(self) -> None:
         for bus in (self.controller_bus, self._node_bus):
             try:
                 bus.shutdown()

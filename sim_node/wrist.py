@@ -66,7 +66,7 @@ _NOISE_BLOCK = 512          # samples of 8 gauges pre-drawn per refill
 class WristParams:
     """Parameters of the simulated Maltese-cross wrist (Fig 4)."""
 
-    seed: int = 0
+    seed: Annotated[int, NON_NEGATIVE] = 0
     """Seeds the true matrices (cross-talk, gain error, bias) and the noise."""
     adc_bits: Annotated[int, Range(ge=4, le=12)] = DESIGN.adc_bits
     """ADC width; counts are 0 .. 2**adc_bits - 1, midscale 2**(adc_bits-1).  <= 12 (bus frame)."""

@@ -140,6 +140,7 @@ def _one_line(capsys, argv: list[str]) -> str:
     (["--set", "sim.faults.stuck_value=99999999"], "sim.faults.stuck_value: must be an integer in [0, 4095]"),
     (["--set", "sim.faults.seed=" + "9" * 400], "sim.faults.seed: integer out of range"),
     (["--out", ""], "--out: empty path"),
+    (["--set", "sim.wrist.seed=-1"], "sim.wrist.seed: must be >= 0, got -1"),   # was a start-up exception
 ])
 def test_refused_run_values_are_one_line(capsys, argv, expect):
     line = _one_line(capsys, ["run", "fig7", "--quiet"] + argv)

@@ -148,3 +148,41 @@ def test_hil_sweep_runs_a_task_study(tmp_path, capsys):
     assert [r["status"] for r in rows] == ["completed", "completed"]
     assert all(r["success"] and r["within_bounds"] and r["final_depth_mm"] >= 9.9 for r in rows)
     assert cli.main(["sweep", "fig11-holes", "--dry-run"]) == 0
+
+
+# ------------------------------------------------------------------------------------------
+# review: bad input to the task is one line and exit 2 (before any rig starts), never ignored
+# ------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("sets, expect", [
+    (["strategy.phases.nosuch.timeout_s=1"],
+     "strategy.phases.nosuch: no such phase (the task's phases: approach, touch, search, upright, insert, hold)"),
+    (["strategy.phases=5"], "strategy.phases: expected a list, got int 5"),
+    (["strategy.phases.touch.timeout_s=nan"], "strategy.phases[1].timeout_s: nan is not a finite number"),
+    (["depth_goal=-0.01"], "depth_goal: must be finite and > 0, got -0.01"),
+    (["depth_goal=0.03"], "depth_goal: 0.03 m is not inside the hole (sim.peg.hole_depth = 0.025 m)"),
+    (["duration_s=0"], "duration_s: must be finite and in (0, 1e+07], got 0.0"),
+    (["duration_s=-1"], "duration_s: must be finite and in (0, 1e+07], got -1.0"),
+    (["duration_s=1e-5"], "duration_s: 1e-05 s is shorter than one control period (1/1000 s)"),
+    (["seed=-1"], "seed: must be >= 0, got -1"),
+    (["wrist.seed=-1"], "wrist.seed: must be >= 0, got -1"),
+    (["controller.rate_hz=500"], "controller.rate_hz: set by the task's top-level rate_hz"),
+    (["controller.selection=[1, 1, 1]"], "controller.selection: set by each phase's selection"),
+    (["strategy.phases.touch.controller.selection=[1, 1, 1]"], "strategy.phases.touch.controller.selection: set by"),
+    (["controller.stages.stiffness.memory_s=garbage"], "controller.stages.stiffness.memory_s: expected a number"),
+])
+def test_bad_task_values_are_one_line(capsys, sets, expect):
+    argv = ["run", "fig11", "--no-record", "--quiet"]
+    for s in sets:
+        argv += ["--set", s]
+    rc = cli.main(argv)
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert rc == 2 and len(err) == 1 and err[0].startswith("hil: error: fig11.yaml: "), (rc, err)
+    assert expect in err[0], err[0]
+
+
+def test_the_shipped_task_and_a_changed_rate_still_load():
+    from hybrid_hil.hil.fig11 import load_task
+    assert load_task("fig11").controller.rate_hz == 1000.0
+    task = load_task("fig11", ["rate_hz=2000", "strategy.phases.touch.timeout_s=0.5"])
+    assert task.rate_hz == 2000.0 and task.strategy.phases[1].timeout_s == 0.5
+    assert task.controller_params((1, 0, 0)).rate_hz == 2000.0

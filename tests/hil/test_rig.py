@@ -135,3 +135,27 @@ def test_overrides_with_spaces_replay_whole_and_the_tare_is_recorded(capsys, tmp
     assert rep.experiment.sim.surface.offset == 0.5962 and rep.experiment.duration_s == 0.3
     r = rerun(str(out))
     assert r["commands_compared"] > 0 and r["identical"] == r["commands_compared"]
+
+
+# -- review: a node that fails to start leaves no bus open -------------------------------------------
+def test_a_node_that_fails_to_start_shuts_the_rigs_buses(monkeypatch):
+    from hybrid_hil.drivers.inproc import InProcessBus
+    from hybrid_hil.hil import rig as rig_mod
+    from hybrid_hil.sim_node.config import SimConfig
+
+    made = []
+    real_init = InProcessBus.__init__
+
+    def init(self, *a, **k):
+        real_init(self, *a, **k)
+        made.append(self)
+    monkeypatch.setattr(InProcessBus, "__init__", init)
+    shut = []
+    real_shutdown = InProcessBus.shutdown
+    monkeypatch.setattr(InProcessBus, "shutdown", lambda self: (shut.append(self), real_shutdown(self)))
+
+    def broken_node(*a, **k):
+        raise ValueError("the node's plant refused its parameters")
+    with pytest.raises(ValueError, match="refused"):
+        rig_mod.EmbeddedRig(SimConfig(), node_factory=broken_node)
+    assert len(made) == 2 and set(map(id, shut)) == set(map(id, made))
