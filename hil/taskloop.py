@@ -199,12 +199,15 @@ def main(args) -> int:
     """``hil run TASK`` (the CLI's run, for a name under hil/tasks)."""
     from hybrid_hil.drivers.errors import UsageError
     refused = [f"--{o} {v}" for o, v in (("clock", "wall"), ("device", "cia402")) if getattr(args, o, None) == v]
-    refused += [f"--{o}" for o in ("interface", "channel") if getattr(args, o, None)]
+    refused += [f"--{o.replace('_', '-')}" for o in ("interface", "channel", "bitrate", "bus_option")
+                if getattr(args, o, None)]
     if refused:
         raise UsageError(f"hil run {args.experiment}: {', '.join(refused)}: the 3-joint task runs on the embedded "
                          f"rig, in lockstep, only")
     ignored = [f"--{o.replace('_', '-')}" for o in ("preset", "calibration", "live", "frame_deadline")
                if getattr(args, o, None) is not None]
+    ignored += [f"--{o.replace('_', '-')}" for o, default in (("live_host", "127.0.0.1"), ("live_rate", 250.0))
+                if getattr(args, o, default) != default]
     if ignored:
         raise UsageError(f"hil run {args.experiment}: {', '.join(ignored)}: not for a task (its controller is the "
                          f"task file's, the wrist is calibrated on the rig's fixture, lockstep has no deadline, "

@@ -129,7 +129,9 @@ def test_a_rate_over_the_bus_budget_is_refused_with_one_line(capsys):
 
 
 @pytest.mark.parametrize("argv, word", [(["--clock", "wall"], "lockstep"), (["--preset", "paper"], "--preset"),
-                                        (["--live"], "--live"), (["-i", "virtual", "-c", "x"], "embedded")])
+                                        (["--live"], "--live"), (["-i", "virtual", "-c", "x"], "embedded"),
+                                        (["--bitrate", "500000"], "--bitrate"), (["--bus-option", "x=1"], "--bus-option"),
+                                        (["--live-rate", "5"], "--live-rate"), (["--live-host", "0.0.0.0"], "--live-host")])
 def test_the_task_refuses_what_it_cannot_run(capsys, argv, word):
     rc = cli.main(["run", "fig11", *argv, "--no-record", "--quiet"])
     err = capsys.readouterr().err.strip().splitlines()
