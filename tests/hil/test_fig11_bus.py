@@ -188,3 +188,85 @@ def test_the_shipped_task_and_a_changed_rate_still_load():
     task = load_task("fig11", ["rate_hz=2000", "strategy.phases.touch.timeout_s=0.5"])
     assert task.rate_hz == 2000.0 and task.strategy.phases[1].timeout_s == 0.5
     assert task.controller_params((1, 0, 0)).rate_hz == 2000.0
+
+
+# ------------------------------------------------------------------------------------------
+# review: an exception in the strategy or in the 3-joint node mid-run is the one safe stop
+# ------------------------------------------------------------------------------------------
+def _assert_safe_stopped(path, reason):
+    c = load_contract()
+    tx = [m.data for m in LogReader(path) if m.key == "canfd_tx"]
+    cmds = [c["ActuatorCommand3"].unpack(d[5]) for d in tx if d[0] == c["ActuatorCommand3"].frame_id]
+    en, _, t1, t2, t3 = cmds[-1]
+    assert en == 0 and (t1, t2, t3) == (0.0, 0.0, 0.0)
+    requests = [c["DeviceControl"].unpack(d[5])[0] for d in tx if d[0] == c["DeviceControl"].frame_id]
+    assert requests[-1] == 2    # disable
+    rep = load(path)
+    assert rep.report.complete
+    assert summarize(rep)["task"]["status"].startswith(f"safe stop: {reason}")
+
+
+def test_an_exception_in_the_strategy_mid_run_is_the_safe_stop(capsys, tmp_path, monkeypatch):
+    from hybrid_hil.hil import taskloop
+    orig, n = taskloop.StrategyTask.step, [0]
+
+    def step(self, *a):
+        n[0] += 1
+        if n[0] == 60:
+            raise RuntimeError("injected strategy fault")
+        return orig(self, *a)
+    monkeypatch.setattr(taskloop.StrategyTask, "step", step)
+    path = tmp_path / "s.mcap"
+    rc, s, _ = _run(capsys, "--out", str(path))
+    assert rc == 3 and s["cycles"] == 59
+    assert s["status"] == "safe_stop: exception in the control cycle: RuntimeError: injected strategy fault"
+    assert len([e for e in s["events"] if e.startswith("safe stop")]) == 1
+    _assert_safe_stopped(path, "exception in the control cycle: RuntimeError: injected strategy fault")
+
+
+def test_an_exception_in_the_3_joint_node_mid_run_is_the_safe_stop(capsys, tmp_path, monkeypatch):
+    from hybrid_hil.hil import taskloop
+    from hybrid_hil.sim_node import node3
+    armed, n = [False], [0]
+    orig_truth = taskloop.PegTruthLog.__call__
+
+    def truth(self, *a):
+        armed[0] = self.armed
+        return orig_truth(self, *a)
+    orig_sense = node3.SimNode3._sense
+
+    def sense(self, *a, **k):
+        if armed[0]:
+            n[0] += 1
+            if n[0] == 100:
+                raise RuntimeError("injected node fault")
+        return orig_sense(self, *a, **k)
+    monkeypatch.setattr(taskloop.PegTruthLog, "__call__", truth)
+    monkeypatch.setattr(node3.SimNode3, "_sense", sense)
+    path = tmp_path / "n.mcap"
+    rc, s, _ = _run(capsys, "--out", str(path))
+    assert rc == 3 and s["status"].startswith("safe_stop: device fault") and s["cycles"] < 200
+    _assert_safe_stopped(path, "device fault")
+    # the node's own exception is in the recording (its failure hook), not lost
+    assert any("injected node fault" in p[2] for _, p in load(path).messages["events"])
+
+
+def test_sigint_mid_run_is_the_safe_stop_exit_3(capsys, tmp_path, monkeypatch):
+    """Ctrl-C during `hil run fig11` (the signal itself, through the handlers the task's main installs)."""
+    import os
+    import signal
+    from hybrid_hil.hil import taskloop
+    orig, n = taskloop.StrategyTask.step, [0]
+
+    def step(self, *a):
+        n[0] += 1
+        if n[0] == 80:
+            os.kill(os.getpid(), signal.SIGINT)
+        return orig(self, *a)
+    monkeypatch.setattr(taskloop.StrategyTask, "step", step)
+    before = signal.getsignal(signal.SIGINT)
+    path = tmp_path / "i.mcap"
+    rc, s, _ = _run(capsys, "--out", str(path))
+    assert rc == 3 and s["status"] == "safe_stop: SIGINT received" and s["cycles"] < 200
+    _assert_safe_stopped(path, "SIGINT received")
+    assert signal.getsignal(signal.SIGINT) is before     # the handlers are given back
