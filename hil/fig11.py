@@ -177,10 +177,26 @@ def _deep_merge(base: dict, over: dict) -> dict:
 
 
 def is_task(name: str | None) -> bool:
-    """Whether ``hil run NAME`` names a shipped task (hil/tasks/NAME.yaml) rather than an experiment."""
-    if not name or "/" in name or name.endswith((".yaml", ".yml")):
+    """Whether ``hil run NAME`` names a task rather than an experiment: a shipped one (hil/tasks/NAME.yaml),
+    or a task file (``is_task_file``: e.g. a copy of fig11.yaml to edit)."""
+    if not name:
         return False
+    if "/" in name or name.endswith((".yaml", ".yml")):
+        return is_task_file(name)
     return resources.files(TASKS_PACKAGE).joinpath(f"{name}.yaml").is_file()
+
+
+def is_task_file(path: str | Path) -> bool:
+    """Whether ``path`` is a YAML file whose top level names a ``strategy`` (a task's phases; an experiment
+    has none).  A file that cannot be read or parsed is not a task (the experiment loader names its error)."""
+    p = Path(path)
+    try:
+        if not p.is_file():
+            return False
+        data = parse_yaml(p.read_text(encoding="utf-8"), p.name)
+    except (ConfigError, OSError, UnicodeDecodeError):
+        return False
+    return isinstance(data, dict) and "strategy" in data
 
 
 def shipped_tasks() -> dict[str, str]:

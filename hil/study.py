@@ -393,7 +393,9 @@ def _build_study(text: str, source: str, folder: Path | None, extra_sets: list[s
     from hybrid_hil.hil.fig11 import TASKS_PACKAGE, is_task, task_from_text
     task = is_task(exp_name)     # a shipped task (hil/tasks: the 3-joint rig's strategy) rather than an experiment
     try:
-        if task:
+        if task and ("/" in exp_name or exp_name.endswith((".yaml", ".yml"))):
+            exp_text, exp_source = Path(exp_name).read_text(encoding="utf-8"), Path(exp_name).name   # a task file
+        elif task:
             from importlib import resources
             exp_text, exp_source = resources.files(TASKS_PACKAGE).joinpath(f"{exp_name}.yaml").read_text(), \
                 f"{exp_name}.yaml"

@@ -270,3 +270,23 @@ def test_sigint_mid_run_is_the_safe_stop_exit_3(capsys, tmp_path, monkeypatch):
     assert rc == 3 and s["status"] == "safe_stop: SIGINT received" and s["cycles"] < 200
     _assert_safe_stopped(path, "SIGINT received")
     assert signal.getsignal(signal.SIGINT) is before     # the handlers are given back
+
+
+def test_a_task_file_by_path_runs_as_the_shipped_task(capsys, tmp_path):
+    """A copy of fig11.yaml to edit is a task (it was read as an experiment: 'depth_goal: unknown key')."""
+    from importlib import resources
+    from hybrid_hil.hil.fig11 import is_task, is_task_file
+    text = resources.files("hybrid_hil.hil.tasks").joinpath("fig11.yaml").read_text()
+    path = tmp_path / "mytask.yaml"
+    path.write_text(text.replace("timeout_s: 3.0", "timeout_s: 0.04", 1))    # the approach's timeout
+    assert is_task(str(path)) and is_task_file(path)
+    assert not is_task_file(tmp_path / "none.yaml") and not is_task("fig7")
+    rc = cli.main(["run", str(path), "--quiet", "--json", "--no-record"])
+    s = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert rc == 3 and s["status"] == "safe_stop: phase approach timed out after 0.04 s"
+    study = tmp_path / "st.yaml"
+    study.write_text("experiment: mytask.yaml\npoints:\n  - {hole_offset: 0.001}\n")
+    assert cli.main(["sweep", str(study), "--dry-run"]) == 0
+    study.write_text("experiment: mytask.yaml\npoints:\n  - {strategy.phases.nope.timeout_s: 1}\n")
+    assert cli.main(["sweep", str(study), "--dry-run"]) == 2
+    assert "strategy.phases.nope: no such phase" in capsys.readouterr().err
