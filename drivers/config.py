@@ -314,7 +314,11 @@ def _schema(tp: Any, defs: dict[str, Any]) -> dict[str, Any]:
                 if f.default is not _MISSING:
                     d = _json_default(f.default)
                 elif f.default_factory is not _MISSING:  # type: ignore[misc]
-                    d = _json_default(f.default_factory())  # type: ignore[misc]
+                    try:
+                        d = _json_default(f.default_factory())  # type: ignore[misc]
+                    except ValueError:     # a factory that refuses to default: the key is required
+                        d = _MISSING
+                        required.append(f.name)
                 else:
                     d = _MISSING
                     required.append(f.name)

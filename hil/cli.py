@@ -145,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         _refuse_empty_paths(args)
         if args.command == "run" and args.schema:
-            return _print_schema()
+            return _print_schema(args.experiment)
         if args.command == "run":
             from hybrid_hil.hil.fig11 import is_task
             if not args.list and is_task(args.experiment):
@@ -191,9 +191,14 @@ def _refuse_empty_paths(args: argparse.Namespace) -> None:
             raise UsageError(f"--{name.replace('_', '-')}: empty path")
 
 
-def _print_schema() -> int:
+def _print_schema(name: str | None = None) -> int:
+    """The experiment file's JSON Schema, or a task file's where ``name`` is a task (``hil run fig11 --schema``)."""
     import json
     from hybrid_hil.drivers.config import json_schema
+    from hybrid_hil.hil.fig11 import PegTask, is_task
+    if is_task(name):
+        print(json.dumps(json_schema(PegTask, "hybrid-hil task file (hil/tasks)"), indent=1))
+        return 0
     from hybrid_hil.hil.experiment import Experiment
     print(json.dumps(json_schema(Experiment, "hybrid-hil experiment file"), indent=1))
     return 0

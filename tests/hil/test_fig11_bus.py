@@ -290,3 +290,21 @@ def test_a_task_file_by_path_runs_as_the_shipped_task(capsys, tmp_path):
     study.write_text("experiment: mytask.yaml\npoints:\n  - {strategy.phases.nope.timeout_s: 1}\n")
     assert cli.main(["sweep", str(study), "--dry-run"]) == 2
     assert "strategy.phases.nope: no such phase" in capsys.readouterr().err
+
+
+def test_hil_run_fig11_schema_is_the_task_files(capsys):
+    """`hil run fig11 --schema` printed the experiment file's schema, which refuses the task's own file."""
+    import jsonschema
+    import yaml
+    from importlib import resources
+
+    from tests.hil.test_config import _yaml12
+    assert cli.main(["run", "fig11", "--schema"]) == 0
+    schema = json.loads(capsys.readouterr().out)
+    jsonschema.Draft202012Validator.check_schema(schema)
+    assert schema["title"].startswith("hybrid-hil task file") and set(schema["required"]) == {"controller", "strategy"}
+    data = _yaml12(yaml.safe_load(resources.files("hybrid_hil.hil.tasks").joinpath("fig11.yaml").read_text()))
+    jsonschema.validate(data, schema)
+    for key, bad in (("depth_goal", -0.01), ("seed", -1), ("duration_s", 0)):
+        with pytest.raises(jsonschema.ValidationError):
+            jsonschema.validate({**data, key: bad}, schema)
