@@ -356,6 +356,7 @@ def run_bus(task: PegTask, out_path: str | None = None, stop: StopRequest | None
         "hole": {"offset_mm": task.hole_offset * 1e3, "tilt_deg": math.degrees(task.hole_tilt)},
         "timing": timing_stats(result.arrays, 1.0 / task.rate_hz, lockstep=True),
         "speed_x_realtime": (result.sim_s / result.wall_s) if result.wall_s > 0 else None,
+        "speed_x_cpu": (result.sim_s / result.cpu_s) if result.cpu_s > 0 else None,   # as hil run's (lockstep)
         "e2e": result.e2e, "counters": result.counters, "events": result.events,
         "recording": out_path, "warnings": warnings, "incomplete": incomplete,
         "recorder": {"written": recorder.written, "dropped": recorder.dropped, "complete": recorder.complete,

@@ -117,6 +117,7 @@ def test_a_phase_timeout_is_the_safe_stop_named_after_the_phase(capsys, tmp_path
 def test_running_out_of_time_before_the_task_ends_is_a_safe_stop(capsys):
     rc, s, _ = _run(capsys, "--duration", "0.3", "--no-record")
     assert rc == 3
+    assert s["speed_x_cpu"] > 0 and set(s) >= {"speed_x_realtime", "speed_x_cpu"}   # as every hil run --json
     assert s["status"] == "safe_stop: duration_s (0.3 s) reached in phase approach before the task ended"
     assert s["metrics"]["success"] is False
 
