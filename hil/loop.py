@@ -121,6 +121,11 @@ def apply_realtime(warn: Callable[[str], None]) -> list[str]:
     return done
 
 
+def _fmt(values, spec: str) -> str:
+    """Comma-separated components of one recorded vector (the safe stop's last cycles)."""
+    return ",".join(format(v, spec) for v in values)
+
+
 class ControlLoop:
     """Runs one experiment over a ControllerPort.  Construct, then ``run()``."""
 
@@ -513,8 +518,9 @@ class ControlLoop:
         log = getattr(self, "_log", None)
         rows = log.last(5) if log is not None else []
         try:
-            last = "; ".join(f"t={r[0]:.4f} F=({r[3][0]:.2f},{r[3][-1]:.2f}) X=({r[2][0]:.4f},{r[2][-1]:.4f}) "
-                             f"tau=({r[6][0]:.2f},{r[6][-1]:.2f})" for r in rows)
+            # every DOF (a 3-joint task's theta, Mz and tau3 too; the 2-DOF text is unchanged)
+            last = "; ".join(f"t={r[0]:.4f} F=({_fmt(r[3], '.2f')}) X=({_fmt(r[2], '.4f')}) "
+                             f"tau=({_fmt(r[6], '.2f')})" for r in rows)
         except (TypeError, ValueError, IndexError):
             last = ""
         msg = f"safe stop: {reason}" + (f" | last cycles: {last}" if last else "")

@@ -221,7 +221,12 @@ def test_an_exception_in_the_strategy_mid_run_is_the_safe_stop(capsys, tmp_path,
     rc, s, _ = _run(capsys, "--out", str(path))
     assert rc == 3 and s["cycles"] == 59
     assert s["status"] == "safe_stop: exception in the control cycle: RuntimeError: injected strategy fault"
-    assert len([e for e in s["events"] if e.startswith("safe stop")]) == 1
+    stop = [e for e in s["events"] if e.startswith("safe stop")]
+    assert len(stop) == 1
+    # the last cycles name every DOF of the task: F = (Fx, Fy, M), X = (x, y, theta), tau = (tau1..3)
+    import re
+    cyc = re.findall(r"F=\(([^)]*)\) X=\(([^)]*)\) tau=\(([^)]*)\)", stop[0])
+    assert len(cyc) == 5 and all(len(part.split(",")) == 3 for c in cyc for part in c)
     _assert_safe_stopped(path, "exception in the control cycle: RuntimeError: injected strategy fault")
 
 
