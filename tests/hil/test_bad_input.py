@@ -445,3 +445,65 @@ def test_port_dispatch_counts_what_is_not_ours():
         assert port.unknown_frames == 2 and port.frames_received == 2
     finally:
         bus.shutdown()
+
+
+# ------------------------------------------------------------------------------------------
+# review: the 3-joint pair (sim_node/node3.py, drivers/arm3_port.py) on the in-process bus's lean
+# path (FD frames up to 64 bytes, sound CRCs on the new frames): counted and skipped, never raised
+# ------------------------------------------------------------------------------------------
+FD_IDS = sorted(fid for fid, codec in C.by_id.items() if codec.length > 8) or ALL_IDS
+
+
+@st.composite
+def frames3(draw):
+    kind = draw(st.sampled_from(["lean", "lean_fd", "message_fd", "ours_crc_ok"]))
+    fid = draw(st.sampled_from(ALL_IDS + FD_IDS)) if draw(st.booleans()) else draw(st.integers(0, 0x7FF))
+    if kind == "ours_crc_ok" and fid in C.by_id:
+        codec = C.by_id[fid]
+        body = bytearray(draw(st.binary(min_size=codec.length, max_size=codec.length)))
+        body[0] = crc8_continue(crc8_prefix(codec.data_id), bytes(body), 1)
+        return "fd" if codec.length > 8 else "lean", fid, bytes(body)
+    data = draw(st.binary(max_size=8 if kind == "lean" else 64))
+    return kind, fid, data
+
+
+def _send(bus, kind, fid, data):
+    if kind == "lean":
+        bus.send_frame(fid, data[:8])
+    elif kind in ("lean_fd", "fd"):
+        bus.send_fd_frame(fid, data)
+    else:
+        bus.send(can.Message(arbitration_id=fid, data=data, is_fd=True, is_extended_id=False))
+
+
+_PAIR3 = {}
+
+
+def _pair3():
+    if not _PAIR3:
+        from hybrid_hil.drivers.arm3_port import ControllerPort3
+        from hybrid_hil.drivers.inproc import InProcessBus
+        from hybrid_hil.sim_node.config import NodeParams, SimConfig
+        from hybrid_hil.sim_node.node3 import SimNode3
+        node_bus, host_bus, fuzz_bus = (InProcessBus("fuzz-3") for _ in range(3))
+        sim = SimConfig(node=NodeParams(clock="lockstep", rate_hz=1000.0))
+        from hybrid_hil.drivers import calibration as cal_mod
+        _PAIR3.update(node=SimNode3(node_bus, sim, heartbeat="sim", fd=True), fuzz=fuzz_bus,
+                      host=ControllerPort3(host_bus, calibration=cal_mod.nominal_calibration()))
+    return _PAIR3["node"], _PAIR3["host"], _PAIR3["fuzz"]
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(frames3(), min_size=1, max_size=20))
+def test_fuzzed_frames_never_raise_in_the_3_joint_node_or_port(msgs):
+    node, host, fuzz = _pair3()
+    got_node, got_host = node.port.frames_received, host.frames_received
+    for m in msgs:
+        _send(fuzz, *m)
+    node.pump()      # the node's lean per-SYNC path and its dispatch
+    host.drain()     # the host's 3-joint decoders
+    assert node.port.frames_received - got_node >= len(msgs)
+    assert host.frames_received - got_host >= len(msgs)
+    assert len(node.tau) == 3 and all(math.isfinite(v) for v in node.tau)
+    q, w = host.joints(), host.task_wrench()
+    assert len(q) == 3 and len(w) == 3
