@@ -314,3 +314,26 @@ def test_hil_run_fig11_schema_is_the_task_files(capsys):
     for key, bad in (("depth_goal", -0.01), ("seed", -1), ("duration_s", 0)):
         with pytest.raises(jsonschema.ValidationError):
             jsonschema.validate({**data, key: bad}, schema)
+
+
+@pytest.mark.parametrize("fraction", [0.0, 0.001, 0.02, 0.35, 0.7, 0.999])
+def test_replay_of_a_cut_task_recording_reports_the_cut(inserted, tmp_path, capsys, fraction):
+    """A fig11 recording cut at a byte offset (a killed run): the complete chunks replayed with the task's
+    view, the loss named; nothing readable: one line and exit 1; never a traceback."""
+    data = inserted[0].read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[:int(len(data) * fraction)])
+    rc = cli.main(["replay", str(cut), "--plot", str(tmp_path / "plots"), "--csv", str(tmp_path / "csv")])
+    out = capsys.readouterr()
+    assert "Traceback" not in out.err
+    if rc == 1:
+        assert fraction < 0.01 and out.err.startswith("hil replay: nothing readable in ")
+        return
+    assert rc == 0 and "no footer" in out.err
+    rep = load(cut)
+    assert not rep.report.complete
+    assert fraction < 0.3 or rep.messages.get("task")
+    if rep.messages.get("task"):
+        assert "task (Fig 11):" in out.out and (tmp_path / "plots" / "fig11.png").is_file()
+        n = len(rep.messages["task"])
+        assert len((tmp_path / "csv" / "task.csv").read_text().splitlines()) == n + 1
