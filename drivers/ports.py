@@ -104,6 +104,8 @@ class Port:
         self.frames_received = 0
         self.frames_sent = 0
         self.send_errors = 0
+        self.encode_errors = 0
+        """Frames our own values could not be encoded into (NaN, out of the DBC's range): never transient."""
         self.error_frames = 0
         self.rejected = 0
         self.repeated = 0
@@ -234,6 +236,7 @@ class Port:
             data = pack(next_counter(), *payload)
         except (EncodeError, TypeError, ValueError, OverflowError) as exc:
             self.send_errors += 1
+            self.encode_errors += 1
             self.events.append(BusEvent(time.time(), EventKind.SEND_ERROR, f"encode {name}: {exc}"))
             return False
         return self.send_raw(frame_id, data)

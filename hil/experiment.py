@@ -258,6 +258,17 @@ def load_experiment(name_or_path: str | None = None, overrides: list[str] | tupl
     return experiment_from_text(text, source, overrides)
 
 
+def check_torque_range(tau_limit, frame: str = "ActuatorCommand") -> None:
+    """The controller's ``tau_limit`` within what the command frame's torque signals carry (the DBC's
+    ranges): a clipped torque beyond them could never be sent (the loop would safe-stop on the first)."""
+    sigs = [s for s in load_contract()[frame].signals if s.name.startswith("Tau")]
+    for i, (lim, sig) in enumerate(zip(tau_limit, sigs)):
+        top = min(-sig.minimum, sig.maximum)
+        if lim > top:
+            raise ConfigError(f"controller.tau_limit[{i}]: {lim:g} {sig.unit} is beyond what {frame}.{sig.name} "
+                              f"carries (|{sig.name}| <= {top:g} {sig.unit})")
+
+
 def experiment_from_text(text: str, source: str = "experiment", overrides=()) -> Experiment:
     data = parse_yaml(text, source)
     for assignment in overrides:
@@ -266,7 +277,9 @@ def experiment_from_text(text: str, source: str = "experiment", overrides=()) ->
     data.setdefault("name", re.sub(r"[^A-Za-z0-9._-]", "_", source.rsplit(".", 1)[0]).lstrip(".") or "custom")
     try:
         exp = build(Experiment, data)
-        exp.controller_params()   # validate the merged controller config now, not mid-run
+        params = exp.controller_params()   # validate the merged controller config now, not mid-run
+        if exp.device != "cia402":       # (a CiA 402 drive's torque units: its own codec refuses in the cycle)
+            check_torque_range(params.tau_limit)
     except ConfigError as exc:
         raise ConfigError(f"{source}: {exc}") from None
     return exp

@@ -42,6 +42,7 @@ from hybrid_hil.drivers.contract import BusBudgetError, load_contract
 from hybrid_hil.drivers.config import (NON_NEGATIVE, POSITIVE, ConfigError, Range, apply_override, build,
                                       check_fields, parse_yaml, short_repr, to_plain)
 from hybrid_hil.hil.controller import ConstraintFrame, ControllerParams, HybridController
+from hybrid_hil.hil.experiment import check_torque_range
 from hybrid_hil.hil.strategy import Strategy, StrategyRunner
 from hybrid_hil.sim_node.plant3 import Arm3Plant, Arm3PlantParams
 from hybrid_hil.sim_node.wrist import WristParams, WristSensor
@@ -252,10 +253,15 @@ def task_from_text(text: str, source: str = "task.yaml", overrides=()) -> PegTas
                 raise ConfigError(f"strategy.phases.{ph.name}.controller.{own[0]}: set by the task (the phase's "
                                   f"selection, the top-level frame and rate_hz); give it there")
             try:
-                HybridController(task.controller_params(ph.selection, ph.controller),
-                                 kinematics=Arm3Kinematics(task.model_geometry))
+                params = task.controller_params(ph.selection, ph.controller)
+                HybridController(params, kinematics=Arm3Kinematics(task.model_geometry))
             except ConfigError as exc:
                 raise ConfigError(f"strategy.phases.{ph.name}.{exc}") from None
+            try:
+                check_torque_range(params.tau_limit, "ActuatorCommand3")
+            except ConfigError as exc:
+                raise ConfigError(f"strategy.phases.{ph.name}.{exc}" if "tau_limit" in ph.controller
+                                  else str(exc)) from None
     except ConfigError as exc:
         raise ConfigError(f"{source}: {exc}") from None
     except ValueError as exc:

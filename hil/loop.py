@@ -273,6 +273,7 @@ class ControlLoop:
         last_status_tick = 0
         e2e_marks: deque[tuple[int, int]] = deque()
         e2e_base = port.e2e_errors()
+        self._encode_errors0 = getattr(port, "encode_errors", 0)
         enabled = False
         next_start = wall_start
         prev_start = wall_start
@@ -458,7 +459,11 @@ class ControlLoop:
                 break
             # ---- write
             tau = last_tau = out.tau
-            port.send_command(tick, tau[0], tau[1], enabled, *tau[2:])
+            if not port.send_command(tick, tau[0], tau[1], enabled, *tau[2:]) and self._unencodable(port):
+                # a torque the contract cannot carry (NaN, beyond the DBC's range) is never sent: not a
+                # bus hiccup for the device's watchdog to notice cycles later, the one safe stop now
+                self._safe_stop(f"command not sent: {self._unencodable(port)}")
+                break
             t_cmd = clock()
             # ---- bookkeeping (one tuple per cycle; the recorder thread does the encoding)
             period_ns = int((start - prev_start) * NS)
@@ -503,6 +508,13 @@ class ControlLoop:
         self.port.send_command(self.tick + 1, 0.0, 0.0, False)
         self.port.request(Request.DISABLE)
         self._event(20, "run completed")
+
+    def _unencodable(self, port) -> str:
+        """The port's last encode error since the loop began ("" none: a failed send was the bus's)."""
+        if getattr(port, "encode_errors", 0) <= self._encode_errors0:
+            return ""
+        ev = next((e for e in reversed(port.events) if e.detail.startswith("encode ")), None)
+        return ev.detail if ev is not None else "a torque the contract cannot encode"
 
     def _safe_stop(self, reason: str, detail: str = "") -> None:
         """Zero torque, disable, latch, record the event with the last cycles (and a traceback, if any).

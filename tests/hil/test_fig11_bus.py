@@ -337,3 +337,39 @@ def test_replay_of_a_cut_task_recording_reports_the_cut(inserted, tmp_path, caps
         assert "task (Fig 11):" in out.out and (tmp_path / "plots" / "fig11.png").is_file()
         n = len(rep.messages["task"])
         assert len((tmp_path / "csv" / "task.csv").read_text().splitlines()) == n + 1
+
+
+def test_a_torque_the_contract_cannot_carry_is_the_safe_stop_at_once(capsys, tmp_path, monkeypatch):
+    """A NaN torque out of the controller was dropped by the encoder (an event) and the run went on, without
+    commands, until the device's watchdog tripped; now the first such command is the one safe stop."""
+    import math
+    from hybrid_hil.hil.controller import HybridController
+    orig, n = HybridController.step, [0]
+
+    def step(self, *a, **k):
+        out = orig(self, *a, **k)
+        n[0] += 1
+        return out._replace(tau=(math.nan,) * len(out.tau)) if n[0] >= 100 else out
+    monkeypatch.setattr(HybridController, "step", step)
+    path = tmp_path / "nan.mcap"
+    rc, s, _ = _run(capsys, "--out", str(path))
+    assert rc == 3 and s["cycles"] == 99
+    assert s["status"] == "safe_stop: command not sent: encode ActuatorCommand3: ActuatorCommand3.Tau1: nan is not finite"
+    _assert_safe_stopped(path, "command not sent: encode ActuatorCommand3")
+
+
+@pytest.mark.parametrize("name, sets, expect", [
+    ("fig11", ["controller.tau_limit=[100, 200, 60]"],
+     "fig11.yaml: controller.tau_limit[2]: 60 N.m is beyond what ActuatorCommand3.Tau3 carries (|Tau3| <= 52.4287 N.m)"),
+    ("fig11", ["strategy.phases.insert.controller.tau_limit=[100, 200, 60]"],
+     "fig11.yaml: strategy.phases.insert.controller.tau_limit[2]: 60 N.m is beyond"),
+    ("fig7", ["controller.tau_limit=[1000, 100]"],
+     "fig7.yaml: controller.tau_limit[0]: 1000 N.m is beyond what ActuatorCommand.Tau1 carries"),
+])
+def test_a_torque_limit_beyond_the_command_frame_is_refused(capsys, name, sets, expect):
+    argv = ["run", name, "--no-record", "--quiet"]
+    for s in sets:
+        argv += ["--set", s]
+    rc = cli.main(argv)
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert rc == 2 and len(err) == 1 and expect in err[0], err

@@ -84,3 +84,37 @@ def test_wall_clock_run_keeps_its_schedule():
     # absolute deadlines: ticks never repeat, skipped ticks only after a stall longer than a period
     assert np.all(np.diff(a["tick"]) >= 1)
     assert np.median(a["period_ns"][1:]) == pytest.approx(1e6, rel=0.05)
+
+
+def test_a_command_the_contract_cannot_encode_is_the_safe_stop_at_once(monkeypatch):
+    """A torque that cannot be encoded (NaN here) is never sent: the run stopped only when the device's
+    watchdog noticed the missing commands; now it is the one safe stop on that cycle, naming the signal."""
+    import math
+    orig, n = HybridController.step, [0]
+
+    def step(self, *a, **k):
+        out = orig(self, *a, **k)
+        n[0] += 1
+        return out._replace(tau=(out.tau[0], math.nan)) if n[0] == 120 else out
+    monkeypatch.setattr(HybridController, "step", step)
+    _, res, node = run()
+    assert res.status == "safe_stop: command not sent: encode ActuatorCommand: ActuatorCommand.Tau2: nan is not finite"
+    assert node.tau == (0.0, 0.0) and node.state == DeviceState.READY
+    assert res.counters["send_errors"] == 1
+
+
+def test_a_failed_send_on_the_bus_is_counted_not_a_stop(monkeypatch):
+    """A transient bus error (the frame encoded, the bus refused it) stays the device watchdog's business."""
+    import can
+    from hybrid_hil.drivers.inproc import InProcessBus
+    orig, n = InProcessBus.send_frame, [0]
+
+    def send_frame(self, fid, data):
+        if fid == 0x201:
+            n[0] += 1
+            if n[0] == 120:
+                raise can.CanOperationError("transmit buffer full")
+        return orig(self, fid, data)
+    monkeypatch.setattr(InProcessBus, "send_frame", send_frame)
+    _, res, _ = run()
+    assert res.status == "completed" and res.counters["send_errors"] == 1
