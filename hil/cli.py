@@ -23,10 +23,13 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     run = sub.add_parser("run", help="run an experiment: the controller against a bus, or the embedded simulated rig")
-    run.add_argument("experiment", nargs="?", default=None, help="a shipped experiment name (see --list) or a YAML file")
-    run.add_argument("--list", action="store_true", help="list the shipped experiments and exit")
+    run.add_argument("experiment", nargs="?", default=None,
+                     help="a shipped experiment or task name (see --list; fig11: the 3-joint peg-in-hole task) "
+                          "or an experiment / task YAML file")
+    run.add_argument("--list", action="store_true", help="list the shipped experiments and tasks and exit")
     run.add_argument("--schema", action="store_true",
-                     help="print the experiment file's JSON Schema (for editors) and exit")
+                     help="print the experiment file's JSON Schema (for editors; with a task: the "
+                     "task file's) and exit")
     run.add_argument("--preset", choices=("paper", "default"), help="controller preset")
     run.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE", help="override a config key (repeatable)")
     run.add_argument("--rate", type=float, help="control rate, Hz (same as --set rate_hz=...)")
