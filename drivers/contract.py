@@ -327,7 +327,7 @@ class Contract:
                 f"bus budget: {rate_hz:g} Hz of the {joints}-joint cycle ({', '.join(frames)}: "
                 f"{self.cycle_time_s(fd, bitrate, data_bitrate, joints) * 1e6:.0f} us a cycle worst case) needs "
                 f"{need:.0%} of a {bus}, above the {load:.0%} limit "
-                f"(at most {self.max_rate_hz(bitrate, load, fd, data_bitrate, joints):.0f} Hz)")
+                f"(at most {math.floor(self.max_rate_hz(bitrate, load, fd, data_bitrate, joints))} Hz)")
         return need
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import re
 from dataclasses import dataclass, field
 from importlib import resources
@@ -135,7 +136,7 @@ class Experiment:
         if self.rate_hz > top:
             raise ValueError(f"rate_hz: {self.rate_hz:g} Hz needs more than {BUS_LOAD_LIMIT:.0%} of a 1 Mbit/s "
                              f"{'CAN FD bus (5 Mbit/s data phase) ' if fd and not framing else 'classic CAN bus '}"
-                             f"{framing}(at most {top:.0f} Hz)" + ("; on CAN FD (--fd) more" if not fd and not framing else ""))
+                             f"{framing}(at most {math.floor(top)} Hz)" + ("; on CAN FD (--fd) more" if not fd and not framing else ""))
         if self.device == "cia402" and len(self.cia402.drives) != len(self.selection):
             raise ValueError(f"cia402.drives: one drive per joint ({len(self.selection)}), "
                              f"got {len(self.cia402.drives)}")

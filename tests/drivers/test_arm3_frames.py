@@ -2,6 +2,8 @@
 
 (The generic codec properties of every DBC message, the new ones included, are in test_contract.py:
 hypothesis round trip against cantools and every single-bit flip caught by the CRC.)"""
+import math
+
 import can
 import pytest
 from hypothesis import given, settings, strategies as st
@@ -101,7 +103,7 @@ def test_budget_of_the_three_joint_cycle():
     with pytest.raises(BusBudgetError) as e:
         C.check_budget(5000.0, fd=True, joints=3)
     msg = str(e.value)
-    assert "\n" not in msg and "5000 Hz" in msg and "3-joint" in msg and f"at most {top:.0f} Hz" in msg
+    assert "\n" not in msg and "5000 Hz" in msg and "3-joint" in msg and f"at most {math.floor(top)} Hz" in msg
     # classic CAN has no frames for the third joint: one line
     with pytest.raises(BusBudgetError, match="CAN FD only"):
         C.check_budget(100.0, fd=False, joints=3)
@@ -118,3 +120,19 @@ def test_an_over_budget_contract_is_refused_with_one_line():
     with pytest.raises(BusBudgetError) as e:
         widened.check_budget(1000.0, fd=True, joints=3, data_bitrate=2_000_000)
     assert "\n" not in str(e.value) and "above the 70% limit" in str(e.value)
+
+
+def test_the_budgets_at_most_rate_is_a_rate_that_passes():
+    """The refusal's 'at most N Hz' was the rounded maximum (3358 Hz, itself refused); now it passes."""
+    import math
+    import re
+
+    from hybrid_hil.drivers.contract import BusBudgetError, load_contract
+    c = load_contract()
+    for fd, joints in ((True, 3), (True, 2), (False, 2)):
+        top = c.max_rate_hz(fd=fd, joints=joints)
+        with pytest.raises(BusBudgetError) as err:
+            c.check_budget(math.floor(top) + 1, fd=fd, joints=joints)
+        said = int(re.search(r"at most (\d+) Hz", str(err.value)).group(1))
+        assert said == math.floor(top)
+        c.check_budget(said, fd=fd, joints=joints)      # no error
