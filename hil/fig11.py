@@ -231,8 +231,9 @@ def task_from_text(text: str, source: str = "task.yaml", overrides=()) -> PegTas
     file_rate = ctl0.get("rate_hz") if isinstance(ctl0, dict) else None
     for a in overrides:
         apply_override(data, a)
-    if phases is not None:
-        data["strategy"]["phases"] = _phases_as_list(data, phases, source)
+    strat = data.get("strategy")
+    if phases is not None and isinstance(strat, dict):     # (an override may have replaced it: build names it)
+        strat["phases"] = _phases_as_list(strat, phases, source)
     ctl = data.get("controller")
     if isinstance(ctl, dict):
         # what the task sets itself (as an experiment refuses them: hil/experiment.py CONTROLLER_OWN_KEYS)
@@ -289,11 +290,10 @@ def _phases_by_name(data: dict) -> list[str] | None:
     return names
 
 
-def _phases_as_list(data: dict, names: list[str], source: str) -> list:
+def _phases_as_list(strat: dict, names: list[str], source: str) -> list:
     """The phases back as the list the Strategy reads, after the overrides; an override that named a phase
-    the file lacks (``strategy.phases.nosuch.timeout_s``) or replaced the mapping is a ConfigError."""
-    strat = data.get("strategy")
-    phases = strat.get("phases") if isinstance(strat, dict) else None
+    the file lacks (``strategy.phases.nosuch.timeout_s``) is a ConfigError."""
+    phases = strat.get("phases")
     if not isinstance(phases, dict):
         return phases          # replaced by an override: the Strategy's own type check names it
     unknown = [k for k in phases if k not in names]

@@ -507,3 +507,43 @@ def test_fuzzed_frames_never_raise_in_the_3_joint_node_or_port(msgs):
     assert len(node.tau) == 3 and all(math.isfinite(v) for v in node.tau)
     q, w = host.joints(), host.task_wrench()
     assert len(q) == 3 and len(w) == 3
+
+
+# ------------------------------------------------------------------------------------------
+# review: `hil run fig11 --set ...` fuzzed: a ConfigError of one line, or a task that builds
+# ------------------------------------------------------------------------------------------
+def _task_paths():
+    from importlib import resources
+    data = yaml.safe_load(resources.files("hybrid_hil.hil.tasks").joinpath("fig11.yaml").read_text())
+    data["strategy"]["phases"] = {p["name"]: p for p in data["strategy"]["phases"]}   # as --set names them
+    return [".".join(map(str, p)) for p in _paths(data) if p and all(isinstance(x, str) for x in p)]
+
+
+TASK_PATHS = _task_paths() + ["strategy.phases.nosuch.timeout_s", "controller.stages.stiffness.memory_s",
+                              "controller.stages.damping.kind", "sim.peg.hole_depth", "wrist.adc_bits",
+                              "strategy.phases.touch.exits.0.value", "controller.rate_hz"]
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.sampled_from(TASK_PATHS),
+                          st.sampled_from(["1", "-1", "0", "nan", "inf", "[1, 2]", "[1, 0, 0]", "{a: 1}", "x", "",
+                                           "true", "null", "1e9", "1e-9", "[]"])), min_size=1, max_size=3))
+def test_fuzzed_task_overrides_raise_only_config_errors(sets):
+    from hybrid_hil.drivers.inproc import InProcessBus
+    from hybrid_hil.hil.fig11 import load_task
+    from hybrid_hil.hil.taskloop import StrategyTask, rig_for
+    from hybrid_hil.sim_node.node3 import SimNode3
+    try:
+        task = load_task("fig11", [f"{k}={v}" for k, v in sets])
+    except ConfigError as exc:
+        msg = str(exc)
+        assert msg.startswith(("fig11.yaml: ", "--set ")) and "\n" not in msg, msg
+        return
+    # what `hil run fig11` builds before its first cycle: the strategy's controllers, the rig and its node
+    StrategyTask(task, 1.0 / task.rate_hz)
+    sim, rig3, _ = rig_for(task)
+    bus = InProcessBus("fuzz-task")
+    try:
+        SimNode3(bus, sim, rig=rig3, heartbeat="sim", fd=True)
+    finally:
+        bus.shutdown()
