@@ -39,6 +39,10 @@ class Collected:
     ticks: int
 
 
+SILENT_S = 0.5
+"""The fixture programme ends with an error when no sensor frames answered this long of SYNCs."""
+
+
 def collect_fixture(port: ControllerPort, idle=None, rate_hz: float = 1000.0, lockstep: bool = True,
                     timeout_s: float = 120.0, max_samples: int | None = None, recorder=None, stop=None) -> Collected:
     """Run the device's fixture programme and return each held load with its gauge samples.
@@ -57,6 +61,7 @@ def collect_fixture(port: ControllerPort, idle=None, rate_hz: float = 1000.0, lo
     tick = 0
     next_start = clock()
     started = False
+    silent, silent_max = 0, max(10, int(round(SILENT_S * rate_hz)))
     while True:
         if stop is not None and stop.reason:
             port.request(Request.STOP_CALIBRATION)
@@ -71,6 +76,12 @@ def collect_fixture(port: ControllerPort, idle=None, rate_hz: float = 1000.0, lo
         port.send_sync(tick)
         deadline = clock() + (0.5 if lockstep else 0.8 * period)
         got = port.wait_for_tick(tick, deadline, clock, idle)
+        # a device that stopped answering: said at once, not after timeout_s of SYNCs into silence
+        # (in lockstep a silent peer's tick is missed at once: 120 s of wall time was ~10^6 SYNCs)
+        silent = 0 if got else silent + 1
+        if silent >= silent_max:
+            raise UsageError(f"calibration: the device went silent (no sensor frames for the last {silent} "
+                             f"SYNCs, {silent / rate_hz:g} s at {rate_hz:g} Hz; {len(loads)} loads collected)")
         # this SYNC's reference frames follow its gauge frames: wait for them too, so a
         # sample is only ever filed under the reference of its own SYNC
         ref = port.calib_ref

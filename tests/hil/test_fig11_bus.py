@@ -373,3 +373,45 @@ def test_a_torque_limit_beyond_the_command_frame_is_refused(capsys, name, sets, 
     rc = cli.main(argv)
     err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
     assert rc == 2 and len(err) == 1 and expect in err[0], err
+
+
+def _silence_the_node_after(monkeypatch, when):
+    """The 3-joint node stops answering (its frames read and dropped) once ``when(node)`` holds."""
+    from hybrid_hil.sim_node import node3
+    orig = node3.SimNode3.pump
+
+    def pump(self):
+        if when(self):
+            while self.port.bus.recv_frame(0.0) is not None:
+                pass
+            return 0
+        return orig(self)
+    monkeypatch.setattr(node3.SimNode3, "pump", pump)
+
+
+def test_a_dead_3_joint_node_mid_run_is_the_safe_stop(capsys, tmp_path, monkeypatch):
+    """The peer falls silent 150 cycles into the run: sensor frames missing, the one safe stop."""
+    from hybrid_hil.hil import taskloop
+    cycles = [0]
+    orig = taskloop.StrategyTask.step
+
+    def step(self, *a):
+        cycles[0] += 1
+        return orig(self, *a)
+    monkeypatch.setattr(taskloop.StrategyTask, "step", step)
+    _silence_the_node_after(monkeypatch, lambda node: cycles[0] >= 150)
+    path = tmp_path / "dead.mcap"
+    rc, s, _ = _run(capsys, "--out", str(path))
+    assert rc == 3 and s["status"].startswith("safe_stop: sensor frames missing for"), s["status"]
+    assert 150 <= s["cycles"] < 200
+    _assert_safe_stopped(path, "sensor frames missing for")
+
+
+def test_a_node_dead_during_the_fixture_calibration_is_one_line_at_once(capsys, monkeypatch):
+    """It waited 120 s of wall time (about a million lockstep SYNCs into silence) for the fixture."""
+    _silence_the_node_after(monkeypatch, lambda node: node.tick >= 150)
+    rc = cli.main(["run", "fig11", "--no-record", "--quiet"])
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert rc == 2 and len(err) == 1, err
+    assert err[0].startswith("hil: error: calibration: the device went silent (no sensor frames for the last 500 "
+                             "SYNCs, 0.5 s at 1000 Hz")
