@@ -306,6 +306,7 @@ def collect_no_load(port: ControllerPort, idle, n: int, lockstep: bool, rate_hz:
     tick = 0
     clock = time.perf_counter
     t_end = clock() + max(10.0, 20 * n / rate_hz)
+    silent, silent_max = 0, max(10, int(round(SILENT_S * rate_hz)))
     while len(out) < n:
         if stop is not None:
             stop.check()
@@ -314,6 +315,12 @@ def collect_no_load(port: ControllerPort, idle, n: int, lockstep: bool, rate_hz:
         port.send_sync(tick)
         if port.wait_for_tick(tick, clock() + (0.5 if lockstep else 1.0 / rate_hz), clock, idle):
             out.append(port.wrist.counts)
+            silent = 0
+        else:
+            silent += 1
+            if silent >= silent_max:    # as collect_fixture's: said at once, not after t_end
+                raise UsageError(f"tare: the device went silent (no sensor frames for the last {silent} SYNCs, "
+                                 f"{silent / rate_hz:g} s at {rate_hz:g} Hz; {len(out)} of {n} samples)")
         if not lockstep:
             time.sleep(1.0 / rate_hz)
         tick += 1

@@ -415,3 +415,19 @@ def test_a_node_dead_during_the_fixture_calibration_is_one_line_at_once(capsys, 
     assert rc == 2 and len(err) == 1, err
     assert err[0].startswith("hil: error: calibration: the device went silent (no sensor frames for the last 500 "
                              "SYNCs, 0.5 s at 1000 Hz")
+
+
+def test_a_node_dead_during_the_tare_is_one_line_at_once(capsys, monkeypatch):
+    from hybrid_hil.hil import calibrate
+    taring = [False]
+    orig = calibrate.collect_no_load
+
+    def collect(*a, **k):
+        taring[0] = True
+        return orig(*a, **k)
+    monkeypatch.setattr(calibrate, "collect_no_load", collect)
+    _silence_the_node_after(monkeypatch, lambda node: taring[0])
+    rc = cli.main(["run", "fig11", "--no-record", "--quiet"])
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert rc == 2 and [line for line in err if "error" in line] == err[-1:], err   # (after the calibration's line)
+    assert err[-1].startswith("hil: error: tare: the device went silent (no sensor frames for the last 500 SYNCs")
