@@ -447,8 +447,9 @@ class ControlLoop:
                     reason = task.check(q, out)
                 elif out.fault:
                     reason = f"controller fault {out.fault}"
-                elif math.hypot(*f_c) > lim.force_max:
-                    reason = f"contact force {math.hypot(*f_c):.1f} N above the limit {lim.force_max:g} N"
+                elif not math.hypot(*f_c) <= lim.force_max:    # (a NaN fails this too)
+                    reason = (f"contact force {math.hypot(*f_c):.1f} N above the limit {lim.force_max:g} N"
+                              if math.hypot(*f_c) > lim.force_max else f"contact force not finite {tuple(f_c)!r}")
                 elif not (lim.workspace_x[0] <= x_c[0] <= lim.workspace_x[1]
                           and lim.workspace_y[0] <= x_c[1] <= lim.workspace_y[1]):
                     reason = f"hand at C ({x_c[0]:.3f}, {x_c[1]:.3f}) m outside the workspace box"

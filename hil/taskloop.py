@@ -102,10 +102,14 @@ class StrategyTask:
         if out.fault:
             return f"controller fault {out.fault} in phase {name}"
         f = math.hypot(out.f_C[0], out.f_C[1])
-        if f > lim.force_max:
-            return f"contact force {f:.1f} N above the limit {lim.force_max:g} N in phase {name}"
-        if abs(out.f_C[2]) > lim.moment_max:
-            return f"moment {out.f_C[2]:.2f} N m above the limit {lim.moment_max:g} N m in phase {name}"
+        if not f <= lim.force_max:       # (a NaN fails this too: never passed as "below the limit")
+            if f > lim.force_max:
+                return f"contact force {f:.1f} N above the limit {lim.force_max:g} N in phase {name}"
+            return f"contact force not finite ({out.f_C[0]!r}, {out.f_C[1]!r}) in phase {name}"
+        if not abs(out.f_C[2]) <= lim.moment_max:
+            if abs(out.f_C[2]) > lim.moment_max:
+                return f"moment {out.f_C[2]:.2f} N m above the limit {lim.moment_max:g} N m in phase {name}"
+            return f"moment not finite ({out.f_C[2]!r}) in phase {name}"
         for i, (lo, hi) in enumerate(self.limits):
             if not lo <= q[i] <= hi:
                 return f"joint q{i + 1} = {q[i]:.4f} beyond its limits [{lo:g}, {hi:g}] in phase {name}"

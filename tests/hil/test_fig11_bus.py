@@ -431,3 +431,22 @@ def test_a_node_dead_during_the_tare_is_one_line_at_once(capsys, monkeypatch):
     err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
     assert rc == 2 and [line for line in err if "error" in line] == err[-1:], err   # (after the calibration's line)
     assert err[-1].startswith("hil: error: tare: the device went silent (no sensor frames for the last 500 SYNCs")
+
+
+@pytest.mark.parametrize("which, reason", [(0, "contact force not finite (nan, "), (2, "moment not finite (nan)")])
+def test_a_nan_sensed_wrench_is_not_below_the_tasks_limits(capsys, monkeypatch, which, reason):
+    import math
+    from hybrid_hil.hil.controller import HybridController
+    orig, n = HybridController.step, [0]
+
+    def step(self, *a, **k):
+        out = orig(self, *a, **k)
+        n[0] += 1
+        if n[0] != 100:
+            return out
+        f = list(out.f_C)
+        f[which] = math.nan
+        return out._replace(f_C=tuple(f))
+    monkeypatch.setattr(HybridController, "step", step)
+    rc, s, _ = _run(capsys, "--no-record")
+    assert rc == 3 and s["status"].startswith(f"safe_stop: {reason}"), s["status"]

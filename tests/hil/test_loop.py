@@ -118,3 +118,18 @@ def test_a_failed_send_on_the_bus_is_counted_not_a_stop(monkeypatch):
     monkeypatch.setattr(InProcessBus, "send_frame", send_frame)
     _, res, _ = run()
     assert res.status == "completed" and res.counters["send_errors"] == 1
+
+
+def test_a_nan_sensed_force_is_not_below_the_force_limit(monkeypatch):
+    """hypot(nan) > limit is False: a NaN force passed the monitor; now it is the safe stop."""
+    import math
+    orig, n = HybridController.step, [0]
+
+    def step(self, *a, **k):
+        out = orig(self, *a, **k)
+        n[0] += 1
+        return out._replace(f_C=(math.nan, out.f_C[1])) if n[0] == 120 else out
+    monkeypatch.setattr(HybridController, "step", step)
+    _, res, node = run()
+    assert res.status.startswith("safe_stop: contact force not finite (nan, ")
+    assert node.tau == (0.0, 0.0)
