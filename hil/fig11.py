@@ -272,7 +272,19 @@ def task_from_text(text: str, source: str = "task.yaml", overrides=()) -> PegTas
         load_contract().check_budget(task.rate_hz, fd=True, joints=3)
     except BusBudgetError as exc:
         raise ConfigError(f"{source}: rate_hz: {exc}") from None
+    _check_start_clear(task, source)
     return task
+
+
+def _check_start_clear(task: PegTask, source: str) -> None:
+    """The peg must start clear of the block: a true hole turned or moved onto the start pose (``--set
+    hole_tilt=1.5``) loaded the hand before the tare, which failed with a saturated-gauge message."""
+    plant = Arm3Plant(task.with_hole(task.hole_offset, task.hole_tilt).sim)
+    plant.reset_tip(*task.start_tip())
+    if plant.outputs().contacts:
+        raise ConfigError(f"{source}: start.pose: the peg would start in contact with the block (start.pose "
+                          f"{list(task.start.pose)} in {{C}}; the true hole at hole_offset {task.hole_offset:g} m, "
+                          f"hole_tilt {task.hole_tilt:g} rad)")
 
 
 def _phases_by_name(data: dict) -> list[str] | None:

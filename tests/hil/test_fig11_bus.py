@@ -172,6 +172,10 @@ def test_hil_sweep_runs_a_task_study(tmp_path, capsys):
     (["controller.selection=[1, 1, 1]"], "controller.selection: set by each phase's selection"),
     (["strategy.phases.touch.controller.selection=[1, 1, 1]"], "strategy.phases.touch.controller.selection: set by"),
     (["controller.stages.stiffness.memory_s=garbage"], "controller.stages.stiffness.memory_s: expected a number"),
+    # a true hole turned onto the peg's start (was: "no_load_samples: load 0 saturates gauge 0" from the tare)
+    (["hole_tilt=1.5"], "start.pose: the peg would start in contact with the block"),
+    (["hole_tilt=-0.5"], "start.pose: the peg would start in contact with the block"),
+    (["start.pose=[0.001, 0.005, 0.0]"], "start.pose: the peg would start in contact with the block"),
 ])
 def test_bad_task_values_are_one_line(capsys, sets, expect):
     argv = ["run", "fig11", "--no-record", "--quiet"]
