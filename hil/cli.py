@@ -23,10 +23,13 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     run = sub.add_parser("run", help="run an experiment: the controller against a bus, or the embedded simulated rig")
-    run.add_argument("experiment", nargs="?", default=None, help="a shipped experiment name (see --list) or a YAML file")
-    run.add_argument("--list", action="store_true", help="list the shipped experiments and exit")
+    run.add_argument("experiment", nargs="?", default=None,
+                     help="a shipped experiment or task name (see --list; fig11: the 3-joint peg-in-hole task) "
+                          "or an experiment / task YAML file")
+    run.add_argument("--list", action="store_true", help="list the shipped experiments and tasks and exit")
     run.add_argument("--schema", action="store_true",
-                     help="print the experiment file's JSON Schema (for editors) and exit")
+                     help="print the experiment file's JSON Schema (for editors; with a task: the "
+                     "task file's) and exit")
     run.add_argument("--preset", choices=("paper", "default"), help="controller preset")
     run.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE", help="override a config key (repeatable)")
     run.add_argument("--rate", type=float, help="control rate, Hz (same as --set rate_hz=...)")
@@ -145,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         _refuse_empty_paths(args)
         if args.command == "run" and args.schema:
-            return _print_schema()
+            return _print_schema(args.experiment)
         if args.command == "run":
             from hybrid_hil.hil.fig11 import is_task
             if not args.list and is_task(args.experiment):
@@ -191,9 +194,14 @@ def _refuse_empty_paths(args: argparse.Namespace) -> None:
             raise UsageError(f"--{name.replace('_', '-')}: empty path")
 
 
-def _print_schema() -> int:
+def _print_schema(name: str | None = None) -> int:
+    """The experiment file's JSON Schema, or a task file's where ``name`` is a task (``hil run fig11 --schema``)."""
     import json
     from hybrid_hil.drivers.config import json_schema
+    from hybrid_hil.hil.fig11 import PegTask, is_task
+    if is_task(name):
+        print(json.dumps(json_schema(PegTask, "hybrid-hil task file (hil/tasks)"), indent=1))
+        return 0
     from hybrid_hil.hil.experiment import Experiment
     print(json.dumps(json_schema(Experiment, "hybrid-hil experiment file"), indent=1))
     return 0

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import re
 from dataclasses import dataclass, field
 from importlib import resources
@@ -135,7 +136,7 @@ class Experiment:
         if self.rate_hz > top:
             raise ValueError(f"rate_hz: {self.rate_hz:g} Hz needs more than {BUS_LOAD_LIMIT:.0%} of a 1 Mbit/s "
                              f"{'CAN FD bus (5 Mbit/s data phase) ' if fd and not framing else 'classic CAN bus '}"
-                             f"{framing}(at most {top:.0f} Hz)" + ("; on CAN FD (--fd) more" if not fd and not framing else ""))
+                             f"{framing}(at most {math.floor(top)} Hz)" + ("; on CAN FD (--fd) more" if not fd and not framing else ""))
         if self.device == "cia402" and len(self.cia402.drives) != len(self.selection):
             raise ValueError(f"cia402.drives: one drive per joint ({len(self.selection)}), "
                              f"got {len(self.cia402.drives)}")
@@ -258,6 +259,17 @@ def load_experiment(name_or_path: str | None = None, overrides: list[str] | tupl
     return experiment_from_text(text, source, overrides)
 
 
+def check_torque_range(tau_limit, frame: str = "ActuatorCommand") -> None:
+    """The controller's ``tau_limit`` within what the command frame's torque signals carry (the DBC's
+    ranges): a clipped torque beyond them could never be sent (the loop would safe-stop on the first)."""
+    sigs = [s for s in load_contract()[frame].signals if s.name.startswith("Tau")]
+    for i, (lim, sig) in enumerate(zip(tau_limit, sigs)):
+        top = min(-sig.minimum, sig.maximum)
+        if lim > top:
+            raise ConfigError(f"controller.tau_limit[{i}]: {lim:g} {sig.unit} is beyond what {frame}.{sig.name} "
+                              f"carries (|{sig.name}| <= {top:g} {sig.unit})")
+
+
 def experiment_from_text(text: str, source: str = "experiment", overrides=()) -> Experiment:
     data = parse_yaml(text, source)
     for assignment in overrides:
@@ -266,7 +278,9 @@ def experiment_from_text(text: str, source: str = "experiment", overrides=()) ->
     data.setdefault("name", re.sub(r"[^A-Za-z0-9._-]", "_", source.rsplit(".", 1)[0]).lstrip(".") or "custom")
     try:
         exp = build(Experiment, data)
-        exp.controller_params()   # validate the merged controller config now, not mid-run
+        params = exp.controller_params()   # validate the merged controller config now, not mid-run
+        if exp.device != "cia402":       # (a CiA 402 drive's torque units: its own codec refuses in the cycle)
+            check_torque_range(params.tau_limit)
     except ConfigError as exc:
         raise ConfigError(f"{source}: {exc}") from None
     return exp

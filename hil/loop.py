@@ -121,6 +121,11 @@ def apply_realtime(warn: Callable[[str], None]) -> list[str]:
     return done
 
 
+def _fmt(values, spec: str) -> str:
+    """Comma-separated components of one recorded vector (the safe stop's last cycles)."""
+    return ",".join(format(v, spec) for v in values)
+
+
 class ControlLoop:
     """Runs one experiment over a ControllerPort.  Construct, then ``run()``."""
 
@@ -268,6 +273,7 @@ class ControlLoop:
         last_status_tick = 0
         e2e_marks: deque[tuple[int, int]] = deque()
         e2e_base = port.e2e_errors()
+        self._encode_errors0 = getattr(port, "encode_errors", 0)
         enabled = False
         next_start = wall_start
         prev_start = wall_start
@@ -441,8 +447,9 @@ class ControlLoop:
                     reason = task.check(q, out)
                 elif out.fault:
                     reason = f"controller fault {out.fault}"
-                elif math.hypot(*f_c) > lim.force_max:
-                    reason = f"contact force {math.hypot(*f_c):.1f} N above the limit {lim.force_max:g} N"
+                elif not math.hypot(*f_c) <= lim.force_max:    # (a NaN fails this too)
+                    reason = (f"contact force {math.hypot(*f_c):.1f} N above the limit {lim.force_max:g} N"
+                              if math.hypot(*f_c) > lim.force_max else f"contact force not finite {tuple(f_c)!r}")
                 elif not (lim.workspace_x[0] <= x_c[0] <= lim.workspace_x[1]
                           and lim.workspace_y[0] <= x_c[1] <= lim.workspace_y[1]):
                     reason = f"hand at C ({x_c[0]:.3f}, {x_c[1]:.3f}) m outside the workspace box"
@@ -453,7 +460,11 @@ class ControlLoop:
                 break
             # ---- write
             tau = last_tau = out.tau
-            port.send_command(tick, tau[0], tau[1], enabled, *tau[2:])
+            if not port.send_command(tick, tau[0], tau[1], enabled, *tau[2:]) and self._unencodable(port):
+                # a torque the contract cannot carry (NaN, beyond the DBC's range) is never sent: not a
+                # bus hiccup for the device's watchdog to notice cycles later, the one safe stop now
+                self._safe_stop(f"command not sent: {self._unencodable(port)}")
+                break
             t_cmd = clock()
             # ---- bookkeeping (one tuple per cycle; the recorder thread does the encoding)
             period_ns = int((start - prev_start) * NS)
@@ -499,6 +510,13 @@ class ControlLoop:
         self.port.request(Request.DISABLE)
         self._event(20, "run completed")
 
+    def _unencodable(self, port) -> str:
+        """The port's last encode error since the loop began ("" none: a failed send was the bus's)."""
+        if getattr(port, "encode_errors", 0) <= self._encode_errors0:
+            return ""
+        ev = next((e for e in reversed(port.events) if e.detail.startswith("encode ")), None)
+        return ev.detail if ev is not None else "a torque the contract cannot encode"
+
     def _safe_stop(self, reason: str, detail: str = "") -> None:
         """Zero torque, disable, latch, record the event with the last cycles (and a traceback, if any).
 
@@ -513,8 +531,9 @@ class ControlLoop:
         log = getattr(self, "_log", None)
         rows = log.last(5) if log is not None else []
         try:
-            last = "; ".join(f"t={r[0]:.4f} F=({r[3][0]:.2f},{r[3][-1]:.2f}) X=({r[2][0]:.4f},{r[2][-1]:.4f}) "
-                             f"tau=({r[6][0]:.2f},{r[6][-1]:.2f})" for r in rows)
+            # every DOF (a 3-joint task's theta, Mz and tau3 too; the 2-DOF text is unchanged)
+            last = "; ".join(f"t={r[0]:.4f} F=({_fmt(r[3], '.2f')}) X=({_fmt(r[2], '.4f')}) "
+                             f"tau=({_fmt(r[6], '.2f')})" for r in rows)
         except (TypeError, ValueError, IndexError):
             last = ""
         msg = f"safe stop: {reason}" + (f" | last cycles: {last}" if last else "")

@@ -102,10 +102,14 @@ class StrategyTask:
         if out.fault:
             return f"controller fault {out.fault} in phase {name}"
         f = math.hypot(out.f_C[0], out.f_C[1])
-        if f > lim.force_max:
-            return f"contact force {f:.1f} N above the limit {lim.force_max:g} N in phase {name}"
-        if abs(out.f_C[2]) > lim.moment_max:
-            return f"moment {out.f_C[2]:.2f} N m above the limit {lim.moment_max:g} N m in phase {name}"
+        if not f <= lim.force_max:       # (a NaN fails this too: never passed as "below the limit")
+            if f > lim.force_max:
+                return f"contact force {f:.1f} N above the limit {lim.force_max:g} N in phase {name}"
+            return f"contact force not finite ({out.f_C[0]!r}, {out.f_C[1]!r}) in phase {name}"
+        if not abs(out.f_C[2]) <= lim.moment_max:
+            if abs(out.f_C[2]) > lim.moment_max:
+                return f"moment {out.f_C[2]:.2f} N m above the limit {lim.moment_max:g} N m in phase {name}"
+            return f"moment not finite ({out.f_C[2]!r}) in phase {name}"
         for i, (lo, hi) in enumerate(self.limits):
             if not lo <= q[i] <= hi:
                 return f"joint q{i + 1} = {q[i]:.4f} beyond its limits [{lo:g}, {hi:g}] in phase {name}"
@@ -199,12 +203,15 @@ def main(args) -> int:
     """``hil run TASK`` (the CLI's run, for a name under hil/tasks)."""
     from hybrid_hil.drivers.errors import UsageError
     refused = [f"--{o} {v}" for o, v in (("clock", "wall"), ("device", "cia402")) if getattr(args, o, None) == v]
-    refused += [f"--{o}" for o in ("interface", "channel") if getattr(args, o, None)]
+    refused += [f"--{o.replace('_', '-')}" for o in ("interface", "channel", "bitrate", "bus_option")
+                if getattr(args, o, None)]
     if refused:
         raise UsageError(f"hil run {args.experiment}: {', '.join(refused)}: the 3-joint task runs on the embedded "
                          f"rig, in lockstep, only")
     ignored = [f"--{o.replace('_', '-')}" for o in ("preset", "calibration", "live", "frame_deadline")
                if getattr(args, o, None) is not None]
+    ignored += [f"--{o.replace('_', '-')}" for o, default in (("live_host", "127.0.0.1"), ("live_rate", 250.0))
+                if getattr(args, o, default) != default]
     if ignored:
         raise UsageError(f"hil run {args.experiment}: {', '.join(ignored)}: not for a task (its controller is the "
                          f"task file's, the wrist is calibrated on the rig's fixture, lockstep has no deadline, "
@@ -353,6 +360,7 @@ def run_bus(task: PegTask, out_path: str | None = None, stop: StopRequest | None
         "hole": {"offset_mm": task.hole_offset * 1e3, "tilt_deg": math.degrees(task.hole_tilt)},
         "timing": timing_stats(result.arrays, 1.0 / task.rate_hz, lockstep=True),
         "speed_x_realtime": (result.sim_s / result.wall_s) if result.wall_s > 0 else None,
+        "speed_x_cpu": (result.sim_s / result.cpu_s) if result.cpu_s > 0 else None,   # as hil run's (lockstep)
         "e2e": result.e2e, "counters": result.counters, "events": result.events,
         "recording": out_path, "warnings": warnings, "incomplete": incomplete,
         "recorder": {"written": recorder.written, "dropped": recorder.dropped, "complete": recorder.complete,

@@ -140,6 +140,7 @@ def _one_line(capsys, argv: list[str]) -> str:
     (["--set", "sim.faults.stuck_value=99999999"], "sim.faults.stuck_value: must be an integer in [0, 4095]"),
     (["--set", "sim.faults.seed=" + "9" * 400], "sim.faults.seed: integer out of range"),
     (["--out", ""], "--out: empty path"),
+    (["--set", "sim.wrist.seed=-1"], "sim.wrist.seed: must be >= 0, got -1"),   # was a start-up exception
 ])
 def test_refused_run_values_are_one_line(capsys, argv, expect):
     line = _one_line(capsys, ["run", "fig7", "--quiet"] + argv)
@@ -442,5 +443,107 @@ def test_port_dispatch_counts_what_is_not_ours():
         port.dispatch(can.Message(arbitration_id=0x7FF, data=b"\x00"))
         port.dispatch(can.Message(arbitration_id=0x1234567, is_extended_id=True, data=b""))
         assert port.unknown_frames == 2 and port.frames_received == 2
+    finally:
+        bus.shutdown()
+
+
+# ------------------------------------------------------------------------------------------
+# review: the 3-joint pair (sim_node/node3.py, drivers/arm3_port.py) on the in-process bus's lean
+# path (FD frames up to 64 bytes, sound CRCs on the new frames): counted and skipped, never raised
+# ------------------------------------------------------------------------------------------
+FD_IDS = sorted(fid for fid, codec in C.by_id.items() if codec.length > 8) or ALL_IDS
+
+
+@st.composite
+def frames3(draw):
+    kind = draw(st.sampled_from(["lean", "lean_fd", "message_fd", "ours_crc_ok"]))
+    fid = draw(st.sampled_from(ALL_IDS + FD_IDS)) if draw(st.booleans()) else draw(st.integers(0, 0x7FF))
+    if kind == "ours_crc_ok" and fid in C.by_id:
+        codec = C.by_id[fid]
+        body = bytearray(draw(st.binary(min_size=codec.length, max_size=codec.length)))
+        body[0] = crc8_continue(crc8_prefix(codec.data_id), bytes(body), 1)
+        return "fd" if codec.length > 8 else "lean", fid, bytes(body)
+    data = draw(st.binary(max_size=8 if kind == "lean" else 64))
+    return kind, fid, data
+
+
+def _send(bus, kind, fid, data):
+    if kind == "lean":
+        bus.send_frame(fid, data[:8])
+    elif kind in ("lean_fd", "fd"):
+        bus.send_fd_frame(fid, data)
+    else:
+        bus.send(can.Message(arbitration_id=fid, data=data, is_fd=True, is_extended_id=False))
+
+
+_PAIR3 = {}
+
+
+def _pair3():
+    if not _PAIR3:
+        from hybrid_hil.drivers.arm3_port import ControllerPort3
+        from hybrid_hil.drivers.inproc import InProcessBus
+        from hybrid_hil.sim_node.config import NodeParams, SimConfig
+        from hybrid_hil.sim_node.node3 import SimNode3
+        node_bus, host_bus, fuzz_bus = (InProcessBus("fuzz-3") for _ in range(3))
+        sim = SimConfig(node=NodeParams(clock="lockstep", rate_hz=1000.0))
+        from hybrid_hil.drivers import calibration as cal_mod
+        _PAIR3.update(node=SimNode3(node_bus, sim, heartbeat="sim", fd=True), fuzz=fuzz_bus,
+                      host=ControllerPort3(host_bus, calibration=cal_mod.nominal_calibration()))
+    return _PAIR3["node"], _PAIR3["host"], _PAIR3["fuzz"]
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(frames3(), min_size=1, max_size=20))
+def test_fuzzed_frames_never_raise_in_the_3_joint_node_or_port(msgs):
+    node, host, fuzz = _pair3()
+    got_node, got_host = node.port.frames_received, host.frames_received
+    for m in msgs:
+        _send(fuzz, *m)
+    node.pump()      # the node's lean per-SYNC path and its dispatch
+    host.drain()     # the host's 3-joint decoders
+    assert node.port.frames_received - got_node >= len(msgs)
+    assert host.frames_received - got_host >= len(msgs)
+    assert len(node.tau) == 3 and all(math.isfinite(v) for v in node.tau)
+    q, w = host.joints(), host.task_wrench()
+    assert len(q) == 3 and len(w) == 3
+
+
+# ------------------------------------------------------------------------------------------
+# review: `hil run fig11 --set ...` fuzzed: a ConfigError of one line, or a task that builds
+# ------------------------------------------------------------------------------------------
+def _task_paths():
+    from importlib import resources
+    data = yaml.safe_load(resources.files("hybrid_hil.hil.tasks").joinpath("fig11.yaml").read_text())
+    data["strategy"]["phases"] = {p["name"]: p for p in data["strategy"]["phases"]}   # as --set names them
+    return [".".join(map(str, p)) for p in _paths(data) if p and all(isinstance(x, str) for x in p)]
+
+
+TASK_PATHS = _task_paths() + ["strategy.phases.nosuch.timeout_s", "controller.stages.stiffness.memory_s",
+                              "controller.stages.damping.kind", "sim.peg.hole_depth", "wrist.adc_bits",
+                              "strategy.phases.touch.exits.0.value", "controller.rate_hz"]
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.sampled_from(TASK_PATHS),
+                          st.sampled_from(["1", "-1", "0", "nan", "inf", "[1, 2]", "[1, 0, 0]", "{a: 1}", "x", "",
+                                           "true", "null", "1e9", "1e-9", "[]"])), min_size=1, max_size=3))
+def test_fuzzed_task_overrides_raise_only_config_errors(sets):
+    from hybrid_hil.drivers.inproc import InProcessBus
+    from hybrid_hil.hil.fig11 import load_task
+    from hybrid_hil.hil.taskloop import StrategyTask, rig_for
+    from hybrid_hil.sim_node.node3 import SimNode3
+    try:
+        task = load_task("fig11", [f"{k}={v}" for k, v in sets])
+    except ConfigError as exc:
+        msg = str(exc)
+        assert msg.startswith(("fig11.yaml: ", "--set ")) and "\n" not in msg, msg
+        return
+    # what `hil run fig11` builds before its first cycle: the strategy's controllers, the rig and its node
+    StrategyTask(task, 1.0 / task.rate_hz)
+    sim, rig3, _ = rig_for(task)
+    bus = InProcessBus("fuzz-task")
+    try:
+        SimNode3(bus, sim, rig=rig3, heartbeat="sim", fd=True)
     finally:
         bus.shutdown()
