@@ -96,17 +96,7 @@ class InProcessBus(can.BusABC):
 
     def send_frame(self, arbitration_id: int, data: bytes) -> Frame:
         """The lean send: a classic data frame, standard ID; returns what was queued (for a tap)."""
-        if not self._open:
-            raise can.CanOperationError("bus is shut down")
-        frame = _new_frame(Frame, (arbitration_id, data, time.time()))   # time.time looked up here: patchable
-        for peer in self._peers:
-            if peer is self and not self.receive_own_messages:
-                continue
-            peer._queue.append(frame)
-            if peer._waiting:
-                with peer._ready:
-                    peer._ready.notify()
-        return frame
+        return self._queue_frame(_new_frame(Frame, (arbitration_id, data, time.time())))   # time.time looked up here: patchable
 
     def send_fd_frame(self, arbitration_id: int, data: bytes) -> Frame:
         """The lean send of a CAN FD data frame (bit-rate switch), standard ID."""

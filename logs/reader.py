@@ -319,12 +319,8 @@ class LogReader:
                                 self._recorder_event(data)
                         out.append((t, data))
                         count += 1
-                elif op == _OP_SCHEMA:
-                    self._on_schema(memoryview(records)[p + 9:end])
-                elif op == _OP_CHANNEL:
-                    self._on_channel(memoryview(records)[p + 9:end])
-                elif op >= fmt.PRIVATE_MIN or op > _OP_DATA_END:
-                    rep.unknown_records += 1
+                else:
+                    self._chunk_record(op, records, p, end, rep)
                 p = end
             if p != n:
                 raise FormatError("trailing bytes at the end of a chunk")
@@ -492,15 +488,20 @@ class LogReader:
                     m = message(cid, seq, t, pub, records[p + data_off:end])
                     if m is not None:
                         yield m
-            elif op == _OP_SCHEMA:
-                self._on_schema(memoryview(records)[p + 9:end])
-            elif op == _OP_CHANNEL:
-                self._on_channel(memoryview(records)[p + 9:end])
-            elif op >= fmt.PRIVATE_MIN or op > _OP_DATA_END:
-                rep.unknown_records += 1
+            else:
+                self._chunk_record(op, records, p, end, rep)
             p = end
         if p != n:
             raise FormatError("trailing bytes at the end of a chunk")
+
+    def _chunk_record(self, op: int, records: Any, p: int, end: int, rep) -> None:
+        """A record inside a chunk that is not a message: a schema, a channel, or one counted as unknown."""
+        if op == _OP_SCHEMA:
+            self._on_schema(memoryview(records)[p + 9:end])
+        elif op == _OP_CHANNEL:
+            self._on_channel(memoryview(records)[p + 9:end])
+        elif op >= fmt.PRIVATE_MIN or op > _OP_DATA_END:
+            rep.unknown_records += 1
 
     def _resync(self, buf: Any, start: int) -> int | None:
         """Offset of the first sound chunk record at or after ``start`` (CRC checked), or None."""
