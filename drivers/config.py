@@ -24,6 +24,7 @@ import dataclasses
 import functools
 import math
 import numbers
+import re
 import reprlib
 import types
 from pathlib import Path
@@ -493,12 +494,23 @@ def read_text(path: str | Path, error: type[Exception] = ConfigError, name: str 
         raise error(f"{where}: cannot read: {exc.strerror or exc}") from None
 
 
+_INDEX = re.compile(r"\[(\d*)\]")
+
+
+def key_path(key: str) -> list[str]:
+    """A ``--set`` key's parts: ``a.b.0.c`` and ``a.b[0].c`` (the form error lines print) alike."""
+    return _INDEX.sub(r".\1", key.strip()).split(".")
+
+
 def apply_override(data: dict[str, Any], assignment: str) -> None:
-    """Apply one ``key.path=value`` (value parsed as YAML) to a raw config mapping, in place."""
+    """Apply one ``key.path=value`` (value parsed as YAML) to a raw config mapping, in place.
+
+    A part of the path that meets a list indexes it: ``trajectory.force.0.after=3`` or
+    ``trajectory.force[0].after=3`` (an index within the list the file gives; no append)."""
     if "=" not in assignment:
         raise ConfigError(f"--set {assignment!r}: expected KEY.PATH=VALUE")
     key, text = assignment.split("=", 1)
-    parts = [p for p in key.strip().split(".")]
+    parts = key_path(key)
     if not all(parts):
         raise ConfigError(f"--set {assignment!r}: empty key in path")
     try:
@@ -507,12 +519,24 @@ def apply_override(data: dict[str, Any], assignment: str) -> None:
         if "invalid YAML" not in str(exc):
             raise
         value = text
-    node = data
-    for i, part in enumerate(parts[:-1]):
-        child = node.get(part)
+    node: Any = data
+    for i, part in enumerate(parts):
+        where = ".".join(parts[:i])
+        if isinstance(node, list):
+            if not (part.isdigit() and part.isascii()):
+                raise ConfigError(f"--set {key}: {where} is a list: index it with 0..{len(node) - 1}, not {part!r}")
+            if not node:
+                raise ConfigError(f"--set {key}: {where} is an empty list: no entry to set")
+            if int(part) >= len(node):
+                raise ConfigError(f"--set {key}: {where} has {len(node)} entries (index 0..{len(node) - 1}), "
+                                  f"no {int(part)}")
+            part = int(part)
+        elif not isinstance(node, dict):
+            raise ConfigError(f"--set {key}: {where} is not a mapping or a list")
+        if i == len(parts) - 1:
+            node[part] = value
+            return
+        child = node[part] if isinstance(node, list) else node.get(part)
         if child is None:
             child = node[part] = {}
-        elif not isinstance(child, dict):
-            raise ConfigError(f"--set {key}: {'.'.join(parts[:i + 1])} is not a mapping")
         node = child
-    node[parts[-1]] = value

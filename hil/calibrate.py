@@ -239,8 +239,13 @@ def _main(args, t0: float, stop) -> int:
             recorder.add_attachment("calibration.yaml", cal_mod.dumps(cal))
     finally:
         if recorder is not None:
-            recorder.close()
-    return _finish(args, cal, t0)
+            recorder.close(strict=False)   # a failed recording must not take the fit with it: said below
+    rc = _finish(args, cal, t0)
+    incomplete = recorder.incomplete_reason() if recorder is not None else None
+    if incomplete:
+        print(f"hil: warning: {incomplete}", file=sys.stderr)
+        return rc or 4                    # as hil run: completed, the recording incomplete
+    return rc
 
 
 def _recorder(args):

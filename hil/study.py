@@ -44,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-from hybrid_hil.drivers.config import ConfigError, parse_yaml, to_plain
+from hybrid_hil.drivers.config import ConfigError, key_path, parse_yaml, to_plain
 from hybrid_hil.drivers.errors import HilError
 from hybrid_hil.hil.experiment import experiment_from_text, experiment_text
 
@@ -289,10 +289,13 @@ def _axis(spec: Any, where: str) -> Axis:
 
 def _lookup(tree: dict, key: str) -> Any:
     node: Any = tree
-    for part in key.split("."):
-        if not isinstance(node, dict) or part not in node:
+    for part in key_path(key):     # as --set reads it: a list's entry by its index (force.0.after)
+        if isinstance(node, (list, tuple)) and part.isdigit() and part.isascii() and int(part) < len(node):
+            node = node[int(part)]
+        elif isinstance(node, dict) and part in node:
+            node = node[part]
+        else:
             raise KeyError(key)
-        node = node[part]
     return node
 
 

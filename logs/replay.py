@@ -17,7 +17,8 @@
   the frames onto a python-can bus at their recorded timing.
 
 ``main(args)`` is the CLI (``hil replay`` or ``python -m hybrid_hil.logs.replay``);
-it exits 1 only when nothing at all could be read.
+it exits 2 (bad input, as every ``hil`` command) when the file is missing or nothing at all
+could be read.
 
 This module knows recordings, not experiments: rebuilding the run's
 experiment from the attached config and choosing the paper's metric family
@@ -668,12 +669,13 @@ def main(args: argparse.Namespace | list[str] | None = None, hooks: ReplayHooks 
     path = args.log
     if not os.path.isfile(path):
         print(f"hil replay: {path}: no such file", file=sys.stderr)
-        return 1
+        return 2
     rep = load(path, hooks=hooks)
     r = rep.report
     if r.messages == 0 and not rep.metadata:
-        print(f"hil replay: nothing readable in {path}\n{r.text()}", file=sys.stderr)
-        return 1
+        print(f"hil replay: nothing readable in {'; '.join(ln.strip() for ln in r.text().splitlines())}",
+              file=sys.stderr)   # one line: the report's facts joined
+        return 2
     if not r.complete:
         print(f"hil replay: {r.text()}", file=sys.stderr)
     if getattr(args, "rerun", False):

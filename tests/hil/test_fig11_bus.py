@@ -323,14 +323,14 @@ def test_hil_run_fig11_schema_is_the_task_files(capsys):
 @pytest.mark.parametrize("fraction", [0.0, 0.001, 0.02, 0.35, 0.7, 0.999])
 def test_replay_of_a_cut_task_recording_reports_the_cut(inserted, tmp_path, capsys, fraction):
     """A fig11 recording cut at a byte offset (a killed run): the complete chunks replayed with the task's
-    view, the loss named; nothing readable: one line and exit 1; never a traceback."""
+    view, the loss named; nothing readable: one line and exit 2 (bad input); never a traceback."""
     data = inserted[0].read_bytes()
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[:int(len(data) * fraction)])
     rc = cli.main(["replay", str(cut), "--plot", str(tmp_path / "plots"), "--csv", str(tmp_path / "csv")])
     out = capsys.readouterr()
     assert "Traceback" not in out.err
-    if rc == 1:
+    if rc == 2:
         assert fraction < 0.01 and out.err.startswith("hil replay: nothing readable in ")
         return
     assert rc == 0 and "no footer" in out.err

@@ -200,9 +200,9 @@ def test_cut_file_replays_what_is_readable(log, tmp_path, capsys):
 def test_nothing_readable_exits_non_zero(tmp_path, capsys):
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(b"not an mcap file")
-    assert replay.main([str(bad)]) == 1
+    assert replay.main([str(bad)]) == 2          # bad input: the house's exit 2
     assert "nothing readable" in capsys.readouterr().err
-    assert replay.main([str(tmp_path / "missing.mcap")]) == 1
+    assert replay.main([str(tmp_path / "missing.mcap")]) == 2
 
 
 def _slow_log(path, rate=10, clock="lockstep"):

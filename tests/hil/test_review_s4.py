@@ -1,0 +1,79 @@
+"""Review (session 4): defects found by an adversarial pass, each pinned by a test (docs/safety.md)."""
+from __future__ import annotations
+
+import errno
+import io
+import os
+
+import pytest
+
+from hybrid_hil.drivers.config import ConfigError
+from hybrid_hil.hil.cli import main
+from hybrid_hil.hil.experiment import load_experiment
+
+
+# ------------------------------------------------------------------- --set into a list (was: "not a mapping")
+def test_set_reaches_a_trajectory_entry_by_index():
+    exp = load_experiment("fig9", ["trajectory.force.0.after=30", "trajectory.position[1].amplitude=-0.2"])
+    assert exp.trajectory.force[0].after == 30.0 and exp.trajectory.force[0].before == 10.0
+    assert exp.trajectory.position[1].amplitude == -0.2 and exp.trajectory.position[1].offset == 0.30
+
+
+def test_set_index_out_of_range_is_one_line(capsys):
+    assert main(["run", "fig9", "--no-record", "--quiet", "--set", "trajectory.force.2.after=3"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["hil: error: --set trajectory.force.2.after: trajectory.force has 2 entries (index 0..1), no 2"]
+
+
+def test_set_reaches_a_task_phase_exit_by_index():
+    from hybrid_hil.hil.fig11 import load_task
+    task = load_task("fig11", ["strategy.phases.touch.exits.0.value=2.5"])
+    touch = next(p for p in task.strategy.phases if p.name == "touch")
+    assert touch.exits[0].value == 2.5
+
+
+def test_study_scale_axis_reaches_a_list_entry(tmp_path):
+    from hybrid_hil.hil.study import load_study
+    p = tmp_path / "study.yaml"
+    p.write_text("experiment: fig9\naxes:\n  - {key: trajectory.force.0.after, scale: [0.5, 1.0]}\n")
+    study = load_study(str(p))
+    assert [list(pt.overrides) for pt in study.points] == [["trajectory.force.0.after=10.0"],
+                                                     ["trajectory.force.0.after=20.0"]]
+
+
+# ------------------------------------------- calibrate: a failed recording took the calibration with it
+class _FullDisk(io.RawIOBase):
+    """A file that takes ``room`` bytes, then says ENOSPC (a disk that fills during the session)."""
+
+    def __init__(self, room: int) -> None:
+        self.room = room
+        self.mode = "wb"
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, b) -> int:
+        if len(b) > self.room:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        self.room -= len(b)
+        return len(b)
+
+
+def test_calibrate_keeps_its_fit_when_the_recording_fails(tmp_path, monkeypatch, capsys):
+    """`hil calibrate --sim --record FULL --out OK.yaml`: the fit is good and its file writable: it is written,
+    the failed recording is said, and the exit is 4 (completed, recording incomplete; was exit 2, nothing written)."""
+    from hybrid_hil.logs import recorder as recorder_mod
+    real = recorder_mod.Recorder
+
+    class FullRecorder(real):
+        def __init__(self, path, *a, unique=False, **kw):
+            super().__init__(_FullDisk(4096), *a, **kw)
+
+    monkeypatch.setattr(recorder_mod, "Recorder", FullRecorder)
+    out = tmp_path / "wrist.yaml"
+    rc = main(["calibrate", "--sim", "--record", str(tmp_path / "cal.mcap"), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "No space left on device" in err
+    assert rc == 4 and out.is_file()
+    from hybrid_hil.drivers.calibration import load
+    load(str(out))
