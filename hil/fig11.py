@@ -117,7 +117,8 @@ class PegTask:
     hole_tilt: float = 0.0
     """``hil run``: the true hole's tilt against C-X, rad."""
     seed: Annotated[int, NON_NEGATIVE] = 0
-    """``hil run``: the wrist's noise seed."""
+    """``hil run``: the wrist's seed (its true matrices, bias and noise, as ``sim.wrist.seed`` of an experiment);
+    ``wrist.seed`` is refused (this key sets it).  The offline harness (``run_task``) takes its own noise seed."""
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -234,6 +235,12 @@ def task_from_text(text: str, source: str = "task.yaml", overrides=()) -> PegTas
     strat = data.get("strategy")
     if phases is not None and isinstance(strat, dict):     # (an override may have replaced it: build names it)
         strat["phases"] = _phases_as_list(strat, phases, source)
+    wrist = data.get("wrist")
+    if isinstance(wrist, dict):
+        # the node's wrist takes these from the task (hil/taskloop.rig_for): given here they never took effect
+        for key, owner in (("seed", "the task's top-level seed (--set seed=N)"), ("hand_mass", "sim.M3 (the hand's mass)")):
+            if key in wrist:
+                raise ConfigError(f"{source}: wrist.{key}: set by {owner}; give it there")
     ctl = data.get("controller")
     if isinstance(ctl, dict):
         # what the task sets itself (as an experiment refuses them: hil/experiment.py CONTROLLER_OWN_KEYS)

@@ -167,7 +167,7 @@ def test_hil_sweep_runs_a_task_study(tmp_path, capsys):
     (["duration_s=-1"], "duration_s: must be finite and in (0, 1e+07], got -1.0"),
     (["duration_s=1e-5"], "duration_s: 1e-05 s is shorter than one control period (1/1000 s)"),
     (["seed=-1"], "seed: must be >= 0, got -1"),
-    (["wrist.seed=-1"], "wrist.seed: must be >= 0, got -1"),
+    (["wrist.seed=-1"], "wrist.seed: set by the task's top-level seed (--set seed=N); give it there"),
     (["controller.rate_hz=500"], "controller.rate_hz: set by the task's top-level rate_hz"),
     (["controller.selection=[1, 1, 1]"], "controller.selection: set by each phase's selection"),
     (["strategy.phases.touch.controller.selection=[1, 1, 1]"], "strategy.phases.touch.controller.selection: set by"),

@@ -77,3 +77,24 @@ def test_calibrate_keeps_its_fit_when_the_recording_fails(tmp_path, monkeypatch,
     assert rc == 4 and out.is_file()
     from hybrid_hil.drivers.calibration import load
     load(str(out))
+
+
+# ------------------------------------------ fig11: wrist.seed / wrist.hand_mass were silently overridden
+@pytest.mark.parametrize("assignment, owner", [
+    ("wrist.seed=3", "wrist.seed: set by the task's top-level seed (--set seed=N)"),
+    ("wrist.hand_mass=1.0", "wrist.hand_mass: set by sim.M3 (the hand's mass)"),
+])
+def test_task_refuses_wrist_keys_the_task_sets_itself(assignment, owner):
+    """On the bus (hil/taskloop.rig_for) the node's wrist takes the task's seed and sim.M3: a task's own
+    wrist.seed / wrist.hand_mass never took effect; refused in one line as controller.selection is."""
+    from hybrid_hil.hil.fig11 import load_task
+    with pytest.raises(ConfigError) as info:
+        load_task("fig11", [assignment])
+    assert str(info.value) == f"fig11.yaml: {owner}; give it there"
+
+
+def test_task_seed_is_the_wrist_seed_on_the_bus():
+    from hybrid_hil.hil.fig11 import load_task
+    from hybrid_hil.hil.taskloop import rig_for
+    sim, _rig, _task = rig_for(load_task("fig11", ["seed=7"]))
+    assert sim.wrist.seed == 7
