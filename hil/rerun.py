@@ -63,6 +63,15 @@ def rerun(path: str) -> dict:
     n_dof = len(exp.selection)
     tick = None
     enabled = False
+    # a damaged file (chunks skipped): the commands after a gap came from frames the file lost, so the
+    # comparison stops at the first SYNC tick that does not follow the one before, or at the first cycle
+    # whose sensor frames are not all there (``stopped_at_tick``; a lockstep cycle always has them)
+    r = reader.report
+    damaged = bool(r.skipped or r.corrupt_chunks or r.undecodable or r.orphans)
+    stopped_at = None
+    sensor_ids = ({contract["SensorsFD"].frame_id} if fd else
+                  {contract[n].frame_id for n in ("JointEncoders", "GaugesA", "GaugesB")})
+    sensed = 0
     compared = identical = 0
     max_diff = 0.0
     for m in frames:
@@ -71,19 +80,29 @@ def rerun(path: str) -> dict:
         else:
             fid, _rtr, _ext, is_error, _dlc, data = m.data
         if m.topic in ("/can/rx", "/can/fd/rx"):
+            sensed += fid in sensor_ids
             port.dispatch(can.Message(arbitration_id=fid, data=data, is_extended_id=False,
                                       is_error_frame=is_error, timestamp=m.log_time / 1e9,
                                       is_fd=m.topic == "/can/fd/rx"))
             continue
         if fid == sync_id:
+            last = tick
             (tick,) = unpack_sync(data)
+            if damaged and last is not None and tick != last + 1 and tick != 0:   # (each phase of the
+                # session, fixture calibration, tare, run, starts its ticks at 0)
+                stopped_at = tick
+                break
             port.new_cycle()        # as send_sync does in the run
+            sensed = 0
             continue
         if fid != cmd_id or tick is None:
             continue
         enable, _tick_low, tau1, tau2 = unpack_cmd(data)
         if not enable:
             continue
+        if damaged and sensed < len(sensor_ids):
+            stopped_at = tick
+            break
         q = (port.encoders.q1, port.encoders.q2)
         f_h = port.wrist.planar_force()
         if not enabled:
@@ -101,7 +120,8 @@ def rerun(path: str) -> dict:
         identical += diff == 0.0
         max_diff = max(max_diff, diff)
     return {"commands_compared": compared, "identical": identical, "max_abs_difference": max_diff,
-            "clock": meta.get("clock", "unknown"), "complete_file": reader.report.complete}
+            "clock": meta.get("clock", "unknown"), "complete_file": reader.report.complete,
+            "damaged_file": damaged, "stopped_at_tick": stopped_at}
 
 
 def main(args) -> int:
@@ -110,11 +130,18 @@ def main(args) -> int:
     except (ValueError, KeyError) as exc:
         print(f"hil: error: {str(exc).splitlines()[0]}", file=sys.stderr)
         return 2
+    if result["commands_compared"] == 0:
+        why = ("the recording ends before the run's first cycle" if result["stopped_at_tick"] is None else
+               f"the recording lost frames before the run's first cycle (a gap at SYNC tick {result['stopped_at_tick']})")
+        print(f"hil: error: {args.log}: no enabled actuator command to compare ({why})", file=sys.stderr)
+        return 2
+    if result["damaged_file"]:
+        where = (f"compared up to the first gap (SYNC tick {result['stopped_at_tick']})"
+                 if result["stopped_at_tick"] is not None else "no gap in the SYNC ticks")
+        print(f"hil: warning: {args.log}: the recording is damaged (frames lost): {where}", file=sys.stderr)
     if args.json:
         print(json.dumps(result))
     else:
         print(f"rerun: {result['commands_compared']} commands compared, {result['identical']} identical, "
               f"max |difference| {result['max_abs_difference']:.6g} (N*m, N); recorded clock: {result['clock']}")
-    if result["commands_compared"] == 0:
-        return 1
     return 0 if result["identical"] == result["commands_compared"] or result["clock"] != "lockstep" else 1

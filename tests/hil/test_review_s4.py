@@ -98,3 +98,41 @@ def test_task_seed_is_the_wrist_seed_on_the_bus():
     from hybrid_hil.hil.taskloop import rig_for
     sim, _rig, _task = rig_for(load_task("fig11", ["seed=7"]))
     assert sim.wrist.seed == 7
+
+
+# ------------------------------------- replay --rerun: a cut or damaged recording (was: exit 1, nothing said)
+@pytest.fixture(scope="module")
+def fig7_log(tmp_path_factory):
+    path = tmp_path_factory.mktemp("rerun") / "fig7.mcap"
+    assert main(["run", "fig7", "--quiet", "--duration", "0.3", "--out", str(path)]) == 0
+    return path
+
+
+def test_rerun_of_a_recording_cut_before_the_run_is_one_line_exit_2(fig7_log, tmp_path, capsys):
+    data = fig7_log.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    end = data.find(b"calibration.yaml") + 20000      # past the fitted calibration's attachment, before the run
+    cut.write_bytes(data[:end])
+    capsys.readouterr()
+    rc = main(["replay", str(cut), "--rerun"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1, err
+    assert err[0].startswith(f"hil: error: {cut}: no enabled actuator command to compare"), err
+
+
+def test_rerun_of_a_damaged_recording_compares_up_to_the_gap_and_says_so(fig7_log, tmp_path, capsys):
+    """A chunk lost mid-file: the commands after the gap were computed from frames the file lost, so the
+    rerun compares the prefix before it (identical) and says why it stopped (was: '0 identical', exit 1)."""
+    data = bytearray(fig7_log.read_bytes())
+    mid = len(data) * 9 // 10                      # inside the run's cycles (the calibration comes first)
+    data[mid:mid + 5000] = bytes(5000)
+    bad = tmp_path / "damaged.mcap"
+    bad.write_bytes(bytes(data))
+    capsys.readouterr()
+    rc = main(["replay", str(bad), "--rerun", "--json"])
+    out = capsys.readouterr()
+    import json
+    res = json.loads(out.out)
+    assert rc == 0 and res["commands_compared"] > 0 and res["identical"] == res["commands_compared"]
+    assert res["complete_file"] is False and isinstance(res["stopped_at_tick"], int)
+    assert "hil: warning:" in out.err and "damaged" in out.err and "Traceback" not in out.err
