@@ -8,10 +8,12 @@ failure (a bad config, a bus that will not open, a corrupt file) ends as one
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 
 from hybrid_hil.drivers.errors import HilError, UsageError
-from hybrid_hil.hil import __version__
+from hybrid_hil.hil import PENDING_SIGNALS, __version__
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -140,6 +142,27 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # SIGINT until the command installs its own handlers (hil/loop.py): a KeyboardInterrupt, as Python's
+    # own, and remembered, in case CPython swallows it inside an import (hil/__init__.py PENDING_SIGNALS)
+    early = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, _early_interrupt) if early else None
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:
+        print("hil: interrupted", file=sys.stderr)
+        return 130
+    finally:
+        if early:
+            signal.signal(signal.SIGINT, previous)
+        PENDING_SIGNALS.clear()
+
+
+def _early_interrupt(signum, frame):  # noqa: ARG001
+    PENDING_SIGNALS.append("SIGINT received")
+    raise KeyboardInterrupt
+
+
+def _main(argv: list[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:
@@ -168,9 +191,6 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "sweep":
             from hybrid_hil.hil.sweep import main as sweep_main
             return sweep_main(args, parser.parse_args)   # each point's `hil run` is parsed by this parser
-    except KeyboardInterrupt:
-        print("hil: interrupted", file=sys.stderr)
-        return 130
     except BrokenPipeError:
         # the reader of our output went away (| head): not an error of ours
         import os

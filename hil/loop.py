@@ -605,4 +605,8 @@ def install_signal_handlers(stop: StopRequest) -> dict:
     for signum in (signal.SIGINT, signal.SIGTERM):
         previous[signum] = signal.getsignal(signum)
         signal.signal(signum, handler)
+    from hybrid_hil.hil import PENDING_SIGNALS
+    if PENDING_SIGNALS:     # a Ctrl-C before these handlers whose KeyboardInterrupt was lost (hil/cli.py)
+        stop(PENDING_SIGNALS[0])
+        PENDING_SIGNALS.clear()
     return previous

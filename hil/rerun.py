@@ -64,8 +64,9 @@ def rerun(path: str) -> dict:
     tick = None
     enabled = False
     # a damaged file (chunks skipped): the commands after a gap came from frames the file lost, so the
-    # comparison stops at the first SYNC tick that does not follow the one before, or at the first cycle
-    # whose sensor frames are not all there (``stopped_at_tick``; a lockstep cycle always has them)
+    # comparison stops at the first SYNC tick that does not follow the one before, or at the first command
+    # whose cycle's sensor frames or SYNC are not all there (``stopped_at_tick``: the last SYNC
+    # tick before the gap; a lockstep cycle has them all)
     r = reader.report
     damaged = bool(r.skipped or r.corrupt_chunks or r.undecodable or r.orphans)
     stopped_at = None
@@ -90,17 +91,17 @@ def rerun(path: str) -> dict:
             (tick,) = unpack_sync(data)
             if damaged and last is not None and tick != last + 1 and tick != 0:   # (each phase of the
                 # session, fixture calibration, tare, run, starts its ticks at 0)
-                stopped_at = tick
+                stopped_at = last
                 break
             port.new_cycle()        # as send_sync does in the run
             sensed = 0
             continue
         if fid != cmd_id or tick is None:
             continue
-        enable, _tick_low, tau1, tau2 = unpack_cmd(data)
+        enable, tick_low, tau1, tau2 = unpack_cmd(data)
         if not enable:
             continue
-        if damaged and sensed < len(sensor_ids):
+        if damaged and (sensed < len(sensor_ids) or tick_low != tick % 1024):   # (its SYNC lost: not this tick's)
             stopped_at = tick
             break
         q = (port.encoders.q1, port.encoders.q2)
@@ -132,13 +133,13 @@ def main(args) -> int:
         return 2
     if result["commands_compared"] == 0:
         why = ("the recording ends before the run's first cycle" if result["stopped_at_tick"] is None else
-               f"the recording lost frames before the run's first cycle (a gap at SYNC tick {result['stopped_at_tick']})")
+               f"the recording lost frames before the run's first cycle: a gap after SYNC tick {result['stopped_at_tick']}")
         print(f"hil: error: {args.log}: no enabled actuator command to compare ({why})", file=sys.stderr)
         return 2
     if result["damaged_file"]:
-        where = (f"compared up to the first gap (SYNC tick {result['stopped_at_tick']})"
-                 if result["stopped_at_tick"] is not None else "no gap in the SYNC ticks")
-        print(f"hil: warning: {args.log}: the recording is damaged (frames lost): {where}", file=sys.stderr)
+        where = (f"compared up to the first gap (after SYNC tick {result['stopped_at_tick']})"
+                 if result["stopped_at_tick"] is not None else "no CAN frame of the cycles lost: every command compared")
+        print(f"hil: warning: {args.log}: the recording is damaged: {where}", file=sys.stderr)
     if args.json:
         print(json.dumps(result))
     else:

@@ -123,11 +123,19 @@ def test_rerun_of_a_recording_cut_before_the_run_is_one_line_exit_2(fig7_log, tm
 def test_rerun_of_a_damaged_recording_compares_up_to_the_gap_and_says_so(fig7_log, tmp_path, capsys):
     """A chunk lost mid-file: the commands after the gap were computed from frames the file lost, so the
     rerun compares the prefix before it (identical) and says why it stopped (was: '0 identical', exit 1)."""
-    data = bytearray(fig7_log.read_bytes())
-    mid = len(data) * 9 // 10                      # inside the run's cycles (the calibration comes first)
-    data[mid:mid + 5000] = bytes(5000)
+    from hybrid_hil.logs.reader import LogReader
+    raw = fig7_log.read_bytes()
+    n_rx = sum(1 for _ in LogReader(str(fig7_log), topics=["/can/rx"]))
     bad = tmp_path / "damaged.mcap"
-    bad.write_bytes(bytes(data))
+    for pct in range(70, 96, 5):                   # inside the run's cycles (the calibration comes first),
+        data = bytearray(raw)                      # where the zeroed bytes take sensor frames with them
+        at = len(data) * pct // 100
+        data[at:at + 5000] = bytes(5000)
+        bad.write_bytes(bytes(data))
+        if sum(1 for _ in LogReader(str(bad), topics=["/can/rx"])) < n_rx:
+            break
+    else:
+        pytest.fail("no damage took a sensor frame")
     capsys.readouterr()
     rc = main(["replay", str(bad), "--rerun", "--json"])
     out = capsys.readouterr()
@@ -136,3 +144,39 @@ def test_rerun_of_a_damaged_recording_compares_up_to_the_gap_and_says_so(fig7_lo
     assert rc == 0 and res["commands_compared"] > 0 and res["identical"] == res["commands_compared"]
     assert res["complete_file"] is False and isinstance(res["stopped_at_tick"], int)
     assert "hil: warning:" in out.err and "damaged" in out.err and "Traceback" not in out.err
+
+
+# ------------------------------------------------- Ctrl-C before the command's own handlers (start of hil)
+def test_ctrl_c_while_the_parser_is_built_is_one_line_not_a_traceback(monkeypatch, capsys):
+    """SIGINT 0.15-0.3 s after `hil run` starts lands in build_parser's imports (python-can): it was outside
+    main's try, a KeyboardInterrupt traceback (exit -2).  Now 'hil: interrupted', exit 130."""
+    from hybrid_hil.hil import cli
+
+    def interrupted():
+        raise KeyboardInterrupt
+    monkeypatch.setattr(cli, "build_parser", interrupted)
+    assert cli.main(["run", "fig7"]) == 130
+    assert capsys.readouterr().err.strip() == "hil: interrupted"
+
+
+def test_ctrl_c_whose_keyboardinterrupt_was_swallowed_still_stops_the_run(monkeypatch, capsys):
+    """CPython can swallow a KeyboardInterrupt raised inside an import's lock callback ('Exception ignored
+    in: <function _get_module_lock.<locals>.cb>'): seen here as SIGINT at 0.25 s, then the run drove the
+    rig to completion, exit 0.  The early handler remembers the signal; the run's start-up honours it."""
+    import signal as signal_mod
+    import time
+    from hybrid_hil.hil import cli
+    real = cli.build_parser
+
+    def swallowing():
+        try:
+            os.kill(os.getpid(), signal_mod.SIGINT)
+            time.sleep(0.05)
+        except KeyboardInterrupt:
+            pass                 # what the import machinery's callback did
+        return real()
+    monkeypatch.setattr(cli, "build_parser", swallowing)
+    rc = cli.main(["run", "fig7", "--duration", "0.5", "--no-record", "--quiet"])
+    out = capsys.readouterr()
+    assert rc == 3 and "SIGINT received" in out.out + out.err, (rc, out.err)
+    assert signal_mod.getsignal(signal_mod.SIGINT) is signal_mod.default_int_handler   # put back
