@@ -127,6 +127,9 @@ class Experiment:
             if key in self.controller:
                 raise ValueError(f"controller.{key}: set by the experiment's top-level {key}; give it there")
         fd = bool(self.bus.fd)
+        if fd and self.device == "cia402":     # (its cycle and budget below are classic CAN: FD would be ignored)
+            raise ValueError("bus.fd: the CiA 402 profile's cycle is classic CAN PDOs (drivers/cia402.py); "
+                             "the CAN FD cycle is the hybrid_hil device's")
         if self.device == "cia402":
             top = cia402_max_rate_hz(self.cia402, 1_000_000, BUS_LOAD_LIMIT)
             framing = "with CiA 402 framing "

@@ -79,6 +79,20 @@ def load_sim_config(config: str | None = None, overrides=(), clock: str | None =
     return dataclasses.replace(sim, node=node), text, source
 
 
+def _cia402_section(config: str | None, overrides):
+    """The ``cia402:`` section (node IDs, heartbeats) of the --config experiment, as ``hil run`` reads it;
+    the defaults for no config or a bare sim file (was: always the defaults, the file's section ignored)."""
+    from hybrid_hil.drivers.cia402 import Cia402Config
+    from hybrid_hil.hil.experiment import Experiment, experiment_from_text, experiment_text
+    if not config:
+        return Cia402Config()
+    text, source = experiment_text(config)
+    data = parse_yaml(text, source)
+    if not any(f.name in data for f in dataclasses.fields(Experiment)):   # (load_sim_config's rule)
+        return Cia402Config()
+    return experiment_from_text(text, source, list(overrides)).cia402
+
+
 def _where(kwargs: dict) -> str:
     return " ".join(f"{k}={v}" for k, v in kwargs.items())
 
@@ -98,6 +112,10 @@ def main(args) -> int:
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise UsageError(f"--duration: must be a positive number of seconds, got {args.duration:g}")
     sim, text, source = load_sim_config(args.config, args.set, args.clock, args.rate)
+    cia402 = _cia402_section(args.config, args.set) if getattr(args, "device", None) == "cia402" else None
+    if cia402 is not None and bus_kwargs.get("fd"):
+        raise UsageError("--device cia402: the CiA 402 profile's cycle is classic CAN PDOs (drivers/cia402.py); "
+                         "--fd is the hybrid_hil device's cycle")
     quiet = args.quiet
     say = (lambda m: None) if quiet else (lambda m: print(m, file=sys.stderr, flush=True))  # noqa: E731
 
@@ -138,9 +156,8 @@ def main(args) -> int:
         tap = frame_tap(recorder, stamp) if recorder is not None else None
         try:
             if getattr(args, "device", None) == "cia402":
-                from hybrid_hil.drivers.cia402 import Cia402Config
                 from hybrid_hil.sim_node.cia402 import Cia402SimRig
-                node = Cia402SimRig(bus, sim, Cia402Config(), truth=truth, tap=tap)
+                node = Cia402SimRig(bus, sim, cia402, truth=truth, tap=tap)
             else:
                 node = SimNode(bus, sim, truth=truth, tap=tap, fd=bool(bus_kwargs.get("fd")))
         except ValueError as exc:   # a config the models refuse (e.g. no start pose on that surface)

@@ -180,3 +180,34 @@ def test_ctrl_c_whose_keyboardinterrupt_was_swallowed_still_stops_the_run(monkey
     out = capsys.readouterr()
     assert rc == 3 and "SIGINT received" in out.out + out.err, (rc, out.err)
     assert signal_mod.getsignal(signal_mod.SIGINT) is signal_mod.default_int_handler   # put back
+
+
+# --------------------------------------- --device cia402 --fd: the FD flag was silently ignored (classic PDOs)
+def test_cia402_on_can_fd_is_refused_in_one_line(capsys):
+    rc = main(["run", "fig7", "--device", "cia402", "--fd", "--no-record", "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1, err
+    assert err[0].startswith("hil: error: fig7.yaml: bus.fd: the CiA 402 profile"), err
+
+
+# ------------------------- hil sim --device cia402: the --config experiment's cia402 section was ignored
+def test_sim_cia402_takes_the_experiments_cia402_section(tmp_path, monkeypatch, capsys):
+    from hybrid_hil.sim_node import cia402 as sim_cia402
+    seen = {}
+
+    class Probe:
+        def __init__(self, bus, sim, config, **kw):
+            seen["config"] = config
+            raise ValueError("probe: stop here")
+    monkeypatch.setattr(sim_cia402, "Cia402SimRig", Probe)
+    exp = tmp_path / "exp.yaml"
+    exp.write_text("rate_hz: 500\ndevice: cia402\ncia402: {wrist_node_id: 5, heartbeat_ms: 20}\n")
+    rc = main(["sim", "-i", "virtual", "-c", "review-s4", "--device", "cia402", "--config", str(exp), "--quiet"])
+    assert rc == 2 and "probe: stop here" in capsys.readouterr().err
+    assert seen["config"].wrist_node_id == 5 and seen["config"].heartbeat_ms == 20
+
+
+def test_sim_cia402_on_can_fd_is_refused(capsys):
+    rc = main(["sim", "-i", "virtual", "-c", "review-s4", "--device", "cia402", "--fd", "--quiet", "--duration", "0.2"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and err[0].startswith("hil: error: --device cia402: "), err
