@@ -51,6 +51,17 @@ from hybrid_hil.hil.experiment import experiment_from_text, experiment_text
 STUDIES_PACKAGE = "hybrid_hil.hil"
 STUDIES_DIR = "studies"
 RECORD_MODES = ("none", "failures", "all")
+MAX_POINTS = 100_000
+"""The most points a study may have (and values an axis may have): each is a run; more is a mistake
+(``num: 100000000`` hung ``--dry-run`` for ever, its memory growing)."""
+TOO_MANY = f"more than the {MAX_POINTS} points a study may have (split it)"
+
+
+def _check_count(n: int, what: str) -> None:
+    if n > MAX_POINTS:
+        raise StudyError(f"{what}: {TOO_MANY}")
+
+
 RESERVED = ("point", "status", "reason", "within_bounds", "violations", "wall_s", "cycles", "speed_x_realtime",
             "metric_error", "recording", "overrides", "worker_lost")
 _STUDY_KEYS = ("description", "experiment", "preset", "set", "record", "bounds", "combine", "axes", "points")
@@ -176,6 +187,7 @@ def _range_values(spec: Any, where: str) -> tuple[list[Any], bool]:
         num = spec["num"]
         if isinstance(num, bool) or not isinstance(num, int) or num < 1:
             raise StudyError(f"{where}.range.num: expected an integer >= 1, got {num!r}")
+        _check_count(num, f"{where}.range.num: {num} values")
         if spacing == "log":
             if start <= 0 or stop <= 0:
                 raise StudyError(f"{where}.range: a log range needs start and stop > 0, got {start:g}, {stop:g}")
@@ -192,6 +204,7 @@ def _range_values(spec: Any, where: str) -> tuple[list[Any], bool]:
     if step == 0 or (stop - start) / step < 0:
         raise StudyError(f"{where}.range.step: {step:g} does not lead from {start:g} to {stop:g}")
     n = int(math.floor((stop - start) / step + 1e-9)) + 1
+    _check_count(n, f"{where}.range.step: {step:g} from {start:g} to {stop:g} gives {n} values")
     vals = [start + i * step for i in range(n)]
     ints = all(isinstance(x, int) and not isinstance(x, bool) for x in (spec["start"], spec["stop"], spec["step"]))
     return ([int(round(v)) for v in vals] if ints else [float(v) for v in vals]), False
@@ -210,6 +223,7 @@ def _random_values(spec: Any, where: str) -> tuple[list[Any], bool]:
     n, seed = spec["n"], spec["seed"]
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise StudyError(f"{where}.random.n: expected an integer >= 1, got {n!r}")
+    _check_count(n, f"{where}.random.n: {n} values")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise StudyError(f"{where}.random.seed: expected an integer >= 0, got {seed!r}")
     if not low <= high:
@@ -377,7 +391,8 @@ def load_study(name_or_path: str, extra_sets: list[str] | tuple[str, ...] = (), 
     except StudyError:
         raise
     except ConfigError as exc:
-        raise StudyError(f"{source}: {str(exc).splitlines()[0]}") from None
+        line = str(exc).splitlines()[0]
+        raise StudyError(line if line.startswith(f"{source}: ") else f"{source}: {line}") from None   # (named once)
 
 
 def _build_study(text: str, source: str, folder: Path | None, extra_sets: list[str], experiment: str | None,
@@ -481,7 +496,9 @@ def _build_study(text: str, source: str, folder: Path | None, extra_sets: list[s
                                  f"{', '.join(f'{a.name}: {len(a.values)}' for a in axes)}")
             combos = [tuple([j] * len(axes)) for j in range(n.pop())]
         else:
-            combos = list(itertools.product(*[range(len(a.values)) for a in axes]))
+            sizes = [len(a.values) for a in axes]
+            _check_count(math.prod(sizes), f"{source}: axes: {math.prod(sizes)} points ({' x '.join(map(str, sizes))})")
+            combos = list(itertools.product(*[range(n) for n in sizes]))
         for combo in combos:
             point_values.append({a.name: a.values[j] for a, j in zip(axes, combo)})
             point_sets.append([s for a_i, j in enumerate(combo) for s in assignments[a_i][j]])

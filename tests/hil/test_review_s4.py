@@ -211,3 +211,33 @@ def test_sim_cia402_on_can_fd_is_refused(capsys):
     rc = main(["sim", "-i", "virtual", "-c", "review-s4", "--device", "cia402", "--fd", "--quiet", "--duration", "0.2"])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and err[0].startswith("hil: error: --device cia402: "), err
+
+
+# ------------------------------------------------ hil sweep: a study of 1e8 points hung (memory, time)
+@pytest.mark.parametrize("axes, message", [
+    ("  - {key: rate_hz, range: {start: 10, stop: 1000, num: 100000000}}\n",
+     "axes[0].range.num: 100000000 values: more than the 100000 points a study may have"),
+    ("  - {key: rate_hz, range: {start: 10, stop: 1000, step: 1.0e-9}}\n",
+     "axes[0].range.step: 1e-09 from 10 to 1000 gives 990000000000 values: more than the 100000 points a study may have"),
+    ("  - {key: sim.wrist.seed, random: {low: 0, high: 9, n: 1000000000, seed: 1, integer: true}}\n",
+     "axes[0].random.n: 1000000000 values: more than the 100000 points a study may have"),
+    ("  - {key: rate_hz, range: {start: 100, stop: 1000, num: 1000}}\n"
+     "  - {key: sim.plant.Kr, range: {start: 3.0e5, stop: 3.0e6, num: 1000}}\n",
+     "axes: 1000000 points (1000 x 1000): more than the 100000 points a study may have"),
+])
+def test_a_study_too_large_is_refused_at_once(tmp_path, axes, message):
+    from hybrid_hil.hil.study import StudyError, load_study
+    p = tmp_path / "big.yaml"
+    p.write_text("experiment: fig7\naxes:\n" + axes)
+    with pytest.raises(StudyError) as info:
+        load_study(str(p))
+    assert str(info.value) == f"big.yaml: {message} (split it)"
+
+
+def test_a_study_that_is_not_a_mapping_names_its_file_once(tmp_path):
+    from hybrid_hil.hil.study import StudyError, load_study
+    p = tmp_path / "list.yaml"
+    p.write_text("- a\n- b\n")
+    with pytest.raises(StudyError) as info:
+        load_study(str(p))
+    assert str(info.value) == "list.yaml: expected a mapping at the top level, got list ['a', 'b']"
