@@ -609,6 +609,10 @@ def _truth_time(rep: Replay, truth: dict[str, np.ndarray]) -> np.ndarray:
 
 # -- the bus --------------------------------------------------------------------
 
+MIN_SPEED = 1e-3
+"""The slowest replay onto a bus (``--speed``): 1 s of the recording in 1000 s."""
+
+
 def replay_to_bus(path: str | os.PathLike, bus: Any, direction: str = "rx", speed: float = 1.0,
                   should_stop: Callable[[], bool] | None = None, sleep: Callable[[float], None] = time.sleep,
                   clock: Callable[[], float] = time.perf_counter) -> int:
@@ -617,8 +621,9 @@ def replay_to_bus(path: str | os.PathLike, bus: Any, direction: str = "rx", spee
     ``direction``: "rx" the frames the recorder received, "tx" those it sent,
     "both".  CAN FD frames are sent as CAN FD frames."""
     from hybrid_hil.logs.canio import FD_FRAME_TYPE, FRAME_TYPES, to_message
-    if not speed > 0:
-        raise ReplayError(f"speed: {speed} must be > 0")
+    if not (MIN_SPEED <= speed < math.inf):   # (1e-300: sleep() overflowed; inf: no pacing at all)
+        raise ReplayError(f"speed: must be finite and >= {MIN_SPEED:g} (1 s of the recording in at most "
+                          f"{1 / MIN_SPEED:g} s), got {speed:g}")
     if direction not in ("rx", "tx", "both"):
         raise ReplayError(f"direction: {direction!r} is not one of rx, tx, both")
     n = 0

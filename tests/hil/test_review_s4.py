@@ -241,3 +241,22 @@ def test_a_study_that_is_not_a_mapping_names_its_file_once(tmp_path):
     with pytest.raises(StudyError) as info:
         load_study(str(p))
     assert str(info.value) == "list.yaml: expected a mapping at the top level, got list ['a', 'b']"
+
+
+# ------------------------ fig11: a hand mass the 3-joint integrator cannot carry ran, then the node failed
+@pytest.mark.xfail(strict=True, reason="sim_node/plant3.py (node helper's): Arm3PlantParams has no stiffest-mode "
+                   "check like PlantParams' MAX_OMEGA_H; sim.M3=1e-12 runs and the node's plant goes non-finite "
+                   "(safe stop 'device fault: internal', exit 3) instead of a one-line refusal at load")
+def test_task_hand_mass_the_integrator_cannot_carry_is_refused_at_load():
+    from hybrid_hil.hil.fig11 import load_task
+    with pytest.raises(ConfigError, match=r"^fig11\.yaml: sim\.(M3|step_hz): "):
+        load_task("fig11", ["sim.M3=1e-12"])
+
+
+# ------------------------------- hil replay --bus --speed 1e-300: an OverflowError traceback from sleep()
+@pytest.mark.parametrize("speed", ["1e-300", "1e-9", "inf"])
+def test_replay_speed_out_of_range_is_one_line(fig7_log, capsys, speed):
+    rc = main(["replay", str(fig7_log), "--bus", "-i", "virtual", "-c", "review-s4", "--speed", speed])
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert rc == 2 and "Traceback" not in "\n".join(err), err
+    assert err[-1].startswith("hil: error: speed: must be finite and >= 0.001"), err
