@@ -23,6 +23,7 @@ Pure: no I/O except ``save`` / ``load`` of the calibration YAML file.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 from datetime import date as _date, datetime, timezone
 from pathlib import Path
@@ -544,8 +545,23 @@ def dumps(cal: Calibration) -> str:
 
 
 def save(cal: Calibration, path) -> None:
-    """Write ``cal`` to a YAML file that load() reads back exactly."""
-    Path(path).write_text(dumps(cal), encoding="utf-8")
+    """Write ``cal`` to a YAML file that load() reads back exactly: all or nothing (written beside it,
+    then renamed over it), so a write that fails (a full disk) leaves the previous file whole."""
+    path = Path(path)
+    data = dumps(cal).encode("utf-8")
+    if path.exists() and not path.is_file():     # a device or a pipe (/dev/stdout): written in place
+        path.write_bytes(data)
+        return
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise OSError(exc.errno, exc.strerror, str(path)) from None   # (names the file: ENOSPC has none)
 
 
 class _Reader:

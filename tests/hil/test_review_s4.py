@@ -260,3 +260,22 @@ def test_replay_speed_out_of_range_is_one_line(fig7_log, capsys, speed):
     err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
     assert rc == 2 and "Traceback" not in "\n".join(err), err
     assert err[-1].startswith("hil: error: speed: must be finite and >= 0.001"), err
+
+
+# ------------------- a calibration written over a disk that fills: the previous file was left empty (0 bytes)
+def test_a_failed_calibration_write_leaves_the_previous_file_whole(tmp_path, monkeypatch):
+    """`hil calibrate --tare --calibration wrist.yaml --out wrist.yaml` on a full disk truncated wrist.yaml to
+    0 bytes, then failed: the rig's only calibration gone.  Now the write is all or nothing, and names the file."""
+    from hybrid_hil.drivers import calibration as cal_mod
+    path = tmp_path / "wrist.yaml"
+    cal = cal_mod.nominal_calibration()
+    cal_mod.save(cal, path)
+    before = path.read_bytes()
+
+    def full(fd):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    monkeypatch.setattr(cal_mod.os, "fsync", full)
+    with pytest.raises(OSError) as info:
+        cal_mod.save(cal, path)
+    assert str(path) in str(info.value) and "No space left on device" in str(info.value)
+    assert path.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["wrist.yaml"]
