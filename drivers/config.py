@@ -483,11 +483,20 @@ def parse_yaml(text: str, source: str, error: type[Exception] = ConfigError) -> 
     return data
 
 
+MAX_FILE_BYTES = 16 * 2**20
+"""The largest config file read (a shipped one is a few kB): an endless device (/dev/zero) or a wrong
+file is refused after this much, not read for ever."""
+
+
 def read_text(path: str | Path, error: type[Exception] = ConfigError, name: str | None = None) -> str:
     """A config file's text (UTF-8): ``error`` "<file>: cannot read: <why>" otherwise."""
     where = name or str(path)
     try:
-        return Path(path).read_text(encoding="utf-8")
+        with open(path, "rb") as f:
+            raw = f.read(MAX_FILE_BYTES + 1)
+        if len(raw) > MAX_FILE_BYTES:
+            raise error(f"{where}: more than {MAX_FILE_BYTES // 2**20} MiB: not a config file")
+        return raw.decode("utf-8").replace("\r\n", "\n").replace("\r", "\n")   # (as read_text's newlines)
     except UnicodeDecodeError as exc:
         raise error(f"{where}: not UTF-8 text (byte {exc.start}: {exc.reason})") from None
     except OSError as exc:

@@ -52,3 +52,24 @@ def test_key_path_forms():
 def test_empty_list_has_nothing_to_index():
     with pytest.raises(ConfigError, match=r"^--set a.0: a is an empty list: no entry to set$"):
         apply_override({"a": []}, "a.0=1")
+
+
+def test_a_config_path_that_never_ends_is_refused_not_read_for_ever():
+    """`hil run --calibration /dev/zero` read for ever, its memory growing (any endless device or pipe)."""
+    import os
+    from hybrid_hil.drivers.config import MAX_FILE_BYTES, read_text
+    if not os.path.exists("/dev/zero"):
+        pytest.skip("no /dev/zero")
+    with pytest.raises(ConfigError) as info:
+        read_text("/dev/zero", name="zero.yaml")
+    assert str(info.value) == f"zero.yaml: more than {MAX_FILE_BYTES // 2**20} MiB: not a config file"
+
+
+def test_read_text_of_a_small_file_is_unchanged(tmp_path):
+    from hybrid_hil.drivers.config import read_text
+    p = tmp_path / "a.yaml"
+    p.write_text("a: ü\n", encoding="utf-8")
+    assert read_text(p) == "a: ü\n"
+    p.write_bytes(b"a: \xff\n")
+    with pytest.raises(ConfigError, match=r"not UTF-8 text \(byte 3: invalid start byte\)"):
+        read_text(p)
