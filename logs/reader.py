@@ -23,6 +23,7 @@ import zlib
 from dataclasses import dataclass, field
 from typing import Any, BinaryIO, Iterable, Iterator, NamedTuple
 
+import numpy as np
 import zstandard
 
 from hybrid_hil.logs import mcap_format as fmt
@@ -226,6 +227,7 @@ class LogReader:
         self._event_drops = 0
         self._event_cids: set[int] = set()
         self._collecting: dict[str, list] | None = None
+        self._columns: Any = None
         self._slots: dict[int, Any] = {}
         self.group_types: dict[str, tuple[str, str]] = {}
 
@@ -263,6 +265,54 @@ class LogReader:
             if rep.last_time is None or hi > rep.last_time:
                 rep.last_time = hi
         return groups
+
+    def collect_columns(self) -> dict[str, Any]:
+        """``collect`` as columns (logs/columns.py): ``{key: KeyColumns}`` in the same order, with the same
+        messages, times and payloads (``KeyColumns.rows()`` is ``collect``'s list), the same report; no
+        Python object per message.  ``group_types`` as ``collect``'s."""
+        from hybrid_hil.logs.columns import ColumnCollector
+        col = self._columns = ColumnCollector(self)
+        try:
+            for _ in self._scan(skip_chunks=False):   # messages outside chunks go to the collector too
+                pass
+            cols, self.group_types = col.finish()
+        finally:
+            self._columns = None
+        rep = self.report
+        for c in cols.values():
+            lo, hi = int(c.t.min()), int(c.t.max())
+            if rep.first_time is None or lo < rep.first_time:
+                rep.first_time = lo
+            if rep.last_time is None or hi > rep.last_time:
+                rep.last_time = hi
+        return cols
+
+    def _columns_chunk(self, records: bytes) -> None:
+        """``_inner`` for ``collect_columns``: the records walked (logs/columns.walk), the message offsets
+        handed to the collector, the other records handled in file order."""
+        from hybrid_hil.logs.columns import KERNEL_AFTER, WALK_ERRORS, walk
+        col = self._columns
+        base = col.add_chunk(records)
+        offs, ops, err = walk(records, kernel=col.walked > KERNEL_AFTER)
+        col.walked += offs.size
+        try:
+            other = np.flatnonzero(ops != 5)
+            start = 0
+            for i in other.tolist():   # a channel may change what the messages so far are: sort them out first
+                if i > start:
+                    col.offs.append(offs[start:i] + base)
+                col.flush()
+                base = col.add_chunk(records)
+                p = int(offs[i])
+                self._chunk_record(int(ops[i]), records, p, p + 9 + _U64.unpack_from(records, p + 1)[0],
+                                   self.report)
+                start = i + 1
+            if offs.size > start:
+                col.offs.append(offs[start:] + base)
+            if err:
+                raise FormatError(WALK_ERRORS[err])
+        finally:
+            col.maybe_flush()
 
     def _slot(self, cid: int) -> Any:
         """(list, decoder, is_event) of a channel for ``collect``; None: not wanted; False: no channel."""
@@ -577,7 +627,9 @@ class LogReader:
                             records = self._chunk_records(body)
                         finally:
                             body.release()
-                        if self._collecting is not None and not count_only:
+                        if self._columns is not None:
+                            self._columns_chunk(records)
+                        elif self._collecting is not None and not count_only:
                             self._collect_chunk(records)
                         else:
                             yield from self._inner(records, count_only)
@@ -586,15 +638,20 @@ class LogReader:
                         raise FormatError("message record shorter than its header")
                     if count_only:
                         rep.messages += 1
+                    elif self._columns is not None:     # as a chunk of one record
+                        self._columns_chunk(bytes(buf[pos:end]))
                     elif not skip_chunks:
                         _, _, cid, seq, t, pub = _MSG.unpack_from(buf, pos)
                         m = self._message(cid, seq, t, pub, bytes(buf[pos + _DATA:end]))
                         if m is not None:
                             yield m
-                elif op == _OP_SCHEMA:
-                    self._on_schema(body)
-                elif op == _OP_CHANNEL:
-                    self._on_channel(body)
+                elif op == _OP_SCHEMA or op == _OP_CHANNEL:
+                    if self._columns is not None:   # the messages so far, with the channels they had
+                        self._columns.flush()
+                    if op == _OP_SCHEMA:
+                        self._on_schema(body)
+                    else:
+                        self._on_channel(body)
                 elif op == _OP_METADATA:
                     self._on_metadata(body)
                 elif op == _OP_ATTACHMENT:

@@ -35,12 +35,14 @@ import os
 import sys
 import time
 from dataclasses import dataclass, field
+from collections.abc import Mapping
 from typing import Any, Callable, Iterable
 
 import numpy as np
 
 from hybrid_hil.drivers.errors import HilError
 from hybrid_hil.logs import metrics, peg_replay, ros2
+from hybrid_hil.logs.columns import KeyColumns
 from hybrid_hil.logs.reader import LogReader, ReadReport
 from hybrid_hil.logs.topics import FIELDS, METADATA_NAME, TOPICS
 
@@ -81,8 +83,9 @@ class Replay:
     report: ReadReport
     metadata: dict[str, dict[str, str]]
     attachments: dict[str, bytes]
-    messages: dict[str, list[tuple[int, Any]]]
-    """key (or foreign topic name) -> [(log_time_ns, payload), ...] in file order."""
+    messages: Mapping[str, list[tuple[int, Any]]]
+    """key (or foreign topic name) -> [(log_time_ns, payload), ...] in file order (``Messages``: built on
+    first use from ``columns``)."""
     types: dict[str, str]
     topics: dict[str, str]
     t0_ns: int = 0
@@ -91,27 +94,59 @@ class Replay:
     experiment_error: str | None = None
     arrays: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
     hooks: ReplayHooks = field(default_factory=ReplayHooks)
+    columns: dict[str, KeyColumns] = field(default_factory=dict)
+    """key -> its messages as columns (logs/columns.py); empty when ``messages`` was given as lists."""
 
     @property
     def run(self) -> dict[str, str]:
         return self.metadata.get(METADATA_NAME, {})
 
+    def t_ns(self, key: str) -> np.ndarray:
+        """``key``'s log times, ns (int64)."""
+        c = self.columns.get(key)
+        if c is not None:
+            return c.t.astype(np.int64)
+        return np.array([m[0] for m in self.messages.get(key, ())], dtype=np.int64)
+
     def t(self, key: str) -> np.ndarray:
         """Seconds from the first message of the file, for ``key``'s messages."""
+        c = self.columns.get(key)
+        if c is not None:
+            return (c.t.astype(np.int64) - np.int64(self.t0_ns)) / 1e9
         return np.array([m[0] - self.t0_ns for m in self.messages.get(key, ())], dtype=np.int64) / 1e9
 
 
 def load(path: str | os.PathLike, topics: Iterable[str] | None = None, hooks: ReplayHooks | None = None) -> Replay:
     r = LogReader(path, topics=topics)
-    msgs = r.collect()
+    cols = r.collect_columns()
     types = {k: ty for k, (ty, _) in r.group_types.items()}
     names = {k: topic for k, (_, topic) in r.group_types.items()}
-    rep = Replay(os.fspath(path), r.report, r.metadata, r.attachments, msgs, types, names,
-                 t0_ns=r.report.first_time or 0)
+    rep = Replay(os.fspath(path), r.report, r.metadata, r.attachments, Messages(cols), types, names,
+                 t0_ns=r.report.first_time or 0, columns=cols)
     rep.hooks = hooks or ReplayHooks()
     rep.experiment, rep.experiment_error = _experiment(rep)
     rep.arrays = _arrays(rep)
     return rep
+
+
+class Messages(Mapping):
+    """``Replay.messages`` over the columns: a key's ``[(log_time_ns, payload), ...]`` is built the first
+    time it is asked for (logs/columns.KeyColumns.rows: ``LogReader.collect``'s list), never for the summary."""
+
+    def __init__(self, columns: dict[str, KeyColumns]) -> None:
+        self._cols = columns
+
+    def __getitem__(self, key: str) -> list[tuple[int, Any]]:
+        return self._cols[key].rows()
+
+    def __contains__(self, key: object) -> bool:
+        return key in self._cols
+
+    def __iter__(self):
+        return iter(self._cols)
+
+    def __len__(self) -> int:
+        return len(self._cols)
 
 
 def _experiment(rep: Replay) -> tuple[Any, str | None]:
@@ -144,9 +179,87 @@ def _stack(rows: list, n: int | None = None) -> np.ndarray:
     return out
 
 
+_CONTROLLER = ("S", "x_d", "f_d", "x", "f", "x_e", "f_e", "tau_p", "tau_f", "tau")
+_TIMING = ("tick", "period_ns", "lateness_ns", "compute_ns", "sync_to_cmd_ns", "missed_frames", "late_frames")
+
+
 def _arrays(rep: Replay) -> dict[str, dict[str, np.ndarray]]:
+    """Per-topic arrays for the summary and plots: from the columns where a key's messages are all of one
+    layout (no tuple per message), else from the decoded tuples; the same arrays either way."""
     out: dict[str, dict[str, np.ndarray]] = {}
-    m = rep.messages
+    slow = set()
+    for key in ("controller", "timing", "wrench", "gauges", "joint_states", "joint_commands", "sim_truth"):
+        if key not in rep.messages:
+            continue
+        d = _arrays_of_columns(rep, key)
+        if d is None:
+            slow.add(key)
+        else:
+            out[key] = d
+    if slow:
+        out.update(_arrays_from_rows(rep, slow))
+    return {k: out[k] for k in ("controller", "timing", "wrench", "gauges", "joint_states", "joint_commands",
+                                "sim_truth") if k in out}
+
+
+def _mat(c: KeyColumns, j: int | None, width: int | None = None, dtype: Any = float) -> np.ndarray | None:
+    """The payload's sequence item ``j`` as ``_stack`` makes it (None: not a sequence of values)."""
+    tree = c.shape.tree if j is None else c.shape.tree[j] if type(c.shape.tree) is tuple and j < len(c.shape.tree) \
+        else None
+    if type(tree) is not tuple and tree != ("c", ()):
+        return None
+    a = c.element(j, dtype)
+    if a is None or a.ndim != 2 or (width is not None and a.shape[1] != width):
+        return None
+    return a
+
+
+def _arrays_of_columns(rep: Replay, key: str) -> dict[str, np.ndarray] | None:
+    """``_arrays_from_rows`` for one key, straight from its columns; None where they cannot serve."""
+    c = rep.columns.get(key)
+    if c is None or not c.uniform or c.shape.tree is None:
+        return None
+    if key == "controller":
+        tick = c.element(0, np.int64) if isinstance(c.shape.tree[0], int) else None
+        cols = [_mat(c, j) for j in range(1, len(_CONTROLLER) + 1)]
+        if tick is None or any(a is None for a in cols) or len(c.shape.tree) != len(_CONTROLLER) + 1:
+            return None
+        d = {"t": rep.t(key), "tick": tick, **dict(zip(_CONTROLLER, cols))}
+        exp = rep.experiment
+        if exp is not None:
+            settle_ticks = round(exp.settle_s * exp.rate_hz)
+            d["t_exp"] = (d["tick"] - settle_ticks) / exp.rate_hz
+        return d
+    if key == "timing":
+        a = _mat(c, None, 7, np.int64)
+        return None if a is None else {"t": rep.t(key), **{k: a[:, i] for i, k in enumerate(_TIMING)}}
+    if key == "wrench":
+        a = _mat(c, None, 6)
+        return None if a is None else {"t": rep.t(key), "w": a}
+    if key == "gauges":
+        a = _mat(c, None)
+        return None if a is None else {"t": rep.t(key), "counts": a}
+    if key in ("joint_states", "joint_commands"):
+        cols = [_mat(c, j) for j in (1, 2, 3)]
+        if any(a is None for a in cols) or len(c.shape.tree) != 4:
+            return None
+        return {"t": rep.t(key), "names": np.array(c.row(-1)[0]), "position": cols[0], "velocity": cols[1],
+                "effort": cols[2]}
+    if key == "sim_truth":
+        tree = c.shape.tree
+        cols = [_mat(c, 0, 6), _mat(c, 1), _mat(c, 2), _mat(c, 3)]
+        if any(a is None for a in cols) or len(tree) != 6 or not isinstance(tree[4], int) \
+                or not isinstance(tree[5], int):
+            return None
+        return {"t": rep.t(key), "t_ns": rep.t_ns(key), "w": cols[0], "position": cols[1], "velocity": cols[2],
+                "effort": cols[3], "surface": c.element(4, float), "contact": c.element(5, bool)}
+    return None
+
+
+def _arrays_from_rows(rep: Replay, keys: set[str]) -> dict[str, dict[str, np.ndarray]]:
+    """``_arrays`` from the decoded tuples (keys whose messages are not all of one layout)."""
+    out: dict[str, dict[str, np.ndarray]] = {}
+    m = {k: rep.messages[k] for k in keys}
     if "controller" in m:
         rows = [p for _, p in m["controller"]]
         d = {"t": rep.t("controller"), "tick": np.array([p[0] for p in rows], dtype=np.int64)}
@@ -193,7 +306,11 @@ def _pcts(values: np.ndarray, scale: float = 1.0) -> dict[str, float]:
 
 
 def e2e_from_frames(rep: Replay) -> dict[str, dict[str, dict[str, int]]]:
-    """Re-classify every recorded frame of the bus contract with an E2E receiver, per direction."""
+    """Re-classify every recorded frame of the bus contract with an E2E receiver, per direction.
+
+    Per CAN id at once (``_classify_all``): the CRC over the frames' byte columns and the counter steps;
+    a stream that is not simply every frame in sequence goes through ``E2EReceiver.classify`` frame by
+    frame.  The same counts as classifying each frame in file order (classic frames, then CAN FD)."""
     try:
         from hybrid_hil.drivers.contract import load_contract
         from hybrid_hil.drivers.e2e import E2EReceiver
@@ -202,29 +319,82 @@ def e2e_from_frames(rep: Replay) -> dict[str, dict[str, dict[str, int]]]:
     contract = load_contract()
     out: dict[str, dict[str, dict[str, int]]] = {}
     for direction in ("rx", "tx"):   # classic frames, and CAN FD frames (the contract's FD cycle, --fd)
+        streams = [f for f in (_frame_arrays(rep, f"can_{direction}"), _frame_arrays(rep, f"canfd_{direction}"))
+                   if f is not None]
+        if not streams:
+            continue
+        width = max(f[4].shape[1] for f in streams)
+        ids = np.concatenate([f[0] for f in streams])
+        skip = np.concatenate([f[1] | f[2] | f[3] for f in streams])
+        data = np.concatenate([np.pad(f[4], ((0, 0), (0, width - f[4].shape[1]))) for f in streams])
+        lens = np.concatenate([f[5] for f in streams])
+        keep = np.flatnonzero(~skip)
+        ids, data, lens = ids[keep], data[keep], lens[keep]
         receivers: dict[int, Any] = {}
         unknown = 0
-        frames = [(cid, rtr, ext, err, data) for _, (cid, rtr, ext, err, _dlc, data)
-                  in rep.messages.get(f"can_{direction}", ())]
-        frames += [(cid, False, ext, err, data) for _, (cid, ext, err, _brs, _esi, data)
-                   in rep.messages.get(f"canfd_{direction}", ())]
-        for cid, rtr, ext, err, data in frames:
-            if rtr or err or ext:
-                continue
+        for cid in np.unique(ids).tolist():
+            sel = np.flatnonzero(ids == cid)
             codec = contract.by_id.get(cid)
             if codec is None:
-                unknown += 1
+                unknown += int(sel.size)
                 continue
-            rx = receivers.get(cid)
-            if rx is None:
-                rx = receivers[cid] = E2EReceiver(codec)
-            rx.classify(data)
+            rx = receivers[cid] = E2EReceiver(codec)
+            _classify_all(rx, codec, data[sel], lens[sel])
         if receivers or unknown:
             d = {contract.by_id[cid].name: r.as_dict() for cid, r in sorted(receivers.items())}
             if unknown:
                 d["unknown_ids"] = {"frames": unknown}
             out[direction] = d
     return out
+
+
+def _frame_arrays(rep: Replay, key: str) -> tuple[np.ndarray, ...] | None:
+    """(id, is_rtr, is_extended, is_error, data (n, w) uint8, data length) of a frame topic, or None."""
+    if key not in rep.messages:
+        return None
+    c = rep.columns.get(key)
+    f = c.frames() if c is not None and c.uniform else None
+    if f is not None:
+        return f
+    rows = rep.messages[key]
+    if key.startswith("canfd_"):
+        frames = [(cid, False, ext, err, data) for _, (cid, ext, err, _brs, _esi, data) in rows]
+    else:
+        frames = [(cid, rtr, ext, err, data) for _, (cid, rtr, ext, err, _dlc, data) in rows]
+    width = max([2] + [len(x[4]) for x in frames])
+    buf = np.zeros((len(frames), width), dtype=np.uint8)
+    for i, x in enumerate(frames):
+        buf[i, :len(x[4])] = np.frombuffer(x[4], dtype=np.uint8)
+    return (np.array([x[0] for x in frames], dtype=np.int64), np.array([bool(x[1]) for x in frames], dtype=bool),
+            np.array([bool(x[2]) for x in frames], dtype=bool), np.array([bool(x[3]) for x in frames], dtype=bool),
+            buf, np.array([len(x[4]) for x in frames], dtype=np.int64))
+
+
+def _classify_all(rx: Any, codec: Any, data: np.ndarray, lens: np.ndarray) -> None:
+    """``rx.classify`` of every frame (rows of ``data``, ``lens`` bytes each), in order, counted at once when
+    the frames that pass the CRC run in sequence (every counter step 1: all OK, none lost), else one by one."""
+    from hybrid_hil.drivers.e2e import CRC_TABLE, FrameStatus, crc8_prefix
+    n = codec.length
+    good = lens == n
+    if n >= 2 and good.any():
+        sub = data[good]
+        reg = np.full(sub.shape[0], crc8_prefix(codec.data_id), dtype=np.uint8)
+        table = np.array(CRC_TABLE, dtype=np.uint8)
+        for i in range(1, n):
+            reg = table[reg ^ sub[:, i]]
+        counter = sub[:, 1] & 15
+        valid = (counter != 15) & (reg == sub[:, 0])
+        steps = np.diff(counter[valid].astype(np.int64)) % 15
+        if not steps.size or bool(np.all(steps == 1)):
+            rx.counts[FrameStatus.OK] += int(np.count_nonzero(valid))
+            rx.counts[FrameStatus.CORRUPT] += int(valid.size - np.count_nonzero(valid))
+            rx.counts[FrameStatus.WRONG_LENGTH] += int(lens.size - valid.size)
+            return
+    elif not good.any():
+        rx.counts[FrameStatus.WRONG_LENGTH] += int(lens.size)
+        return
+    for row, k in zip(data, lens.tolist()):
+        rx.classify(row[:k].tobytes())
 
 
 def _runtime_diagnostics(rep: Replay) -> dict[str, dict[str, str]]:
@@ -252,7 +422,7 @@ def run_metrics(rep: Replay) -> dict[str, Any]:
     contact = None
     truth = rep.arrays.get("sim_truth")
     if truth is not None and truth["t_ns"].size:
-        t_ns = np.array([tt for tt, _ in rep.messages["controller"]], dtype=np.int64)
+        t_ns = rep.t_ns("controller")
         i = np.clip(np.searchsorted(truth["t_ns"], t_ns, side="right") - 1, 0, truth["t_ns"].size - 1)
         contact = truth["contact"][i]
     f, fd, x, xd = c["f"], c["f_d"], c["x"], c["x_d"]
@@ -278,14 +448,23 @@ def run_metrics(rep: Replay) -> dict[str, Any]:
     return out
 
 
+def _count_span(rep: Replay, key: str) -> tuple[int, int, int]:
+    """(messages, first log time, last log time) of a key, file order (ints, ns)."""
+    c = rep.columns.get(key)
+    if c is not None:
+        return c.n, int(c.t[0]), int(c.t[-1])
+    msgs = rep.messages[key]
+    return len(msgs), msgs[0][0], msgs[-1][0]
+
+
 def summarize(rep: Replay) -> dict[str, Any]:
     """Everything ``hil replay`` reports, as a JSON-able dict."""
     r = rep.report
     span = ((r.last_time - r.first_time) / 1e9) if r.first_time is not None and r.last_time is not None else 0.0
     topics = {}
-    for k, msgs in rep.messages.items():
-        n = len(msgs)
-        dur = (msgs[-1][0] - msgs[0][0]) / 1e9 if n > 1 else 0.0
+    for k in rep.messages:
+        n, first, last = _count_span(rep, k)
+        dur = (last - first) / 1e9 if n > 1 else 0.0
         topics[rep.topics[k]] = {"key": k if k in TOPICS else None, "type": rep.types[k], "count": n,
                                  "rate_hz": (n - 1) / dur if dur > 0 else 0.0}
     events = _events(rep)
@@ -602,7 +781,7 @@ def write_plots(rep: Replay, out_dir: str | os.PathLike, figures: list | None = 
 def _truth_time(rep: Replay, truth: dict[str, np.ndarray]) -> np.ndarray:
     """Sim-truth samples in experiment time, through the controller's (log time -> t_exp) mapping."""
     c = rep.arrays["controller"]
-    t_ns = np.array([tt for tt, _ in rep.messages["controller"]], dtype=np.int64)
+    t_ns = rep.t_ns("controller")
     return np.interp(truth["t_ns"].astype(float), t_ns.astype(float), c["t_exp"])
 
 

@@ -1,0 +1,557 @@
+"""Recorded messages as columns: the bulk decode behind ``hil replay`` (no Python object per message).
+
+``LogReader.collect_columns`` (logs/reader.py) hands every decompressed chunk
+to a ``ColumnCollector``: the chunk's records are walked once (one
+``struct`` unpack per record, no decode), the message offsets are gathered in
+batches of a few MB, and per channel and payload length the payloads are
+copied into one ``(n, length)`` byte array each (numpy fancy indexing; the
+raw chunk bytes are not kept).  At the end each such group is decoded in bulk:
+
+- a message *shape* (logs/ros2.py's ``_Plan``: every field at a fixed offset
+  for the counts the first message of the group has) becomes a numpy
+  structured dtype, one field per value the decoder reads; rows whose counts
+  (and CDR header) match are decoded by that view, all at once;
+- rows of another shape get a shape of their own (up to ``_SHAPES_MAX`` per
+  group); the rest, and every group too small to pay for a shape, are decoded
+  one by one by the reader's own decoder (``ros2.DECODERS``): the same tuple,
+  the same ``DecodeError`` (counted as undecodable);
+- CAN frames (``dec_frame`` has no plan: its layout is set by the header's
+  frame_id length) get their shape from that length.
+
+``KeyColumns`` is one topic key's messages in file order: ``t`` (log times)
+and, when every message has the one shape (``uniform``), ``element(j)`` /
+``matrix()``: the payload tuple's j-th item (or the whole payload) as an array,
+the same numbers ``np.array`` of the decoded tuples gives.  ``rows()`` builds
+the old ``[(log_time, payload), ...]`` list (``LogReader.collect``'s) from the
+columns, for the consumers that want tuples (CSV, plots, the task summary).
+
+Memory: the payload bytes of the decoded messages (about the decompressed size
+of the file less the 31-byte record headers) plus a batch of chunks; no chunk
+or per-message object is kept.
+"""
+from __future__ import annotations
+
+import struct
+from typing import Any, Callable
+
+import numba
+import numpy as np
+from numba import njit
+
+from hybrid_hil.logs import ros2
+
+_DATA = 31
+"""Message record: opcode u8, length u64, channel u16, sequence u32, log time u64, publish time u64, data."""
+_HDR = np.dtype({"names": ["length", "cid", "t"], "formats": ["<u8", "<u2", "<u8"], "offsets": [1, 9, 15],
+                 "itemsize": _DATA})
+_BATCH_BYTES = 8 << 20
+"""Decompressed chunks gathered before their messages are sorted out (bounded memory)."""
+_MIN_BULK = 8
+"""A group with fewer messages is decoded one by one (a shape costs more than it saves)."""
+_SHAPES_MAX = 4
+_NP_CODE = {"d": "<f8", "f": "<f4", "Q": "<u8", "q": "<i8", "I": "<u4", "i": "<i4", "H": "<u2", "h": "<i2",
+            "B": "u1", "b": "i1", "?": "?"}
+
+_RAW_FN = {t: getattr(ros2, d.__name__) for t, d in ros2.DECODERS.items()}
+"""msg_type -> the undecorated decoder (``ros2._safe`` keeps its name), which takes the reader ``R``."""
+
+
+WALK_ERRORS = ("", "record runs past the end of its chunk", "message record shorter than its header",
+               "trailing bytes at the end of a chunk")
+_REC = struct.Struct("<BQ")
+
+
+@njit(cache=True)
+def _walk_kernel(b: np.ndarray) -> tuple:
+    """A decompressed chunk's records in order: (offsets, opcodes, error); error indexes WALK_ERRORS
+    (the records before the bad one are returned)."""
+    n = b.size
+    offs = np.empty(n // 9 + 1, dtype=np.int64)
+    ops = np.empty(n // 9 + 1, dtype=np.uint8)
+    k = 0
+    p = 0
+    err = 0
+    while p + 9 <= n:
+        length = np.uint64(0)
+        for i in range(8, 0, -1):
+            length = (length << np.uint64(8)) | np.uint64(b[p + i])
+        if length > np.uint64(n - p - 9):
+            err = 1
+            break
+        op = b[p]
+        if op == 5 and length < np.uint64(22):
+            err = 2
+            break
+        offs[k] = p
+        ops[k] = op
+        k += 1
+        p += 9 + np.int64(length)
+    if err == 0 and p != n:
+        err = 3
+    return offs[:k], ops[:k], err
+
+
+def walk_py(records: bytes) -> tuple:
+    """``_walk_kernel`` in plain Python (``struct``): what runs when numba's JIT is disabled."""
+    offs: list[int] = []
+    ops: list[int] = []
+    p = 0
+    n = len(records)
+    unpack = _REC.unpack_from
+    err = 0
+    while p + 9 <= n:
+        op, length = unpack(records, p)
+        end = p + 9 + length
+        if end > n:
+            err = 1
+            break
+        if op == 5 and length < 22:
+            err = 2
+            break
+        offs.append(p)
+        ops.append(op)
+        p = end
+    if err == 0 and p != n:
+        err = 3
+    return np.array(offs, dtype=np.int64), np.array(ops, dtype=np.uint8), err
+
+
+KERNEL_AFTER = 2_000_000
+"""Records walked in Python before the kernel takes over: loading the compiled kernel from numba's
+cache costs ~0.4 s (its first call in a process), the Python walk ~0.16 us a record."""
+
+
+def walk(records: bytes, kernel: bool = True) -> tuple:
+    """(offsets, opcodes, error) of a decompressed chunk's records: the kernel, or (``kernel`` false, or
+    numba's JIT disabled) its twin in Python; the same arrays."""
+    if not kernel or numba.config.DISABLE_JIT:
+        return walk_py(records)
+    return _walk_kernel(np.frombuffer(records, dtype=np.uint8))
+
+
+def _rows_at(buf: np.ndarray, starts: np.ndarray, length: int) -> np.ndarray:
+    """``buf[s:s + length]`` for every start, as one (n, length) array: one row copy each (a strided
+    view of every window of the buffer, indexed on its first axis)."""
+    if length == 0:
+        return np.zeros((starts.size, 0), dtype=np.uint8)
+    windows = np.lib.stride_tricks.as_strided(buf, shape=(buf.size - length + 1, length), strides=(1, 1),
+                                              writeable=False)
+    return windows[starts]
+
+
+class Shape:
+    """One message layout: a structured dtype over the payload bytes, one field ``v<i>`` per value the
+    decoder reads (``struct`` order), the counts that layout needs, and how the payload is built."""
+
+    __slots__ = ("dtype", "checks", "ops", "build", "fn", "tree", "blobs")
+
+    def __init__(self, fields: list[tuple[int, str]], length: int, checks: list[tuple[int, int]],
+                 ops: tuple, build: Callable | None, fn: Callable | None, tree: Any) -> None:
+        self.dtype = np.dtype({"names": [f"v{i}" for i in range(len(fields))], "formats": [f for _, f in fields],
+                               "offsets": [o for o, _ in fields], "itemsize": length})
+        self.checks = checks
+        """(value index, expected count) a row must have to fit."""
+        self.ops = ops
+        self.build = build
+        self.fn = fn
+        self.tree = tree
+        """The decoder's output over value indices (ints) where it only passes values through, else None."""
+        self.blobs = {i: (o, int(f[1:])) for i, (o, f) in enumerate(fields) if f.startswith("V")}
+
+    def fits(self, rows: np.ndarray, view: np.ndarray) -> np.ndarray:
+        ok = rows[:, 1] == 1 if self.fn is not None else np.ones(rows.shape[0], bool)
+        for i, want in self.checks:
+            ok &= view[f"v{i}"] == want
+        return ok
+
+    def payload(self, data: bytes, v: tuple) -> Any:
+        if self.build is not None:
+            return self.build(v)
+        return self.fn(data, ros2._Flat(data, v, self.ops))
+
+
+def plan_shape(fn: Callable, data: bytes) -> Shape | None:
+    """The shape of ``data`` for decoder ``fn`` (as ros2._Plan traces it), or None (no sequential layout)."""
+    try:
+        trace = ros2._Trace(data)
+        fn(data, lambda d: trace)
+    except (ros2.DecodeError, struct.error, UnicodeDecodeError, IndexError, ValueError):
+        return None
+    fields: list[tuple[int, str]] = []
+    ops: list[tuple[int, int]] = []
+    checks: list[tuple[int, int]] = []
+    pos = 0
+    markers: list[Any] = []
+    for op in trace.ops:
+        kind, off = op[0], op[1]
+        if off < pos:
+            return None
+        i = len(fields)
+        if kind == "p":
+            _, _, code, n, size = op
+            if code not in _NP_CODE:
+                return None
+            fields.extend((off + size * k, _NP_CODE[code]) for k in range(n))
+            ops.append((i, i + n))
+            markers.extend(ros2._M(i + k) for k in range(n))
+            pos = off + size * n
+        elif kind == "u":
+            fields.append((off, "<u4"))
+            ops.append((i, i + 1))
+            checks.append((i, op[2]))
+            markers.append(op[2])
+            pos = off + 4
+        else:
+            fields.append((off, f"V{op[2]}"))
+            ops.append((i, i + 1))
+            markers.append(ros2._M(i, text=True))
+            pos = off + op[2]
+    build = tree = None
+    try:
+        out = fn(b"\x00\x01\x00\x00", ros2._MarkerFlat(b"", tuple(markers), tuple(ops)))
+        build = eval(f"lambda v: {ros2._expr(out)}", {})   # noqa: S307 - built from markers, as ros2._Plan
+        tree = _tree(out)
+    except Exception:   # noqa: BLE001 - a decoder that computes on its values: rows replay it over _Flat
+        build = None
+    return Shape(fields, len(data), checks, tuple(ops), build, fn, tree)
+
+
+def _tree(obj: Any) -> Any:
+    """A marker output -> the same structure with value indices (str for text, ints as constants)."""
+    if isinstance(obj, ros2._M):
+        return ("t", obj.i) if obj.text else obj.i
+    if type(obj) is tuple:
+        return tuple(_tree(x) for x in obj)
+    return ("c", obj)
+
+
+def frame_shape(flen: int, length: int) -> Shape | None:
+    """``dec_frame``'s layout for a header frame_id of ``flen`` bytes (NUL included), as ros2._frame_unpack."""
+    p = 16 + flen
+    p += -(p - 4) % 4
+    if p + 16 > length:
+        return None     # too short for the frame: the decoder says why, row by row
+    fields = [(p, "<u4"), (p + 4, "?"), (p + 5, "?"), (p + 6, "?"), (p + 7, "u1"), (p + 8, "V8")]
+
+    def build(v: tuple) -> tuple:
+        return (v[0], v[1], v[2], v[3], v[4], b"" if v[1] else v[5][:v[4]])
+    return Shape(fields, length, [], (), build, None, None)
+
+
+class _Part:
+    """Rows of one key in one layout (``shape`` and a byte array), or decoded one by one (``objs``)."""
+
+    __slots__ = ("gidx", "t", "shape", "rows", "objs")
+
+    def __init__(self, gidx: np.ndarray, t: np.ndarray, shape: Shape | None = None, rows: np.ndarray | None = None,
+                 objs: list | None = None) -> None:
+        self.gidx, self.t, self.shape, self.rows, self.objs = gidx, t, shape, rows, objs
+
+
+class KeyColumns:
+    """One topic key's messages, file order: ``t`` (uint64 log times, ns) and the payloads as columns."""
+
+    def __init__(self, parts: list[_Part], msg_type: str, topic: str) -> None:
+        self.msg_type = msg_type
+        self.topic = topic
+        if len(parts) > 1:
+            order = np.argsort(np.concatenate([p.gidx for p in parts]), kind="stable")
+        else:
+            order = None
+        self._parts = parts
+        self._order = order
+        self.t = parts[0].t if order is None else np.concatenate([p.t for p in parts])[order]
+        self.n = int(self.t.size)
+        one = parts[0] if len(parts) == 1 and parts[0].shape is not None else None
+        self.uniform = one is not None
+        """Every message has the one layout: ``element``, ``matrix``, ``frames`` serve."""
+        self._rows = one.rows if one is not None else None
+        self.shape = one.shape if one is not None else None
+        self._view = one.rows.view(one.shape.dtype).reshape(-1) if one is not None else None
+        self._list: list | None = None
+
+    def __len__(self) -> int:
+        return self.n
+
+    def value(self, i: int) -> np.ndarray:
+        """Value ``i`` of the layout, one per message (a strided view)."""
+        return self._view[f"v{i}"]
+
+    def _value_as(self, i: int, dtype: Any) -> np.ndarray:
+        v = self.value(i)
+        if v.dtype == np.bool_:      # as struct's "?": any byte but 0 is True
+            v = v.view(np.uint8) != 0
+        if np.dtype(dtype) == np.bool_:
+            return v if v.dtype == np.bool_ else v != 0
+        return v.astype(dtype)
+
+    def _array(self, node: Any, dtype: Any) -> np.ndarray | None:
+        if isinstance(node, int):
+            return self._value_as(node, dtype)
+        if type(node) is tuple and all(isinstance(x, int) for x in node):
+            out = np.empty((self.n, len(node)), dtype=dtype)
+            for k, i in enumerate(node):
+                out[:, k] = self._value_as(i, dtype)
+            return out
+        return None
+
+    def element(self, j: int | None, dtype: Any = float) -> np.ndarray | None:
+        """The payload's item ``j`` (None: the payload itself) as an array: (n,) for a value, (n, k) for a
+        tuple of values (k may be 0); None when it is not plain values (text, computed) or not uniform."""
+        tree = self.shape.tree if self.shape is not None else None
+        if tree is None:
+            return None
+        if j is not None:
+            if type(tree) is not tuple or j >= len(tree):
+                return None
+            tree = tree[j]
+        if tree == ("c", ()):
+            return np.zeros((self.n, 0), dtype=dtype)
+        return self._array(tree, dtype)
+
+    def frames(self) -> tuple[np.ndarray, ...] | None:
+        """CAN frames: (id, is_rtr, is_extended, is_error, data (n, 8) uint8, data length), or None."""
+        s = self.shape
+        if s is None or s.fn is not None or not s.blobs:
+            return None
+        off, size = s.blobs[5]
+        rtr = self.value(1).view(np.uint8) != 0
+        lens = np.where(rtr, 0, np.minimum(self.value(4), size)).astype(np.int64)
+        return (self.value(0).astype(np.int64), rtr, self.value(2).view(np.uint8) != 0,
+                self.value(3).view(np.uint8) != 0, self._rows[:, off:off + size], lens)
+
+    def row(self, i: int) -> Any:
+        """The payload of message ``i`` (negative: from the end), as the reader decodes it."""
+        if self._list is not None:
+            return self._list[i][1]
+        if self.uniform:
+            r = self._rows[i]
+            return self.shape.payload(r.tobytes(), self._view[i].item())
+        return self.rows()[i][1]
+
+    def rows(self) -> list[tuple[int, Any]]:
+        """``[(log_time, payload), ...]``: ``LogReader.collect``'s list for this key (built once, kept)."""
+        if self._list is None:
+            out: list = []
+            for p in self._parts:
+                ts = p.t.tolist()
+                if p.objs is not None:
+                    out.extend(zip(ts, p.objs))
+                    continue
+                sh = p.shape
+                vals = p.rows.view(sh.dtype).reshape(-1).tolist()
+                if sh.build is not None:
+                    b = sh.build
+                    out.extend(zip(ts, map(b, vals)))
+                else:
+                    out.extend((t, sh.payload(r.tobytes(), v)) for t, r, v in zip(ts, p.rows, vals))
+            if self._order is not None:
+                out = [out[i] for i in self._order.tolist()]
+            self._list = out
+        return self._list
+
+
+class _Group:
+    """The payloads of one channel of one length: byte arrays per batch, concatenated at the end."""
+
+    __slots__ = ("rows", "gidx", "t")
+
+    def __init__(self) -> None:
+        self.rows: list[np.ndarray] = []
+        self.gidx: list[np.ndarray] = []
+        self.t: list[np.ndarray] = []
+
+
+class ColumnCollector:
+    """What ``LogReader.collect_columns`` fills: chunks in, ``finish()`` -> {key: KeyColumns}."""
+
+    def __init__(self, reader: Any) -> None:
+        self.r = reader
+        self._chunks: list[bytes] = []
+        self._bytes = 0
+        self.offs: list[np.ndarray] = []
+        """Offsets of message records in the current batch (the chunks joined), an array per chunk."""
+        self.base = 0
+        self._seq = 0
+        self._groups: dict[tuple[int, int], _Group] = {}    # (id(ChannelInfo), length) -> payloads
+        self._objs: dict[int, tuple[list, list, list]] = {}  # id(ChannelInfo) -> (gidx, t, payloads)
+        self._chan: dict[int, Any] = {}                      # id(ChannelInfo) -> (ChannelInfo, first gidx, decoder)
+        self.decoded = 0
+        self.walked = 0
+        """Records walked so far (the kernel walks once this passes ``KERNEL_AFTER``)."""
+
+    def add_chunk(self, records: bytes) -> int:
+        """Keep a chunk for the batch; its base offset in the batch."""
+        base = self.base
+        self._chunks.append(records)
+        self.base += len(records)
+        self._bytes += len(records)
+        return base
+
+    def maybe_flush(self) -> None:
+        if self._bytes >= _BATCH_BYTES:
+            self.flush()
+
+    def _obj_list(self, ch: Any) -> tuple[list, list, list]:
+        k = id(ch)
+        lst = self._objs.get(k)
+        if lst is None:
+            lst = self._objs[k] = ([], [], [])
+        return lst
+
+    def flush(self) -> None:
+        """Sort the batch's messages out by channel: payload bytes per (channel, length), or decoded now."""
+        offs = self.offs
+        if not offs:
+            self._chunks.clear()
+            self.base = self._bytes = 0
+            return
+        buf = np.frombuffer(b"".join(self._chunks) if len(self._chunks) > 1 else self._chunks[0], dtype=np.uint8)
+        o = np.concatenate(offs) if len(offs) > 1 else offs[0]
+        self.offs = []
+        self._chunks = []
+        self.base = self._bytes = 0
+        hdr = _rows_at(buf, o, _DATA).view(_HDR).reshape(-1)
+        m = o.size
+        gidx = np.arange(self._seq, self._seq + m, dtype=np.int64)
+        self._seq += m
+        lengths = hdr["length"].astype(np.int64) - (_DATA - 9)
+        cids = hdr["cid"]
+        times = hdr["t"]
+        order = np.argsort(cids, kind="stable")
+        sc = cids[order]
+        cuts = np.flatnonzero(np.diff(sc)) + 1
+        rep = self.r.report
+        channels = self.r.channels
+        for sel in np.split(order, cuts):
+            cid = int(cids[sel[0]])
+            ch = channels.get(cid)
+            if ch is None:
+                rep.orphans += int(sel.size)
+                continue
+            if not self.r._wanted[cid]:
+                continue
+            k = id(ch)
+            dec = self.r._decoders[cid]
+            if k not in self._chan:
+                self._chan[k] = (ch, int(gidx[sel[0]]), dec)
+            if dec is None or cid in self.r._event_cids or ch.msg_type not in _RAW_FN or sel.size < _MIN_BULK:
+                self._one_by_one(ch, cid, dec, buf, o[sel] + _DATA, lengths[sel], times[sel], gidx[sel])
+                continue
+            ls = lengths[sel]
+            if (ls == ls[0]).all():
+                parts = [(int(ls[0]), sel)]
+            else:
+                lo = np.argsort(ls, kind="stable")
+                parts = [(int(ls[s[0]]), sel[s]) for s in np.split(lo, np.flatnonzero(np.diff(ls[lo])) + 1)]
+            for length, s in parts:
+                g = self._groups.get((k, length))
+                if g is None:
+                    g = self._groups[(k, length)] = _Group()
+                g.rows.append(_rows_at(buf, o[s] + _DATA, length))
+                g.gidx.append(gidx[s])
+                g.t.append(times[s])
+
+    def _one_by_one(self, ch: Any, cid: int, dec: Any, buf: np.ndarray, starts: np.ndarray, lengths: np.ndarray,
+                    times: np.ndarray, gidx: np.ndarray) -> None:
+        """The reader's own per-message path (events: the recorder's drop counts, in file order)."""
+        lst = self._obj_list(ch)
+        rep = self.r.report
+        is_event = cid in self.r._event_cids
+        for s, n, t, g in zip(starts.tolist(), lengths.tolist(), times.tolist(), gidx.tolist()):
+            data = buf[s:s + n].tobytes()
+            if dec is not None:
+                try:
+                    data = dec(data)
+                except ros2.DecodeError:
+                    rep.undecodable += 1
+                    continue
+                if is_event:
+                    self.r._recorder_event(data)
+            lst[0].append(g)
+            lst[1].append(t)
+            lst[2].append(data)
+            self.decoded += 1
+
+    # -- the end -----------------------------------------------------------------
+    def finish(self) -> tuple[dict[str, KeyColumns], dict[str, tuple[str, str]]]:
+        self.flush()
+        rep = self.r.report
+        parts: dict[int, list[_Part]] = {}
+        for (k, length), g in self._groups.items():
+            ch, _g, dec = self._chan[k]
+            rows = np.concatenate(g.rows) if len(g.rows) > 1 else g.rows[0]
+            gi = np.concatenate(g.gidx)
+            ts = np.concatenate(g.t)
+            g.rows = []
+            parts.setdefault(k, []).extend(self._decode(ch, dec, rows, gi, ts))
+        for k, (gi, ts, objs) in self._objs.items():
+            if gi:
+                parts.setdefault(k, []).append(_Part(np.array(gi, dtype=np.int64), np.array(ts, dtype=np.uint64),
+                                                     objs=objs))
+        self._groups = {}
+        self._objs = {}
+        # keys in the order of their channels' first message (as collect()'s dict), empty ones dropped
+        by_key: dict[str, list[_Part]] = {}
+        types: dict[str, tuple[str, str]] = {}
+        for k, (ch, _g, _d) in sorted(self._chan.items(), key=lambda kv: kv[1][1]):
+            key = ch.key or ch.topic
+            by_key.setdefault(key, [])
+            types[key] = (ch.msg_type, ch.topic)
+            by_key[key].extend(p for p in parts.get(k, ()) if p.t.size)
+        out = {}
+        for key, ps in by_key.items():
+            if ps:
+                out[key] = KeyColumns(ps, *types[key])
+            else:
+                types.pop(key)
+        rep.messages += self.decoded
+        return out, types
+
+    def _decode(self, ch: Any, dec: Any, rows: np.ndarray, gidx: np.ndarray, ts: np.ndarray) -> list[_Part]:
+        """One (channel, length) group: shapes in bulk, the rest one by one through the reader's decoder."""
+        fn = _RAW_FN[ch.msg_type]
+        length = rows.shape[1]
+        out: list[_Part] = []
+        rest = np.arange(rows.shape[0])
+        frame = fn is ros2.dec_frame
+        flen = rows[:, 12:16].copy().view("<u4").reshape(-1) if frame and length >= 16 else None
+        for _ in range(_SHAPES_MAX):
+            if rest.size < _MIN_BULK:
+                break
+            first = rows[rest[0]].tobytes()
+            if frame:
+                if flen is None:
+                    break
+                f0 = int(flen[rest[0]])
+                shape = frame_shape(f0, length)
+                ok = flen[rest] == f0
+            else:
+                shape = plan_shape(fn, first)
+                ok = None
+            if shape is None:
+                break
+            sub = rows[rest] if rest.size != rows.shape[0] else rows
+            if ok is None:
+                ok = shape.fits(sub, sub.view(shape.dtype).reshape(-1))
+            if not ok[0]:
+                break
+            hit = rest[ok]
+            out.append(_Part(gidx[hit], ts[hit], shape, rows[hit] if hit.size != rows.shape[0] else rows))
+            self.decoded += int(hit.size)
+            rest = rest[~ok]
+        if rest.size:
+            objs, gi, tt = [], [], []
+            rep = self.r.report
+            for i in rest.tolist():
+                try:
+                    objs.append(dec(rows[i].tobytes()))
+                except ros2.DecodeError:
+                    rep.undecodable += 1
+                    continue
+                gi.append(int(gidx[i]))
+                tt.append(int(ts[i]))
+            if objs:
+                out.append(_Part(np.array(gi, dtype=np.int64), np.array(tt, dtype=np.uint64), objs=objs))
+                self.decoded += len(objs)
+        return out
