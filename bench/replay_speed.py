@@ -1,13 +1,20 @@
-"""Replay throughput: `hil replay --json` of a 60 s fig9 recording, messages per second.
+"""Replay throughput: `hil replay --json` of a 60 s fig9 recording, messages per wall and per CPU second.
 
-    .venv/bin/python bench/replay_speed.py [--duration 60] [--runs 3] [--recording RUN.mcap] [--profile]
+    .venv/bin/python bench/replay_speed.py [--duration 60] [--runs 3] [--recording RUN.mcap ...]
+        [--compare /path/to/baseline/worktree] [--check-same] [--profile]
 
 Records `hil run fig9 --duration 60` (lockstep, embedded rig) once, unless ``--recording``
-names one, then times `hil replay RUN.mcap --json` as a user runs it (a fresh interpreter
-each time, the whole command: imports, read, decode, arrays, E2E re-classification of every
-frame, metrics, JSON), ``--runs`` times; prints the median, min and max wall time and the
-messages per second (messages read / wall time).  ``--profile``: one more replay in this
-process under cProfile, the 25 costliest functions.  The machine is shared: quote the load.
+names one or more, then times `hil replay RUN.mcap --json` as a user runs it (a fresh
+interpreter each time, the whole command: imports, read, decode, arrays, E2E re-classification of
+every frame, metrics, JSON), ``--runs`` times.  Each run's wall time, CPU time (user + system
+of the child, from ``wait4``) and peak RSS are measured; it prints the medians and the
+throughputs: messages read / median wall seconds and messages read / median CPU seconds.
+
+``--compare DIR``: the same command from another checkout's ``.venv/bin/hil`` (e.g. a
+worktree of main), runs alternated with this tree's in the same minutes; also prints the
+ratios.  ``--check-same``: the two trees' ``--json`` outputs must be byte-identical (stdout and
+stderr).  ``--profile``: one more replay in this process under cProfile, the 25 costliest
+functions.  The machine is shared: quote the load (printed) and prefer the CPU figures.
 """
 from __future__ import annotations
 
@@ -20,6 +27,8 @@ import sys
 import tempfile
 import time
 
+HERE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
 
 def record(path: str, duration: float) -> None:
     r = subprocess.run([sys.executable, "-m", "hybrid_hil.hil.cli", "run", "fig9", "--duration", str(duration),
@@ -28,40 +37,76 @@ def record(path: str, duration: float) -> None:
     assert s["status"] == "completed" and s["recorder"]["dropped"] == 0, s["status"]
 
 
-def replay(path: str) -> tuple[float, dict]:
-    t = time.perf_counter()
-    r = subprocess.run([sys.executable, "-m", "hybrid_hil.hil.cli", "replay", path, "--json"],
-                       capture_output=True, text=True, check=True)
-    wall = time.perf_counter() - t
-    return wall, json.loads(r.stdout)
+def replay(hil: str, path: str) -> tuple[float, float, float, bytes, bytes]:
+    """(wall s, CPU s, peak RSS MB, stdout, stderr) of one ``hil replay PATH --json``."""
+    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
+        t = time.perf_counter()
+        p = subprocess.Popen([hil, "replay", path, "--json"], stdout=out, stderr=err)
+        _, status, ru = os.wait4(p.pid, 0)
+        wall = time.perf_counter() - t
+        p.returncode = os.waitstatus_to_exitcode(status)
+        out.seek(0)
+        err.seek(0)
+        o, e = out.read(), err.read()
+    if p.returncode not in (0,):
+        raise SystemExit(f"{hil} replay {path}: exit {p.returncode}\n{e.decode()[-2000:]}")
+    return wall, ru.ru_utime + ru.ru_stime, ru.ru_maxrss / 1024, o, e
+
+
+def _line(label: str, n: int, walls: list[float], cpus: list[float], rss: list[float]) -> str:
+    w, c = statistics.median(walls), statistics.median(cpus)
+    return (f"{label}: {n} messages, {len(walls)} runs: wall median {w:.2f} s (min {min(walls):.2f}, max "
+            f"{max(walls):.2f}) -> {n / w / 1e3:.0f} k msg/s; CPU median {c:.2f} s (min {min(cpus):.2f}, max "
+            f"{max(cpus):.2f}) -> {n / c / 1e3:.0f} k msg/s; peak RSS median {statistics.median(rss):.0f} MB")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--runs", type=int, default=3)
-    ap.add_argument("--recording", help="an existing recording (default: record fig9 of --duration s)")
+    ap.add_argument("--recording", nargs="+", help="existing recordings (default: record fig9 of --duration s)")
+    ap.add_argument("--compare", metavar="DIR", help="a baseline checkout with its own .venv (e.g. main's worktree)")
+    ap.add_argument("--check-same", action="store_true", help="with --compare: outputs must be byte-identical")
     ap.add_argument("--profile", action="store_true")
     a = ap.parse_args()
+    trees = [("this tree", os.path.join(HERE, ".venv", "bin", "hil"))]
+    if a.compare:
+        trees.append((f"baseline {a.compare}", os.path.join(a.compare, ".venv", "bin", "hil")))
     with tempfile.TemporaryDirectory() as tmp:
-        path = a.recording
-        if path is None:
-            path = os.path.join(tmp, "fig9.mcap")
+        paths = a.recording
+        if paths is None:
+            paths = [os.path.join(tmp, "fig9.mcap")]
             t = time.perf_counter()
-            record(path, a.duration)
+            record(paths[0], a.duration)
             print(f"recorded fig9 --duration {a.duration:g} in {time.perf_counter() - t:.1f} s: "
-                  f"{os.path.getsize(path) / 1e6:.1f} MB")
-        walls = []
-        n = 0
-        for _ in range(a.runs):
-            wall, s = replay(path)
-            walls.append(wall)
-            n = s["read"]["messages"]
-            assert s["read"]["complete"], s["read"]["text"]
-        med = statistics.median(walls)
-        print(f"`hil replay --json`, {n} messages, {a.runs} runs: wall median {med:.2f} s "
-              f"(min {min(walls):.2f}, max {max(walls):.2f}): {n / med / 1e3:.0f} k messages/s "
-              f"(best {n / min(walls) / 1e3:.0f} k/s); load {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+                  f"{os.path.getsize(paths[0]) / 1e6:.1f} MB")
+        for path in paths:
+            res = {label: ([], [], []) for label, _ in trees}
+            outs: dict[str, tuple[bytes, bytes]] = {}
+            n = 0
+            loads = []
+            for _ in range(a.runs):
+                for label, hil in trees:       # alternated: both trees see the same load
+                    wall, cpu, rss, o, e = replay(hil, path)
+                    loads.append(os.getloadavg()[0])
+                    for lst, v in zip(res[label], (wall, cpu, rss)):
+                        lst.append(v)
+                    outs[label] = (o, e)
+                    s = json.loads(o)
+                    n = s["read"]["messages"]
+            print(f"{path} ({os.path.getsize(path) / 1e6:.1f} MB), load {min(loads):.1f}-{max(loads):.1f} "
+                  f"on {os.cpu_count()} cores:")
+            for label, _ in trees:
+                print("  " + _line(label, n, *res[label]))
+            if a.compare:
+                mine, base = res[trees[0][0]], res[trees[1][0]]
+                print(f"  ratio baseline / this tree: wall {statistics.median(base[0]) / statistics.median(mine[0]):.2f}x,"
+                      f" CPU {statistics.median(base[1]) / statistics.median(mine[1]):.2f}x")
+                if a.check_same:
+                    same = outs[trees[0][0]] == outs[trees[1][0]]
+                    print(f"  --json output (stdout, stderr) byte-identical to the baseline's: {same}")
+                    if not same:
+                        raise SystemExit(1)
         if a.profile:
             import cProfile
             import pstats
@@ -70,7 +115,7 @@ def main() -> None:
             from hybrid_hil.logs.replay import summarize
             pr = cProfile.Profile()
             pr.enable()
-            summarize(load_run(path))
+            summarize(load_run(paths[0]))
             pr.disable()
             pstats.Stats(pr).sort_stats("tottime").print_stats(25)
 

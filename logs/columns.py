@@ -92,9 +92,11 @@ def _walk_kernel(b: np.ndarray) -> tuple:
 
 
 def walk_py(records: bytes) -> tuple:
-    """``_walk_kernel`` in plain Python (``struct``): what runs when numba's JIT is disabled."""
+    """``_walk_kernel`` in plain Python (``struct``): what runs when numba's JIT is disabled, and for the
+    first ``KERNEL_AFTER`` records of a file (the kernel's load would cost more)."""
     offs: list[int] = []
-    ops: list[int] = []
+    add = offs.append
+    other: list[tuple[int, int]] = []     # (index, opcode) of the records that are not messages (rare)
     p = 0
     n = len(records)
     unpack = _REC.unpack_from
@@ -105,15 +107,19 @@ def walk_py(records: bytes) -> tuple:
         if end > n:
             err = 1
             break
-        if op == 5 and length < 22:
+        if op != 5:
+            other.append((len(offs), op))
+        elif length < 22:
             err = 2
             break
-        offs.append(p)
-        ops.append(op)
+        add(p)
         p = end
     if err == 0 and p != n:
         err = 3
-    return np.array(offs, dtype=np.int64), np.array(ops, dtype=np.uint8), err
+    ops = np.full(len(offs), 5, dtype=np.uint8)
+    for i, op in other:
+        ops[i] = op
+    return np.array(offs, dtype=np.int64), ops, err
 
 
 KERNEL_AFTER = 2_000_000
@@ -143,10 +149,10 @@ class Shape:
     """One message layout: a structured dtype over the payload bytes, one field ``v<i>`` per value the
     decoder reads (``struct`` order), the counts that layout needs, and how the payload is built."""
 
-    __slots__ = ("dtype", "checks", "ops", "build", "fn", "tree", "blobs")
+    __slots__ = ("dtype", "checks", "ops", "build", "fn", "tree", "blobs", "offsets", "kinds")
 
     def __init__(self, fields: list[tuple[int, str]], length: int, checks: list[tuple[int, int]],
-                 ops: tuple, build: Callable | None, fn: Callable | None, tree: Any) -> None:
+                 ops: tuple, build: Callable | None, fn: Callable | None, tree: Any, kinds: tuple = ()) -> None:
         self.dtype = np.dtype({"names": [f"v{i}" for i in range(len(fields))], "formats": [f for _, f in fields],
                                "offsets": [o for o, _ in fields], "itemsize": length})
         self.checks = checks
@@ -157,6 +163,9 @@ class Shape:
         self.tree = tree
         """The decoder's output over value indices (ints) where it only passes values through, else None."""
         self.blobs = {i: (o, int(f[1:])) for i, (o, f) in enumerate(fields) if f.startswith("V")}
+        self.offsets = [o for o, _ in fields]
+        self.kinds = kinds
+        """(kind, struct code, count) of each read of the decoder, as ``ops`` (p: values, u: a count, s: text)."""
 
     def fits(self, rows: np.ndarray, view: np.ndarray) -> np.ndarray:
         ok = rows[:, 1] == 1 if self.fn is not None else np.ones(rows.shape[0], bool)
@@ -182,8 +191,10 @@ def plan_shape(fn: Callable, data: bytes) -> Shape | None:
     checks: list[tuple[int, int]] = []
     pos = 0
     markers: list[Any] = []
+    kinds: list[tuple] = []
     for op in trace.ops:
         kind, off = op[0], op[1]
+        kinds.append((kind, op[2], op[3]) if kind == "p" else (kind, "", 1))
         if off < pos:
             return None
         i = len(fields)
@@ -213,7 +224,7 @@ def plan_shape(fn: Callable, data: bytes) -> Shape | None:
         tree = _tree(out)
     except Exception:   # noqa: BLE001 - a decoder that computes on its values: rows replay it over _Flat
         build = None
-    return Shape(fields, len(data), checks, tuple(ops), build, fn, tree)
+    return Shape(fields, len(data), checks, tuple(ops), build, fn, tree, tuple(kinds))
 
 
 def _tree(obj: Any) -> Any:
@@ -310,15 +321,22 @@ class KeyColumns:
         return self._array(tree, dtype)
 
     def frames(self) -> tuple[np.ndarray, ...] | None:
-        """CAN frames: (id, is_rtr, is_extended, is_error, data (n, 8) uint8, data length), or None."""
-        s = self.shape
-        if s is None or s.fn is not None or not s.blobs:
+        """CAN frames, file order: (id, is_rtr, is_extended, is_error, data (n, w) uint8, data length), or
+        None.  Per layout: classic (``dec_frame``: 8 data bytes) or CAN FD (``dec_fd_frame``: the layout's
+        data bytes; never remote); messages decoded one by one are taken from their tuples."""
+        if self.msg_type not in (FRAME_TYPE, FD_FRAME_TYPE):
             return None
-        off, size = s.blobs[5]
-        rtr = self.value(1).view(np.uint8) != 0
-        lens = np.where(rtr, 0, np.minimum(self.value(4), size)).astype(np.int64)
-        return (self.value(0).astype(np.int64), rtr, self.value(2).view(np.uint8) != 0,
-                self.value(3).view(np.uint8) != 0, self._rows[:, off:off + size], lens)
+        parts = [_part_frames(p, self.msg_type == FD_FRAME_TYPE) for p in self._parts]
+        if any(f is None for f in parts):
+            return None
+        if len(parts) == 1:
+            return parts[0]
+        width = max(f[4].shape[1] for f in parts)
+        out = [np.concatenate([f[j] for f in parts]) for j in range(4)]
+        data = np.concatenate([np.pad(f[4], ((0, 0), (0, width - f[4].shape[1]))) for f in parts])
+        lens = np.concatenate([f[5] for f in parts])
+        o = self._order
+        return (out[0][o], out[1][o], out[2][o], out[3][o], data[o], lens[o])
 
     def row(self, i: int) -> Any:
         """The payload of message ``i`` (negative: from the end), as the reader decodes it."""
@@ -349,6 +367,56 @@ class KeyColumns:
                 out = [out[i] for i in self._order.tolist()]
             self._list = out
         return self._list
+
+
+FRAME_TYPE = "can_msgs/msg/Frame"
+FD_FRAME_TYPE = "hil_msgs/msg/CanFdFrame"
+
+
+def _part_frames(p: _Part, fd: bool) -> tuple[np.ndarray, ...] | None:
+    """``KeyColumns.frames`` of one part."""
+    if p.objs is not None:
+        frames = [(x[0], False, x[1], x[2], x[5]) if fd else (x[0], x[1], x[2], x[3], x[5]) for x in p.objs]
+        width = max([2] + [len(x[4]) for x in frames])
+        data = np.zeros((len(frames), width), dtype=np.uint8)
+        for i, x in enumerate(frames):
+            data[i, :len(x[4])] = np.frombuffer(x[4], dtype=np.uint8)
+        return (np.array([x[0] for x in frames], dtype=np.int64), np.array([bool(x[1]) for x in frames], dtype=bool),
+                np.array([bool(x[2]) for x in frames], dtype=bool), np.array([bool(x[3]) for x in frames], dtype=bool),
+                data, np.array([len(x[4]) for x in frames], dtype=np.int64))
+    s = p.shape
+    v = p.rows.view(s.dtype).reshape(-1)
+
+    def val(i: int) -> np.ndarray:
+        x = v[f"v{i}"]
+        return x.view(np.uint8) != 0 if x.dtype == np.bool_ else x
+    n = p.rows.shape[0]
+    if fd:
+        if s.fn is not ros2.dec_fd_frame:
+            return None
+        # dec_fd_frame's reads: header (count, text if any), id (I), ext err brs esi n (5 B), count, data (B)
+        k = s.kinds
+        j = 2 if len(k) > 1 and k[1][0] == "s" else 1
+        if k[j:j + 3] != (("p", "I", 1), ("p", "B", 5), ("u", "", 1)) or len(k) not in (j + 3, j + 4):
+            return None
+        b0 = s.ops[j + 1][0]
+        if len(k) == j + 4:
+            if k[j + 3][:2] != ("p", "B"):
+                return None
+            off, m = s.offsets[s.ops[j + 3][0]], k[j + 3][2]
+            data = p.rows[:, off:off + m]
+        else:
+            m = 0
+            data = np.zeros((n, 0), dtype=np.uint8)
+        lens = np.minimum(val(b0 + 4), m).astype(np.int64)     # bytes(d)[:n]
+        return (val(s.ops[j][0]).astype(np.int64), np.zeros(n, dtype=bool), val(b0) != 0, val(b0 + 1) != 0,
+                data, lens)
+    if s.fn is not None or 5 not in s.blobs:
+        return None
+    off, size = s.blobs[5]
+    rtr = val(1)
+    lens = np.where(rtr, 0, np.minimum(val(4), size)).astype(np.int64)     # b"" if rtr else data[:dlc]
+    return val(0).astype(np.int64), rtr, val(2), val(3), p.rows[:, off:off + size], lens
 
 
 class _Group:

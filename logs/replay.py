@@ -353,7 +353,7 @@ def _frame_arrays(rep: Replay, key: str) -> tuple[np.ndarray, ...] | None:
     if key not in rep.messages:
         return None
     c = rep.columns.get(key)
-    f = c.frames() if c is not None and c.uniform else None
+    f = c.frames() if c is not None else None
     if f is not None:
         return f
     rows = rep.messages[key]

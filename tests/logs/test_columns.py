@@ -129,7 +129,11 @@ def test_every_shipped_experiment_replays_the_same(recordings, name, monkeypatch
     cols = _same_collect(path)
     new, ref = _same_summary(path, monkeypatch)
     # the big topics are columns, not tuples, on the summary's path
-    assert cols["controller"].uniform and cols["timing"].uniform
+    assert cols["controller"].uniform and cols["timing"].uniform, {
+        k: [(p.shape is not None, p.t.size) for p in c._parts] for k, c in cols.items()}
+    for key in ("can_rx", "can_tx", "canfd_rx", "canfd_tx"):     # frames for the E2E counts: columns too
+        if key in cols:
+            assert cols[key].frames() is not None, key
     assert {k: v for k, v in new.messages.items()} == ref.messages     # and the tuples on demand
 
 
@@ -297,7 +301,8 @@ def test_walk_kernel_equals_the_python_walk(parts):
     records = b"".join(parts)
     want = columns.walk_py(records)
     arr = np.frombuffer(records, dtype=np.uint8)
-    for got in (columns._walk_kernel.py_func(arr), columns.walk(records, kernel=True)):
+    kernel = getattr(columns._walk_kernel, "py_func", columns._walk_kernel)    # (plain under NUMBA_DISABLE_JIT)
+    for got in (kernel(arr), columns.walk(records, kernel=True)):
         assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1]) and got[2] == want[2]
         assert got[0].dtype == want[0].dtype and got[1].dtype == want[1].dtype
 
