@@ -34,9 +34,7 @@ from __future__ import annotations
 import struct
 from typing import Any, Callable
 
-import numba
 import numpy as np
-from numba import njit
 
 from hybrid_hil.logs import ros2
 
@@ -61,38 +59,8 @@ WALK_ERRORS = ("", "record runs past the end of its chunk", "message record shor
 _REC = struct.Struct("<BQ")
 
 
-@njit(cache=True)
-def _walk_kernel(b: np.ndarray) -> tuple:
-    """A decompressed chunk's records in order: (offsets, opcodes, error); error indexes WALK_ERRORS
-    (the records before the bad one are returned)."""
-    n = b.size
-    offs = np.empty(n // 9 + 1, dtype=np.int64)
-    ops = np.empty(n // 9 + 1, dtype=np.uint8)
-    k = 0
-    p = 0
-    err = 0
-    while p + 9 <= n:
-        length = np.uint64(0)
-        for i in range(8, 0, -1):
-            length = (length << np.uint64(8)) | np.uint64(b[p + i])
-        if length > np.uint64(n - p - 9):
-            err = 1
-            break
-        op = b[p]
-        if op == 5 and length < np.uint64(22):
-            err = 2
-            break
-        offs[k] = p
-        ops[k] = op
-        k += 1
-        p += 9 + np.int64(length)
-    if err == 0 and p != n:
-        err = 3
-    return offs[:k], ops[:k], err
-
-
 def walk_py(records: bytes) -> tuple:
-    """``_walk_kernel`` in plain Python (``struct``): what runs when numba's JIT is disabled, and for the
+    """``chunkwalk.walk_kernel`` in plain Python (``struct``): what runs when numba's JIT is disabled, and for the
     first ``KERNEL_AFTER`` records of a file (the kernel's load would cost more)."""
     offs: list[int] = []
     add = offs.append
@@ -128,11 +96,14 @@ cache costs ~0.4 s (its first call in a process), the Python walk ~0.16 us a rec
 
 
 def walk(records: bytes, kernel: bool = True) -> tuple:
-    """(offsets, opcodes, error) of a decompressed chunk's records: the kernel, or (``kernel`` false, or
-    numba's JIT disabled) its twin in Python; the same arrays."""
-    if not kernel or numba.config.DISABLE_JIT:
+    """(offsets, opcodes, error) of a decompressed chunk's records: the kernel (logs/chunkwalk.py, numba,
+    imported only here), or (``kernel`` false, or numba's JIT disabled) its twin in Python; the same arrays."""
+    if not kernel:
         return walk_py(records)
-    return _walk_kernel(np.frombuffer(records, dtype=np.uint8))
+    from hybrid_hil.logs.chunkwalk import JIT, walk_kernel
+    if not JIT:
+        return walk_py(records)
+    return walk_kernel(np.frombuffer(records, dtype=np.uint8))
 
 
 def _rows_at(buf: np.ndarray, starts: np.ndarray, length: int) -> np.ndarray:

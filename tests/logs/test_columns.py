@@ -17,7 +17,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hybrid_hil.logs import columns, replay, ros2
+from hybrid_hil.logs import chunkwalk, columns, replay, ros2
 from hybrid_hil.logs import mcap_format as fmt
 from hybrid_hil.logs.reader import LogReader
 
@@ -127,6 +127,9 @@ def _same_collect(path, **kw):
 def test_every_shipped_experiment_replays_the_same(recordings, name, monkeypatch):
     path = recordings[name]
     cols = _same_collect(path)
+    with monkeypatch.context() as m:        # the compiled walk (long files) from the first record
+        m.setattr(columns, "KERNEL_AFTER", -1)
+        _same_collect(path)
     new, ref = _same_summary(path, monkeypatch)
     # the big topics are columns, not tuples, on the summary's path
     assert cols["controller"].uniform and cols["timing"].uniform, {
@@ -153,6 +156,9 @@ def test_cut_and_damaged_recordings_replay_the_same(recordings, name, tmp_path, 
         p.write_bytes(v)
         _same_collect(p)
         _same_collect(p, validate_crc=False)        # damage that reaches the record walk and the decoders
+        with monkeypatch.context() as m:              # the compiled walk from the first record
+            m.setattr(columns, "KERNEL_AFTER", -1)
+            _same_collect(p, validate_crc=False)
         _same_collect(p, topics=["controller", "/can/rx"])
         if LogReader(p).collect():
             _same_summary(p, monkeypatch)
@@ -301,8 +307,8 @@ def test_walk_kernel_equals_the_python_walk(parts):
     records = b"".join(parts)
     want = columns.walk_py(records)
     arr = np.frombuffer(records, dtype=np.uint8)
-    kernel = getattr(columns._walk_kernel, "py_func", columns._walk_kernel)    # (plain under NUMBA_DISABLE_JIT)
-    for got in (kernel(arr), columns.walk(records, kernel=True)):
+    kernel = getattr(chunkwalk.walk_kernel, "py_func", chunkwalk.walk_kernel)    # (plain under NUMBA_DISABLE_JIT)
+    for got in (kernel(arr), chunkwalk.walk_kernel(arr), columns.walk(records, kernel=True)):
         assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1]) and got[2] == want[2]
         assert got[0].dtype == want[0].dtype and got[1].dtype == want[1].dtype
 
