@@ -45,7 +45,8 @@ _HDR = np.dtype({"names": ["length", "cid", "t"], "formats": ["<u8", "<u2", "<u8
 _BATCH_BYTES = 8 << 20
 """Decompressed chunks gathered before their messages are sorted out (bounded memory)."""
 _MIN_BULK = 8
-"""A group with fewer messages is decoded one by one (a shape costs more than it saves)."""
+"""A (channel, length) group with fewer messages in the whole file is decoded one by one (a shape costs
+more than it saves); counted over the file, not per batch, so that where chunks close does not matter."""
 _SHAPES_MAX = 4
 _NP_CODE = {"d": "<f8", "f": "<f4", "Q": "<u8", "q": "<i8", "I": "<u4", "i": "<i4", "H": "<u2", "h": "<i2",
             "B": "u1", "b": "i1", "?": "?"}
@@ -474,7 +475,7 @@ class ColumnCollector:
             dec = self.r._decoders[cid]
             if k not in self._chan:
                 self._chan[k] = (ch, int(gidx[sel[0]]), dec)
-            if dec is None or cid in self.r._event_cids or ch.msg_type not in _RAW_FN or sel.size < _MIN_BULK:
+            if dec is None or cid in self.r._event_cids or ch.msg_type not in _RAW_FN:
                 self._one_by_one(ch, cid, dec, buf, o[sel] + _DATA, lengths[sel], times[sel], gidx[sel])
                 continue
             ls = lengths[sel]

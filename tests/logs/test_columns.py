@@ -130,6 +130,10 @@ def test_every_shipped_experiment_replays_the_same(recordings, name, monkeypatch
     with monkeypatch.context() as m:        # the compiled walk (long files) from the first record
         m.setattr(columns, "KERNEL_AFTER", -1)
         _same_collect(path)
+    with monkeypatch.context() as m:        # a batch per chunk: where chunks close changes nothing
+        m.setattr(columns, "_BATCH_BYTES", 1)
+        small = _same_collect(path)
+        assert all(small[k].uniform == c.uniform for k, c in cols.items())
     new, ref = _same_summary(path, monkeypatch)
     # the big topics are columns, not tuples, on the summary's path
     assert cols["controller"].uniform and cols["timing"].uniform, {
