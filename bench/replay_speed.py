@@ -13,8 +13,10 @@ throughputs: messages read / median wall seconds and messages read / median CPU 
 ``--compare DIR``: the same command from another checkout's ``.venv/bin/hil`` (e.g. a
 worktree of main), runs alternated with this tree's in the same minutes; also prints the
 ratios.  ``--check-same``: the two trees' ``--json`` outputs must be byte-identical (stdout and
-stderr).  ``--profile``: one more replay in this process under cProfile, the 25 costliest
-functions.  The machine is shared: quote the load (printed) and prefer the CPU figures.
+stderr).  ``--split``: where one replay's CPU goes, in a fresh interpreter of each tree (process CPU
+time of: the imports of the command and of its experiment loader, ``load_run``, ``summarize``
+(its first call loads the bus contract: cantools), the JSON), median of ``--runs``.
+``--profile``: one more replay in this process under cProfile, the 25 costliest functions.  The machine is shared: quote the load (printed) and prefer the CPU figures.
 """
 from __future__ import annotations
 
@@ -53,6 +55,32 @@ def replay(hil: str, path: str) -> tuple[float, float, float, bytes, bytes]:
     return wall, ru.ru_utime + ru.ru_stime, ru.ru_maxrss / 1024, o, e
 
 
+_SPLIT = r"""
+import json, sys, time
+t0 = time.process_time()
+import hybrid_hil.hil.cli, hybrid_hil.hil.replay as hr, hybrid_hil.logs.replay as lr
+hr.hooks()            # the experiment loader's imports (hil.experiment: sim_node, numba, ...)
+t1 = time.process_time()
+rep = hr.load_run(sys.argv[1])
+t2 = time.process_time()
+s = lr.summarize(rep)
+t3 = time.process_time()
+json.dumps(s, default=lr._json_default)
+t4 = time.process_time()
+print(json.dumps({"imports": t1 - t0, "load_run": t2 - t1, "summarize": t3 - t2, "json": t4 - t3}))
+"""
+
+
+def split(python: str, path: str, runs: int) -> dict[str, float]:
+    """Median CPU seconds of each phase of one replay in a fresh interpreter of ``python``."""
+    got: dict[str, list[float]] = {}
+    for _ in range(runs):
+        r = subprocess.run([python, "-c", _SPLIT, path], capture_output=True, text=True, check=True)
+        for k, v in json.loads(r.stdout.strip().splitlines()[-1]).items():
+            got.setdefault(k, []).append(v)
+    return {k: statistics.median(v) for k, v in got.items()}
+
+
 def _line(label: str, n: int, walls: list[float], cpus: list[float], rss: list[float]) -> str:
     w, c = statistics.median(walls), statistics.median(cpus)
     return (f"{label}: {n} messages, {len(walls)} runs: wall median {w:.2f} s (min {min(walls):.2f}, max "
@@ -67,6 +95,7 @@ def main() -> None:
     ap.add_argument("--recording", nargs="+", help="existing recordings (default: record fig9 of --duration s)")
     ap.add_argument("--compare", metavar="DIR", help="a baseline checkout with its own .venv (e.g. main's worktree)")
     ap.add_argument("--check-same", action="store_true", help="with --compare: outputs must be byte-identical")
+    ap.add_argument("--split", action="store_true", help="CPU seconds per phase (imports, load, summary, JSON)")
     ap.add_argument("--profile", action="store_true")
     a = ap.parse_args()
     trees = [("this tree", os.path.join(HERE, ".venv", "bin", "hil"))]
@@ -107,6 +136,12 @@ def main() -> None:
                     print(f"  --json output (stdout, stderr) byte-identical to the baseline's: {same}")
                     if not same:
                         raise SystemExit(1)
+        if a.split:
+            for label, hil in trees:
+                for path in paths:
+                    sp = split(os.path.join(os.path.dirname(hil), "python"), path, a.runs)
+                    print(f"{label}, {os.path.basename(path)}: CPU per phase (median of {a.runs}): "
+                          + ", ".join(f"{k} {v:.3f} s" for k, v in sp.items()) + f"; load {os.getloadavg()[0]:.1f}")
         if a.profile:
             import cProfile
             import pstats
