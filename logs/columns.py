@@ -1,11 +1,12 @@
 """Recorded messages as columns: the bulk decode behind ``hil replay`` (no Python object per message).
 
 ``LogReader.collect_columns`` (logs/reader.py) hands every decompressed chunk
-to a ``ColumnCollector``: the chunk's records are walked once (one
-``struct`` unpack per record, no decode), the message offsets are gathered in
-batches of a few MB, and per channel and payload length the payloads are
-copied into one ``(n, length)`` byte array each (numpy fancy indexing; the
-raw chunk bytes are not kept).  At the end each such group is decoded in bulk:
+to a ``ColumnCollector``: the chunk's records are walked once (``walk``: one
+``struct`` unpack per record, no decode; for long files the compiled twin in
+logs/chunkwalk.py), the message offsets are gathered in batches of a few MB,
+and per channel and payload length the payloads are copied into one
+``(n, length)`` byte array each (``_rows_at``: one row copy each; the raw
+chunk bytes are not kept).  At the end each such group is decoded in bulk:
 
 - a message *shape* (logs/ros2.py's ``_Plan``: every field at a fixed offset
   for the counts the first message of the group has) becomes a numpy
@@ -19,11 +20,16 @@ raw chunk bytes are not kept).  At the end each such group is decoded in bulk:
   frame_id length) get their shape from that length.
 
 ``KeyColumns`` is one topic key's messages in file order: ``t`` (log times)
-and, when every message has the one shape (``uniform``), ``element(j)`` /
-``matrix()``: the payload tuple's j-th item (or the whole payload) as an array,
-the same numbers ``np.array`` of the decoded tuples gives.  ``rows()`` builds
+and, when every message has the one shape (``uniform``), ``element(j)``: the
+payload tuple's j-th item (or the whole payload) as an array, the same numbers
+``np.array`` of the decoded tuples gives; ``frames()``: CAN frames as arrays
+(any mix of layouts).  ``rows()`` builds
 the old ``[(log_time, payload), ...]`` list (``LogReader.collect``'s) from the
 columns, for the consumers that want tuples (CSV, plots, the task summary).
+
+The layouts come from logs/ros2.py's own decoder machinery (``_Trace``, ``_Flat``,
+``_M``, ``_expr``), so a decoder change there is followed here; tests/logs/
+test_columns.py checks the result against ``LogReader.collect`` message by message.
 
 Memory: the payload bytes of the decoded messages (about the decompressed size
 of the file less the 31-byte record headers) plus a batch of chunks; no chunk
