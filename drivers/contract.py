@@ -94,6 +94,12 @@ class MessageCodec:
         self.payload: tuple[SignalSpec, ...] = tuple(specs[2:])
         self.payload_names: tuple[str, ...] = names[2:]
         self._crc_table_prefix = e2e.crc8_prefix(self.data_id)
+        # bounds on each payload signal's raw integer, so a value that rounds onto the DBC's limit is accepted
+        self.raw_bounds: tuple[tuple[int, int], ...] = tuple(
+            (math.ceil(round((s.minimum - s.offset) / s.scale, 6)), math.floor(round((s.maximum - s.offset) / s.scale, 6)))
+            for s in self.payload)
+        """(lowest, highest) raw value of each payload signal (the compiled pack's range check; sim_node/sync_kernel.py
+        packs with the same bounds)."""
         self.pack: Callable[..., bytes] = self._compile_pack()
         self.crc: Callable[[bytes], int] = self._compile_crc()
         """The Profile 1 CRC of a frame of exactly ``length`` bytes (the E2E receiver checks the length first)."""
@@ -114,9 +120,7 @@ class MessageCodec:
                      "_prefix": self._crc_table_prefix, "EncodeError": EncodeError}
         for i, s in enumerate(self.payload):
             v = args[i]
-            # bounds on the raw integer, so a value that rounds onto the DBC's limit is accepted
-            lo = math.ceil(round((s.minimum - s.offset) / s.scale, 6))
-            hi = math.floor(round((s.maximum - s.offset) / s.scale, 6))
+            lo, hi = self.raw_bounds[i]
             mask = (1 << s.length) - 1
             if s.scale == 1.0 and s.offset == 0.0:
                 lines.append(f"    r = {v} if {v}.__class__ is int else _round({v})")

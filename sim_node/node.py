@@ -35,17 +35,22 @@ import traceback
 from typing import Callable
 
 import can
+import numpy as np
 
 from hybrid_hil.drivers.contract import load_contract
 from hybrid_hil.drivers.ports import (DeviceState, EStopReason, EStopSource, FaultCode, Port, Request,
                            TICK_MASK_ENCODER, TICK_MASK_GAUGE)
 from hybrid_hil.sim_node.config import SimConfig
 from hybrid_hil.sim_node.encoders import quantize
+from hybrid_hil.sim_node import sync_kernel
 from hybrid_hil.sim_node.plant import ArmPlant, PlantOutputs
 from hybrid_hil.sim_node.wrist import WristSensor
 
 _ENABLED = DeviceState.ENABLED
 """Compared on every SYNC and command: a module constant (an enum member looked up on its class costs ~0.2 us)."""
+_K_OK, _K_NOT_FINITE, _K_ENCODE, _K_BAD_TAU = sync_kernel.OK, sync_kernel.NOT_FINITE, sync_kernel.ENCODE, \
+    sync_kernel.BAD_TAU
+_new_tuple = tuple.__new__       # a PlantOutputs without NamedTuple's generated __new__ (a Python call per SYNC)
 
 TruthHook = Callable[[float, PlantOutputs, tuple[float, float], "SimNode"], None]
 
@@ -158,12 +163,36 @@ class SimNode:
         self._ga = port.contract["GaugesA"]
         self._gb = port.contract["GaugesB"]
         self._sfd = port.contract["SensorsFD"]
-        self._counters = [14, 14, 14]   # E2E Profile 1 counters: 0..14
+        self._counters = np.full(3, 14, dtype=np.int64)   # E2E Profile 1 counters: 0..14 (the kernel's too)
+        # The compiled SYNC answer (sim_node/sync_kernel.py): the plant's period, its outputs, the
+        # sensors and the three frames in one numba call.  This rig's classic-CAN lockstep node only:
+        # a subclass with its own sensing (sim_node/node3.py), CAN FD and the wall clock keep the
+        # Python path, and so does every SYNC with the calibration fixture running.
+        cls = type(self)
+        self._compiled = (not fd and self._lockstep and type(self.plant) is ArmPlant
+                          and cls._sense is SimNode._sense and cls._check_limits is SimNode._check_limits
+                          and cls._send_sensor_frames is SimNode._send_sensor_frames)
+        if self._compiled:
+            self._build_kernel()
         # boot-up message (CANopen style): one BOOT heartbeat, then READY (or ENABLED for bare peers)
         self.send_status()
         self.state = DeviceState.ENABLED if self.params.auto_enable else DeviceState.READY
         self.send_status()
         self._last_status = self.clock()
+
+    def _build_kernel(self) -> None:
+        """The kernel's tables from this node's plant, wrist, encoders and the contract's frames (the DBC),
+        and one call on copies of the state: numba compiles (or loads its cache) now, not at the first SYNC."""
+        plant = self.plant
+        self._kernel_surface = plant.surface
+        self._kF, self._kI = sync_kernel.build_tables(plant, self.wrist, self.config.encoders.resolution,
+                                                      (self._enc, self._ga, self._gb))
+        self._kout = np.zeros(sync_kernel.O_SIZE)
+        self._kframes = np.zeros(3 * sync_kernel.FRAME_BYTES, dtype=np.uint8)
+        sync_kernel.answer_sync(0, 0.0, 0.0, 0, 0.0, 0, False, plant._x.copy(), plant._stuck.copy(), plant._p,
+                                self._kF, self._kI, self._counters.copy(), self.wrist._stuck_arr,
+                                np.zeros(8), np.zeros(sync_kernel.O_SIZE),
+                                np.zeros(3 * sync_kernel.FRAME_BYTES, dtype=np.uint8))
 
     def _make_plant(self, config: SimConfig):
         """The rig's physics, placed where the run starts."""
@@ -309,7 +338,11 @@ class SimNode:
             return
         # physics up to this SYNC
         lockstep = self._lockstep
-        if lockstep:
+        compiled = self._compiled and self.fixture is None
+        if compiled:
+            # the period, the plant's outputs, the sensors and the three frames at once (sent below)
+            status = self._advance_and_pack(tick, faults.freeze_counter)
+        elif lockstep:
             if self.fixture is None:
                 plant.advance_steps(self.tau, self._period_steps)   # plant.advance(tau, period), n known
         else:
@@ -326,9 +359,13 @@ class SimNode:
         if self.state == _ENABLED \
                 and self._rejected_commands() - self._rejected_at_last_good > self.params.max_e2e_errors:
             self._enter_fault(FaultCode.E2E_ERRORS)
-        out = plant.outputs()
         fixture = self.fixture
-        ref, phase = self._sense(tick, out, fixture)
+        if compiled:
+            out = self._answer(tick, status)
+            ref, phase = None, 0
+        else:
+            out = plant.outputs()
+            ref, phase = self._sense(tick, out, fixture)
         if fixture is not None:
             seq = fixture.index & 15
             self.port.send("CalibRefForce", seq, *(_clamp(v, 163.8) for v in ref[:3]))
@@ -348,13 +385,71 @@ class SimNode:
         if self.truth is not None:
             self.truth(plant.time, out, self.tau, self)
 
-    def _sense(self, tick: int, out: PlantOutputs, fixture: Fixture | None):
-        """Check the plant's outputs, sample the sensors at this instant and answer the SYNC; returns the
-        fixture's (reference wrench, phase) when one runs, else (None, 0)."""
+    def _advance_and_pack(self, tick: int, freeze: bool) -> int:
+        """The compiled SYNC answer's kernel call (sim_node/sync_kernel.py): the plant one period on, its
+        outputs in ``_kout``, the three sensor frames in ``_kframes``; returns the kernel's status."""
+        plant, wrist = self.plant, self.wrist
+        if plant.surface is not self._kernel_surface:
+            self._build_kernel()            # a new surface (its direction is in the tables)
+        k = wrist._k
+        if k + 8 > len(wrist._buf):
+            wrist._refill()                 # the noise block the Python path would refill at this draw
+            k = 0
+        tau1, tau2 = self.tau
+        if plant._fixed_surface:
+            n = self._period_steps
+            xs = plant.surface.offset
+        else:                               # a moving surface: the plant's own chords, then the rest
+            plant.advance_steps(self.tau, self._period_steps)
+            n = 0
+            xs = plant.surface.position(plant._k / plant._rate)
+        status = sync_kernel.answer_sync(n, tau1, tau2, tick, xs, k, freeze, plant._x, plant._stuck, plant._p,
+                                         self._kF, self._kI, self._counters, wrist._stuck_arr, wrist._buf_arr,
+                                         self._kout, self._kframes)
+        if status == _K_BAD_TAU:
+            raise ValueError(f"tau: must be finite, got {self.tau!r}")     # as ArmPlant.advance_steps says it
+        plant._k += n
+        self._kxs = xs
+        if status == _K_OK:
+            wrist._k = k + 8
+        return status
+
+    def _answer(self, tick: int, status: int) -> PlantOutputs:
+        """``_sense`` for the compiled answer: the same checks in the same order, then the packed frames out."""
+        plant = self.plant
+        o = self._kout.tolist()
+        out = _new_tuple(PlantOutputs, (plant._k / plant._rate, o[0], o[1], o[2], o[3], o[4], o[5], o[6], o[7],
+                                        o[8], o[9] > 0.0, self._kxs, o[10] != 0.0, o[11] != 0.0))
+        self._check_finite(out)
+        self.last_outputs = out
+        self._check_limits(out)
+        if status == _K_ENCODE:
+            # a value the DBC cannot carry: the Python path, which raises the codec's own EncodeError
+            q1, q2 = quantize(out.q1, out.q2, self.config.encoders)
+            self._send_sensor_frames(tick, q1, q2, self.wrist.counts_from_planar(out.wrist_force_Hx,
+                                                                                 out.wrist_force_Hy))
+            return out
+        b = self._kframes.tobytes()
+        enc, ga, gb = b[:8], b[8:16], b[16:]
+        if not self._faults_active:
+            send = self.port.send_raw
+            send(self._enc.frame_id, enc)
+            send(self._ga.frame_id, ga)
+            send(self._gb.frame_id, gb)
+        else:
+            self._send_with_faults(((self._enc.frame_id, enc), (self._ga.frame_id, ga), (self._gb.frame_id, gb)))
+        return out
+
+    def _check_finite(self, out) -> None:
         if not (math.isfinite(out.q1) and math.isfinite(out.q2) and math.isfinite(out.wrist_force_Hx)
                 and math.isfinite(out.wrist_force_Hy)):
             raise FloatingPointError(f"plant state not finite at t = {self.plant.time:.6f} s: q = ({out.q1}, {out.q2}), "
                                      f"F = ({out.wrist_force_Hx}, {out.wrist_force_Hy})")
+
+    def _sense(self, tick: int, out: PlantOutputs, fixture: Fixture | None):
+        """Check the plant's outputs, sample the sensors at this instant and answer the SYNC; returns the
+        fixture's (reference wrench, phase) when one runs, else (None, 0)."""
+        self._check_finite(out)
         self.last_outputs = out
         self._check_limits(out)
         q1, q2 = quantize(out.q1, out.q2, self.config.encoders)
@@ -385,7 +480,7 @@ class SimNode:
     def _next_counter(self, i: int) -> int:
         if not self.config.faults.freeze_counter:
             self._counters[i] = (self._counters[i] + 1) % 15
-        return self._counters[i]
+        return int(self._counters[i])
 
     def _send_sensor_frames(self, tick: int, q1: float, q2: float, gauges) -> None:
         if self.fd:

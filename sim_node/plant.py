@@ -401,6 +401,9 @@ class ArmPlant:
         self._bp_steps = tuple(sorted({round(t * hz) for t in surface.breakpoints() if t > 0.0}))
         span = surface.max_linear_span()
         self._span_steps = max(1, int(span * hz)) if math.isfinite(span) else 0
+        self._fixed_surface = surface.is_fixed() and not self._bp_steps and not self._span_steps
+        """The surface stands still at ``surface.offset``: a period is one ``_integrate`` call with s0 = offset
+        (the node's compiled SYNC answer, sim_node/sync_kernel.py, integrates it itself)."""
 
     def reset(self, q, qd=(0.0, 0.0), hand_offset_H=(0.0, 0.0)) -> None:
         """Start at joints q, rates qd, hand at Lambda(q) + R(q1) w (w = hand_offset_H, m); t = 0.

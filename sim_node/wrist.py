@@ -164,6 +164,8 @@ class WristSensor:
         self._sx_l = [float(v) for v in self._s[:, 0]]
         self._sy_l = [float(v) for v in self._s[:, 1]]
         self._stuck: list[int | None] = [None] * N_GAUGES
+        self._stuck_arr = np.full(N_GAUGES, -1, dtype=np.int64)
+        """The stuck gauges as the node's compiled SYNC answer reads them (-1: free)."""
         self._any_stuck = False
         self.reseed(params.seed)
 
@@ -196,14 +198,17 @@ class WristSensor:
         """Restart the noise stream from ``seed`` (the true matrices stay those of params.seed)."""
         self._rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(2)[1])
         self._buf: list[float] = []
+        self._buf_arr = np.zeros(0)
+        """``_buf`` as an array (the same numbers): the node's compiled SYNC answer reads it."""
         self._k = 0
 
     def _refill(self) -> None:
         sigma = self.params.noise_rms
         if sigma > 0:
-            self._buf = (self._rng.standard_normal(N_GAUGES * _NOISE_BLOCK) * sigma).tolist()
+            self._buf_arr = self._rng.standard_normal(N_GAUGES * _NOISE_BLOCK) * sigma
         else:
-            self._buf = [0.0] * (N_GAUGES * _NOISE_BLOCK)
+            self._buf_arr = np.zeros(N_GAUGES * _NOISE_BLOCK)
+        self._buf = self._buf_arr.tolist()
         self._k = 0
 
     # --- faults ---------------------------------------------------------------------------
@@ -217,6 +222,7 @@ class WristSensor:
                 raise ValueError(f"stuck: value must be an integer 0..{self._hi} or None, got {value!r}")
             value = int(value)
         self._stuck[index] = value
+        self._stuck_arr[index] = -1 if value is None else value
         self._any_stuck = any(v is not None for v in self._stuck)
 
     # --- sampling -------------------------------------------------------------------------

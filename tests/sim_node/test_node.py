@@ -575,3 +575,65 @@ def test_hil_sim_as_a_process_exits_0_on_sigterm():
         if proc.poll() is None:
             proc.kill()
     assert "SIGTERM received" in rest
+
+
+# -- the compiled SYNC answer (sim_node/sync_kernel.py) against the node's Python path ---------------
+def _twin_runs(sim: SimConfig, cycles: int, tau=(0.3, 4.0), poke=None):
+    """The same run twice, compiled and on the Python path: (frames received, truth, failure's last line) each."""
+    runs = []
+    for compiled in (True, False):
+        b = Bench(sim)
+        assert b.node._compiled            # this rig's lockstep node takes the compiled answer ...
+        b.node._compiled = compiled        # ... unless told otherwise
+        b.port.request(Request.ENABLE)
+        b.settle()
+        for k in range(cycles):
+            if poke is not None:
+                poke(k, b.node)
+            b.cycle(tau)
+        runs.append((b.rx, [(t, tuple(map(repr, out)), tau_) for t, out, tau_ in b.truth],
+                     b.node.failure.strip().splitlines()[-1:] if b.node.failure else []))
+    return runs
+
+
+@pytest.mark.parametrize("sim", [
+    SimConfig(),
+    sim_with(faults=FaultKnobs(stuck_gauge=3, stuck_value=1000, drop_rate=0.05, corrupt_crc_rate=0.05,
+                               duplicate_rate=0.05, seed=5)),
+    sim_with(surface=dataclasses.replace(SimConfig().surface, kind="ramp", ramp_start=0.01, ramp_end=0.04,
+                                         ramp_velocity=0.05, ramp_accel_time=0.005)),
+], ids=["default", "faults", "moving-surface"])
+def test_the_compiled_sync_answer_sends_the_python_paths_frames(sim):
+    compiled, python = _twin_runs(sim, 60)
+    assert compiled[0] == python[0]        # every frame, byte for byte, in the same order
+    assert compiled[1] == python[1]        # the truth hook's outputs and torques
+    assert len(compiled[0]) > 150
+
+
+def test_the_compiled_answer_follows_the_frozen_counter_and_a_gauge_stuck_mid_run():
+    def poke(k, node):
+        if k == 20:
+            node.wrist.stuck(5, 3000)
+        if k == 30:
+            node.config = dataclasses.replace(node.config, faults=dataclasses.replace(node.config.faults,
+                                                                                        freeze_counter=True))
+    compiled, python = _twin_runs(SimConfig(), 45, poke=poke)
+    assert compiled == python
+    # the frozen counter: the sensor frames repeat their counter, so the controller took no new sample
+    enc_id = C["JointEncoders"].frame_id
+    counters = [d[1] & 15 for i, d in compiled[0] if i == enc_id]
+    assert len(set(counters[-10:])) == 1
+
+
+@pytest.mark.parametrize("value, error", [(math.nan, "FloatingPointError: plant state not finite"),
+                                          (5.3, "EncodeError: JointEncoders.Q1")])
+def test_the_compiled_answer_fails_as_the_python_path_does(value, error):
+    """A plant state that is not finite, or an encoder value beyond the DBC's signal: the node's internal
+    fault, with the same error, on either path."""
+    def poke(k, node):
+        if k == 10:
+            node.plant._x[0] = value
+    compiled, python = _twin_runs(sim_with(node=dataclasses.replace(SimConfig().node, joint_limits_q1=(-9.0, 9.0))),
+                                  15, poke=poke)
+    assert compiled == python
+    assert compiled[2] and error in compiled[2][0]
