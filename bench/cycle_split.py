@@ -13,7 +13,8 @@ python-can) on its stack:
   codec       drivers/contract.py pack/unpack
   e2e         drivers/e2e.py (classification, CRC)
   node        sim_node/ except plant.py (state machine, wrist, encoders)
-  plant       sim_node/plant.py and the numba kernel under it
+  plant       sim_node/plant.py, sim_node/sync_kernel.py (the compiled SYNC answer: plant, sensors, the
+              three frames packed) and the numba kernels under them
   recording   logs/ (taps, Recorder.put on the loop thread)
   other       anything else (numpy, builtins called from no project frame)
 
@@ -34,7 +35,7 @@ import sys
 import tempfile
 
 CATEGORIES = (
-    ("plant", ("sim_node/plant.py",)),
+    ("plant", ("sim_node/plant.py", "sim_node/sync_kernel.py")),
     ("node", ("sim_node/",)),
     ("e2e", ("drivers/e2e.py",)),
     ("codec", ("drivers/contract.py",)),

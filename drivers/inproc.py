@@ -75,6 +75,9 @@ class InProcessBus(can.BusABC):
         self.channel_info = f"in-process channel {self.channel!r}"
         self.receive_own_messages = receive_own_messages
         self._queue: deque[can.Message] = deque()
+        self.lean_queue = self._queue
+        """The lean path's receive queue itself (``Frame``s and ``can.Message``s, as ``recv_frame`` hands them
+        over): a reader on this bus's own thread may pop it directly (drivers/ports.py drains it so)."""
         self._ready = threading.Condition(threading.Lock())
         self._open = True
         with _channels_lock:

@@ -30,6 +30,7 @@ TICK_MASK_ENCODER = 1023   # JointEncoders.Tick and ActuatorCommand.Tick: 10 bit
 TICK_MASK_GAUGE = 15       # GaugesA/B.Tick: 4 bits
 CAN_ERR_BUSOFF = 0x40      # SocketCAN error-frame class bit (linux/can/error.h)
 _OK, _REPEATED, _SYNC = FrameStatus.OK, FrameStatus.REPEATED, FrameStatus.SYNC
+_Message = can.Message
 
 
 class EventKind(IntEnum):
@@ -123,6 +124,8 @@ class Port:
         lean = type(self).dispatch is Port.dispatch and hasattr(bus, "recv_frame")
         self._recv_frame = bus.recv_frame if lean else None
         self._send_frame = (bus.send_fd_frame if fd else bus.send_frame) if lean else None
+        self._queue = bus.lean_queue if lean else None
+        """The lean path's receive queue (what ``recv_frame`` pops): drained here without a call per frame."""
 
     # -- wiring -------------------------------------------------------------
     def listen(self, name: str, handler: Callable[[bytes, float], None]) -> E2EReceiver:
@@ -130,7 +133,20 @@ class Port:
         receiver = E2EReceiver(codec)
         self._receivers[codec.frame_id] = receiver
 
-        def checked(data: bytes, t: float, _classify=receiver.classify, _h=handler) -> None:
+        def checked(data: bytes, t: float, _classify=receiver.classify, _h=handler, _rx=receiver,
+                    _counts=receiver.counts, _n=codec.length, _crc=codec.crc) -> None:
+            # E2EReceiver.classify's usual case inline (the right length, the next valid counter, not
+            # re-synchronising, CRC good: OK); every other frame is classified by classify() itself
+            if len(data) == _n and not _rx.syncing:
+                last = _rx.last_counter
+                c = data[1] & 15
+                if last is not None and c != 15 and (c == last + 1 or c == 0 and last == 14) and _crc(data) == data[0]:
+                    _rx.last_counter = c
+                    if t is not None:
+                        _rx.last_t = t
+                    _counts[0] += 1          # FrameStatus.OK
+                    _h(data, t)
+                    return
             status = _classify(data, t)
             if status is _OK:
                 _h(data, t)
@@ -169,8 +185,11 @@ class Port:
             return
         handler(bytes(msg.data), msg.timestamp)
 
-    def _dispatch_frame(self, frame: Frame) -> None:
-        """``dispatch`` of a lean-path frame: always a data frame with a standard ID."""
+    def _take(self, frame) -> None:
+        """Dispatch one item of the lean path's queue: a ``Frame``, or a ``can.Message`` a python-can peer sent."""
+        if frame.__class__ is _Message:
+            self.dispatch(frame)
+            return
         self.frames_received += 1
         tap = self.tap
         if tap is not None:
@@ -193,10 +212,10 @@ class Port:
             return False
         if msg is None:
             return False
-        if msg.__class__ is can.Message:
+        if self._recv_frame is None:
             self.dispatch(msg)
         else:
-            self._dispatch_frame(msg)
+            self._take(msg)
         return True
 
     def drain(self) -> int:
@@ -207,18 +226,13 @@ class Port:
             while self.poll(0.0):
                 n += 1
             return n
-        # the lean path: the in-process bus's queue cannot fail, so no poll() per frame
+        # the lean path: the in-process bus's queue cannot fail, so no poll() or recv_frame() per frame
         n = 0
-        dispatch_frame, dispatch, message = self._dispatch_frame, self.dispatch, can.Message
-        while True:
-            frame = recv(0.0)
-            if frame is None:
-                return n
+        queue, take = self._queue, self._take
+        while queue:
+            take(queue.popleft())
             n += 1
-            if frame.__class__ is message:
-                dispatch(frame)
-            else:
-                dispatch_frame(frame)
+        return n
 
     # -- send ---------------------------------------------------------------
     def _tx_entry(self, name: str) -> tuple:
@@ -505,6 +519,23 @@ class ControllerPort(Port):
         enc, wrist = self.encoders, self.wrist
         tick_e, tick_g = tick & TICK_MASK_ENCODER, tick & TICK_MASK_GAUGE     # what has(tick) compares
         poll = self.poll
+        queue = self._queue
+        if queue is not None:
+            # the lean path: the same loop, the queue taken directly (it cannot fail: no poll per frame)
+            take = self._take
+            while enc.tick != tick_e or wrist.tick != tick_g:
+                if queue:
+                    take(queue.popleft())
+                    continue
+                if idle is not None:
+                    if idle() or queue:
+                        continue
+                    return False
+                remaining = deadline - clock()
+                if remaining <= 0.0:
+                    return False
+                poll(remaining)
+            return True
         while enc.tick != tick_e or wrist.tick != tick_g:
             if poll(0.0):
                 continue

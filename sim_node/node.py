@@ -404,7 +404,7 @@ class SimNode:
             n = 0
             xs = plant.surface.position(plant._k / plant._rate)
         status = sync_kernel.answer_sync(n, tau1, tau2, tick, xs, k, freeze, plant._x, plant._stuck, plant._p,
-                                         self._kF, self._kI, self._counters, wrist._stuck_arr, wrist._buf_arr,
+                                         self._kF, self._kI, self._counters, wrist._stuck_arr, wrist._buf,
                                          self._kout, self._kframes)
         if status == _K_BAD_TAU:
             raise ValueError(f"tau: must be finite, got {self.tau!r}")     # as ArmPlant.advance_steps says it

@@ -25,11 +25,13 @@ the kernel's frames against the Python path's either way).
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 from numba import njit
 
 from hybrid_hil.drivers import e2e
+from hybrid_hil.sim_node import plant as _plant
 from hybrid_hil.sim_node.plant import _integrate
 
 OK, NOT_FINITE, ENCODE, BAD_TAU = 0, 1, 2, 3
@@ -198,3 +200,22 @@ def answer_sync(n, tau1, tau2, tick, xs, k, freeze, x, stuck, p, F, I, counters,
     counters[1] = c1
     counters[2] = c2
     return OK
+
+
+def _stamp_with_callees(kernel, *modules) -> None:
+    """numba's on-disk cache of ``kernel`` is keyed on its own file's stamp (mtime, size) only, and
+    the compiled code includes the kernels it calls (the plant's ``_integrate``): make the key
+    include their files too, so an edit of sim_node/plant.py recompiles this kernel instead of
+    loading a stale one."""
+    try:
+        cache_file = kernel._cache._cache_file
+    except AttributeError:          # NUMBA_DISABLE_JIT=1: a plain function, nothing cached
+        return
+    stamps = []
+    for m in modules:
+        st = os.stat(m.__file__)
+        stamps.append((st.st_mtime, st.st_size))
+    cache_file._source_stamp = (cache_file._source_stamp, *stamps)
+
+
+_stamp_with_callees(answer_sync, _plant)

@@ -197,18 +197,16 @@ class WristSensor:
     def reseed(self, seed: int) -> None:
         """Restart the noise stream from ``seed`` (the true matrices stay those of params.seed)."""
         self._rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(2)[1])
-        self._buf: list[float] = []
-        self._buf_arr = np.zeros(0)
-        """``_buf`` as an array (the same numbers): the node's compiled SYNC answer reads it."""
+        self._buf = np.zeros(0)
+        """The pre-drawn noise, counts (an array: the node's compiled SYNC answer reads it too)."""
         self._k = 0
 
     def _refill(self) -> None:
         sigma = self.params.noise_rms
         if sigma > 0:
-            self._buf_arr = self._rng.standard_normal(N_GAUGES * _NOISE_BLOCK) * sigma
+            self._buf = self._rng.standard_normal(N_GAUGES * _NOISE_BLOCK) * sigma
         else:
-            self._buf_arr = np.zeros(N_GAUGES * _NOISE_BLOCK)
-        self._buf = self._buf_arr.tolist()
+            self._buf = np.zeros(N_GAUGES * _NOISE_BLOCK)
         self._k = 0
 
     # --- faults ---------------------------------------------------------------------------
@@ -237,7 +235,7 @@ class WristSensor:
             self._refill()
         k = self._k
         self._k = k + N_GAUGES
-        v = self._base + self._s @ w + np.asarray(self._buf[k:k + N_GAUGES])
+        v = self._base + self._s @ w + self._buf[k:k + N_GAUGES]
         g = np.clip(np.floor(v + 0.5), self._lo, self._hi).astype(np.int64)
         if self._any_stuck:
             for i, s in enumerate(self._stuck):
@@ -264,7 +262,7 @@ class WristSensor:
         floor = math.floor
         out = [lo if q < lo else hi if q > hi else q
                for q in [floor(b + sx * fx_h + sy * fy_h + e + 0.5)
-                         for b, sx, sy, e in zip(self._base_l, self._sx_l, self._sy_l, self._buf[k:k + N_GAUGES])]]
+                         for b, sx, sy, e in zip(self._base_l, self._sx_l, self._sy_l, self._buf[k:k + N_GAUGES].tolist())]]
         if self._any_stuck:
             for i, s in enumerate(self._stuck):
                 if s is not None:

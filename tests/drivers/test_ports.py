@@ -148,3 +148,53 @@ def test_disabled_command_sends_zero_torque(buses):
     msg = peer_bus.recv(1.0)
     enable, tick, tau1, tau2 = C["ActuatorCommand"].unpack(bytes(msg.data))
     assert (enable, tick, tau1, tau2) == (0, 5, 0.0, 0.0)
+
+
+# -- the usual case of the E2E check inline in Port.listen's handler, against E2EReceiver.classify alone ----
+from hypothesis import given, settings, strategies as st   # noqa: E402
+
+from hybrid_hil.drivers.e2e import E2EReceiver   # noqa: E402
+from hybrid_hil.drivers.ports import Port   # noqa: E402
+
+_FRAME_KINDS = st.sampled_from(["next", "next", "next", "repeat", "skip1", "skip2", "jump", "crc", "short", "c15",
+                                "gap"])
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(_FRAME_KINDS, st.integers(0, 14)), max_size=80), st.integers(0, 3))
+def test_the_inline_usual_case_classifies_every_frame_as_the_receiver_does(kinds, sync_frames):
+    """Any mix of in-sequence, repeated, lost, out-of-sequence, corrupt, short and counter-15 frames, and
+    silences past resync_s: the frames handed on and every count are those of E2EReceiver.classify."""
+    with can.Bus(interface="virtual", channel=f"inline-{uuid.uuid4()}") as bus:
+        _inline_case(Port(bus, C), kinds, sync_frames)
+
+
+def _inline_case(port, kinds, sync_frames):
+    codec = C["JointEncoders"]
+    got = []
+    rx = port.listen("JointEncoders", lambda data, t: got.append(data))
+    rx.sync_frames = sync_frames
+    ref = E2EReceiver(codec, sync_frames=sync_frames)
+    want = []
+    handler = port._handlers[codec.frame_id]
+    counter, t = 0, 0.0
+    for kind, arg in kinds:
+        t += 1e-3
+        step = {"next": 1, "repeat": 0, "skip1": 2, "skip2": 3, "jump": 4 + arg % 10}.get(kind, 1)
+        if kind == "gap":
+            t += 1.0
+            step = 5
+        counter = (counter + step) % 15
+        data = codec.pack(counter, arg, 0.1, 0.2)
+        if kind == "crc":
+            data = bytes((data[0] ^ 0x5A,)) + data[1:]
+        elif kind == "short":
+            data = data[:7]
+        elif kind == "c15":        # the invalid counter 15, with a good CRC over it
+            body = bytes((0, (data[1] & 0xF0) | 15)) + data[2:]
+            data = bytes((codec.crc(body),)) + body[1:]
+        handler(data, t)
+        if ref.classify(data, t) == 0:
+            want.append(data)
+    assert got == want
+    assert (rx.counts, rx.lost, rx.last_counter, rx.syncing) == (ref.counts, ref.lost, ref.last_counter, ref.syncing)
