@@ -8,9 +8,12 @@ encoder and gauge frames with the node pumped cooperatively, send the
 command; no controller).  The hand is in contact and pushed with about 8 N
 through J^T F so the wrist and the surface are loaded.  Printed:
 
-- loop:      simulated s / wall s of the whole loop (driver + bus + node)
-- node only: simulated s / wall s spent inside the node (its pump() calls)
+- loop:      simulated s / CPU s of the whole loop (driver + bus + node)
+- node only: simulated s / CPU s spent inside the node (its pump() calls)
 - plant:     ArmPlant.advance alone, one servo period per call, same torques
+
+CPU time (``time.process_time``; the bench is one thread), so a machine shared with other jobs
+stretches it little; ``--wall`` times wall-clock seconds instead.
 
 median and min/max over the runs; numba's compile (or cache load) is done first.
 """
@@ -35,6 +38,9 @@ def _push(plant: ArmPlant, fx: float) -> tuple[float, float]:
     return float(j[0, 0] * fx), float(j[0, 1] * fx)
 
 
+_timer = time.process_time
+
+
 def run_node(rate: float, sim_s: float) -> tuple[float, float]:
     """(loop RTF, node-only RTF) of one run."""
     sim = SimConfig(node=NodeParams(rate_hz=rate))
@@ -43,13 +49,14 @@ def run_node(rate: float, sim_s: float) -> tuple[float, float]:
     node = SimNode(nbus, sim, heartbeat="sim")   # pumped in lockstep: heartbeat in simulated time
     port = ControllerPort(cbus)
     clock = time.perf_counter
+    timer = _timer
     spent = [0.0]
     pump_node = node.pump
 
     def pump() -> int:
-        t = clock()
+        t = timer()
         n = pump_node()
-        spent[0] += clock() - t
+        spent[0] += timer() - t
         return n
 
     try:
@@ -57,14 +64,15 @@ def run_node(rate: float, sim_s: float) -> tuple[float, float]:
         pump()
         tau = _push(node.plant, 8.0)
         n = round(sim_s * rate)
-        t0 = clock()
+        spent[0] = 0.0
+        t0 = timer()
         for tick in range(n):
             port.send_sync(tick)
             if not port.wait_for_tick(tick, clock() + 1.0, clock, pump):
                 raise RuntimeError(f"tick {tick}: no answer")
             port.send_command(tick, tau[0], tau[1], True)
         pump()
-        wall = clock() - t0
+        wall = timer() - t0
     finally:
         cbus.shutdown()
         nbus.shutdown()
@@ -79,10 +87,10 @@ def run_plant(rate: float, sim_s: float) -> float:
     tau = _push(plant, 8.0)
     period = 1.0 / rate
     n = round(sim_s * rate)
-    t0 = time.perf_counter()
+    t0 = _timer()
     for _ in range(n):
         plant.advance(tau, period)
-    return n * period / (time.perf_counter() - t0)
+    return n * period / (_timer() - t0)
 
 
 def main() -> None:
@@ -90,7 +98,11 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=7)
     ap.add_argument("--sim", type=float, default=2.0, help="simulated seconds per run")
     ap.add_argument("--rate", type=float, default=1000.0, help="servo (SYNC) rate, Hz")
+    ap.add_argument("--wall", action="store_true", help="time wall-clock seconds, not CPU seconds")
     args = ap.parse_args()
+    global _timer
+    if args.wall:
+        _timer = time.perf_counter
     run_node(args.rate, 0.02)                 # compile / load the numba cache, warm the codecs
     loops, nodes, plants = [], [], []
     for _ in range(args.runs):
@@ -102,9 +114,9 @@ def main() -> None:
           f"{args.runs} runs of {args.sim:g} s simulated (in contact, ~8 N push)")
     for label, r in (("loop (driver + bus + node)", loops), ("node only (time in pump)", nodes),
                      ("plant alone (advance/period)", plants)):
-        print(f"  {label:30s} median {statistics.median(r):7.1f}x real time   (min {min(r):.1f}, max {max(r):.1f})")
+        print(f"  {label:30s} median {statistics.median(r):7.1f}x real time ({'wall' if args.wall else 'CPU'})   (min {min(r):.1f}, max {max(r):.1f})")
     per_cycle = 1e6 / (statistics.median(loops) * args.rate)
-    print(f"  loop cycle: median {per_cycle:.1f} us wall per {1e3 / args.rate:g} ms simulated")
+    print(f"  loop cycle: median {per_cycle:.1f} us {'wall' if args.wall else 'CPU'} per {1e3 / args.rate:g} ms simulated")
 
 
 if __name__ == "__main__":

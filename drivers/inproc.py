@@ -97,17 +97,12 @@ class InProcessBus(can.BusABC):
                 with peer._ready:
                     peer._ready.notify()
 
-    def send_frame(self, arbitration_id: int, data: bytes) -> Frame:
-        """The lean send: a classic data frame, standard ID; returns what was queued (for a tap)."""
-        return self._queue_frame(_new_frame(Frame, (arbitration_id, data, time.time())))   # time.time looked up here: patchable
-
-    def send_fd_frame(self, arbitration_id: int, data: bytes) -> Frame:
-        """The lean send of a CAN FD data frame (bit-rate switch), standard ID."""
-        return self._queue_frame(FdFrame(arbitration_id, data, time.time()))
-
-    def _queue_frame(self, frame: Frame) -> Frame:
+    def send_frame(self, arbitration_id: int, data: bytes, _kind: type = Frame) -> Frame:
+        """The lean send: a classic data frame, standard ID; returns what was queued (for a tap).  The one
+        fan-out of both lean sends (``send_fd_frame`` passes ``FdFrame``): one call per frame."""
         if not self._open:
             raise can.CanOperationError("bus is shut down")
+        frame = _new_frame(_kind, (arbitration_id, data, time.time()))   # time.time looked up here: patchable
         for peer in self._peers:
             if peer is self and not self.receive_own_messages:
                 continue
@@ -116,6 +111,10 @@ class InProcessBus(can.BusABC):
                 with peer._ready:
                     peer._ready.notify()
         return frame
+
+    def send_fd_frame(self, arbitration_id: int, data: bytes) -> Frame:
+        """The lean send of a CAN FD data frame (bit-rate switch), standard ID."""
+        return self.send_frame(arbitration_id, data, FdFrame)
 
     def recv_frame(self, timeout: float | None = None) -> "Frame | can.Message | None":
         """The lean receive: the next queued item as it is (a ``Frame`` or a ``can.Message``), unfiltered."""

@@ -117,7 +117,7 @@ class Port:
         self._receivers: dict[int, E2EReceiver] = {}
         self._counters: dict[str, AliveCounter] = {}
         self._tx: dict[str, tuple] = {}
-        """name -> (codec.pack, frame_id, AliveCounter.next): one look-up per frame sent."""
+        """name -> (codec.pack, frame_id, AliveCounter): one look-up per frame sent."""
         # The lean path of the in-process bus (drivers/inproc.py): frames as (id, bytes, timestamp)
         # tuples instead of a can.Message each; any other bus, or a port that dispatches frames its
         # own way, goes through python-can's Message and BusABC as before.
@@ -240,14 +240,16 @@ class Port:
         counter = self._counters.get(name)
         if counter is None:
             counter = self._counters[name] = AliveCounter()
-        entry = self._tx[name] = (codec.pack, codec.frame_id, counter.next)
+        entry = self._tx[name] = (codec.pack, codec.frame_id, counter)
         return entry
 
     def send(self, name: str, *payload) -> bool:
         """Encode and send one frame; False (and an event) on any failure."""
-        pack, frame_id, next_counter = self._tx.get(name) or self._tx_entry(name)
+        pack, frame_id, counter = self._tx.get(name) or self._tx_entry(name)
+        c = counter.value + 1            # AliveCounter.next() inline: 0..14, 14 wraps to 0
+        counter.value = c = 0 if c == 15 else c
         try:
-            data = pack(next_counter(), *payload)
+            data = pack(c, *payload)
         except (EncodeError, TypeError, ValueError, OverflowError) as exc:
             self.send_errors += 1
             self.encode_errors += 1
@@ -488,7 +490,8 @@ class ControllerPort(Port):
         self.wrist.new_cycle()
 
     def send_sync(self, tick: int) -> bool:
-        self.new_cycle()
+        self.encoders.tick = -1          # new_cycle(), inline: this SYNC's samples are still to come
+        self.wrist.new_cycle()
         return self.send("Sync", tick & 0xFFFFFFFF)
 
     def send_command(self, tick: int, tau1: float, tau2: float, enable: bool) -> bool:

@@ -336,45 +336,28 @@ class SimNode:
         faults = self.config.faults
         if faults.silent_after_s >= 0.0 and plant.time >= faults.silent_after_s:
             return
-        # physics up to this SYNC
-        lockstep = self._lockstep
-        compiled = self._compiled and self.fixture is None
-        if compiled:
-            # the period, the plant's outputs, the sensors and the three frames at once (sent below)
-            status = self._advance_and_pack(tick, faults.freeze_counter)
-        elif lockstep:
-            if self.fixture is None:
-                plant.advance_steps(self.tau, self._period_steps)   # plant.advance(tau, period), n known
-        else:
-            self._advance_wall(self._frame_time(t))
-        # the command watchdog: zero torque and latch; never resumes by itself
-        if self.state == _ENABLED:
-            if lockstep:
-                stale = self.syncs - self._last_command_sync > self.params.watchdog_ticks
-            else:
-                stale = (self._frame_time(t) - self._last_command_wall) * 1e3 > self.params.watchdog_ms
-            if stale:
-                self.watchdog_trips += 1
-                self._enter_fault(FaultCode.WATCHDOG)
-        if self.state == _ENABLED \
-                and self._rejected_commands() - self._rejected_at_last_good > self.params.max_e2e_errors:
-            self._enter_fault(FaultCode.E2E_ERRORS)
         fixture = self.fixture
-        if compiled:
-            out = self._answer(tick, status)
-            ref, phase = None, 0
+        if self._compiled and fixture is None:
+            # physics, watchdog, sensors and frames as below, the numeric part in one compiled call
+            out = self._answer_compiled(tick, t, faults.freeze_counter)
         else:
+            # physics up to this SYNC
+            if not self._lockstep:
+                self._advance_wall(self._frame_time(t))
+            elif fixture is None:
+                plant.advance_steps(self.tau, self._period_steps)   # plant.advance(tau, period), n known
+            self._check_commands(t)
             out = plant.outputs()
             ref, phase = self._sense(tick, out, fixture)
-        if fixture is not None:
-            seq = fixture.index & 15
-            self.port.send("CalibRefForce", seq, *(_clamp(v, 163.8) for v in ref[:3]))
-            self.port.send("CalibRefMoment", phase, *(_clamp(v, 16.38) for v in ref[3:]))
-            fixture.advance()
-            if fixture.done:
-                self.fixture = None
-                self.state = DeviceState.READY
-                self.port.send("CalibRefMoment", 3, 0.0, 0.0, 0.0)
+            if fixture is not None:
+                seq = fixture.index & 15
+                self.port.send("CalibRefForce", seq, *(_clamp(v, 163.8) for v in ref[:3]))
+                self.port.send("CalibRefMoment", phase, *(_clamp(v, 16.38) for v in ref[3:]))
+                fixture.advance()
+                if fixture.done:
+                    self.fixture = None
+                    self.state = DeviceState.READY
+                    self.port.send("CalibRefMoment", 3, 0.0, 0.0, 0.0)
         if faults.error_frame_rate and self._rng.random() < faults.error_frame_rate:
             try:
                 self.port.bus.send(can.Message(arbitration_id=0x004, is_error_frame=True, data=bytes(8)))
@@ -385,9 +368,25 @@ class SimNode:
         if self.truth is not None:
             self.truth(plant.time, out, self.tau, self)
 
-    def _advance_and_pack(self, tick: int, freeze: bool) -> int:
-        """The compiled SYNC answer's kernel call (sim_node/sync_kernel.py): the plant one period on, its
-        outputs in ``_kout``, the three sensor frames in ``_kframes``; returns the kernel's status."""
+    def _check_commands(self, t: float) -> None:
+        """The command watchdog (zero torque and latch; never resumes by itself) and the E2E error budget."""
+        if self.state != _ENABLED:
+            return
+        if self._lockstep:
+            stale = self.syncs - self._last_command_sync > self.params.watchdog_ticks
+        else:
+            stale = (self._frame_time(t) - self._last_command_wall) * 1e3 > self.params.watchdog_ms
+        if stale:
+            self.watchdog_trips += 1
+            self._enter_fault(FaultCode.WATCHDOG)
+        if self.state == _ENABLED \
+                and self._rejected_commands() - self._rejected_at_last_good > self.params.max_e2e_errors:
+            self._enter_fault(FaultCode.E2E_ERRORS)
+
+    def _answer_compiled(self, tick: int, t: float, freeze: bool) -> PlantOutputs:
+        """The lockstep SYNC answer with sim_node/sync_kernel.py: the kernel advances the plant one period
+        and packs the three sensor frames; then, as on the Python path and in its order, the watchdog,
+        the finite check, the limits, the frames out.  Returns the plant's outputs."""
         plant, wrist = self.plant, self.wrist
         if plant.surface is not self._kernel_surface:
             self._build_kernel()            # a new surface (its direction is in the tables)
@@ -409,35 +408,30 @@ class SimNode:
         if status == _K_BAD_TAU:
             raise ValueError(f"tau: must be finite, got {self.tau!r}")     # as ArmPlant.advance_steps says it
         plant._k += n
-        self._kxs = xs
         if status == _K_OK:
             wrist._k = k + 8
-        return status
-
-    def _answer(self, tick: int, status: int) -> PlantOutputs:
-        """``_sense`` for the compiled answer: the same checks in the same order, then the packed frames out."""
-        plant = self.plant
+        self._check_commands(t)
         o = self._kout.tolist()
         out = _new_tuple(PlantOutputs, (plant._k / plant._rate, o[0], o[1], o[2], o[3], o[4], o[5], o[6], o[7],
-                                        o[8], o[9] > 0.0, self._kxs, o[10] != 0.0, o[11] != 0.0))
-        self._check_finite(out)
+                                        o[8], o[9] > 0.0, xs, o[10] != 0.0, o[11] != 0.0))
+        if status == _K_NOT_FINITE:
+            self._check_finite(out)         # raises, with the Python path's message
         self.last_outputs = out
         self._check_limits(out)
         if status == _K_ENCODE:
             # a value the DBC cannot carry: the Python path, which raises the codec's own EncodeError
             q1, q2 = quantize(out.q1, out.q2, self.config.encoders)
-            self._send_sensor_frames(tick, q1, q2, self.wrist.counts_from_planar(out.wrist_force_Hx,
-                                                                                 out.wrist_force_Hy))
+            self._send_sensor_frames(tick, q1, q2, wrist.counts_from_planar(out.wrist_force_Hx, out.wrist_force_Hy))
             return out
         b = self._kframes.tobytes()
-        enc, ga, gb = b[:8], b[8:16], b[16:]
         if not self._faults_active:
             send = self.port.send_raw
-            send(self._enc.frame_id, enc)
-            send(self._ga.frame_id, ga)
-            send(self._gb.frame_id, gb)
+            send(self._enc.frame_id, b[:8])
+            send(self._ga.frame_id, b[8:16])
+            send(self._gb.frame_id, b[16:])
         else:
-            self._send_with_faults(((self._enc.frame_id, enc), (self._ga.frame_id, ga), (self._gb.frame_id, gb)))
+            self._send_with_faults(((self._enc.frame_id, b[:8]), (self._ga.frame_id, b[8:16]),
+                                    (self._gb.frame_id, b[16:])))
         return out
 
     def _check_finite(self, out) -> None:
