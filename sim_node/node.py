@@ -283,10 +283,11 @@ class SimNode:
 
     def _on_command(self, data: bytes, t: float) -> None:
         cmd = self._unpack_command(data)       # (enable, tick, tau1, ..., tauN)
-        self._rejected_at_last_good = self._rejected_commands()
+        c = self._cmd_rx.counts                 # _rejected_commands(), inline: once per command
+        self._rejected_at_last_good = c[2] + c[3] + c[4]
         if self.state != _ENABLED:
             return
-        if self.params.clock == "wall":
+        if not self._lockstep:
             arrived = self._frame_time(t)
             self._advance_wall(arrived)   # the old torque acts until this command lands
             if self.state != _ENABLED:
