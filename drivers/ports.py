@@ -228,10 +228,20 @@ class Port:
             return n
         # the lean path: the in-process bus's queue cannot fail, so no poll() or recv_frame() per frame
         n = 0
-        queue, take = self._queue, self._take
+        queue, take, handlers = self._queue, self._take, self._handlers
         while queue:
-            take(queue.popleft())
+            frame = queue.popleft()
             n += 1
+            # _take(frame) inline for a Frame with a driver (the usual case): count, tap, hand over
+            handler = None if frame.__class__ is _Message else handlers.get(frame[0])
+            if handler is None:
+                take(frame)
+                continue
+            self.frames_received += 1
+            tap = self.tap
+            if tap is not None:
+                tap(frame[2], frame, True)
+            handler(frame[1], frame[2])
         return n
 
     # -- send ---------------------------------------------------------------
@@ -525,10 +535,20 @@ class ControllerPort(Port):
         queue = self._queue
         if queue is not None:
             # the lean path: the same loop, the queue taken directly (it cannot fail: no poll per frame)
-            take = self._take
+            take, handlers = self._take, self._handlers
             while enc.tick != tick_e or wrist.tick != tick_g:
                 if queue:
-                    take(queue.popleft())
+                    frame = queue.popleft()
+                    # _take(frame) inline for a Frame with a driver, as in drain()
+                    handler = None if frame.__class__ is _Message else handlers.get(frame[0])
+                    if handler is None:
+                        take(frame)
+                        continue
+                    self.frames_received += 1
+                    tap = self.tap
+                    if tap is not None:
+                        tap(frame[2], frame, True)
+                    handler(frame[1], frame[2])
                     continue
                 if idle is not None:
                     if idle() or queue:
