@@ -5,6 +5,11 @@
 Codec cost is one whole cycle's worth of work on each side: the controller packs
 SYNC + command and unpacks + E2E-checks the encoder and both gauge frames; the
 device the reverse.  Median and p99 of many repetitions (this machine is noisy).
+
+The embedded rig's lockstep node packs its three frames in its compiled SYNC answer
+(sim_node/sync_kernel.py): ``device side, compiled`` times that kernel's call with no plant steps
+(the outputs, encoders, eight gauge counts, three packs and CRCs, numba's call overhead included)
+plus the Python unpack + E2E of SYNC and command.
 """
 import statistics
 import time
@@ -45,6 +50,39 @@ def cycle_cost(repeats: int = 20000) -> tuple[list[float], list[float]]:
     return host, dev
 
 
+def compiled_device_cost(repeats: int = 20000) -> list[float]:
+    """The device side with the compiled SYNC answer: unpack + E2E of SYNC and command, the kernel (n = 0)."""
+    import uuid
+    from hybrid_hil.drivers.inproc import InProcessBus
+    from hybrid_hil.sim_node import sync_kernel as sk
+    from hybrid_hil.sim_node.config import SimConfig
+    from hybrid_hil.sim_node.node import SimNode
+    sync, cmd = C["Sync"], C["ActuatorCommand"]
+    bus = InProcessBus(f"bench-{uuid.uuid4().hex}")
+    try:
+        node = SimNode(bus, SimConfig(), heartbeat="sim")
+        p, w = node.plant, node.wrist
+        w._refill()
+        fs, fc = sync.pack(1, 5), cmd.pack(1, 1, 5, 1.5, -2.5)
+        rs, rc = E2EReceiver(sync, max_delta=14), E2EReceiver(cmd, max_delta=14)
+        out = []
+        clock = time.perf_counter_ns
+        xs = p.surface.offset
+        for i in range(repeats):
+            t0 = clock()
+            rs.classify(fs)
+            sync.unpack(fs)
+            rc.classify(fc)
+            cmd.unpack(fc)
+            sk.answer_sync(0, 1.5, -2.5, i, xs, 0, False, p._x, p._stuck, p._p, node._kF, node._kI, node._counters,
+                           w._stuck_arr, w._buf, node._kout, node._kframes)
+            node._kframes.tobytes()
+            out.append((clock() - t0) / 1e3)
+    finally:
+        bus.shutdown()
+    return out
+
+
 def pct(xs, p):
     xs = sorted(xs)
     return xs[min(len(xs) - 1, int(p / 100 * len(xs)))]
@@ -74,6 +112,9 @@ def main() -> None:
           f"p99 {pct(host, 99):.2f} us")
     print(f"codec cost per cycle, device side (unpack+E2E 2, pack 3):     median {statistics.median(dev):.2f} us, "
           f"p99 {pct(dev, 99):.2f} us")
+    comp = compiled_device_cost()
+    print(f"codec cost per cycle, device side, compiled (unpack+E2E 2, the SYNC kernel without plant steps): "
+          f"median {statistics.median(comp):.2f} us, p99 {pct(comp, 99):.2f} us")
     t = time.perf_counter()
     for i in range(2000):
         C.database.encode_message(C["ActuatorCommand"].frame_id, {"CRC": 0, "Counter": 1, "Enable": 1, "Tick": 5,
