@@ -15,7 +15,9 @@ through J^T F so the wrist and the surface are loaded.  Printed:
 CPU time (``time.process_time``; the bench is one thread), so a machine shared with other jobs
 stretches it little; ``--wall`` times wall-clock seconds instead.
 
-median and min/max over the runs; numba's compile (or cache load) is done first.
+median and min/max over the runs; numba's compile (or cache load) is done first, and the time the
+first node of the process spends loading its compiled SYNC answer (sim_node/sync_kernel.py: its
+tables and the first call, i.e. numba's on-disk cache, or the compile when there is none) is printed.
 """
 from __future__ import annotations
 
@@ -103,7 +105,15 @@ def main() -> None:
     global _timer
     if args.wall:
         _timer = time.perf_counter
+    build, spent = SimNode._build_kernel, []
+
+    def timed_build(self) -> None:
+        t = time.perf_counter()
+        build(self)
+        spent.append(time.perf_counter() - t)
+    SimNode._build_kernel = timed_build
     run_node(args.rate, 0.02)                 # compile / load the numba cache, warm the codecs
+    SimNode._build_kernel = build
     loops, nodes, plants = [], [], []
     for _ in range(args.runs):
         loop, node = run_node(args.rate, args.sim)
@@ -115,6 +125,9 @@ def main() -> None:
     for label, r in (("loop (driver + bus + node)", loops), ("node only (time in pump)", nodes),
                      ("plant alone (advance/period)", plants)):
         print(f"  {label:30s} median {statistics.median(r):7.1f}x real time ({'wall' if args.wall else 'CPU'})   (min {min(r):.1f}, max {max(r):.1f})")
+    if spent:
+        print(f"  the first node's compiled SYNC answer: tables + first call {spent[0] * 1e3:.1f} ms wall "
+              f"(numba's cache load; a compile when sim_node/__pycache__ has none)")
     per_cycle = 1e6 / (statistics.median(loops) * args.rate)
     print(f"  loop cycle: median {per_cycle:.1f} us {'wall' if args.wall else 'CPU'} per {1e3 / args.rate:g} ms simulated")
 
