@@ -94,7 +94,10 @@ def _stage(monkeypatch, stage: str) -> None:
         codec = load_contract()["GaugesA"]
         monkeypatch.setattr(codec, "unpack", _after(600, codec.unpack))
     elif stage == "plant":
+        # the plant's Python path, and the lockstep node's compiled SYNC answer that integrates it itself
+        from hybrid_hil.sim_node import sync_kernel
         monkeypatch.setattr(ArmPlant, "advance_steps", _after(600, ArmPlant.advance_steps))
+        monkeypatch.setattr(sync_kernel, "answer_sync", _after(600, sync_kernel.answer_sync))
     elif stage == "recorder":
         # one count over every call into the recorder from the cycle: put() and the deferred
         # producers (the loop's cycle row, the frame and truth taps): ~8 a cycle
