@@ -24,7 +24,6 @@ import can
 
 from hybrid_hil.drivers.contract import Contract, EncodeError, load_contract
 from hybrid_hil.drivers.e2e import AliveCounter, E2EReceiver, FrameStatus
-from hybrid_hil.drivers.inproc import Frame
 
 TICK_MASK_ENCODER = 1023   # JointEncoders.Tick and ActuatorCommand.Tick: 10 bits
 TICK_MASK_GAUGE = 15       # GaugesA/B.Tick: 4 bits
