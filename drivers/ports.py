@@ -24,12 +24,12 @@ import can
 
 from hybrid_hil.drivers.contract import Contract, EncodeError, load_contract
 from hybrid_hil.drivers.e2e import AliveCounter, E2EReceiver, FrameStatus
-from hybrid_hil.drivers.inproc import Frame
 
 TICK_MASK_ENCODER = 1023   # JointEncoders.Tick and ActuatorCommand.Tick: 10 bits
 TICK_MASK_GAUGE = 15       # GaugesA/B.Tick: 4 bits
 CAN_ERR_BUSOFF = 0x40      # SocketCAN error-frame class bit (linux/can/error.h)
 _OK, _REPEATED, _SYNC = FrameStatus.OK, FrameStatus.REPEATED, FrameStatus.SYNC
+_Message = can.Message
 
 
 class EventKind(IntEnum):
@@ -116,13 +116,15 @@ class Port:
         self._receivers: dict[int, E2EReceiver] = {}
         self._counters: dict[str, AliveCounter] = {}
         self._tx: dict[str, tuple] = {}
-        """name -> (codec.pack, frame_id, AliveCounter.next): one look-up per frame sent."""
+        """name -> (codec.pack, frame_id, AliveCounter): one look-up per frame sent."""
         # The lean path of the in-process bus (drivers/inproc.py): frames as (id, bytes, timestamp)
         # tuples instead of a can.Message each; any other bus, or a port that dispatches frames its
         # own way, goes through python-can's Message and BusABC as before.
         lean = type(self).dispatch is Port.dispatch and hasattr(bus, "recv_frame")
         self._recv_frame = bus.recv_frame if lean else None
         self._send_frame = (bus.send_fd_frame if fd else bus.send_frame) if lean else None
+        self._queue = bus.lean_queue if lean else None
+        """The lean path's receive queue (what ``recv_frame`` pops): drained here without a call per frame."""
 
     # -- wiring -------------------------------------------------------------
     def listen(self, name: str, handler: Callable[[bytes, float], None]) -> E2EReceiver:
@@ -130,7 +132,20 @@ class Port:
         receiver = E2EReceiver(codec)
         self._receivers[codec.frame_id] = receiver
 
-        def checked(data: bytes, t: float, _classify=receiver.classify, _h=handler) -> None:
+        def checked(data: bytes, t: float, _classify=receiver.classify, _h=handler, _rx=receiver,
+                    _counts=receiver.counts, _n=codec.length, _crc=codec.crc) -> None:
+            # E2EReceiver.classify's usual case inline (the right length, the next valid counter, not
+            # re-synchronising, CRC good: OK); every other frame is classified by classify() itself
+            if len(data) == _n and not _rx.syncing:
+                last = _rx.last_counter
+                c = data[1] & 15
+                if last is not None and c != 15 and (c == last + 1 or c == 0 and last == 14) and _crc(data) == data[0]:
+                    _rx.last_counter = c
+                    if t is not None:
+                        _rx.last_t = t
+                    _counts[0] += 1          # FrameStatus.OK
+                    _h(data, t)
+                    return
             status = _classify(data, t)
             if status is _OK:
                 _h(data, t)
@@ -169,8 +184,11 @@ class Port:
             return
         handler(bytes(msg.data), msg.timestamp)
 
-    def _dispatch_frame(self, frame: Frame) -> None:
-        """``dispatch`` of a lean-path frame: always a data frame with a standard ID."""
+    def _take(self, frame) -> None:
+        """Dispatch one item of the lean path's queue: a ``Frame``, or a ``can.Message`` a python-can peer sent."""
+        if frame.__class__ is _Message:
+            self.dispatch(frame)
+            return
         self.frames_received += 1
         tap = self.tap
         if tap is not None:
@@ -193,10 +211,10 @@ class Port:
             return False
         if msg is None:
             return False
-        if msg.__class__ is can.Message:
+        if self._recv_frame is None:
             self.dispatch(msg)
         else:
-            self._dispatch_frame(msg)
+            self._take(msg)
         return True
 
     def drain(self) -> int:
@@ -207,18 +225,23 @@ class Port:
             while self.poll(0.0):
                 n += 1
             return n
-        # the lean path: the in-process bus's queue cannot fail, so no poll() per frame
+        # the lean path: the in-process bus's queue cannot fail, so no poll() or recv_frame() per frame
         n = 0
-        dispatch_frame, dispatch, message = self._dispatch_frame, self.dispatch, can.Message
-        while True:
-            frame = recv(0.0)
-            if frame is None:
-                return n
+        queue, take, handlers = self._queue, self._take, self._handlers
+        while queue:
+            frame = queue.popleft()
             n += 1
-            if frame.__class__ is message:
-                dispatch(frame)
-            else:
-                dispatch_frame(frame)
+            # _take(frame) inline for a Frame with a driver (the usual case): count, tap, hand over
+            handler = None if frame.__class__ is _Message else handlers.get(frame[0])
+            if handler is None:
+                take(frame)
+                continue
+            self.frames_received += 1
+            tap = self.tap
+            if tap is not None:
+                tap(frame[2], frame, True)
+            handler(frame[1], frame[2])
+        return n
 
     # -- send ---------------------------------------------------------------
     def _tx_entry(self, name: str) -> tuple:
@@ -226,14 +249,16 @@ class Port:
         counter = self._counters.get(name)
         if counter is None:
             counter = self._counters[name] = AliveCounter()
-        entry = self._tx[name] = (codec.pack, codec.frame_id, counter.next)
+        entry = self._tx[name] = (codec.pack, codec.frame_id, counter)
         return entry
 
     def send(self, name: str, *payload) -> bool:
         """Encode and send one frame; False (and an event) on any failure."""
-        pack, frame_id, next_counter = self._tx.get(name) or self._tx_entry(name)
+        pack, frame_id, counter = self._tx.get(name) or self._tx_entry(name)
+        c = counter.value + 1            # AliveCounter.next() inline: 0..14, 14 wraps to 0
+        counter.value = c = 0 if c == 15 else c
         try:
-            data = pack(next_counter(), *payload)
+            data = pack(c, *payload)
         except (EncodeError, TypeError, ValueError, OverflowError) as exc:
             self.send_errors += 1
             self.encode_errors += 1
@@ -474,7 +499,8 @@ class ControllerPort(Port):
         self.wrist.new_cycle()
 
     def send_sync(self, tick: int) -> bool:
-        self.new_cycle()
+        self.encoders.tick = -1          # new_cycle(), inline: this SYNC's samples are still to come
+        self.wrist.new_cycle()
         return self.send("Sync", tick & 0xFFFFFFFF)
 
     def send_command(self, tick: int, tau1: float, tau2: float, enable: bool) -> bool:
@@ -505,6 +531,33 @@ class ControllerPort(Port):
         enc, wrist = self.encoders, self.wrist
         tick_e, tick_g = tick & TICK_MASK_ENCODER, tick & TICK_MASK_GAUGE     # what has(tick) compares
         poll = self.poll
+        queue = self._queue
+        if queue is not None:
+            # the lean path: the same loop, the queue taken directly (it cannot fail: no poll per frame)
+            take, handlers = self._take, self._handlers
+            while enc.tick != tick_e or wrist.tick != tick_g:
+                if queue:
+                    frame = queue.popleft()
+                    # _take(frame) inline for a Frame with a driver, as in drain()
+                    handler = None if frame.__class__ is _Message else handlers.get(frame[0])
+                    if handler is None:
+                        take(frame)
+                        continue
+                    self.frames_received += 1
+                    tap = self.tap
+                    if tap is not None:
+                        tap(frame[2], frame, True)
+                    handler(frame[1], frame[2])
+                    continue
+                if idle is not None:
+                    if idle() or queue:
+                        continue
+                    return False
+                remaining = deadline - clock()
+                if remaining <= 0.0:
+                    return False
+                poll(remaining)
+            return True
         while enc.tick != tick_e or wrist.tick != tick_g:
             if poll(0.0):
                 continue

@@ -164,6 +164,8 @@ class WristSensor:
         self._sx_l = [float(v) for v in self._s[:, 0]]
         self._sy_l = [float(v) for v in self._s[:, 1]]
         self._stuck: list[int | None] = [None] * N_GAUGES
+        self._stuck_arr = np.full(N_GAUGES, -1, dtype=np.int64)
+        """The stuck gauges as the node's compiled SYNC answer reads them (-1: free)."""
         self._any_stuck = False
         self.reseed(params.seed)
 
@@ -195,15 +197,16 @@ class WristSensor:
     def reseed(self, seed: int) -> None:
         """Restart the noise stream from ``seed`` (the true matrices stay those of params.seed)."""
         self._rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(2)[1])
-        self._buf: list[float] = []
+        self._buf = np.zeros(0)
+        """The pre-drawn noise, counts (an array: the node's compiled SYNC answer reads it too)."""
         self._k = 0
 
     def _refill(self) -> None:
         sigma = self.params.noise_rms
         if sigma > 0:
-            self._buf = (self._rng.standard_normal(N_GAUGES * _NOISE_BLOCK) * sigma).tolist()
+            self._buf = self._rng.standard_normal(N_GAUGES * _NOISE_BLOCK) * sigma
         else:
-            self._buf = [0.0] * (N_GAUGES * _NOISE_BLOCK)
+            self._buf = np.zeros(N_GAUGES * _NOISE_BLOCK)
         self._k = 0
 
     # --- faults ---------------------------------------------------------------------------
@@ -217,6 +220,7 @@ class WristSensor:
                 raise ValueError(f"stuck: value must be an integer 0..{self._hi} or None, got {value!r}")
             value = int(value)
         self._stuck[index] = value
+        self._stuck_arr[index] = -1 if value is None else value
         self._any_stuck = any(v is not None for v in self._stuck)
 
     # --- sampling -------------------------------------------------------------------------
@@ -231,7 +235,7 @@ class WristSensor:
             self._refill()
         k = self._k
         self._k = k + N_GAUGES
-        v = self._base + self._s @ w + np.asarray(self._buf[k:k + N_GAUGES])
+        v = self._base + self._s @ w + self._buf[k:k + N_GAUGES]
         g = np.clip(np.floor(v + 0.5), self._lo, self._hi).astype(np.int64)
         if self._any_stuck:
             for i, s in enumerate(self._stuck):
@@ -258,7 +262,7 @@ class WristSensor:
         floor = math.floor
         out = [lo if q < lo else hi if q > hi else q
                for q in [floor(b + sx * fx_h + sy * fy_h + e + 0.5)
-                         for b, sx, sy, e in zip(self._base_l, self._sx_l, self._sy_l, self._buf[k:k + N_GAUGES])]]
+                         for b, sx, sy, e in zip(self._base_l, self._sx_l, self._sy_l, self._buf[k:k + N_GAUGES].tolist())]]
         if self._any_stuck:
             for i, s in enumerate(self._stuck):
                 if s is not None:
