@@ -55,6 +55,7 @@ from collections import deque
 from importlib import metadata as _importlib_metadata
 from typing import Any, BinaryIO, Callable, Mapping, Protocol
 
+from hybrid_hil.logs import mcap_format as fmt
 from hybrid_hil.logs import ros2
 from hybrid_hil.logs.topics import ATTACHMENT_CALIBRATION, ATTACHMENT_CONFIG, METADATA_NAME, TOPICS, Topic
 from hybrid_hil.logs.writer import McapFile, RecorderError, media_type  # noqa: F401  (re-exported)
@@ -138,13 +139,31 @@ def _dist_version(name: str) -> str:
 
 
 class _Deferred:
-    """The queue tag of a ``Recorder.deferred`` producer: the topic keys it fills and its expander."""
+    """The queue tag of a ``Recorder.deferred`` producer: the topic keys it fills, its expander, and
+    (``records``) the factory of its packed path, ``fast`` once built (see ``Recorder.deferred``)."""
 
-    __slots__ = ("keys", "expand")
+    __slots__ = ("keys", "expand", "records", "fast")
 
-    def __init__(self, keys: tuple[str, ...], expand: Callable[[int, Any], Any]) -> None:
+    def __init__(self, keys: tuple[str, ...], expand: Callable[[int, Any], Any],
+                 records: Callable[..., Any] | None = None) -> None:
         self.keys = keys
         self.expand = expand
+        self.records = records
+        self.fast: Callable[[int, Any], int] | None = None
+
+
+class _Probe:
+    """Stands in for the file while a packed path is checked: keeps the records it is given."""
+
+    def __init__(self) -> None:
+        self.out: list[tuple[int, int, bytes]] = []
+
+    def add_record(self, cid: int, t: int, rec: bytes) -> None:
+        self.out.append((cid, t, bytes(rec)))
+
+    def add_records(self, blob: bytes, t: int, cids: tuple[int, ...], starts: tuple[int, ...]) -> None:
+        ends = starts[1:] + (len(blob),)
+        self.out.extend((cid, t, bytes(blob[a:b])) for cid, a, b in zip(cids, starts, ends))
 
 
 def _entries_messages(entries: Any) -> int:
@@ -410,8 +429,8 @@ class Recorder:
         else:
             self._drop(key, t_ns)
 
-    def deferred(self, keys: tuple[str, ...] | list[str],
-                 expand: Callable[[int, Any], Any]) -> Callable[[int, Any], None]:
+    def deferred(self, keys: tuple[str, ...] | list[str], expand: Callable[[int, Any], Any],
+                 records: Callable[..., Any] | None = None) -> Callable[[int, Any], None]:
         """A cheaper producer: ``put(t_ns, raw)`` queues ``raw`` as it is, one queue entry, and the
         writer thread turns it into messages with ``expand(t_ns, raw)`` -> an iterable of
         ``(key, t_ns, payload)`` (each key one of ``keys``, in the order to record).
@@ -421,12 +440,22 @@ class Recorder:
         per message in that order.  ``raw`` must not change after the call (the writer reads it
         later).  Queue capacity counts entries, so a full queue waits or drops a whole entry;
         a dropped entry counts one dropped message per key in ``keys``; an ``expand`` that
-        raises counts ``len(keys)`` encode errors (an event says so, once per producer)."""
+        raises counts ``len(keys)`` encode errors (an event says so, once per producer).
+
+        ``records`` (optional) packs an entry's MCAP message records in one go instead of
+        ``expand`` + one encode and one ``add_message`` per message: once the entry's channels
+        exist, the writer calls ``records(file, channels, frame_ids, t_ns, raw)`` with a sample
+        entry; it returns ``fast(t_ns, raw)`` (or None: not for this shape), which hands the
+        packed records to ``file.add_record`` / ``file.add_records``, advances the channels'
+        ``seq`` and returns how many messages it wrote, or 0 for an entry it does not take (that
+        entry goes through ``expand`` with its errors).  ``fast`` is used only after its records
+        for the sample are checked byte for byte against ``expand`` and the encoders, and never
+        with sinks attached."""
         keys = tuple(keys)
         for k in keys:
             if k not in self._topics:
                 raise ValueError(f"key: unknown topic key {k!r} (see logs/topics.py)")
-        tag = _Deferred(keys, expand)
+        tag = _Deferred(keys, expand, records)
         q = self._q
         cap = self.capacity
         backpressure = self.backpressure
@@ -599,6 +628,37 @@ class Recorder:
                 written += 1
         finally:   # a write that fails (disk full) stops the recording: what was written is counted
             self.written += written
+        if tag.records is not None and self._file is not None:
+            self._install_fast(tag, t_ns, raw)
+
+    def _install_fast(self, tag: _Deferred, t_ns: int, raw: Any) -> None:
+        """Build ``tag``'s packed path once its channels exist, and check it on the entry just written:
+        its records must be the bytes ``expand`` and the encoders give (else the entry type stays
+        on the general path)."""
+        channels = self._channels
+        if any(k not in channels or k == "diagnostics" for k in tag.keys):
+            return
+        factory, tag.records = tag.records, None      # one try per producer
+        names = tag.keys
+        frame_ids = tuple(self._frame_ids[k] for k in names)
+        try:
+            twins = {k: _Channel(channels[k].cid, channels[k].encode, channels[k].topic, k) for k in names}
+            for k, ch in twins.items():
+                ch.seq = channels[k].seq
+            expected = []
+            for key, t, payload in tag.expand(t_ns, raw):
+                ch = twins[key]
+                expected.append((ch.cid, t, fmt.message_record(ch.cid, ch.seq, t, t, ch.encode(t, payload))))
+                ch.seq += 1
+            for k, ch in twins.items():
+                ch.seq = channels[k].seq
+            probe = _Probe()
+            fast = factory(probe, tuple(twins[k] for k in names), frame_ids, t_ns, raw)
+            if fast is None or fast(t_ns, raw) != len(expected) or probe.out != expected:
+                return
+            tag.fast = factory(self._file, tuple(channels[k] for k in names), frame_ids, t_ns, raw)
+        except Exception:   # a packed path that cannot be built: the general one stays (same file)
+            tag.fast = None
 
     def _write_event(self, t_ns: int, level: int, msg: str) -> None:
         ch = self._channels.get("events") or self._channel("events")
@@ -633,17 +693,32 @@ class Recorder:
         pop = q.popleft
         write = self._write_one
         deferred = self._write_deferred
+        sinks = self._sinks
         done = 0
-        while done < n or (unbounded and q):
-            try:
-                key, t_ns, payload = pop()
-            except IndexError:
-                break
-            if key.__class__ is str:
-                write(key, t_ns, payload)
-            else:
-                deferred(key, t_ns, payload)
-            done += 1
+        packed = 0
+        try:
+            while done < n or (unbounded and q):
+                try:
+                    key, t_ns, payload = pop()
+                except IndexError:
+                    break
+                done += 1
+                if key.__class__ is not str:
+                    fast = key.fast   # the packed path (most of a lockstep run), else expand + encode
+                    if fast is not None and not sinks:
+                        m = fast(t_ns, payload)
+                        if m:
+                            packed += m
+                            continue
+                if packed:   # written is exact wherever it is read (the recorder's own diagnostics)
+                    self.written += packed
+                    packed = 0
+                if key.__class__ is str:
+                    write(key, t_ns, payload)
+                else:
+                    deferred(key, t_ns, payload)
+        finally:
+            self.written += packed
         if done:
             self._room.set()
         if self._drops_pending:

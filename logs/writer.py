@@ -282,6 +282,57 @@ class McapFile:
         if len(buf) >= self.chunk_size:
             self.close_chunk()
 
+    def add_record(self, cid: int, t: int, rec: bytes) -> None:
+        """One message record already packed (``fmt.message_record`` bytes, log time ``t``): the file is
+        the same as ``add_message`` of its fields would make."""
+        buf = self._buf
+        off = len(buf)
+        if off == 0:
+            self._c_start = self._c_end = t
+            self._c_opened = time.monotonic()
+        elif t < self._c_start:
+            self._c_start = t
+        elif t > self._c_end:
+            self._c_end = t
+        buf += rec
+        idx = self._idx.get(cid)
+        if idx is None:
+            self._idx[cid] = [t, off]
+        else:
+            idx.append(t)
+            idx.append(off)
+        if len(buf) >= self.chunk_size:
+            self.close_chunk()
+
+    def add_records(self, blob: bytes, t: int, cids: tuple[int, ...], starts: tuple[int, ...]) -> None:
+        """Message records of one log time ``t`` packed back to back in ``blob`` (record i on channel
+        ``cids[i]`` starts at ``starts[i]``; ``starts[0]`` is 0): one append while the chunk does not
+        fill, else one record at a time, so a chunk closes after the same record as with
+        ``add_message`` per message."""
+        buf = self._buf
+        off = len(buf)
+        if off + len(blob) >= self.chunk_size:
+            ends = starts[1:] + (len(blob),)
+            for cid, a, b in zip(cids, starts, ends):
+                self.add_record(cid, t, blob[a:b])
+            return
+        if off == 0:
+            self._c_start = self._c_end = t
+            self._c_opened = time.monotonic()
+        elif t < self._c_start:
+            self._c_start = t
+        elif t > self._c_end:
+            self._c_end = t
+        buf += blob
+        index = self._idx
+        for cid, a in zip(cids, starts):
+            idx = index.get(cid)
+            if idx is None:
+                index[cid] = [t, off + a]
+            else:
+                idx.append(t)
+                idx.append(off + a)
+
     def maybe_flush(self, now: float) -> None:
         if self._buf and now - self._c_opened >= self.flush_interval_s:
             self.close_chunk()
