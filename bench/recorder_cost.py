@@ -12,6 +12,18 @@ A simulated 1 kHz loop (sleep to the next deadline, then a realistic cycle:
 6 CAN frames, joint state, command, wrench, gauges, controller state, loop
 timing; diagnostics at 1 Hz) runs once without and once with a Recorder.
 Prints medians and percentiles.
+
+    .venv/bin/python bench/recorder_cost.py --stack fig9 [fig7 ...] [--runs 3] [--python A B]
+
+The full stack instead (issue 13's "recording <= 10 % of the cycle"): ``hil run EXP`` with and without
+recording, each in a fresh process (``--python``: one interpreter per code base, e.g. this tree's
+.venv and a baseline worktree's, run alternately so they share the machine's load).  Per loop cycle:
+the process CPU over the loop (what ``speed_x_cpu`` counts) and over the loop *plus the time the
+recorder still needs for what the loop queued* (the queue is drained before the loop starts and
+waited for after it ends: a recorder that lags the loop is not counted as cheaper), and that split
+by thread (loop thread, recorder thread, the rest).  Recording cost = 1 - (CPU speed with recording /
+CPU speed without) = 1 - CPU per cycle without / CPU per cycle with, the drained figure; min / median
+/ max of the runs.
 """
 from __future__ import annotations
 
@@ -238,14 +250,126 @@ def dynamic_encoder_cost() -> float | None:
     return (time.perf_counter() - a) / n * 1e6
 
 
+def stack_child(exp: str, record: bool) -> None:
+    """One ``hil run EXP`` in this process; prints its per-cycle CPU split as JSON (``--stack``)."""
+    import contextlib
+    import io
+    import json
+
+    from hybrid_hil.hil import cli
+    from hybrid_hil.hil import loop as loop_mod
+    from hybrid_hil.logs import recorder as rec_mod
+    drains = [0]
+    orig_drain = rec_mod.Recorder._drain
+
+    def drain(self, unbounded=False):
+        try:
+            return orig_drain(self, unbounded)
+        finally:
+            drains[0] += 1
+    rec_mod.Recorder._drain = drain
+
+    def settle(rec) -> None:
+        """Until the writer has handled everything queued (two more drains after the queue is empty)."""
+        if rec is None or rec._thread is None:
+            return
+        while rec.queued:
+            time.sleep(0.001)
+        n = drains[0]
+        while drains[0] < n + 2 and rec._thread.is_alive():
+            time.sleep(0.001)
+
+    res: dict = {}
+    orig_run = loop_mod.ControlLoop.run
+
+    def run(self):
+        rec = self.recorder
+        settle(rec)
+        th = rec._thread if rec is not None else None
+        p0, m0 = time.process_time(), time.thread_time()
+        r0 = thread_cpu(th) if th is not None else 0.0
+        try:
+            return orig_run(self)
+        finally:
+            res["loop_window"] = time.process_time() - p0
+            settle(rec)
+            res["drained"] = time.process_time() - p0
+            res["loop_thread"] = time.thread_time() - m0
+            res["recorder_thread"] = (thread_cpu(th) - r0) if th is not None and th.is_alive() else 0.0
+    loop_mod.ControlLoop.run = run
+    with tempfile.TemporaryDirectory() as d:
+        out = io.StringIO()
+        args = ["run", exp, "--json"] + (["--out", os.path.join(d, "r.mcap")] if record else ["--no-record"])
+        with contextlib.redirect_stdout(out):
+            try:
+                cli.main(args)
+            except SystemExit:
+                pass
+    summary = json.loads(out.getvalue().strip().splitlines()[-1])
+    assert summary["status"] == "completed", summary["status"]
+    if record:
+        assert summary["recorder"]["dropped"] == 0
+    res["cycles"] = summary["cycles"]
+    res["speed_x_cpu"] = summary["speed_x_cpu"]
+    print(json.dumps(res))
+
+
+def stack_cost(exps: list[str], runs: int, pythons: list[str]) -> None:
+    """``--stack``: recorded vs unrecorded CPU per cycle of ``hil run EXP`` for each interpreter."""
+    import json
+    print(f"load average at start {os.getloadavg()[0]:.2f}; {runs} runs each, alternating "
+          f"{' / '.join(pythons)}; per loop cycle, min / median / max")
+    for exp in exps:
+        got: dict = {(py, rec): [] for py in pythons for rec in (False, True)}
+        for _ in range(runs):
+            for py in pythons:
+                for rec in (False, True):
+                    r = subprocess.run([py, os.path.abspath(__file__), "--child", exp, "on" if rec else "off"],
+                                       capture_output=True, text=True, timeout=900)
+                    if r.returncode:
+                        raise SystemExit(f"{py} {exp}: exit {r.returncode}: {r.stderr.strip()[-600:]}")
+                    got[(py, rec)].append(json.loads(r.stdout.strip().splitlines()[-1]))
+
+        def us(rows, key):
+            return [row[key] / row["cycles"] * 1e6 for row in rows]
+
+        def mmm(xs):
+            return f"{min(xs):6.1f} {statistics.median(xs):6.1f} {max(xs):6.1f}"
+        for py in pythons:
+            off, on = got[(py, False)], got[(py, True)]
+            print(f"{exp} {py}")
+            print(f"  without recording: {mmm(us(off, 'drained'))} us CPU a cycle "
+                  f"(speed_x_cpu {mmm([r['speed_x_cpu'] for r in off])})")
+            print(f"  with recording:    {mmm(us(on, 'drained'))} us CPU a cycle, loop and the recorder's drain "
+                  f"(over the loop alone {mmm(us(on, 'loop_window'))}; speed_x_cpu {mmm([r['speed_x_cpu'] for r in on])})")
+            print(f"    loop thread {mmm(us(on, 'loop_thread'))} (without recording {mmm(us(off, 'loop_thread'))}), "
+                  f"recorder thread {mmm(us(on, 'recorder_thread'))}")
+            c_off = statistics.median(us(off, "drained"))
+            costs = [1 - c_off / c for c in us(on, "drained")]
+            print(f"  recording cost 1 - cpu speed on / off: {mmm([100 * c for c in costs])} %  "
+                  f"(median: {statistics.median(us(on, 'drained')) - c_off:.1f} us a cycle; "
+                  f"over the loop alone {100 * (1 - c_off / statistics.median(us(on, 'loop_window'))):.1f} %)")
+    print(f"load average at end {os.getloadavg()[0]:.2f}")
+
+
 def main() -> None:
+    if len(sys.argv) == 4 and sys.argv[1] == "--child":
+        stack_child(sys.argv[2], sys.argv[3] == "on")
+        return
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--kills", type=int, default=5)
     ap.add_argument("--cycles", type=int, default=20000, help="lockstep cycles for the per-cycle cost (0: skip)")
     ap.add_argument("--switch-interval", type=float, default=None,
                     help="sys.setswitchinterval for the run (default: Python's 5 ms)")
+    ap.add_argument("--stack", nargs="+", metavar="EXP", help="the full stack's recording cost (see above)")
+    ap.add_argument("--runs", type=int, default=3, help="--stack: runs per experiment, interpreter and mode")
+    ap.add_argument("--python", nargs="+", default=[sys.executable],
+                    help="--stack: interpreters (one per code base: this tree's .venv, a baseline's)")
     args = ap.parse_args()
+    if args.stack:
+        stack_cost(args.stack, args.runs, args.python)
+        return
     if args.switch_interval:
         sys.setswitchinterval(args.switch_interval)
     payloads = [cycle_messages(i, 0) for i in range(1000)]

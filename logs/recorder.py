@@ -202,6 +202,8 @@ class Recorder:
     deferred producer) wait for the writer instead of dropping (for simulated clocks).
     ``on_error(msg)`` is called once, on the writer thread, when the
     recording stops for good (default: a warning on stderr).
+    ``packed=False``: no packed paths for the deferred producers (``deferred``; the same file, slower:
+    for tests and benches that compare the two).
     """
 
     def __init__(self, path: str | os.PathLike | BinaryIO | None, metadata: Mapping[str, Any] | None = None,
@@ -210,7 +212,7 @@ class Recorder:
                  frame_ids: Mapping[str, str] | None = None, topics: Mapping[str, Topic] = TOPICS,
                  batch: int = 256, poll_s: float = 0.005, zstd_level: int = 3, backpressure: bool = False,
                  unique: bool = False, overwrite: bool = False, append: bool = False,
-                 on_error: Callable[[str], None] | None = _stderr_warning) -> None:
+                 on_error: Callable[[str], None] | None = _stderr_warning, packed: bool = True) -> None:
         if queue_size < 1:
             raise ValueError(f"queue_size: {queue_size} must be >= 1")
         if batch < 1:
@@ -231,6 +233,7 @@ class Recorder:
                 raise ValueError(f"attachments: {name!r} is {type(data).__name__}, not bytes or str")
             self.attachments[str(name)] = data.encode() if isinstance(data, str) else bytes(data)
         self.threaded = threaded
+        self.packed = packed
         self.capacity = queue_size
         self.backpressure = backpressure
         self.on_error = on_error
@@ -429,8 +432,8 @@ class Recorder:
         else:
             self._drop(key, t_ns)
 
-    def deferred(self, keys: tuple[str, ...] | list[str], expand: Callable[[int, Any], Any],
-                 records: Callable[..., Any] | None = None) -> Callable[[int, Any], None]:
+    def deferred(self, keys: tuple[str, ...] | list[str],
+                 expand: Callable[[int, Any], Any]) -> Callable[[int, Any], None]:
         """A cheaper producer: ``put(t_ns, raw)`` queues ``raw`` as it is, one queue entry, and the
         writer thread turns it into messages with ``expand(t_ns, raw)`` -> an iterable of
         ``(key, t_ns, payload)`` (each key one of ``keys``, in the order to record).
@@ -442,7 +445,7 @@ class Recorder:
         a dropped entry counts one dropped message per key in ``keys``; an ``expand`` that
         raises counts ``len(keys)`` encode errors (an event says so, once per producer).
 
-        ``records`` (optional) packs an entry's MCAP message records in one go instead of
+        ``expand.records`` (optional) packs an entry's MCAP message records in one go instead of
         ``expand`` + one encode and one ``add_message`` per message: once the entry's channels
         exist, the writer calls ``records(file, channels, frame_ids, t_ns, raw)`` with a sample
         entry; it returns ``fast(t_ns, raw)`` (or None: not for this shape), which hands the
@@ -455,7 +458,7 @@ class Recorder:
         for k in keys:
             if k not in self._topics:
                 raise ValueError(f"key: unknown topic key {k!r} (see logs/topics.py)")
-        tag = _Deferred(keys, expand, records)
+        tag = _Deferred(keys, expand, getattr(expand, "records", None) if self.packed else None)
         q = self._q
         cap = self.capacity
         backpressure = self.backpressure
@@ -632,32 +635,40 @@ class Recorder:
             self._install_fast(tag, t_ns, raw)
 
     def _install_fast(self, tag: _Deferred, t_ns: int, raw: Any) -> None:
-        """Build ``tag``'s packed path once its channels exist, and check it on the entry just written:
-        its records must be the bytes ``expand`` and the encoders give (else the entry type stays
-        on the general path)."""
+        """Build ``tag``'s packed path once its channels exist, checked on the entry just written: its
+        records must be the bytes that ``expand`` and the encoders give, else the producer stays on
+        the general path.  An entry that does not encode, or that the packer does not take, is no
+        sample: the next one is tried."""
         channels = self._channels
-        if any(k not in channels or k == "diagnostics" for k in tag.keys):
+        keys = tag.keys
+        if any(k not in channels or k == "diagnostics" for k in keys):
             return
-        factory, tag.records = tag.records, None      # one try per producer
-        names = tag.keys
-        frame_ids = tuple(self._frame_ids[k] for k in names)
+        twins = {k: _Channel(channels[k].cid, channels[k].encode, channels[k].topic, k) for k in keys}
+        for k, ch in twins.items():
+            ch.seq = channels[k].seq
         try:
-            twins = {k: _Channel(channels[k].cid, channels[k].encode, channels[k].topic, k) for k in names}
-            for k, ch in twins.items():
-                ch.seq = channels[k].seq
             expected = []
             for key, t, payload in tag.expand(t_ns, raw):
                 ch = twins[key]
                 expected.append((ch.cid, t, fmt.message_record(ch.cid, ch.seq, t, t, ch.encode(t, payload))))
                 ch.seq += 1
-            for k, ch in twins.items():
-                ch.seq = channels[k].seq
-            probe = _Probe()
-            fast = factory(probe, tuple(twins[k] for k in names), frame_ids, t_ns, raw)
-            if fast is None or fast(t_ns, raw) != len(expected) or probe.out != expected:
-                return
-            tag.fast = factory(self._file, tuple(channels[k] for k in names), frame_ids, t_ns, raw)
-        except Exception:   # a packed path that cannot be built: the general one stays (same file)
+        except Exception:
+            return
+        for k, ch in twins.items():
+            ch.seq = channels[k].seq
+        frame_ids = tuple(self._frame_ids[k] for k in keys)
+        factory = tag.records
+        probe = _Probe()
+        try:
+            fast = factory(probe, tuple(twins[k] for k in keys), frame_ids, t_ns, raw)
+            n = 0 if fast is None else fast(t_ns, raw)
+            if fast is not None and not n:
+                return                     # not taken (a value the packer refuses): try the next entry
+            tag.records = None             # one build per producer
+            if n == len(expected) and probe.out == expected:
+                tag.fast = factory(self._file, tuple(channels[k] for k in keys), frame_ids, t_ns, raw)
+        except Exception:   # a packed path that cannot be built: the general one stays (the same file)
+            tag.records = None
             tag.fast = None
 
     def _write_event(self, t_ns: int, level: int, msg: str) -> None:

@@ -12,7 +12,7 @@ What is recorded is the same as one ``put`` per message (the same messages,
 in the same order); what the caller hands over must not change afterwards
 (python-can Messages, PlantOutputs and the loop's tuples do not).
 
-Each tap also has a packed path (``Recorder.deferred``'s ``records``): once its
+Each tap also has a packed path (its expander's ``records``, see ``Recorder.deferred``): once its
 channels exist, the recorder thread packs an entry's whole MCAP message records
 (the record prefix, then the CDR fields of logs/ros2.py) with one ``struct``
 call -- the six records of a cycle row in one -- instead of building the
@@ -37,43 +37,35 @@ _RECORD = "BQHIQQ"   # a message record's prefix: opcode, length, channel id, se
 
 
 class _Msg:
-    """One message's record layout: ``fmt`` its struct codes (prefix + CDR, no byte order), ``length`` the
-    record's length field, ``size`` its bytes, ``flen``/``fid`` its header frame_id as CDR packs it."""
+    """One message's record layout, from ``steps`` (``_Layout`` calls after the header, as the encoder in
+    logs/ros2.py makes them; ``("names", names)``: JointState's ``string[]`` at its aligned offset).
+    ``fmt``: its struct codes (record prefix + CDR, no byte order, so records pack back to back);
+    ``length``: the record's length field; ``size``: its bytes; ``flen``/``fid``: the header frame_id
+    as CDR packs it; ``block``: the packed names."""
 
-    def __init__(self, frame_id: str, body) -> None:
+    def __init__(self, frame_id: str, *steps: tuple) -> None:
         fid = frame_id.encode()
         self.flen, self.fid = len(fid) + 1, fid
+        self.block = b""
         lay = ros2._Layout()
         lay.header(len(fid))
-        body(lay)
-        cdr = "".join(lay.parts)[1:]          # without the byte order: records are packed back to back
-        self.fmt = _RECORD + cdr
+        for name, *args in steps:
+            if name == "names":
+                lay.align(4)
+                self.block, _ = ros2._string_seq_block(args[0], lay.off)
+                lay.blob(len(self.block))
+            else:
+                getattr(lay, name)(*args)
+        self.fmt = _RECORD + "".join(lay.parts)[1:]
         self.size = struct.calcsize("<" + self.fmt)
-        self.length = self.size - (1 + 8)     # the record's length field: all but opcode and length
-
-
-def _layout(*parts):
-    """A ``_Layout`` filler from ``(method, args...)`` steps."""
-    def body(lay) -> None:
-        for name, *args in parts:
-            getattr(lay, name)(*args)
-    return body
-
-
-def _names_block(names: tuple[str, ...]):
-    """JointState's ``string[]`` at its aligned CDR offset, as ros2.enc_joint_state packs it."""
-    def step(lay) -> None:
-        lay.align(4)
-        block, _ = ros2._string_seq_block(names, lay.off)
-        lay.blob(len(block))
-        step.block = block
-    return step
+        self.length = self.size - (1 + 8)     # all but the opcode and the length itself
 
 
 def _frame(key: str):
     def expand(t_ns: int, msg):
         return ((key, t_ns, (msg.arbitration_id, msg.is_remote_frame, msg.is_extended_id, msg.is_error_frame,
                              msg.dlc, msg.data)),)
+    expand.records = _frame_records
     return expand
 
 
@@ -86,8 +78,8 @@ def _fd_frame(key: str):
 
 def _frame_records(file, chans, frame_ids, t_ns, msg):
     """The packed path of a classic frame: one can_msgs/Frame record per frame."""
-    m = _Msg(frame_ids[0], _layout(("prim", "I", 4), ("prim", "?", 1, 1), ("prim", "?", 1, 1),
-                                   ("prim", "?", 1, 1), ("prim", "B", 1), ("blob", 8)))
+    m = _Msg(frame_ids[0], ("prim", "I", 4), ("prim", "?", 1), ("prim", "?", 1), ("prim", "?", 1),
+             ("prim", "B", 1), ("blob", 8))
     pack = struct.Struct("<" + m.fmt).pack
     ch = chans[0]
     cid, length, flen, fid = ch.cid, m.length, m.flen, m.fid
@@ -112,8 +104,8 @@ def _frame_records(file, chans, frame_ids, t_ns, msg):
 def frame_tap(recorder, stamp):
     """Every CAN frame, both directions, raw, to the recorder (classic frames as can_msgs/Frame on
     can_rx/can_tx, CAN FD frames as hil_msgs/CanFdFrame on canfd_rx/canfd_tx)."""
-    rx = recorder.deferred(("can_rx",), _frame("can_rx"), _frame_records)
-    tx = recorder.deferred(("can_tx",), _frame("can_tx"), _frame_records)
+    rx = recorder.deferred(("can_rx",), _frame("can_rx"))
+    tx = recorder.deferred(("can_tx",), _frame("can_tx"))
     fd_rx = recorder.deferred(("canfd_rx",), _fd_frame("canfd_rx"))
     fd_tx = recorder.deferred(("canfd_tx",), _fd_frame("canfd_tx"))
 
@@ -134,8 +126,8 @@ def _truth(t_ns: int, raw):
 def _truth_records(file, chans, frame_ids, t_ns, raw):
     """The packed path of the truth sample: one hil_msgs/SimTruth record."""
     nt = len(raw[1])
-    m = _Msg(frame_ids[0], _layout(("prim", "d", 8, 6), ("seq", "d", 8, 2), ("seq", "d", 8, 2),
-                                   ("seq", "d", 8, nt), ("prim", "d", 8), ("prim", "?", 1)))
+    m = _Msg(frame_ids[0], ("prim", "d", 8, 6), ("seq", "d", 8, 2), ("seq", "d", 8, 2), ("seq", "d", 8, nt),
+             ("prim", "d", 8), ("prim", "?", 1))
     pack = struct.Struct("<" + m.fmt).pack
     ch = chans[0]
     cid, length, flen, fid = ch.cid, m.length, m.flen, m.fid
@@ -158,9 +150,12 @@ def _truth_records(file, chans, frame_ids, t_ns, raw):
     return fast
 
 
+_truth.records = _truth_records
+
+
 def truth_recorder(recorder, stamp):
     """The plant's ground truth after each SYNC (the node's ``truth(t, out, tau, node)`` hook)."""
-    put = recorder.deferred(("sim_truth",), _truth, _truth_records)
+    put = recorder.deferred(("sim_truth",), _truth)
 
     def truth(t, out, tau, node) -> None:
         put(stamp(), (out, tau))
@@ -186,7 +181,8 @@ def cycle_recorder(recorder, names: tuple[str, ...], selection: tuple[float, ...
 
     def expand(ts: int, row):
         return _cycle_messages(ts, row, names, sel)
-    return recorder.deferred(CYCLE_KEYS, expand, _cycle_records(names, sel))
+    expand.records = _cycle_records(names, sel)
+    return recorder.deferred(CYCLE_KEYS, expand)
 
 
 def _cycle_records(names: tuple[str, ...], sel: tuple[float, ...]):
@@ -203,17 +199,14 @@ def _cycle_records(names: tuple[str, ...], sel: tuple[float, ...]):
         if shape[7] != n or shape[8] != n or len(f_h) not in (2, 3):
             return None
         nq, nt, nc, nxd, nfd, nxc, nfc, _nxe, _nfe, ntp, ntf = shape
-        js_names, jc_names = _names_block(names), _names_block(names)
         msgs = (
-            _Msg(frame_ids[0], lambda lay: (js_names(lay), lay.seq("d", 8, nq), lay.seq("d", 8, 0),
-                                            lay.seq("d", 8, 0))),
-            _Msg(frame_ids[1], lambda lay: (jc_names(lay), lay.seq("d", 8, 0), lay.seq("d", 8, 0),
-                                            lay.seq("d", 8, nt))),
-            _Msg(frame_ids[2], _layout(("prim", "d", 8, 6))),
-            _Msg(frame_ids[3], _layout(("seq", "i", 4, nc))),
-            _Msg(frame_ids[4], _layout(("prim", "Q", 8), *(("seq", "d", 8, k) for k in
-                                                           (n, nxd, nfd, nxc, nfc, n, n, ntp, ntf, nt)))),
-            _Msg(frame_ids[5], _layout(("prim", "Q", 8), ("prim", "q", 8, 4), ("prim", "I", 4, 2))),
+            _Msg(frame_ids[0], ("names", names), ("seq", "d", 8, nq), ("seq", "d", 8, 0), ("seq", "d", 8, 0)),
+            _Msg(frame_ids[1], ("names", names), ("seq", "d", 8, 0), ("seq", "d", 8, 0), ("seq", "d", 8, nt)),
+            _Msg(frame_ids[2], ("prim", "d", 8, 6)),
+            _Msg(frame_ids[3], ("seq", "i", 4, nc)),
+            _Msg(frame_ids[4], ("prim", "Q", 8),
+                 *(("seq", "d", 8, k) for k in (n, nxd, nfd, nxc, nfc, n, n, ntp, ntf, nt))),
+            _Msg(frame_ids[5], ("prim", "Q", 8), ("prim", "q", 8, 4), ("prim", "I", 4, 2)),
         )
         pack = struct.Struct("<" + "".join(m.fmt for m in msgs)).pack
         starts, at = [], 0
@@ -224,7 +217,7 @@ def _cycle_records(names: tuple[str, ...], sel: tuple[float, ...]):
         (l0, l1, l2, l3, l4, l5) = (m.length for m in msgs)
         (f0, f1, f2, f3, f4, f5) = (m.flen for m in msgs)
         (i0, i1, i2, i3, i4, i5) = (m.fid for m in msgs)
-        b0, b1 = js_names.block, jc_names.block
+        b0, b1 = msgs[0].block, msgs[1].block
         c0, c1, c2, c3, c4, c5 = chans
         cids = tuple(c.cid for c in chans)
         (d0, d1, d2, d3, d4, d5) = cids

@@ -339,10 +339,9 @@ class McapFile:
 
     def close_chunk(self) -> None:
         """Compress the open chunk and write it and its message indexes in one write."""
-        buf = self._buf
-        if not buf:
+        records = self._buf
+        if not records:
             return
-        records = bytes(buf)
         comp = self._cctx.compress(records)
         chunk = fmt.chunk_record(self._c_start, self._c_end, records, "zstd", comp)
         chunk_start = self.offset
