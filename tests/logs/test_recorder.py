@@ -1,6 +1,7 @@
 """The recorder: every topic through a real file, self-description, overflow accounting, crash safety."""
 from __future__ import annotations
 
+import io
 import os
 import signal
 import subprocess
@@ -419,3 +420,144 @@ def test_a_deferred_producer_refuses_an_unknown_key(tmp_path):
     rec = Recorder(tmp_path / "run.mcap")
     with pytest.raises(ValueError, match="unknown topic key 'nope'"):
         rec.deferred(("wrench", "nope"), _expand_pair)
+
+
+# -- the taps' packed path (logs/taps.py, Recorder.deferred's expand.records) -------------------------
+
+def _tapped(rec, cycles=400, errors=True):
+    """Synthetic lockstep cycles through the three taps: python-can Messages and lean Frames, truth
+    samples, loop rows; now and then a row of another shape, values the encoders refuse, a 3-component
+    wrench, a CAN FD frame, an event (bench/recording_identity.py ``fixed --taps`` does 3000).
+    ``errors``: also entries the encoders refuse (12 data bytes in a classic frame, a negative tick)."""
+    import can
+
+    from hybrid_hil.drivers.inproc import FdFrame, Frame
+    from hybrid_hil.logs.taps import cycle_recorder, frame_tap, truth_recorder
+    from hybrid_hil.sim_node.plant import PlantOutputs
+    now = [T0]
+    tap = frame_tap(rec, lambda: now[0])
+    truth = truth_recorder(rec, lambda: now[0])
+    cycle = cycle_recorder(rec, ("q1", "q2"), (1.0, 0.0))
+    counts = SAMPLES["gauges"]
+    for i in range(cycles):
+        now[0] = T0 + i * 1_000_000
+        f = (i % 97) * 1.37e-3
+        tap(0.0, Frame(0x080, bytes((i & 15,)), 0.0), False)
+        tap(0.0, can.Message(arbitration_id=0x181, data=bytes((1, i & 255, 3)), is_extended_id=False), True)
+        if i % 50 == 7:
+            tap(0.0, can.Message(arbitration_id=0x1ABCDE, is_extended_id=True, is_remote_frame=True, dlc=4), True)
+            if errors:
+                tap(0.0, can.Message(arbitration_id=0x183, data=bytes(range(12)), is_extended_id=False), True)
+            tap(0.0, FdFrame(0x190, bytes(range(i % 64)), 0.0), False)
+            rec.log_event(now[0], 20, "loop", f"event {i}")
+        out = PlantOutputs(i * 1e-3, 0.3 + f, 0.7 - f, 0.01 * f, -0.02, 0.5, 0.7, 5.0 + f, 0.1 - f, 5.0,
+                           i % 3 == 0, 0.7, False, False)
+        truth(0.0, out, (0.4 + f, 0.6) if i % 90 != 3 else (0.4, 0.6, 0.1), None)
+        q = (0.3 + f, 0.7) if i % 60 != 11 else (0.3, 0.7, 0.1)
+        f_h = (5.0 + f, 0.1) if i % 3 else (5.0 + f, 0.1, -0.25 * f)
+        tick = i if i % 80 != 5 or not errors else -1     # a tick LoopTiming's uint64 cannot hold
+        x_err = (0.0, -f) if i != 123 else (float("nan"), float("inf"))
+        cycle(now[0], (q, (0.4 + f, 0.6), f_h, counts if i % 70 != 9 else counts[:6], tick, (0.0, 0.3),
+                       (5.0, 0.0), (0.7, 0.3 + f), (5.0 + f, 0.0), x_err, (-f, 0.0), (0.1, 0.2 * f), (0.3, 0.4),
+                       1_000_000, -i, 150_000 + i, 400_000, i % 2))
+        tap(0.0, Frame(0x201, bytes((0x55, i & 15, 1, 2, 3, 4, 5, 6)), 0.0), False)
+
+
+def _general_entries(monkeypatch):
+    """Counts the deferred entries that go the general way (expand, encode, add_message)."""
+    from hybrid_hil.logs import recorder as rec_mod
+    n = [0]
+    orig = rec_mod.Recorder._write_deferred
+
+    def counted(self, tag, t_ns, raw):
+        n[0] += 1
+        return orig(self, tag, t_ns, raw)
+    monkeypatch.setattr(rec_mod.Recorder, "_write_deferred", counted)
+    return n
+
+
+@pytest.mark.parametrize("threaded", [True, False])
+def test_the_packed_path_writes_the_general_paths_file_byte_for_byte(tmp_path, monkeypatch, threaded):
+    from hybrid_hil.logs import recorder as rec_mod
+    monkeypatch.setattr(rec_mod.time, "gmtime", lambda *a: time.struct_time((2026, 1, 1, 0, 0, 0, 3, 1, 0)))
+    general = _general_entries(monkeypatch)
+    class Kept(io.BytesIO):      # no name: both files say "<file object>" in the recorder's diagnostics
+        def close(self):
+            if not self.closed:
+                files.append(self.getvalue())
+            super().close()
+
+    files, counts = [], []
+    for packed in (True, False):
+        rec = Recorder(Kept(), {"a": "b"}, threaded=threaded, chunk_size=1024, flush_interval_s=1e9,
+                       queue_size=1 << 20, packed=packed, on_error=None)
+        general[0] = 0
+        if threaded:       # queued before the writer starts: one order whatever the threads do
+            _tapped(rec)
+            rec.start()
+        else:              # threaded=False raises on an encode error: none here
+            rec.start()
+            _tapped(rec, errors=False)
+        rec.put("diagnostics", T0, ((0, "e2e", "ok", "can0", ()),))
+        rec.close(strict=False)
+        counts.append((general[0], rec.written, rec.encode_errors, rec.dropped))
+    assert len(files) == 2 and files[0] == files[1]
+    (g_packed, *c_packed), (g_general, *c_general) = counts
+    assert c_packed == c_general
+    assert (c_packed[1] > 0) == threaded and c_packed[2] == 0     # encode errors counted, nothing dropped
+    assert g_general > 2000 and g_packed < 0.05 * g_general       # the packed path took nearly every entry
+    assert len(files[0]) > 20 * 1024                          # many chunks closed inside cycle rows
+
+
+def test_a_packed_path_that_disagrees_with_the_encoders_is_not_used(tmp_path):
+    def expand(t_ns, raw):
+        return (("wrench", t_ns, raw),)
+
+    def wrong(file, chans, frame_ids, t_ns, raw):
+        ch = chans[0]
+
+        def fast(t, raw):
+            file.add_record(ch.cid, t, b"\x05" + bytes(40))
+            ch.seq += 1
+            return 1
+        return fast
+    for name, records in (("wrong", wrong), ("none", None)):
+        expand.records = records
+        with Recorder(tmp_path / f"{name}.mcap", threaded=False) as rec:
+            put = rec.deferred(("wrench",), expand)
+            for i in range(50):
+                put(T0 + i, (float(i), 0.0, 0.0, 0.0, 0.0, 0.5))
+        assert rec.written == 50 and rec.complete
+    assert _stream(tmp_path / "wrong.mcap") == _stream(tmp_path / "none.mcap")
+    assert [m.data[0] for m in LogReader(tmp_path / "wrong.mcap")] == [float(i) for i in range(50)]
+
+
+def test_the_packed_path_is_not_used_with_a_sink_and_the_sink_gets_every_message(tmp_path):
+    class Sink:
+        def __init__(self):
+            self.got = []
+
+        def add_channel(self, *a):
+            pass
+
+        def write(self, topic, t, data):
+            self.got.append((topic, t, bytes(data)))
+    sink = Sink()
+    rec = Recorder(tmp_path / "run.mcap", queue_size=1 << 20, on_error=None)
+    rec.add_sink(sink)
+    _tapped(rec, 100)
+    rec.start()
+    rec.close(strict=False)
+    assert [(m.topic, m.log_time, bytes(m.data)) for m in LogReader(tmp_path / "run.mcap", decode=False)] \
+        == sink.got and len(sink.got) == rec.written > 1000
+
+
+def test_a_full_disk_under_the_packed_path_stops_the_recording_and_counts_what_is_lost():
+    from tests.logs.test_recording_safety import FullDisk
+    said: list[str] = []
+    rec = Recorder(FullDisk(30_000), chunk_size=1024, on_error=said.append, queue_size=1 << 20)
+    _tapped(rec)
+    rec.start()
+    rec.close(strict=False)
+    assert len(said) == 1 and "No space left on device" in said[0]
+    assert rec.error and not rec.complete and rec.dropped > 1000 and 0 < rec.written < 5000
