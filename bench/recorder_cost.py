@@ -6,7 +6,11 @@ First, the lockstep cycle's recording (``--cycles``, no sleeping): what the loop
 1 kHz cycle (the run's taps: 5 CAN frames through ``frame_tap``, the truth sample, the loop's
 six topics) with one ``put`` per message as before and with the ``Recorder.deferred``
 producers the runtime uses (logs/taps.py), and the writer's CPU per cycle (encode, chunk,
-zstd, write), each the median of 5 passes; the two files hold the same messages.
+zstd, write) for puts, for the deferred entries on the general path (expand, encode each,
+``Recorder(packed=False)``) and on the packed path (one struct per entry, the default), each the
+median of 5 passes; the files hold the same messages.  (The writer's figures here are warm:
+everything queued first, then drained in one go; in a run the recorder thread pays more per
+cycle, its data and zstd's tables cold: ``--stack``.)
 
 A simulated 1 kHz loop (sleep to the next deadline, then a realistic cycle:
 6 CAN frames, joint state, command, wrench, gauges, controller state, loop
@@ -23,7 +27,8 @@ recorder still needs for what the loop queued* (the queue is drained before the 
 waited for after it ends: a recorder that lags the loop is not counted as cheaper), and that split
 by thread (loop thread, recorder thread, the rest).  Recording cost = 1 - (CPU speed with recording /
 CPU speed without) = 1 - CPU per cycle without / CPU per cycle with, the drained figure; min / median
-/ max of the runs.
+/ max of the runs.  ``--no-zstd``: the recorded runs with the chunk compressor replaced by a copy
+(a CPU experiment, not a valid file): what zstd costs a run, the loop thread's share included.
 """
 from __future__ import annotations
 
@@ -91,14 +96,17 @@ def lockstep_cycle_cost(cycles: int, passes: int = 5) -> dict:
     frames, outs = _cycle_inputs(cycles)
     sel = (1.0, 0.0)
     clock = time.perf_counter
-    res: dict = {"put": [], "deferred": [], "writer_put": [], "writer_deferred": []}
+    import inspect
+    modes = ("put", "deferred") + (("packed",) if "packed" in inspect.signature(Recorder).parameters else ())
+    res: dict = {k: [] for m in modes for k in (m, "writer_" + m)}
     with tempfile.TemporaryDirectory() as d:
         for p in range(passes):
-            for mode in ("put", "deferred"):
+            for mode in modes:
                 t_ns = [1_700_000_000_000_000_000]
                 stamp = lambda: t_ns[0]  # noqa: E731
+                kw = {} if len(modes) == 2 else {"packed": mode == "packed"}   # "deferred": the general path
                 rec = Recorder(os.path.join(d, f"{mode}{p}.mcap"), {"bench": "1"}, queue_size=1 << 30,
-                               flush_interval_s=1e9)
+                               flush_interval_s=1e9, **kw)
                 if mode == "put":
                     put = rec.put
 
@@ -147,8 +155,9 @@ def lockstep_cycle_cost(cycles: int, passes: int = 5) -> dict:
                 rec.close()
                 res["writer_" + mode].append((clock() - a) / cycles * 1e6)
                 res["messages_" + mode] = rec.written
-        same = [(m.topic, m.log_time, m.data) for m in LogReader(os.path.join(d, "put0.mcap"), decode=False)] == \
-               [(m.topic, m.log_time, m.data) for m in LogReader(os.path.join(d, "deferred0.mcap"), decode=False)]
+        def stream(mode):
+            return [(m.topic, m.log_time, m.data) for m in LogReader(os.path.join(d, f"{mode}0.mcap"), decode=False)]
+        same = all(stream(m) == stream("put") for m in modes[1:])
     res["same"] = same
     return res
 
@@ -250,8 +259,10 @@ def dynamic_encoder_cost() -> float | None:
     return (time.perf_counter() - a) / n * 1e6
 
 
-def stack_child(exp: str, record: bool) -> None:
-    """One ``hil run EXP`` in this process; prints its per-cycle CPU split as JSON (``--stack``)."""
+def stack_child(exp: str, record: bool, no_zstd: bool = False) -> None:
+    """One ``hil run EXP`` in this process; prints its per-cycle CPU split as JSON (``--stack``).
+    ``no_zstd``: the chunk compressor replaced by a plain copy (a CPU experiment: the file's chunks
+    then claim zstd and are not; what compression costs a run)."""
     import contextlib
     import io
     import json
@@ -259,6 +270,17 @@ def stack_child(exp: str, record: bool) -> None:
     from hybrid_hil.hil import cli
     from hybrid_hil.hil import loop as loop_mod
     from hybrid_hil.logs import recorder as rec_mod
+    from hybrid_hil.logs import writer as writer_mod
+    if no_zstd:
+        class Copy:
+            def compress(self, b):
+                return bytes(b)
+        orig_init = writer_mod.McapFile.__init__
+
+        def init(self, *a, **k):
+            orig_init(self, *a, **k)
+            self._cctx = Copy()
+        writer_mod.McapFile.__init__ = init
     drains = [0]
     orig_drain = rec_mod.Recorder._drain
 
@@ -314,17 +336,19 @@ def stack_child(exp: str, record: bool) -> None:
     print(json.dumps(res))
 
 
-def stack_cost(exps: list[str], runs: int, pythons: list[str]) -> None:
+def stack_cost(exps: list[str], runs: int, pythons: list[str], no_zstd: bool = False) -> None:
     """``--stack``: recorded vs unrecorded CPU per cycle of ``hil run EXP`` for each interpreter."""
     import json
     print(f"load average at start {os.getloadavg()[0]:.2f}; {runs} runs each, alternating "
-          f"{' / '.join(pythons)}; per loop cycle, min / median / max")
+          f"{' / '.join(pythons)}; per loop cycle, min / median / max"
+          + ("; RECORDED RUNS WITHOUT ZSTD (a CPU experiment)" if no_zstd else ""))
     for exp in exps:
         got: dict = {(py, rec): [] for py in pythons for rec in (False, True)}
         for _ in range(runs):
             for py in pythons:
                 for rec in (False, True):
-                    r = subprocess.run([py, os.path.abspath(__file__), "--child", exp, "on" if rec else "off"],
+                    r = subprocess.run([py, os.path.abspath(__file__), "--child", exp, "on" if rec else "off"]
+                                       + (["nozstd"] if no_zstd else []),
                                        capture_output=True, text=True, timeout=900)
                     if r.returncode:
                         raise SystemExit(f"{py} {exp}: exit {r.returncode}: {r.stderr.strip()[-600:]}")
@@ -353,8 +377,8 @@ def stack_cost(exps: list[str], runs: int, pythons: list[str]) -> None:
 
 
 def main() -> None:
-    if len(sys.argv) == 4 and sys.argv[1] == "--child":
-        stack_child(sys.argv[2], sys.argv[3] == "on")
+    if len(sys.argv) in (4, 5) and sys.argv[1] == "--child":
+        stack_child(sys.argv[2], sys.argv[3] == "on", sys.argv[4:] == ["nozstd"])
         return
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=5.0)
@@ -366,9 +390,12 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=3, help="--stack: runs per experiment, interpreter and mode")
     ap.add_argument("--python", nargs="+", default=[sys.executable],
                     help="--stack: interpreters (one per code base: this tree's .venv, a baseline's)")
+    ap.add_argument("--no-zstd", action="store_true",
+                    help="--stack: the recorded runs with the chunk compressor replaced by a copy (what zstd "
+                         "costs a run; the files are not valid)")
     args = ap.parse_args()
     if args.stack:
-        stack_cost(args.stack, args.runs, args.python)
+        stack_cost(args.stack, args.runs, args.python, args.no_zstd)
         return
     if args.switch_interval:
         sys.setswitchinterval(args.switch_interval)
@@ -381,8 +408,10 @@ def main() -> None:
         print(f"  loop thread: {med['put']:.2f} us/cycle with one put per message, "
               f"{med['deferred']:.2f} us/cycle with the deferred producers")
         print(f"  writer thread: {med['writer_put']:.2f} us/cycle (puts), {med['writer_deferred']:.2f} us/cycle "
-              f"(deferred: the payloads built there too)")
-        print(f"  same messages in both files: {c['same']}")
+              f"(deferred: the payloads built there too)"
+              + (f", {med['writer_packed']:.2f} us/cycle (deferred, packed: one struct per entry)"
+                 if "writer_packed" in med else ""))
+        print(f"  same messages in every file: {c['same']}")
         if not args.seconds:
             return
 

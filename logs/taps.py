@@ -28,7 +28,7 @@ import operator
 import struct
 
 from hybrid_hil.logs import ros2
-from hybrid_hil.logs.mcap_format import MESSAGE_FIXED, Opcode
+from hybrid_hil.logs.mcap_format import Opcode
 
 _NS = 1_000_000_000
 _H = ros2.CDR_LE_HEADER
