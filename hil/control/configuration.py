@@ -22,6 +22,7 @@ from hybrid_hil.hil.control.params import (ConstraintFrame, ForceGains, Position
 from hybrid_hil.hil.control.stages import (AntiWindup, Damping, ForceFilter, FrictionFF, GainSet, Governor, Hold,
                                            InertiaFF, Prefilter, Stage, StageParams, VelocityFilter, Washout)
 from hybrid_hil.hil.control.stages_adaptive import AdaptiveDamping, ContactStiffness
+from hybrid_hil.hil.control.stages_motion import MotionGains
 
 
 @dataclass(frozen=True)
@@ -83,7 +84,7 @@ STAGE_KINDS: dict[str, type[Stage]] = {
     "force_filter": ForceFilter, "velocity_filter": VelocityFilter, "gain_set": GainSet, "governor": Governor,
     "hold": Hold, "damping": Damping, "washout": Washout, "inertia_ff": InertiaFF, "friction_ff": FrictionFF,
     "anti_windup": AntiWindup, "prefilter": Prefilter, "observer": ContactObserver,
-    "stiffness": ContactStiffness, "damping_adaptive": AdaptiveDamping}
+    "stiffness": ContactStiffness, "damping_adaptive": AdaptiveDamping, "motion_gains": MotionGains}
 """kind -> stage class: every stage a preset can name."""
 
 

@@ -320,6 +320,15 @@ class AdaptiveDampingParams(StageParams):
     without the stiffness stage (ablated) s = 1: the model's stiffness."""
     average_min: float = 0.0
     """The smallest a (part of the average even on a surface like the model's)."""
+    motion_stage: str = ""
+    """A motion_gains stage (hil/control/stages_motion.py) whose weight w (0: the surface still,
+    1: moving) scales the damping by 1 + w (motion_gain_scale - 1) ('' or absent: no scaling)."""
+    motion_gain_scale: float = 1.0
+    """The damping's gain x this while the surface moves (with motion_stage), on a surface as
+    stiff as the model or softer."""
+    motion_stiffness_exponent: float = 0.0
+    """On a surface the stiffness stage finds stiffer than the model (K > K0), the motion scale
+    is motion_gain_scale (K / K0)^this (0: not scheduled)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -330,6 +339,8 @@ class AdaptiveDampingParams(StageParams):
             raise ValueError(f"velocity_average: must be 1 to 4, got {self.velocity_average!r}")
         check_pos(self, "average_from_scale", zero_ok=True)
         check_pos(self, "average_min", zero_ok=True)
+        check_pos(self, "motion_gain_scale")
+        check_pos(self, "motion_stiffness_exponent", zero_ok=True)
         if self.average_min > 1.0:
             raise ValueError(f"average_min: must be <= 1, got {self.average_min!r}")
         if self.average_from_scale >= 1.0:
@@ -378,6 +389,9 @@ class AdaptiveDamping(Stage):
         self._kfdj = 0.0
         self._fpj = 0.0
         self._vpj = 0.0
+        self._motion = None
+        self._motion_k = -1.0       # the estimate the cached motion scale was computed for
+        self._motion_dk = 0.0
 
     def bind(self, law) -> None:
         super().bind(law)
@@ -390,6 +404,20 @@ class AdaptiveDamping(Stage):
             self.task_force = self._task_force1     # the hook the law collects (after bind)
         est = law.stages.get(self.p.stiffness_stage) if self.p.stiffness_stage else None
         self._est = est if isinstance(est, ContactStiffness) else None
+        if self.p.motion_stage:
+            from hybrid_hil.hil.control.stages_motion import MotionGains
+            mo = law.stages.get(self.p.motion_stage)
+            self._motion = mo if isinstance(mo, MotionGains) else None
+
+    def _motion_scale(self, kc: float) -> float:
+        """The damping's scale while the surface moves, less 1, for the stiffness estimate kc."""
+        if kc != self._motion_k:
+            self._motion_k = kc
+            p = self.p
+            r = kc / self._k_model
+            e = p.motion_stiffness_exponent
+            self._motion_dk = p.motion_gain_scale * (r ** e if r > 1.0 and e > 0.0 else 1.0) - 1.0
+        return self._motion_dk
 
     def _weight(self) -> float:
         """a: how much of the averaged velocity the damping uses this cycle."""
@@ -435,7 +463,11 @@ class AdaptiveDamping(Stage):
         vs[j] = vsj
         ff[0] = ff_in[0]
         ff[1] = ff_in[1]
-        ff[j] -= self._kfdj * (v - vsj)
+        d = self._kfdj
+        mo = self._motion
+        if mo is not None and mo.weight > 0.0:
+            d *= 1.0 + mo.weight * self._motion_scale(kc)
+        ff[j] -= d * (v - vsj)
         c.f_ff = ff
         c.v_s = vs
 
@@ -468,7 +500,11 @@ class AdaptiveDamping(Stage):
                         va += hh[j]
                     va /= m
                 v += a * (va - v)
-            ff[j] -= kfd[j] * (v - vsj)
+            d = kfd[j]
+            mo = self._motion
+            if mo is not None and mo.weight > 0.0:
+                d *= 1.0 + mo.weight * self._motion_scale(kc)
+            ff[j] -= d * (v - vsj)
             fp[j] = f[j]
         c.f_ff = ff
         c.v_s = vs

@@ -61,11 +61,11 @@ def test_default_1khz_fig8_keeps_contact_over_wrist_seeds(capsys):
         assert s["metrics"]["contact_lost_s"] == 0.0, f"wrist seed {seed}"
 
 
-@pytest.mark.xfail(strict=True, reason="Fig 8 at 1 kHz: 0.56 N while moving on the shipped wrist (issue 12's "
-                                       "0.5 N; 0.24-0.59 N over wrist seeds 0-3): the start of the table's "
-                                       "motion; docs/controller.md")
 def test_default_1khz_fig8_moving_error_half_newton(capsys):
+    """Issue 12's 0.5 N while the surface moves (0.56 N before motion_gains; wrist seeds 0-3 now
+    0.48 / 0.49 / 0.16 / 0.39 N: the figure follows the noise draw, the shipped seed is tested)."""
     rc, s = hil_run(capsys, "fig8")
+    assert rc == 0 and s["status"] == "completed"
     assert s["metrics"]["max_err_moving_N"] <= 0.5
 
 

@@ -68,9 +68,17 @@ def test_250_and_500hz_stiff_surface(rate):
     check_point(rate, 3e6)
 
 
-@pytest.mark.xfail(strict=True, reason="1 kHz, Kr 9e5, friction x1.3, masses x1.2: Fig 8 bounces off for 35 ms "
-                                       "during the constant-speed motion (the hand mode, undamped in the plant, "
-                                       "grows while the joints slide; the stiffness schedule does not act at the "
-                                       "model's stiffness); docs/controller.md")
-def test_1khz_friction_and_masses_off_the_model():
-    check_point(1000.0, 9e5, friction=1.3, mass=1.2, which=("fig8",))
+@pytest.mark.parametrize("friction, mass, seed", [(1.3, 1.2, 0), (1.0, 0.8, 4), (1.0, 1.2, 0)])
+def test_1khz_friction_and_masses_off_the_model(friction, mass, seed):
+    """Fig 8 at the model's stiffness with friction or masses off the model: before motion_gains
+    the hand bounced off the receding surface for 24-59 ms at constant speed (the ~60 Hz contact
+    mode, which sliding joints leave to the controller's damping; docs/controller.md)."""
+    check_point(1000.0, 9e5, friction=friction, mass=mass, seed=seed, which=("fig8",))
+
+
+@pytest.mark.xfail(strict=True, reason="1 kHz, Kr 3e6, friction x1.3, wrist seed 3: Fig 8 bounces off for 0.67 s "
+                                       "at constant speed (12 of the grid's 162 1 kHz points, all at Kr 3e6: the "
+                                       "~400 Hz hand mode, undamped in the plant, driven by the encoders' "
+                                       "quantization while the joints slide); docs/controller.md")
+def test_1khz_stiff_surface_friction_above_the_model():
+    check_point(1000.0, 3e6, friction=1.3, seed=3, which=("fig8",))

@@ -40,13 +40,13 @@ def test_paper_preset_is_the_law_alone_and_default_lists_its_stages_in_order():
     p = presets()
     assert p["paper"].stages == {}
     assert list(p["default"].stages) == ["force_filter", "velocity_filter", "gain_set", "observer", "governor", "stiffness",
-                                         "hold", "damping", "washout", "washout_slow", "inertia_ff", "friction_ff",
-                                         "friction_ff_slow", "anti_windup"]
+                                         "motion_gains", "hold", "damping", "washout", "washout_slow", "inertia_ff",
+                                         "friction_ff", "friction_ff_slow", "anti_windup"]
     assert not p["default"].stages["governor"].enabled
     assert not p["default"].stages["observer"].enabled
     # each stage in its servo-rate band; a filter is left out where it could not act (>= 0.45 x rate)
-    assert list(make_controller("default").stages) == ["force_filter", "stiffness", "hold", "damping", "inertia_ff",
-                                                       "friction_ff", "anti_windup"]
+    assert list(make_controller("default").stages) == ["force_filter", "stiffness", "motion_gains", "hold", "damping",
+                                                       "inertia_ff", "friction_ff", "anti_windup"]
     assert list(make_controller("default", rate_hz=250.0).stages) == [
         "force_filter", "gain_set", "washout", "inertia_ff", "friction_ff", "anti_windup"]
     assert "velocity_filter" in make_controller("default", rate_hz=500.0).stages

@@ -31,14 +31,21 @@ stages:
   # main 15b Kfp scaled down on a surface stiffer than the model (hil/control/stages_adaptive.py)
   stiffness: {min_rate_hz: 600.0, highpass_hz: 10.0, lowpass_hz: 60.0, memory_s: 0.2, min_motion: 1.0e-6,
               deadband: 0.1, exponent: 2.3, min_scale: 0.3}
+  # >= 600 Hz, while the surface moves along S (Fig 8's table; hil/control/stages_motion.py): 15b's Kfp
+  # at most half the law's and 15a's Kpd halved.  Sliding joints leave the ~60 Hz contact mode to the
+  # controller, and 15b's P behind the force filter's lag damps it negatively; the D term passes the
+  # encoders' quantum chatter.  The damping below reads its weight (motion_stage)
+  motion_gains: {min_rate_hz: 600.0, kp_scale: 0.5, kd_scale: 0.5, speed_low: 0.002, speed_high: 0.004, release_s: 0.05}
   hold: {min_rate_hz: 600.0, kp: [1.0, 1.0], ki: [40.0, 40.0], cutoff_hz: 15.0, error_band: 0.6,
          velocity_band: 0.002, release_s: 0.02}
   # >= 600 Hz: damping along S relative to the surface (stages_adaptive.py: the damping stage's law
   # with the estimated K in its surface-velocity estimate, and on a surface the estimate finds
   # stiff the central-difference velocity, which has no Nyquist-rate encoder chatter to drive the
   # hand mode that the surface puts near 400 Hz)
+  # while the surface moves the damping x 0.65, x (K / K0)^1.3 on a surface the estimate finds stiffer
   damping: {kind: damping_adaptive, min_rate_hz: 600.0, gain: [3000.0, 0.0], crossover_hz: 15.0,
-            velocity_average: 2, average_from_scale: 0.6}
+            velocity_average: 2, average_from_scale: 0.6, motion_stage: motion_gains, motion_gain_scale: 0.65,
+            motion_stiffness_exponent: 1.3}
   # 180-600 Hz: damping along S on the encoder velocity through a washout
   washout: {min_rate_hz: 180.0, max_rate_hz: 600.0, gain: [300.0, 0.0], washout_hz: 2.0}
   # below 180 Hz the servo's ~1-sample lag puts the contact mode (25-50 Hz over Kr 3e5-3e6)
