@@ -3,7 +3,8 @@
     stiffness     the contact stiffness along each force DOF of {C}, estimated from the sensed
                   force and the hand position there; 15b's Kfp scheduled on it   (hook schedule)
     damping_adaptive  the damping stage's law with that estimate in its surface-velocity
-                  estimate, and the central-difference velocity on a stiff surface (hook task_force)
+                  estimate, and the central-difference velocity on a stiff surface (hook task_force);
+                  optionally its gain scheduled on a motion_gains stage (stages_motion.py)
 
 The controller's model of the rig (``params.model``, ``RigModel``) gives the PRIOR contact
 stiffness, K0 = Kw Kr / (Kw + Kr) (the wrist and surface springs in series); the truth of a run
@@ -357,7 +358,10 @@ class AdaptiveDamping(Stage):
     the last ``velocity_average`` finite-difference velocities: the encoder's 1 um quantum makes
     the raw velocity chatter at up to the Nyquist rate (+/- 1 mm/s at 1 kHz, +/- 3 N through
     D = 3000 N s/m), right where a stiff surface puts the undamped hand mode (~400 Hz at Kr 3e6).
-    Sets ``c.v_s`` (along the force DOFs; 0 along the position DOFs, where no stage reads it)."""
+    Sets ``c.v_s`` (along the force DOFs; 0 along the position DOFs, where no stage reads it).
+    With ``motion_stage`` (a motion_gains stage) the gain is scheduled on the surface's motion:
+    x (1 + w (s - 1)), s = motion_gain_scale (K / K0)^motion_stiffness_exponent on a surface
+    found stiffer than the model (docs/controller.md, "Fig 8 at constant surface speed")."""
 
     Params = AdaptiveDampingParams
     reads = ("vel", "f", "f_ff")

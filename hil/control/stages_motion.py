@@ -1,28 +1,33 @@
-"""A gain schedule on the surface's motion: 15b's gains while the surface moves along a force DOF.
+"""A gain schedule on the surface's motion: 15b's and 15a's gains while the surface moves along a force DOF.
 
-    motion_gains  Kfp (and Kfi) scaled while the surface-velocity estimate says the surface moves
-                  along a force DOF of {C} (Fig 8's table)                        (hook schedule)
+    motion_gains  while the surface-velocity estimate says the surface moves along a force DOF
+                  of {C} (Fig 8's table): 15b's Kfp capped, Kfi scaled       (hook schedule)
+                  and 15a's D term scaled                                    (hook joint_torque)
 
 Why.  While the surface moves at constant speed the joints slide (Coulomb friction: a constant
 force, no damping), so the contact mode (the arm on the wrist and surface springs in series,
 ~40 Hz; ~60 Hz with 15b's P closing round it) is damped by the controller alone.  15b's P acts on
 the force filter's output: at 60 Hz the 100 Hz Butterworth and the servo's ~1.5 samples put it
-~85 deg behind, where a force feedback K_f K x(t - tau) is a NEGATIVE damping of about
-K_f K sin(w tau) / w (Kfp 3 on the model's 4.2e5 N/m: ~ -3400 N s/m against the damping stage's
+~85 deg behind, where a force feedback Kfp K x(t - tau) is a NEGATIVE damping of about
+Kfp K sin(w tau) / w (Kfp 3 on the model's 4.2e5 N/m: ~ -3400 N s/m against the damping stage's
 +3000).  While a joint is stuck (the hold, Fig 7, Fig 8 before and after the motion) friction
 holds the arm and the loop is well damped; while it slides the net damping is about zero and the
 hand bounces on the ~60 Hz mode (noise-free too; with a mass or friction off the model it loses
 contact).  Lower Kfp while the surface moves leaves the damping stage the upper hand; the force
-integral (15b's I) carries the tracking.  With nothing moving the gains are the law's (after
-any earlier schedule: in the preset the stiffness stage's), so Fig 7 and the holds keep them.
+integral (15b's I) carries the tracking.  15a's D term acts on finite-difference joint rates that
+chatter by an encoder quantum per sample while the joints slide (q1: 1e-5 rad, ~6 um at the
+hand), tones that drive the wrist-hand mode (undamped in the plant): scaled down too, the
+position DOFs hold still in Fig 8.  With nothing moving the gains are the law's (after any
+earlier schedule: in the preset the stiffness stage's), so Fig 7, 9, 10 and the holds keep them.
 
 Blend: w = clamp((|v_s| - speed_low) / (speed_high - speed_low), 0, 1), the largest over the
 force DOFs (v_s: last cycle's surface-velocity estimate, ``c.v_s``, of the damping stage; None:
 no estimate, w = 0); it rises at once and falls by dt / ``release_s`` per cycle.  Kfp becomes
-Kfp (1 - w (1 - kp_scale)), Kfi likewise with ``ki_scale``.  In the preset it comes after
-``stiffness`` (which scales the main Kfp on a stiff surface) and before ``hold`` (which blends
-its own hold gains in with nothing moving).  Plain float arithmetic, no allocation per cycle.
-Why and what it measured: docs/controller.md.
+Kfp + w (min(Kfp, kp_scale Kfp_law) - Kfp), Kfi x (1 - w (1 - ki_scale)), tau_p less
+w (1 - kd_scale) Kpd qdot_e.  ``weight`` is public: damping_adaptive's ``motion_stage`` scales the
+damping on it.  In the preset it comes after ``stiffness`` (which scales the main Kfp on a stiff
+surface) and before ``hold`` (which blends its own hold gains in with nothing moving).  Plain
+float arithmetic, no allocation per cycle.  Why and what it measured: docs/controller.md.
 """
 from __future__ import annotations
 
@@ -63,7 +68,7 @@ class MotionGainsParams(StageParams):
 
 
 class MotionGains(Stage):
-    """15b's Kfp / Kfi scaled down while the surface moves along a force DOF.
+    """15b's Kfp / Kfi and 15a's D term scaled down while the surface moves along a force DOF.
 
     ``weight`` (0: still, 1: moving, the blend of the last cycle) is what it publishes."""
 
