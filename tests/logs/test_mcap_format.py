@@ -120,3 +120,41 @@ def test_truncated_bodies_raise_format_error_only(kind, data):
              "metadata": fmt.parse_metadata, "header": fmt.parse_header, "chunk": fmt.parse_chunk}[kind]
     with pytest.raises(fmt.FormatError):
         parse(full[:cut])
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.lists(st.tuples(st.integers(1, 5), st.binary(max_size=300)), min_size=1, max_size=6),
+                          u64), min_size=1, max_size=60))
+def test_packed_records_make_the_file_add_message_makes(entries):
+    """McapFile.add_record / add_records (the recorder's packed path) against add_message per message:
+    the same bytes, chunks closing after the same record (1 KiB chunks: many close inside a group)."""
+    import io
+
+    from hybrid_hil.logs.writer import McapFile
+
+    class Kept(io.BytesIO):
+        def close(self):
+            if not self.closed:
+                out.append(self.getvalue())
+            super().close()
+    out: list[bytes] = []
+    for packed in (False, True):
+        f = McapFile(Kept(), "test", chunk_size=1024, flush_interval_s=1e9)
+        sid = f.add_schema("s", "x", b"")
+        assert [f.add_channel(f"/t{c}", "cdr", sid, {}) for c in range(1, 6)] == [1, 2, 3, 4, 5]
+        seq: dict[int, int] = {}
+        for msgs, t in entries:
+            recs = []
+            for cid, data in msgs:
+                s = seq[cid] = seq.get(cid, -1) + 1
+                if packed:
+                    recs.append((cid, fmt.message_record(cid, s, t, t, data)))
+                else:
+                    f.add_message(cid, s, t, data)
+            if len(recs) == 1:
+                f.add_record(recs[0][0], t, recs[0][1])
+            elif recs:
+                starts = tuple(sum(len(r) for _, r in recs[:i]) for i in range(len(recs)))
+                f.add_records(b"".join(r for _, r in recs), t, tuple(c for c, _ in recs), starts)
+        f.finish()
+    assert out[0] == out[1]
