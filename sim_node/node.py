@@ -185,6 +185,7 @@ class SimNode:
         and one call on copies of the state: numba compiles (or loads its cache) now, not at the first SYNC."""
         plant = self.plant
         self._kernel_surface = plant.surface
+        self._kernel_offset = float(plant.surface.offset)   # a float always: one compiled signature
         self._kF, self._kI = sync_kernel.build_tables(plant, self.wrist, self.config.encoders.resolution,
                                                       (self._enc, self._ga, self._gb))
         self._kout = np.zeros(sync_kernel.O_SIZE)
@@ -398,11 +399,11 @@ class SimNode:
         tau1, tau2 = self.tau
         if plant._fixed_surface:
             n = self._period_steps
-            xs = plant.surface.offset
+            xs = self._kernel_offset            # where a fixed surface stands (its position() at any t)
         else:                               # a moving surface: the plant's own chords, then the rest
             plant.advance_steps(self.tau, self._period_steps)
             n = 0
-            xs = plant.surface.position(plant._k / plant._rate)
+            xs = float(plant.surface.position(plant._k / plant._rate))
         status = sync_kernel.answer_sync(n, tau1, tau2, tick, xs, k, freeze, plant._x, plant._stuck, plant._p,
                                          self._kF, self._kI, self._counters, wrist._stuck_arr, wrist._buf,
                                          self._kout, self._kframes)
