@@ -22,6 +22,11 @@ DeviceStatus, so the controller safe-stops on the device fault; the
 traceback goes to ``on_failure`` (the embedded rig records it) and stays in
 ``failure``.
 
+In lockstep on classic CAN the numeric part of a SYNC's answer (the plant's period, its outputs,
+the encoders, the wrist's counts, the three sensor frames packed with their E2E counter and CRC)
+is one compiled call, sim_node/sync_kernel.py, with the same arithmetic and so the same bytes as
+the Python path; the state machine, watchdog, limit checks, fault injection and sends stay here.
+
 Runtime only: the physics is sim_node/plant.py, the sensors sim_node/wrist.py
 and sim_node/encoders.py, the frames drivers/ports.py.
 """
