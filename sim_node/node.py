@@ -22,6 +22,11 @@ DeviceStatus, so the controller safe-stops on the device fault; the
 traceback goes to ``on_failure`` (the embedded rig records it) and stays in
 ``failure``.
 
+In lockstep on classic CAN the numeric part of a SYNC's answer (the plant's period, its outputs,
+the encoders, the wrist's counts, the three sensor frames packed with their E2E counter and CRC)
+is one compiled call, sim_node/sync_kernel.py, with the same arithmetic and so the same bytes as
+the Python path; the state machine, watchdog, limit checks, fault injection and sends stay here.
+
 Runtime only: the physics is sim_node/plant.py, the sensors sim_node/wrist.py
 and sim_node/encoders.py, the frames drivers/ports.py.
 """
@@ -185,6 +190,7 @@ class SimNode:
         and one call on copies of the state: numba compiles (or loads its cache) now, not at the first SYNC."""
         plant = self.plant
         self._kernel_surface = plant.surface
+        self._kernel_offset = float(plant.surface.offset)   # a float always: one compiled signature
         self._kF, self._kI = sync_kernel.build_tables(plant, self.wrist, self.config.encoders.resolution,
                                                       (self._enc, self._ga, self._gb))
         self._kout = np.zeros(sync_kernel.O_SIZE)
@@ -398,11 +404,11 @@ class SimNode:
         tau1, tau2 = self.tau
         if plant._fixed_surface:
             n = self._period_steps
-            xs = plant.surface.offset
+            xs = self._kernel_offset            # where a fixed surface stands (its position() at any t)
         else:                               # a moving surface: the plant's own chords, then the rest
             plant.advance_steps(self.tau, self._period_steps)
             n = 0
-            xs = plant.surface.position(plant._k / plant._rate)
+            xs = float(plant.surface.position(plant._k / plant._rate))
         status = sync_kernel.answer_sync(n, tau1, tau2, tick, xs, k, freeze, plant._x, plant._stuck, plant._p,
                                          self._kF, self._kI, self._counters, wrist._stuck_arr, wrist._buf,
                                          self._kout, self._kframes)
