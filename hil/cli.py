@@ -8,6 +8,7 @@ failure (a bad config, a bus that will not open, a corrupt file) ends as one
 from __future__ import annotations
 
 import argparse
+import gc
 import sys
 
 from hybrid_hil.drivers.errors import HilError, UsageError
@@ -140,8 +141,25 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # No cyclic collections while `hil run` / `hil calibrate` start up: the imports and the rig build the
+    # heap up from nothing (numba's registries alone are ~10^5 objects) and each automatic gen-2 pass
+    # rescans all of it (~0.1 s of a short `hil run`); reference counting still frees everything that
+    # is not a cycle.  hil/run.py freezes the start-up heap before the loop; the loop pauses the
+    # collector itself (hil/loop.py).  Every other command gets the collector back after parsing.
+    gc_was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        return _main(argv, lambda: gc_was_enabled and gc.enable())
+    finally:
+        if gc_was_enabled:
+            gc.enable()
+
+
+def _main(argv: list[str] | None, collector_back) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command not in ("run", "calibrate"):
+        collector_back()
     if args.command is None:
         parser.print_help(sys.stderr)
         return 2
@@ -150,8 +168,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "run" and args.schema:
             return _print_schema(args.experiment)
         if args.command == "run":
-            from hybrid_hil.hil.fig11 import is_task
+            from hybrid_hil.hil.tasks import is_task
             if not args.list and is_task(args.experiment):
+                collector_back()         # the task loop (hil/taskloop.py) runs with the collector on
                 from hybrid_hil.hil.taskloop import main as task_main
                 return task_main(args)   # a task-level strategy on the 3-joint rig (Fig 11)
             from hybrid_hil.hil.run import main as run_main

@@ -44,10 +44,9 @@ from hybrid_hil.drivers.config import (NON_NEGATIVE, POSITIVE, ConfigError, Rang
 from hybrid_hil.hil.controller import ConstraintFrame, ControllerParams, HybridController
 from hybrid_hil.hil.experiment import check_torque_range
 from hybrid_hil.hil.strategy import Strategy, StrategyRunner
+from hybrid_hil.hil.tasks import TASKS_PACKAGE, is_task, is_task_file  # noqa: F401 (is_task*: re-exported)
 from hybrid_hil.sim_node.plant3 import Arm3Plant, Arm3PlantParams
 from hybrid_hil.sim_node.wrist import WristParams, WristSensor
-
-TASKS_PACKAGE = "hybrid_hil.hil.tasks"
 
 
 @dataclass(frozen=True)
@@ -175,29 +174,6 @@ def _deep_merge(base: dict, over: dict) -> dict:
     for k, v in over.items():
         out[k] = _deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
     return out
-
-
-def is_task(name: str | None) -> bool:
-    """Whether ``hil run NAME`` names a task rather than an experiment: a shipped one (hil/tasks/NAME.yaml),
-    or a task file (``is_task_file``: e.g. a copy of fig11.yaml to edit)."""
-    if not name:
-        return False
-    if "/" in name or name.endswith((".yaml", ".yml")):
-        return is_task_file(name)
-    return resources.files(TASKS_PACKAGE).joinpath(f"{name}.yaml").is_file()
-
-
-def is_task_file(path: str | Path) -> bool:
-    """Whether ``path`` is a YAML file whose top level names a ``strategy`` (a task's phases; an experiment
-    has none).  A file that cannot be read or parsed is not a task (the experiment loader names its error)."""
-    p = Path(path)
-    try:
-        if not p.is_file():
-            return False
-        data = parse_yaml(p.read_text(encoding="utf-8"), p.name)
-    except (ConfigError, OSError, UnicodeDecodeError):
-        return False
-    return isinstance(data, dict) and "strategy" in data
 
 
 def shipped_tasks() -> dict[str, str]:

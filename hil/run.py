@@ -1,6 +1,7 @@
 """``hil run``: one experiment, against a bus or the embedded simulated rig, recorded to MCAP."""
 from __future__ import annotations
 
+import gc
 import json
 import signal
 import sys
@@ -122,6 +123,13 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     return (HilError, OSError)
 
 
+def _freeze_startup_heap() -> None:
+    """Move what start-up built (the modules, numba's registries and kernels, the rig) out of the
+    collector's reach: the loop's collect-then-freeze (hil/loop.py) then scans only what calibration
+    made (~10^3 objects) instead of the whole heap (~10^5), and no later pass rescans it either."""
+    gc.freeze()
+
+
 def _checkpoint(stop: StopRequest) -> None:
     if stop.reason:
         raise StartupInterrupted(stop.reason)
@@ -211,6 +219,7 @@ def _session(args, exp: Experiment, calibration, stop: StopRequest) -> int:
         if external:
             bus = open_bus(None, **bus_kwargs)
             port = controller_port(exp, bus, tap, fd)
+            _freeze_startup_heap()
             idle, lockstep, contact = None, False, None
             if calibration is None:
                 calibration = cal_mod.nominal_calibration()
@@ -229,6 +238,7 @@ def _session(args, exp: Experiment, calibration, stop: StopRequest) -> int:
                 port = ControllerPort(rig.controller_bus, tap=tap, fd=fd)
                 cal_port, cal_idle = port, rig.idle
             idle, lockstep, contact = rig.idle, rig.lockstep, rig.contact
+            _freeze_startup_heap()
             design = cal_mod.nominal_calibration(sim.wrist)
             _checkpoint(stop)
             if calibration is None:

@@ -99,7 +99,7 @@ def run_point(task: dict[str, Any]) -> dict[str, Any]:
     try:
         if recording:
             Path(recording).parent.mkdir(parents=True, exist_ok=True)
-        from hybrid_hil.hil.fig11 import is_task
+        from hybrid_hil.hil.tasks import is_task
         main = run_mod.main
         if is_task(task["args"].experiment):
             from hybrid_hil.hil.taskloop import main   # a task's point (hil/tasks): as `hil run TASK` runs it
