@@ -538,9 +538,15 @@ _HEADER = ("# Wrist calibration (hybrid-hil): wrench = matrix (g - bias); g = 8 
            "# wrench (Fx, Fy, Fz, Mx, My, Mz) in N and N*m in the sensor frame (wrist on hand).\n")
 
 
+_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+"""libyaml's emitter where PyYAML was built with it: the same text as the pure-Python SafeDumper
+(tests/drivers/test_calibration.py compares the two), ~5x faster (a fitted calibration: ~3 ms, not ~14)."""
+
+
 def dumps(cal: Calibration) -> str:
-    # PyYAML writes floats with repr() (shortest string that reads back bit-identically)
-    return _HEADER + yaml.safe_dump(to_dict(cal), sort_keys=False, default_flow_style=None, width=1000)
+    # PyYAML writes floats with repr() (shortest string that reads back bit-identically); the
+    # representer is Python either way, only the emitter is libyaml's
+    return _HEADER + yaml.dump(to_dict(cal), Dumper=_DUMPER, sort_keys=False, default_flow_style=None, width=1000)
 
 
 def save(cal: Calibration, path) -> None:

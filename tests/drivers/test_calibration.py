@@ -8,7 +8,7 @@ import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from hybrid_hil.drivers.calibration import (AXES, DEFAULT_FULL_SCALE, AxisErrors, Calibration, CalibrationError,
+from hybrid_hil.drivers.calibration import (_HEADER, AXES, DEFAULT_FULL_SCALE, AxisErrors, Calibration, CalibrationError,
                                  FitReport, check_load_set, check_quality, dumps, evaluate, fit, load,
                                  loads, nominal_calibration, save, tare, to_dict)
 from hybrid_hil.drivers.loadsets import default_load_set, load_load_set, weight_wrench
@@ -316,6 +316,25 @@ def test_yaml_round_trip_is_bit_exact(tmp_path_factory, m, b, fs, sid, stats, lo
     assert _bits(back.matrix) == _bits(cal.matrix) and _bits(back.bias) == _bits(cal.bias)   # -0.0 too
     assert _bits(back.report.fit.rms) == _bits(cal.report.fit.rms)
     assert dumps(back) == dumps(cal)
+
+
+@pytest.mark.skipif(not hasattr(yaml, "CSafeDumper"), reason="PyYAML without libyaml: dumps uses SafeDumper")
+@settings(max_examples=60, deadline=None)
+@given(m=st.lists(st.lists(moderate, min_size=8, max_size=8), min_size=6, max_size=6),
+       b=st.lists(moderate, min_size=8, max_size=8), fs=st.lists(positive, min_size=6, max_size=6),
+       sid=st.text(min_size=1, max_size=40), stats=st.lists(finite, min_size=24, max_size=24),
+       loads6=st.lists(st.lists(finite, min_size=6, max_size=6), max_size=4))
+def test_dumps_writes_what_the_pure_python_emitter_writes(m, b, fs, sid, stats, loads6):
+    """dumps emits with libyaml (speed): the file is the one the pure-Python SafeDumper wrote before."""
+    ae = AxisErrors(*(tuple(stats[6 * i:6 * i + 6]) for i in range(4)))
+    rep = FitReport(condition_number=stats[0], sensitivity_condition=stats[1], n_loads=13, n_samples=2,
+                    fit=ae, validation=None if stats[2] > 0 else ae, outliers=(1, 2),
+                    validation_outliers=(), gauge_rms_counts=tuple(stats[:8]),
+                    sample_std_counts=tuple(stats[8:16]), dead_gauges=(4,))
+    cal = Calibration(matrix=tuple(map(tuple, m)), bias=tuple(b), full_scale=tuple(fs), sensor_id=sid,
+                      date=DATE, report=rep, fit_loads=tuple(map(tuple, loads6)), validation_loads=())
+    python = _HEADER + yaml.safe_dump(to_dict(cal), sort_keys=False, default_flow_style=None, width=1000)
+    assert dumps(cal) == python
 
 
 def test_fitted_calibration_round_trips(sim_fit, tmp_path):
