@@ -87,7 +87,9 @@ def collect_fixture(port: ControllerPort, idle=None, rate_hz: float = 1000.0, lo
         ref = port.calib_ref
         while ref.gauge_tick != (tick & 15) or ref.samples == 0:
             if idle is not None:
-                if idle() or port.poll(0.0):
+                # the references are already queued behind the gauge frames: take them before
+                # giving the idle peer a turn (a turn with nothing to do is a wasted drain)
+                if port.poll(0.0) or idle():
                     continue
                 break   # the lockstep peer is idle and nothing is queued: no reference for this SYNC
             if not port.poll(max(0.0, min(0.05, deadline - clock()))) and clock() >= deadline:

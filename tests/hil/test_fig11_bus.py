@@ -18,6 +18,11 @@ def _run(capsys, *argv):
     return rc, json.loads(out.out.strip().splitlines()[-1]), out.err
 
 
+# the tests that read `inserted` share one worker under `-n N --dist loadgroup`: its two fig11 runs
+# (the module's most expensive set-up) are then made once per suite, not once per worker
+INSERTED = pytest.mark.xdist_group("fig11-inserted")
+
+
 @pytest.fixture(scope="module")
 def inserted(tmp_path_factory):
     """Two runs of the same seeded insertion: one recorded, one not."""
@@ -33,6 +38,7 @@ def inserted(tmp_path_factory):
     return d / "run.mcap", out
 
 
+@INSERTED
 def test_hil_run_fig11_inserts_to_the_set_depth(inserted):
     _, runs = inserted
     rc, s = runs[0]
@@ -49,6 +55,7 @@ def test_hil_run_fig11_inserts_to_the_set_depth(inserted):
     assert "JointEncoders" not in s["e2e"] or s["e2e"]["JointEncoders"]["ok"] == 0
 
 
+@INSERTED
 def test_the_seeded_lockstep_run_is_deterministic(inserted):
     _, ((_, a), (_, b)) = inserted
     keys = ("final_depth_mm", "time_to_depth_s", "insert_time_s", "peak_sensed_force_N", "max_wall_pen_um")
@@ -56,6 +63,7 @@ def test_the_seeded_lockstep_run_is_deterministic(inserted):
     assert a["cycles"] == b["cycles"]
 
 
+@INSERTED
 def test_the_recording_and_its_replay_show_the_task(inserted, tmp_path):
     from hybrid_hil.hil.replay import hooks
     rep0 = load(inserted[0], hooks=hooks())
@@ -86,6 +94,7 @@ def test_the_recording_and_its_replay_show_the_task(inserted, tmp_path):
     assert (tmp_path / "csv" / "task.csv").read_text().splitlines()[-1].endswith(",hold")
 
 
+@INSERTED
 def test_rerun_of_a_task_run_is_refused_with_one_line(inserted, capsys):
     path = inserted[0]
     rc = cli.main(["replay", str(path), "--rerun"])
@@ -320,6 +329,7 @@ def test_hil_run_fig11_schema_is_the_task_files(capsys):
             jsonschema.validate({**data, key: bad}, schema)
 
 
+@INSERTED
 @pytest.mark.parametrize("fraction", [0.0, 0.001, 0.02, 0.35, 0.7, 0.999])
 def test_replay_of_a_cut_task_recording_reports_the_cut(inserted, tmp_path, capsys, fraction):
     """A fig11 recording cut at a byte offset (a killed run): the complete chunks replayed with the task's
