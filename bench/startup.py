@@ -24,6 +24,9 @@ every run: ~56 modules); ``compiled`` writes the package's ``.pyc`` first (``com
 normal install, or any run without PYTHONDONTWRITEBYTECODE, leaves behind); ``source`` deletes
 the package's ``.pyc`` first (numba's cache files in ``__pycache__`` are kept).  The same mode
 is applied to both trees.
+``--identity``: instead of timing, run ``hil run EXP --duration 0.5`` for fig7, fig8 and fig9 in
+both trees and compare the recordings (bench/recording_identity.py's streams: every message after
+the loop starts) and their attachments (config.yaml, calibration.yaml but its ``date:`` line).
 The machine is shared: the load (``os.getloadavg``) is printed beside the figures.
 """
 from __future__ import annotations
@@ -150,6 +153,30 @@ def measure(trees: dict[str, Path], a, tmp: str) -> dict[str, dict]:
     return res
 
 
+def identity(trees: dict[str, Path], tmp: str) -> bool:
+    """This tree's recordings against the baseline's: the same streams and attachments."""
+    sys.path.insert(0, str(HERE))
+    from bench.recording_identity import streams
+    from mcap.reader import make_reader
+
+    def attachments(path: str) -> dict:
+        with open(path, "rb") as f:
+            return {a.name: "\n".join(ln for ln in a.data.decode().splitlines() if not ln.startswith("date:"))
+                    for a in make_reader(f).iter_attachments()}
+    same = True
+    for exp in ("fig7", "fig8", "fig9"):
+        paths = {}
+        for name, tree in trees.items():
+            paths[name] = f"{tmp}/{name}-{exp}-id.mcap"
+            run_child(python_of(tree), ["-m", "hybrid_hil.hil.cli", *cmd(exp, 0.5, paths[name])], tree)
+        s_ok = streams(paths["this"]) == streams(paths["baseline"])
+        a_ok = attachments(paths["this"]) == attachments(paths["baseline"])
+        print(f"{exp}: message streams {'identical' if s_ok else 'DIFFER'}, attachments "
+              f"{'identical' if a_ok else 'DIFFER'} (but the calibration's date)")
+        same = same and s_ok and a_ok
+    return same
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5)
@@ -158,10 +185,16 @@ def main() -> None:
     ap.add_argument("--baseline", type=Path, help="a second checkout with its own .venv, measured alongside")
     ap.add_argument("--bytecode", choices=("as-is", "compiled", "source"), default="as-is")
     ap.add_argument("--json", metavar="FILE", help="also write every run's figures as JSON")
+    ap.add_argument("--identity", action="store_true", help="compare recordings with --baseline's; no timing")
     a = ap.parse_args()
     trees = {"this": HERE}
     if a.baseline is not None:
         trees["baseline"] = a.baseline.resolve()
+    if a.identity:
+        if a.baseline is None:
+            ap.error("--identity needs --baseline DIR")
+        with tempfile.TemporaryDirectory() as tmp:
+            sys.exit(0 if identity(trees, tmp) else 1)
     for tree in trees.values():
         set_bytecode(tree, a.bytecode)
     load0 = os.getloadavg()[0]

@@ -130,6 +130,26 @@ def _freeze_startup_heap() -> None:
     gc.freeze()
 
 
+def _in_background(fn):
+    """Start ``fn()`` on a daemon thread; the returned callable waits for its result (or raises its error)."""
+    box: dict = {}
+
+    def work() -> None:
+        try:
+            box["value"] = fn()
+        except BaseException as exc:   # noqa: BLE001 - handed to whoever asks for the result
+            box["error"] = exc
+    thread = threading.Thread(target=work, name="hil-describe", daemon=True)
+    thread.start()
+
+    def result():
+        thread.join()
+        if "error" in box:
+            raise box["error"]
+        return box["value"]
+    return result
+
+
 def _checkpoint(stop: StopRequest) -> None:
     if stop.reason:
         raise StartupInterrupted(stop.reason)
@@ -148,6 +168,12 @@ def main(args) -> int:
         for name, desc in shipped_tasks().items():
             print(f"{name:10s} {desc}")   # tasks: `hil run NAME` runs them through hil/taskloop.py
         return 0
+    # the recording's description asks git and the installed packages (two subprocesses, ~20 ms):
+    # on a thread of its own, so that it overlaps the config load rather than following it
+    description = None
+    if not args.no_record or getattr(args, "live", None) is not None:
+        from hybrid_hil.logs.recorder import git_commit, package_version
+        description = _in_background(lambda: {"commit": git_commit(), "version": package_version()})
     exp = load_experiment(args.experiment, _overrides(args))
     # a calibration that cannot be right is refused here, before anything touches the bus
     calibration = cal_mod.load(exp.calibration) if exp.calibration else None
@@ -155,13 +181,13 @@ def main(args) -> int:
     stop = StopRequest()
     previous = install_signal_handlers(stop)
     try:
-        return _session(args, exp, calibration, stop)
+        return _session(args, exp, calibration, stop, description)
     finally:
         for signum, handler in previous.items():
             signal.signal(signum, handler)
 
 
-def _session(args, exp: Experiment, calibration, stop: StopRequest) -> int:
+def _session(args, exp: Experiment, calibration, stop: StopRequest, description=None) -> int:
     bus_kwargs = select_bus(args, exp.bus)
     external = bus_kwargs is not None
     fd = bool(exp.bus.fd or (bus_kwargs or {}).get("fd"))   # CAN FD: the 3-frame cycle (drivers/contract.py)
@@ -197,6 +223,7 @@ def _session(args, exp: Experiment, calibration, stop: StopRequest) -> int:
                 Path(out_path).parent.mkdir(parents=True, exist_ok=True)
             text, _ = experiment_text(args.experiment or DEFAULT_EXPERIMENT)
             meta, att = run_description(config_yaml=text, experiment=exp.name,
+                                        **(description() if description is not None else {}),
                                         extra={"overrides": overrides_to_metadata(_overrides(args)), "preset": exp.preset,
                                                "rate_hz": exp.rate_hz, "clock": exp.clock if not external else "device",
                                                "tare": (f"on ({exp.tare_samples} samples, unloaded hand, before the run)"
