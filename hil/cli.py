@@ -8,6 +8,7 @@ failure (a bad config, a bus that will not open, a corrupt file) ends as one
 from __future__ import annotations
 
 import argparse
+import contextlib
 import gc
 import sys
 
@@ -141,25 +142,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    # No cyclic collections while `hil run` / `hil calibrate` start up: the imports and the rig build the
-    # heap up from nothing (numba's registries alone are ~10^5 objects) and each automatic gen-2 pass
-    # rescans all of it (~0.1 s of a short `hil run`); reference counting still frees everything that
-    # is not a cycle.  hil/run.py freezes the start-up heap before the loop; the loop pauses the
-    # collector itself (hil/loop.py).  Every other command gets the collector back after parsing.
-    gc_was_enabled = gc.isenabled()
-    gc.disable()
-    try:
-        return _main(argv, lambda: gc_was_enabled and gc.enable())
-    finally:
-        if gc_was_enabled:
-            gc.enable()
-
-
-def _main(argv: list[str] | None, collector_back) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.command not in ("run", "calibrate"):
-        collector_back()
     if args.command is None:
         parser.print_help(sys.stderr)
         return 2
@@ -170,17 +154,18 @@ def _main(argv: list[str] | None, collector_back) -> int:
         if args.command == "run":
             from hybrid_hil.hil.tasks import is_task
             if not args.list and is_task(args.experiment):
-                collector_back()         # the task loop (hil/taskloop.py) runs with the collector on
                 from hybrid_hil.hil.taskloop import main as task_main
                 return task_main(args)   # a task-level strategy on the 3-joint rig (Fig 11)
-            from hybrid_hil.hil.run import main as run_main
-            return run_main(args)
+            with _collector_paused():
+                from hybrid_hil.hil.run import main as run_main
+                return run_main(args)
         if args.command == "sim":
             from hybrid_hil.hil.sim import main as sim_main
             return sim_main(args)
         if args.command == "calibrate":
-            from hybrid_hil.hil.calibrate import main as cal_main
-            return cal_main(args)
+            with _collector_paused():
+                from hybrid_hil.hil.calibrate import main as cal_main
+                return cal_main(args)
         if args.command == "replay":
             from hybrid_hil.hil.replay import main as replay_main
             return replay_main(args)
@@ -201,6 +186,23 @@ def _main(argv: list[str] | None, collector_back) -> int:
         return _one_line(exc)
     parser.error(f"unknown command {args.command}")
     return 2
+
+
+@contextlib.contextmanager
+def _collector_paused():
+    """No cyclic collections while `hil run` / `hil calibrate` start up, the collector back as it was after.
+
+    The imports and the rig build the heap up to ~10^5 objects (numba's registries are most of it) and
+    each automatic gen-2 pass rescans all of it (~0.1-0.2 s of CPU of a short `hil run`); reference
+    counting still frees everything that is not a cycle.  hil/run.py freezes the start-up heap once the
+    device is up; the loop pauses the collector for the run itself (hil/loop.py)."""
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
 
 
 PATH_OPTIONS = ("out", "record", "calibration", "config", "load_set", "from_log", "plot", "csv", "export")
