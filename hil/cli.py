@@ -8,8 +8,6 @@ failure (a bad config, a bus that will not open, a corrupt file) ends as one
 from __future__ import annotations
 
 import argparse
-import contextlib
-import gc
 import sys
 
 from hybrid_hil.drivers.errors import HilError, UsageError
@@ -188,20 +186,22 @@ def main(argv: list[str] | None = None) -> int:
     return 2
 
 
-@contextlib.contextmanager
-def _collector_paused():
+class _collector_paused:
     """No cyclic collections while `hil run` / `hil calibrate` start up, the collector back as it was after.
 
     The imports and the rig build the heap up to ~10^5 objects (numba's registries are most of it) and
     each automatic gen-2 pass rescans all of it (~0.1-0.2 s of CPU of a short `hil run`); reference
     counting still frees everything that is not a cycle.  hil/run.py freezes the start-up heap once the
     device is up; the loop pauses the collector for the run itself (hil/loop.py)."""
-    was_enabled = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if was_enabled:
+
+    def __enter__(self) -> None:
+        import gc
+        self.was_enabled = gc.isenabled()
+        gc.disable()
+
+    def __exit__(self, *exc) -> None:
+        import gc
+        if self.was_enabled:
             gc.enable()
 
 
