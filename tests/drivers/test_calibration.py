@@ -8,8 +8,8 @@ import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from hybrid_hil.drivers.calibration import (_HEADER, AXES, DEFAULT_FULL_SCALE, AxisErrors, Calibration, CalibrationError,
-                                 FitReport, check_load_set, check_quality, dumps, evaluate, fit, load,
+from hybrid_hil.drivers.calibration import (_HEADER, AXES, DEFAULT_FULL_SCALE, AxisErrors, Calibration,
+                                 CalibrationError, FitReport, check_load_set, check_quality, dumps, evaluate, fit, load,
                                  loads, nominal_calibration, save, tare, to_dict)
 from hybrid_hil.drivers.loadsets import default_load_set, load_load_set, weight_wrench
 from hybrid_hil.drivers.wrist_design import SPARSITY, nominal_sensitivity
