@@ -173,18 +173,20 @@ def _main(argv: list[str] | None) -> int:
         if args.command == "run" and args.schema:
             return _print_schema(args.experiment)
         if args.command == "run":
-            from hybrid_hil.hil.fig11 import is_task
+            from hybrid_hil.hil.tasks import is_task
             if not args.list and is_task(args.experiment):
                 from hybrid_hil.hil.taskloop import main as task_main
                 return task_main(args)   # a task-level strategy on the 3-joint rig (Fig 11)
-            from hybrid_hil.hil.run import main as run_main
-            return run_main(args)
+            with _collector_paused():
+                from hybrid_hil.hil.run import main as run_main
+                return run_main(args)
         if args.command == "sim":
             from hybrid_hil.hil.sim import main as sim_main
             return sim_main(args)
         if args.command == "calibrate":
-            from hybrid_hil.hil.calibrate import main as cal_main
-            return cal_main(args)
+            with _collector_paused():
+                from hybrid_hil.hil.calibrate import main as cal_main
+                return cal_main(args)
         if args.command == "replay":
             from hybrid_hil.hil.replay import main as replay_main
             return replay_main(args)
@@ -202,6 +204,25 @@ def _main(argv: list[str] | None) -> int:
         return _one_line(exc)
     parser.error(f"unknown command {args.command}")
     return 2
+
+
+class _collector_paused:
+    """No cyclic collections while `hil run` / `hil calibrate` start up, the collector back as it was after.
+
+    The imports and the rig build the heap up to ~10^5 objects (numba's registries are most of it) and
+    each automatic gen-2 pass rescans all of it (~0.1-0.2 s of CPU of a short `hil run`); reference
+    counting still frees everything that is not a cycle.  hil/run.py freezes the start-up heap once the
+    device is up; the loop pauses the collector for the run itself (hil/loop.py)."""
+
+    def __enter__(self) -> None:
+        import gc
+        self.was_enabled = gc.isenabled()
+        gc.disable()
+
+    def __exit__(self, *exc) -> None:
+        import gc
+        if self.was_enabled:
+            gc.enable()
 
 
 PATH_OPTIONS = ("out", "record", "calibration", "config", "load_set", "from_log", "plot", "csv", "export")
