@@ -188,8 +188,10 @@ def main(argv: list[str] | None = None) -> int:
         import pstats
         preset, rate = args.profile.split("@")
         ctl = this.make(preset, float(rate))
-        cProfile.runctx("time_steps(ctl, args.n)", globals(), {"ctl": ctl, "args": args}, "/tmp/controller_step.prof")
-        pstats.Stats("/tmp/controller_step.prof").sort_stats("tottime").print_stats(20)
+        prof = tempfile.mkstemp(suffix=".prof")[1]      # not a fixed /tmp name: other runs share /tmp
+        atexit.register(pathlib.Path(prof).unlink, missing_ok=True)
+        cProfile.runctx("time_steps(ctl, args.n)", globals(), {"ctl": ctl, "args": args}, prof)
+        pstats.Stats(prof).sort_stats("tottime").print_stats(20)
         return 0
     other = from_revision(args.compare_rev) if args.compare_rev else None
     head = "| case | stages | median / p99 us |"

@@ -22,10 +22,11 @@ from hybrid_hil.drivers.config import apply_override, build, to_plain
 from hybrid_hil.hil.control import ControllerParams, HybridController, PlanarArm, presets
 from hybrid_hil.hil.control import configuration
 from tests.hil.reference_controller import ReferenceController, reference_kinds
+from tests.hil.reference_stages import reference_stage_kinds
 
 # -- the reference: the stages' hooks as they were written first ------------------------------
 
-REFERENCE_STAGES = reference_kinds()
+REFERENCE_STAGES = {**reference_kinds(), **reference_stage_kinds()}
 """kind -> a stage class whose state and hooks are the original (list-comprehension) code."""
 
 
@@ -104,8 +105,9 @@ def bits(out) -> tuple:
     return tuple(one(v) for v in out)
 
 
-def run_side_by_side(new: HybridController, ref: HybridController, events: list[tuple]) -> dict:
-    """Both controllers over ``events``; asserts every output equal; returns what the run exercised."""
+def run_side_by_side(new: HybridController, ref: HybridController, events: list[tuple], watch=None) -> dict:
+    """Both controllers over ``events``; asserts every output equal; returns what the run exercised
+    (``watch(new)``, if given, is called after every step)."""
     seen = {"saturated": 0, "faults": set(), "steps": 0}
     q0, w0 = events[0][1], events[0][2]
     new.reset(q0, w0)
@@ -117,6 +119,8 @@ def run_side_by_side(new: HybridController, ref: HybridController, events: list[
             continue
         a, b = new.step(*ev[1:]), ref.step(*ev[1:])
         assert bits(a) == bits(b), f"event {i}: {a} != {b}"
+        if watch is not None:
+            watch(new)
         assert new.fault == ref.fault
         seen["steps"] += 1
         seen["saturated"] += a.saturated
@@ -214,6 +218,32 @@ def test_every_stage_kind_of_stages_py_has_a_reference():
     from hybrid_hil.hil.control import stages
     kinds = {k for k, cls in configuration.STAGE_KINDS.items() if cls.__module__ == stages.__name__}
     assert kinds and kinds <= set(REFERENCE_STAGES)
+
+
+def test_the_adaptive_and_motion_stages_have_references_and_act_in_the_sequence():
+    """The default preset's stiffness, motion_gains and damping_adaptive stages run against their
+    verbatim copies (tests/hil/reference_stages.py), and the sequence drives each of them: the
+    estimate leaves its prior and schedules Kfp, the motion weight rises and the damping is scaled."""
+    from hybrid_hil.hil.control import stages_adaptive, stages_motion
+    for mod in (stages_adaptive, stages_motion):
+        kinds = {k for k, cls in configuration.STAGE_KINDS.items() if cls.__module__ == mod.__name__}
+        assert kinds and kinds <= set(REFERENCE_STAGES)
+    # a softer model surface: the sequence's force / position ratio is then above the prior, which
+    # schedules Kfp down (the motion scale's stiffness exponent acts too)
+    p = with_overrides(presets()["default"], "stages.stiffness.min_motion=1e-7", "model.surface_stiffness=1e5")
+    for params in (presets()["default"], p):
+        new, ref = HybridController(params, rate_hz=1000.0), reference_controller(params, 1000.0)
+        assert {type(st).__module__ for st in ref.stages.values()} >= {"tests.hil.reference_stages"}
+        seen = {"moving": 0, "excited": 0, "scaled": 0}
+
+        def watch(ctl):
+            seen["moving"] += ctl.stages["motion_gains"].weight > 0.0
+            seen["excited"] += any(ctl.stages["stiffness"].excited)
+            seen["scaled"] += ctl.stages["stiffness"].scale < 1.0
+
+        run_side_by_side(new, ref, sequence_2dof(1000.0, 1200), watch)
+        assert seen["moving"] > 0
+    assert seen["excited"] > 0 and seen["scaled"] > 0
 
 
 def test_an_ablated_stage_changes_the_output():
