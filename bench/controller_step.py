@@ -1,6 +1,6 @@
 """Cost of one ``HybridController.step``: median and p99 microseconds per call, per preset, rate and stage.
 
-    .venv/bin/python bench/controller_step.py [--n 20000] [--ablate] [--compare-rev REV] [--profile CASE]
+    .venv/bin/python bench/controller_step.py [--n 20000] [--rounds 5] [--ablate] [--compare-rev REV] [--profile CASE]
 
 Cases: the ``default`` preset at 1000, 500, 250 and 120 Hz, ``paper`` at 60 and 1000 Hz (2-DOF arm)
 and Fig 11's 3-DOF controller (hil/tasks/fig11.yaml, the general-N path).  Input: a fixed
@@ -173,6 +173,8 @@ def hook_costs(ctl, n: int) -> dict[str, float]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=20000, help="steps per figure")
+    ap.add_argument("--rounds", type=int, default=5,
+                    help="interleaved rounds the steps are split into (more: finer interleaving on a loaded machine)")
     ap.add_argument("--ablate", action="store_true", help="each active stage switched off in turn")
     ap.add_argument("--hooks", action="store_true", help="each stage hook timed alone")
     ap.add_argument("--compare-rev", help="also time hil/control as of this git revision (e.g. main)")
@@ -204,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
         makers = [lambda: this.make(preset, rate)]
         if other:
             makers.append(lambda: other.make(preset, rate))
-        res = timed(makers, args.n)
+        res = timed(makers, args.n, args.rounds)
         line = f"| {preset} @ {rate:g} Hz | {len(ctl.stages)} | {median_us(res[0]):.1f} / {p99_us(res[0]):.1f} |"
         if other:
             line += f" {median_us(res[1]):.1f} / {p99_us(res[1]):.1f} | {median_us(res[0]) / median_us(res[1]):.2f} |"

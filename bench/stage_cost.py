@@ -1,6 +1,6 @@
 """Per-cycle cost of each stage of the default preset: ``step`` with the stage and without it.
 
-    .venv/bin/python bench/stage_cost.py [--n 20000] [--rates 1000,120] [--compare-yaml OLD.yaml]
+    .venv/bin/python bench/stage_cost.py [--n 20000] [--rounds 5] [--rates 1000,120] [--compare-yaml OLD.yaml]
 
 For each servo rate: the median microseconds per ``HybridController.step`` of the whole preset,
 then per active stage the median with that stage disabled (``enabled: false``) and the difference
@@ -28,6 +28,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=20000)
     ap.add_argument("--rates", default="1000,120")
+    ap.add_argument("--rounds", type=int, default=5,
+                    help="interleaved rounds the steps are split into (more: finer interleaving on a loaded machine)")
     ap.add_argument("--compare-yaml", help="another preset file to time against the shipped default")
     args = ap.parse_args(argv)
     other = None
@@ -47,9 +49,9 @@ def main(argv: list[str] | None = None) -> int:
         for name in names:
             ctls[name] = HybridController(preset_params("default", [f"stages.{name}.enabled=false"]), rate_hz=rate)
         samples = {k: [] for k in ctls}
-        for _ in range(5):
+        for _ in range(args.rounds):
             for k, c in ctls.items():
-                samples[k] += time_steps(c, args.n // 5)
+                samples[k] += time_steps(c, args.n // args.rounds)
         med = {k: statistics.median(v) * 1e6 for k, v in samples.items()}
         print(f"\n### default @ {rate:g} Hz: step median {med[None]:.1f} us")
         if other is not None:

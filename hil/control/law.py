@@ -206,9 +206,10 @@ class HybridController:
         named = set().union(*(r for r in reads if r is not None))
         self._skip = () if None in reads else tuple(f for f in _OPTIONAL if f not in named)
         """The optional fields no stage reads (every stage names what it reads): _step2 leaves them None."""
-        self._fill_geom = not {"x_c", "jc"} <= set(self._skip)
-        self._fill_err = not {"x_err", "f_err"} <= set(self._skip)
-        self._fill_law = not {"qe", "qde", "tau_e"} <= set(self._skip)
+        self._fill_xc, self._fill_jc, self._fill_err, self._fill_qe, self._fill_qde, self._fill_te = (
+            "x_c" not in self._skip, "jc" not in self._skip, not {"x_err", "f_err"} <= set(self._skip),
+            "qe" not in self._skip, "qde" not in self._skip, "tau_e" not in self._skip)
+        """Per optional field: whether _step2 fills it (x_err and f_err go together)."""
         self._l = kin.geometry.link_offset if type(kin) is PlanarArm else None
         """The PlanarArm's link offset (its kinematics as scalars, drivers/arm.planar_state), else None."""
         self._step = self._step2 if n == 2 else self._step_n
@@ -489,8 +490,10 @@ class HybridController:
             c = self.cycle
             c.q, c.jinv, c.f_c, c.qd, c.vel = qn, [[i00, i01], [i10, i11]], [fc0, fc1], [qd0, qd1], [vel0, vel1]
             c.x_d, c.xd_d, c.f_d = x_d, xd_d, f_d
-            if self._fill_geom:
-                c.x_c, c.jc = [x0, x1], [[j00, j01], [j10, j11]]
+            if self._fill_xc:
+                c.x_c = [x0, x1]
+            if self._fill_jc:
+                c.jc = [[j00, j01], [j10, j11]]
             if self._fill_err:
                 c.x_err, c.f_err = [e0, e1], [g0, g1]
             if self._h_ref:
@@ -525,8 +528,12 @@ class HybridController:
         # 15b's feed-forward J_C^T S F_d (+ the task-force stages)
         ff0, ff1 = s0 * fr0, s1 * fr1
         if rec:
-            if self._fill_law:
-                c.qe, c.qde, c.tau_e = [qe0, qe1], [qde0, qde1], [te0, te1]
+            if self._fill_qe:
+                c.qe = [qe0, qe1]
+            if self._fill_qde:
+                c.qde = [qde0, qde1]
+            if self._fill_te:
+                c.tau_e = [te0, te1]
             c.f_ff = [ff0, ff1]
             for h in self._h_task:
                 h(c)

@@ -452,39 +452,51 @@ class Hold(Stage):
         self._flt.seed(c.f_c)
         self.weight = 1.0
 
+    def bind(self, law) -> None:
+        super().bind(law)
+        self._s = law.s
+
     def schedule(self, c) -> None:
         n = self.n
-        s = self.law.s
+        s = self._s
         f_d, xd_d, f_main = c.f_d, c.xd_d, c.f
         fh = self._flt.step(c.f_c)
         vs = c.v_s      # the surface-velocity estimate: last cycle's (None: no stage estimates it)
         eb, vb = self._eb, self._vb
         if n == 2:
             # the loop below, written out; ``x if x > w else w`` is max(w, x) as the builtin picks
-            # it (the same float, NaN and signed zeros included) without its ~0.25 us of argument parsing
+            # it (the same float, NaN and signed zeros included) without its ~0.25 us of argument
+            # parsing, and ``d if d >= 0.0 else -d`` stands for abs(d): they differ only for d = -0.0
+            # (and a NaN's sign), which never beat w >= 0.0 in ``x > w`` (bit-identical w)
             (fd0, fd1), (fm0, fm1), (fh0, fh1) = f_d, f_main, fh
             v0, v1 = vs if vs is not None else (0.0, 0.0)
             s0, s1 = s
             w = 0.0
             if s0:
-                x = abs(fd0 - fh0) * eb
+                d = fd0 - fh0
+                x = (d if d >= 0.0 else -d) * eb
                 w = x if x > w else w
-                x = abs(fd0 - fm0) * 0.5 * eb
+                d = fd0 - fm0
+                x = (d if d >= 0.0 else -d) * 0.5 * eb
                 w = x if x > w else w
-                x = abs(v0) * vb
+                x = (v0 if v0 >= 0.0 else -v0) * vb
                 w = x if x > w else w
             else:
-                x = abs(xd_d[0]) * vb
+                d = xd_d[0]
+                x = (d if d >= 0.0 else -d) * vb
                 w = x if x > w else w
             if s1:
-                x = abs(fd1 - fh1) * eb
+                d = fd1 - fh1
+                x = (d if d >= 0.0 else -d) * eb
                 w = x if x > w else w
-                x = abs(fd1 - fm1) * 0.5 * eb
+                d = fd1 - fm1
+                x = (d if d >= 0.0 else -d) * 0.5 * eb
                 w = x if x > w else w
-                x = abs(v1) * vb
+                x = (v1 if v1 >= 0.0 else -v1) * vb
                 w = x if x > w else w
             else:
-                x = abs(xd_d[1]) * vb
+                d = xd_d[1]
+                x = (d if d >= 0.0 else -d) * vb
                 w = x if x > w else w
             x = self.weight - self._rel
             w = x if x > w else w
@@ -613,11 +625,16 @@ class FrictionFF(Stage):
         b = self.p.breakaway
         self._fs = [self.p.scale * (c + b * (s - c)) for c, s in zip(self.model.friction, self.model.static_friction)] \
             if b > 0.0 else None
+        self._s = self._ns = None
+
+    def bind(self, law) -> None:
+        super().bind(law)
+        self._s, self._ns = law.s, law.ns
 
     def joint_torque(self, c) -> None:
         n = self.n
         if n == 2:      # as below, written out
-            (s0, s1), (n0, n1), (xd0, xd1), vs = self.law.s, self.law.ns, c.xd_d, c.v_s
+            (s0, s1), (n0, n1), (xd0, xd1), vs = self._s, self._ns, c.xd_d, c.v_s
             if vs is not None:
                 a0, a1 = n0 * xd0 + s0 * vs[0], n1 * xd1 + s1 * vs[1]
             else:
@@ -630,8 +647,14 @@ class FrictionFF(Stage):
                     f0 = self._fs[0]
                 if abs(qd1) < b1:
                     f1 = self._fs[1]
-            c.tau_p = [tp0 + f0 * clip((i00 * a0 + i01 * a1) / b0, 1.0),
-                       tp1 + f1 * clip((i10 * a0 + i11 * a1) / b1, 1.0)]
+            # clip(r, 1.0) inlined (linalg.clip's two comparisons, the same float)
+            r = (i00 * a0 + i01 * a1) / b0
+            r = r if r < 1.0 else 1.0
+            r0 = r if r > -1.0 else -1.0
+            r = (i10 * a0 + i11 * a1) / b1
+            r = r if r < 1.0 else 1.0
+            r1 = r if r > -1.0 else -1.0
+            c.tau_p = [tp0 + f0 * r0, tp1 + f1 * r1]
             return
         rn = range(n)
         s, ns = self.law.s, self.law.ns
@@ -689,14 +712,25 @@ class AntiWindup(Stage):
         if self.n == 2:     # the loop below, written out (clip: max(-b, min(b, x)), the same float)
             (k0, k1), (p0, p1), (f0, f1) = kpi, self._pl, self._fl
             inf = math.inf
+            # clip(x, b) inlined: m = x if x < b else b; m if m > -b else -b (the same float)
             if k0 > 0.0 and p0 < inf:
-                ip[0] = clip(ip[0], p0 / k0)
+                b = p0 / k0
+                m = ip[0]
+                m = m if m < b else b
+                ip[0] = m if m > -b else -b
             if k1 > 0.0 and p1 < inf:
-                ip[1] = clip(ip[1], p1 / k1)
+                b = p1 / k1
+                m = ip[1]
+                m = m if m < b else b
+                ip[1] = m if m > -b else -b
             if f0 < inf:
-                if_[0] = clip(if_[0], f0)
+                m = if_[0]
+                m = m if m < f0 else f0
+                if_[0] = m if m > -f0 else -f0
             if f1 < inf:
-                if_[1] = clip(if_[1], f1)
+                m = if_[1]
+                m = m if m < f1 else f1
+                if_[1] = m if m > -f1 else -f1
             return
         for i in range(self.n):
             pl = self._pl[i]
@@ -826,6 +860,13 @@ class InertiaFF(Stage):
         self._i1 = self.model.I1_coeffs if self.n == 2 else ()
         self._qdp = None
         self._inv_dt = 1.0 / self.dt
+        self._scale = self.p.scale
+        self._cent = bool(self._i1) and self.p.centripetal
+        self._ns = None
+
+    def bind(self, law) -> None:
+        super().bind(law)
+        self._ns = law.ns
 
     def reset(self, c) -> None:
         self._qdp = None
@@ -833,7 +874,7 @@ class InertiaFF(Stage):
     def joint_torque(self, c) -> None:
         n = self.n
         if n == 2:      # as below, written out
-            (n0, n1), (xd0, xd1) = self.law.ns, c.xd_d
+            (n0, n1), (xd0, xd1) = self._ns, c.xd_d
             (i00, i01), (i10, i11) = c.jinv
             a0, a1 = n0 * xd0, n1 * xd1
             w1, w2 = i00 * a0 + i01 * a1, i10 * a0 + i11 * a1
@@ -842,7 +883,7 @@ class InertiaFF(Stage):
             if prev is None:
                 return
             m0, m1 = self._m
-            k = self.p.scale
+            k = self._scale
             i1 = self._i1
             if i1:
                 c0, c1, c2 = i1
@@ -852,8 +893,8 @@ class InertiaFF(Stage):
             (tp0, tp1), (p1, p2) = c.tau_p, prev
             tau0 = tp0 + m0 * (w1 - p1) * inv
             tau1 = tp1 + m1 * (w2 - p2) * inv
-            if i1 and self.p.centripetal:
-                di1 = k * (i1[1] + 2.0 * i1[2] * c.q[1])
+            if self._cent:
+                di1 = k * (c1 + 2.0 * c2 * q2)
                 tau0 += di1 * w1 * w2
                 tau1 -= 0.5 * di1 * w1 * w1
             c.tau_p = [tau0, tau1]
