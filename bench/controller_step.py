@@ -1,6 +1,7 @@
 """Cost of one ``HybridController.step``: median and p99 microseconds per call, per preset, rate and stage.
 
-    .venv/bin/python bench/controller_step.py [--n 20000] [--rounds 5] [--ablate] [--compare-rev REV] [--profile CASE]
+    .venv/bin/python bench/controller_step.py [--n 20000] [--rounds 5] [--ablate] [--hooks] [--split]
+                                              [--compare-rev REV] [--profile CASE]
 
 Cases: the ``default`` preset at 1000, 500, 250 and 120 Hz, ``paper`` at 60 and 1000 Hz (2-DOF arm)
 and Fig 11's 3-DOF controller (hil/tasks/fig11.yaml, the general-N path).  Input: a fixed
@@ -11,11 +12,13 @@ steps, timed one call at a time in interleaved rounds (the machine may be loaded
 ``--ablate``: per case, the median cost with each active stage switched off in turn
 (``stages.NAME.enabled=false``): the difference is that stage's cost (and that of any numbers it
 changes downstream).  ``--hooks``: each stage hook timed alone inside the running controller
-(the clock's own cost, measured by an empty hook, subtracted).  ``--compare-rev REV``: the
-controller package (hil/control/*.py) as of git revision REV, with today's preset YAMLs, timed
-in the same rounds (interleaved), so the ratio survives a loaded machine.  ``--profile CASE``
-(e.g. ``default@1000``): a cProfile table of that case (cProfile's own overhead inflates small
-functions; the split between them is what it shows).
+(the clock's own cost, measured by an empty hook, subtracted).  ``--split``: the whole step, the
+step with every hook an empty function, with no hook called (the law and the Cycle record) and
+with every stage off (the law alone), interleaved.  ``--compare-rev REV``: the controller package
+(hil/control/*.py) as of git revision REV, with today's preset YAMLs, timed in the same rounds
+(interleaved), so the ratio survives a loaded machine.  ``--profile CASE`` (e.g. ``default@1000``):
+a cProfile table of that case (cProfile's own overhead inflates small functions; the split
+between them is what it shows).
 """
 from __future__ import annotations
 
@@ -170,6 +173,28 @@ def hook_costs(ctl, n: int) -> dict[str, float]:
     return {k: (statistics.median(v) - base) / 1000.0 for k, v in samples.items()}
 
 
+_HOOK_ATTRS = ("_h_ref", "_h_measure", "_h_schedule", "_h_task", "_h_int", "_h_joint", "_h_after")
+
+
+def split(impl: Impl, preset: str, rate: float, n: int, rounds: int) -> dict[str, float]:
+    """Median us of the whole step; with every hook an empty function (the law, the record and the
+    hook calls); with no hooks (the law and the record); with every stage off (the law alone)."""
+    def hooks_as(fn):
+        def make():
+            ctl = impl.make(preset, rate)
+            for attr in _HOOK_ATTRS:
+                setattr(ctl, attr, tuple(fn for _ in getattr(ctl, attr)) if fn else ())
+            return ctl
+        return make
+
+    names = list(impl.make(preset, rate).stages)
+    off = tuple(f"stages.{nm}.enabled=false" for nm in names)
+    res = timed([lambda: impl.make(preset, rate), hooks_as(lambda c: None), hooks_as(None),
+                 lambda: impl.make(preset, rate, off)], n, rounds)
+    labels = ("whole step", "hooks as empty functions", "no hook calls (law + record)", "every stage off (law)")
+    return {k: median_us(r) for k, r in zip(labels, res)}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=20000, help="steps per figure")
@@ -177,6 +202,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="interleaved rounds the steps are split into (more: finer interleaving on a loaded machine)")
     ap.add_argument("--ablate", action="store_true", help="each active stage switched off in turn")
     ap.add_argument("--hooks", action="store_true", help="each stage hook timed alone")
+    ap.add_argument("--split", action="store_true",
+                    help="the step split: hooks as no-ops, no hooks (the record alone), every stage off")
     ap.add_argument("--compare-rev", help="also time hil/control as of this git revision (e.g. main)")
     ap.add_argument("--cases", help="comma-separated preset@rate (default: all)")
     ap.add_argument("--profile", help="cProfile one case (preset@rate) and stop")
@@ -223,6 +250,9 @@ def main(argv: list[str] | None = None) -> int:
             nostage = tuple(f"stages.{nm}.enabled=false" for nm in names)
             law = timed([lambda: this.make(preset, rate, nostage)], args.n)[0]
             print(f"|   the law alone | | {median_us(law):.1f} |", flush=True)
+        if args.split and ctl.stages:
+            for label, us in split(this, preset, rate, args.n, args.rounds).items():
+                print(f"|   {label} | | {us:.2f} |", flush=True)
         if args.hooks and ctl.stages:
             for name, us in hook_costs(this.make(preset, rate), args.n).items():
                 print(f"|   hook {name} | | {us:.2f} |", flush=True)

@@ -190,7 +190,9 @@ def test_2dof_step_matches_the_reference_bit_for_bit(case, rate):
 @pytest.mark.parametrize("selection", [(0, 0), (1, 1), (0, 1)])
 def test_2dof_other_selections_match_the_reference(selection):
     base = _every()
-    for stages in ({}, base.stages):
+    # the default preset's stages too: with two force DOFs (or none) the adaptive stages run their
+    # general loops (stages_adaptive.py), not the one-force-DOF hooks
+    for stages in ({}, base.stages, presets()["default"].stages):
         p = ControllerParams(rate_hz=1000.0, selection=selection, position=base.position, force=base.force,
                              stages=stages)
         seen = run_side_by_side(HybridController(p), reference_controller(p, 1000.0), sequence_2dof(1000.0, 300))
