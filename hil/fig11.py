@@ -292,6 +292,11 @@ def _phases_as_list(strat: dict, names: list[str], source: str) -> list:
     if not isinstance(phases, dict):
         return phases          # replaced by an override: the Strategy's own type check names it
     unknown = [k for k in phases if k not in names]
+    missing = [name for name in names if name not in phases]
+    if missing and not unknown:
+        # an override replaced the strategy (``strategy=null`` then ``strategy.phases.approach=1``)
+        raise ConfigError(f"{source}: strategy.phases.{missing[0]}: missing after the overrides "
+                          f"(the task's phases: {', '.join(names)})")
     if unknown:
         key = unknown[0]
         shown = key if isinstance(key, str) and key.isprintable() and 0 < len(key) <= 40 else short_repr(key)

@@ -169,6 +169,9 @@ def test_hil_sweep_runs_a_task_study(tmp_path, capsys):
     (["strategy.phases.nosuch.timeout_s=1"],
      "strategy.phases.nosuch: no such phase (the task's phases: approach, touch, search, upright, insert, hold)"),
     (["strategy.phases=5"], "strategy.phases: expected a list, got int 5"),
+    # the strategy replaced, then one phase set (found by the fuzz test: was a KeyError traceback)
+    (["strategy=null", "strategy.phases.approach=1"],
+     "strategy.phases.touch: missing after the overrides (the task's phases: approach, touch, search"),
     (["strategy.phases.touch.timeout_s=nan"], "strategy.phases[1].timeout_s: nan is not a finite number"),
     (["depth_goal=-0.01"], "depth_goal: must be finite and > 0, got -0.01"),
     (["depth_goal=0.03"], "depth_goal: 0.03 m is not inside the hole (sim.peg.hole_depth = 0.025 m)"),
