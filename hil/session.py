@@ -30,6 +30,11 @@ def select_bus(args, section=None, fallback: str = "the embedded simulated rig",
         return None
     choice = choose_bus(args, section)
     line = choice.announcement(fallback)
+    given = {k: section[k] for k in ("channel", "bitrate", "options") if section and section.get(k)}
+    if choice.kwargs is None and given and not section.get("interface"):   # (an interface forgotten: say so)
+        shown = ", ".join(f"{k}={v}" if k != "options" else "options" for k, v in given.items())
+        print(f"hil: the experiment's bus section ({shown}) names no interface: no bus selected; "
+              f"using {fallback}", file=sys.stderr)
     if line:
         hint = f" ({opt_out} runs {fallback} instead)" if choice.kwargs is not None else ""
         print(f"hil: {line}{hint}", file=sys.stderr)

@@ -279,3 +279,19 @@ def test_a_failed_calibration_write_leaves_the_previous_file_whole(tmp_path, mon
         cal_mod.save(cal, path)
     assert str(path) in str(info.value) and "No space left on device" in str(info.value)
     assert path.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["wrist.yaml"]
+
+
+# ----------- an experiment's bus section without an interface: the embedded rig ran, nothing said
+def test_a_bus_section_without_interface_says_the_embedded_rig_runs(capsys, monkeypatch):
+    """`bus: {channel: can0, bitrate: 1000000}` (interface forgotten) ran the simulator silently, the user
+    believing the run was on the rig; python-can's CAN_CHANNEL alone already said so (drivers/bus.py)."""
+    for k in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
+        monkeypatch.delenv(k, raising=False)
+    import can.util
+    monkeypatch.setattr(can.util, "load_config", lambda *a, **kw: {})
+    rc = main(["run", "fig7", "--no-record", "--quiet", "--duration", "0.05", "--set", "bus.channel=can0",
+               "--set", "bus.bitrate=1000000"])
+    err = capsys.readouterr().err
+    assert rc == 0
+    assert ("hil: the experiment's bus section (channel=can0, bitrate=1000000) names no interface: no bus "
+            "selected; using the embedded simulated rig") in err, err
