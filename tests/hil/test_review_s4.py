@@ -295,3 +295,27 @@ def test_a_bus_section_without_interface_says_the_embedded_rig_runs(capsys, monk
     assert rc == 0
     assert ("hil: the experiment's bus section (channel=can0, bitrate=1000000) names no interface: no bus "
             "selected; using the embedded simulated rig") in err, err
+
+
+# ---------------------- hil replay --bus --direction tx interrupted: the last recorded torque stays commanded
+@pytest.mark.xfail(strict=True, reason="logs/replay.py replay_to_bus (replay helper's): replaying the controller's "
+                   "frames (--direction tx|both) onto a bus and stopping mid-run (Ctrl-C, should_stop) leaves the "
+                   "device with the last enabled ActuatorCommand; nothing sends a zero command / disable after it")
+def test_replaying_commands_onto_a_bus_ends_with_zero_torque(fig7_log):
+    from hybrid_hil.drivers.contract import load_contract
+    from hybrid_hil.logs.replay import replay_to_bus
+    c = load_contract()
+    cmd_id = c["ActuatorCommand"].frame_id
+    sent, enabled = [], []
+
+    class Bus:
+        def send(self, msg, timeout=None):
+            sent.append(msg)
+            if msg.arbitration_id == cmd_id and c["ActuatorCommand"].unpack(bytes(msg.data))[0]:
+                enabled.append(msg)
+
+    def stop():       # interrupted in the middle of the run's enabled commands
+        return len(enabled) >= 50
+    replay_to_bus(fig7_log, Bus(), direction="tx", speed=1000.0, should_stop=stop, sleep=lambda s: None)
+    cmds = [c["ActuatorCommand"].unpack(bytes(m.data)) for m in sent if m.arbitration_id == cmd_id]
+    assert enabled and cmds[-1][0] == 0 and cmds[-1][2:] == (0.0, 0.0)
