@@ -109,10 +109,20 @@ def fig7_log(tmp_path_factory):
 
 
 def test_rerun_of_a_recording_cut_before_the_run_is_one_line_exit_2(fig7_log, tmp_path, capsys):
+    from hybrid_hil.drivers.contract import load_contract
+    from hybrid_hil.logs.reader import LogReader
+    cmd = load_contract()["ActuatorCommand"]
     data = fig7_log.read_bytes()
     cut = tmp_path / "cut.mcap"
-    end = data.find(b"calibration.yaml") + 20000      # past the fitted calibration's attachment, before the run
-    cut.write_bytes(data[:end])
+    at = data.find(b"calibration.yaml")            # the fitted calibration's attachment (the chunks' layout
+    for extra in range(1000, 200_000, 1000):       # follows the recorder's timing): a cut past it, before the run
+        cut.write_bytes(data[:at + extra])
+        r = LogReader(str(cut), topics=["/can/tx"])
+        enabled = any(m.data[0] == cmd.frame_id and cmd.unpack(bytes(m.data[5]))[0] for m in r)
+        if "calibration.yaml" in r.attachments and not enabled:
+            break
+    else:
+        pytest.fail("no cut between the calibration's attachment and the run's first command")
     capsys.readouterr()
     rc = main(["replay", str(cut), "--rerun"])
     err = capsys.readouterr().err.strip().splitlines()
