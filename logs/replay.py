@@ -619,32 +619,52 @@ def replay_to_bus(path: str | os.PathLike, bus: Any, direction: str = "rx", spee
     """Send the recorded frames (default: those the recorder saw arrive) at their recorded spacing.
 
     ``direction``: "rx" the frames the recorder received, "tx" those it sent,
-    "both".  CAN FD frames are sent as CAN FD frames."""
+    "both".  CAN FD frames are sent as CAN FD frames.  A replay that sent an enabled ActuatorCommand
+    ends (done, stopped or interrupted) with a zero, disabled one: the device is not left holding the
+    recorded torque."""
     from hybrid_hil.logs.canio import FD_FRAME_TYPE, FRAME_TYPES, to_message
     if not (MIN_SPEED <= speed < math.inf):   # (1e-300: sleep() overflowed; inf: no pacing at all)
         raise ReplayError(f"speed: must be finite and >= {MIN_SPEED:g} (1 s of the recording in at most "
                           f"{1 / MIN_SPEED:g} s), got {speed:g}")
     if direction not in ("rx", "tx", "both"):
         raise ReplayError(f"direction: {direction!r} is not one of rx, tx, both")
+    import can
+
+    from hybrid_hil.drivers.contract import load_contract
+    from hybrid_hil.drivers.e2e import p01_crc
+    cmd = load_contract()["ActuatorCommand"]
     n = 0
     start = 0.0
     t_first = None
-    for m in LogReader(path):
-        if m.msg_type not in FRAME_TYPES or not isinstance(m.data, tuple):
-            continue
-        is_rx = not m.topic.endswith("/tx")
-        if (direction == "rx" and not is_rx) or (direction == "tx" and is_rx):
-            continue
-        if should_stop is not None and should_stop():
-            break
-        if t_first is None:
-            start, t_first = clock(), m.log_time
-        due = start + (m.log_time - t_first) / 1e9 / speed  # from integer ns: no float epoch rounding
-        wait = due - clock()
-        if wait > 0:
-            sleep(wait)
-        bus.send(to_message(m.log_time, m.data, is_rx=is_rx, fd=m.msg_type == FD_FRAME_TYPE))
-        n += 1
+    enabled = None      # the last ActuatorCommand sent, while it enables the drives
+    try:
+        for m in LogReader(path):
+            if m.msg_type not in FRAME_TYPES or not isinstance(m.data, tuple):
+                continue
+            is_rx = not m.topic.endswith("/tx")
+            if (direction == "rx" and not is_rx) or (direction == "tx" and is_rx):
+                continue
+            if should_stop is not None and should_stop():
+                break
+            if t_first is None:
+                start, t_first = clock(), m.log_time
+            due = start + (m.log_time - t_first) / 1e9 / speed  # from integer ns: no float epoch rounding
+            wait = due - clock()
+            if wait > 0:
+                sleep(wait)
+            msg = to_message(m.log_time, m.data, is_rx=is_rx, fd=m.msg_type == FD_FRAME_TYPE)
+            bus.send(msg)
+            n += 1
+            data = bytes(msg.data)
+            if (msg.arbitration_id == cmd.frame_id and not msg.is_extended_id and len(data) == 8
+                    and data[0] == p01_crc(cmd.data_id, data)):   # (this contract's command, not a CiA 402 PDO)
+                enabled = msg if cmd.unpack(data)[0] else None
+    finally:
+        if enabled is not None:   # the replay commanded torque: it ends with a zero, disabled command (next E2E counter)
+            tick = cmd.unpack(bytes(enabled.data))[1]
+            bus.send(can.Message(arbitration_id=cmd.frame_id, is_extended_id=False, is_fd=enabled.is_fd,
+                                 bitrate_switch=enabled.bitrate_switch,
+                                 data=cmd.pack((enabled.data[1] & 0x0F) + 1, 0, tick, 0.0, 0.0)))
     return n
 
 

@@ -307,10 +307,8 @@ def test_a_bus_section_without_interface_says_the_embedded_rig_runs(capsys, monk
             "selected; using the embedded simulated rig") in err, err
 
 
-# ---------------------- hil replay --bus --direction tx interrupted: the last recorded torque stays commanded
-@pytest.mark.xfail(strict=True, reason="logs/replay.py replay_to_bus (replay helper's): replaying the controller's "
-                   "frames (--direction tx|both) onto a bus and stopping mid-run (Ctrl-C, should_stop) leaves the "
-                   "device with the last enabled ActuatorCommand; nothing sends a zero command / disable after it")
+# ------------- hil replay --bus --direction tx interrupted: the last recorded torque stayed commanded
+# (the device held the controller's last enabled ActuatorCommand until its own watchdog)
 def test_replaying_commands_onto_a_bus_ends_with_zero_torque(fig7_log):
     from hybrid_hil.drivers.contract import load_contract
     from hybrid_hil.logs.replay import replay_to_bus
@@ -326,6 +324,13 @@ def test_replaying_commands_onto_a_bus_ends_with_zero_torque(fig7_log):
 
     def stop():       # interrupted in the middle of the run's enabled commands
         return len(enabled) >= 50
-    replay_to_bus(fig7_log, Bus(), direction="tx", speed=1000.0, should_stop=stop, sleep=lambda s: None)
-    cmds = [c["ActuatorCommand"].unpack(bytes(m.data)) for m in sent if m.arbitration_id == cmd_id]
-    assert enabled and cmds[-1][0] == 0 and cmds[-1][2:] == (0.0, 0.0)
+    n = replay_to_bus(fig7_log, Bus(), direction="tx", speed=1000.0, should_stop=stop, sleep=lambda s: None)
+    cmds = [m for m in sent if m.arbitration_id == cmd_id]
+    before, last = (c["ActuatorCommand"].unpack(bytes(m.data)) for m in cmds[-2:])
+    assert len(enabled) == 50 and n == len(sent) - 1 and sent[-1] is cmds[-1]
+    assert before[0] == 1 and last[0] == 0 and last[2:] == (0.0, 0.0)   # (unpack: enable, tick, tau1, tau2)
+    # the closing command is one a Profile 1 receiver takes: the next alive counter, a valid CRC
+    assert cmds[-1].data[1] & 0x0F == ((cmds[-2].data[1] & 0x0F) + 1) % 15
+    p01 = pytest.importorskip("e2e.p01")
+    assert p01.e2e_p01_check(bytearray(cmds[-1].data), c["ActuatorCommand"].data_id,
+                             data_id_mode=p01.E2E_P01_DATAID_BOTH)
