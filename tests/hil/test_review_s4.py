@@ -109,10 +109,20 @@ def fig7_log(tmp_path_factory):
 
 
 def test_rerun_of_a_recording_cut_before_the_run_is_one_line_exit_2(fig7_log, tmp_path, capsys):
+    from hybrid_hil.drivers.contract import load_contract
+    from hybrid_hil.logs.reader import LogReader
+    cmd = load_contract()["ActuatorCommand"]
     data = fig7_log.read_bytes()
     cut = tmp_path / "cut.mcap"
-    end = data.find(b"calibration.yaml") + 20000      # past the fitted calibration's attachment, before the run
-    cut.write_bytes(data[:end])
+    at = data.find(b"calibration.yaml")            # the fitted calibration's attachment (the chunks' layout
+    for extra in range(1000, 200_000, 1000):       # follows the recorder's timing): a cut past it, before the run
+        cut.write_bytes(data[:at + extra])
+        r = LogReader(str(cut), topics=["/can/tx"])
+        enabled = any(m.data[0] == cmd.frame_id and cmd.unpack(bytes(m.data[5]))[0] for m in r)
+        if "calibration.yaml" in r.attachments and not enabled:
+            break
+    else:
+        pytest.fail("no cut between the calibration's attachment and the run's first command")
     capsys.readouterr()
     rc = main(["replay", str(cut), "--rerun"])
     err = capsys.readouterr().err.strip().splitlines()
@@ -279,3 +289,48 @@ def test_a_failed_calibration_write_leaves_the_previous_file_whole(tmp_path, mon
         cal_mod.save(cal, path)
     assert str(path) in str(info.value) and "No space left on device" in str(info.value)
     assert path.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["wrist.yaml"]
+
+
+# ----------- an experiment's bus section without an interface: the embedded rig ran, nothing said
+def test_a_bus_section_without_interface_says_the_embedded_rig_runs(capsys, monkeypatch):
+    """`bus: {channel: can0, bitrate: 1000000}` (interface forgotten) ran the simulator silently, the user
+    believing the run was on the rig; python-can's CAN_CHANNEL alone already said so (drivers/bus.py)."""
+    for k in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
+        monkeypatch.delenv(k, raising=False)
+    import can.util
+    monkeypatch.setattr(can.util, "load_config", lambda *a, **kw: {})
+    rc = main(["run", "fig7", "--no-record", "--quiet", "--duration", "0.05", "--set", "bus.channel=can0",
+               "--set", "bus.bitrate=1000000"])
+    err = capsys.readouterr().err
+    assert rc == 0
+    assert ("hil: the experiment's bus section (channel=can0, bitrate=1000000) names no interface: no bus "
+            "selected; using the embedded simulated rig") in err, err
+
+
+# ------------- hil replay --bus --direction tx interrupted: the last recorded torque stayed commanded
+# (the device held the controller's last enabled ActuatorCommand until its own watchdog)
+def test_replaying_commands_onto_a_bus_ends_with_zero_torque(fig7_log):
+    from hybrid_hil.drivers.contract import load_contract
+    from hybrid_hil.logs.replay import replay_to_bus
+    c = load_contract()
+    cmd_id = c["ActuatorCommand"].frame_id
+    sent, enabled = [], []
+
+    class Bus:
+        def send(self, msg, timeout=None):
+            sent.append(msg)
+            if msg.arbitration_id == cmd_id and c["ActuatorCommand"].unpack(bytes(msg.data))[0]:
+                enabled.append(msg)
+
+    def stop():       # interrupted in the middle of the run's enabled commands
+        return len(enabled) >= 50
+    n = replay_to_bus(fig7_log, Bus(), direction="tx", speed=1000.0, should_stop=stop, sleep=lambda s: None)
+    cmds = [m for m in sent if m.arbitration_id == cmd_id]
+    before, last = (c["ActuatorCommand"].unpack(bytes(m.data)) for m in cmds[-2:])
+    assert len(enabled) == 50 and n == len(sent) - 1 and sent[-1] is cmds[-1]
+    assert before[0] == 1 and last[0] == 0 and last[2:] == (0.0, 0.0)   # (unpack: enable, tick, tau1, tau2)
+    # the closing command is one a Profile 1 receiver takes: the next alive counter, a valid CRC
+    assert cmds[-1].data[1] & 0x0F == ((cmds[-2].data[1] & 0x0F) + 1) % 15
+    p01 = pytest.importorskip("e2e.p01")
+    assert p01.e2e_p01_check(bytearray(cmds[-1].data), c["ActuatorCommand"].data_id,
+                             data_id_mode=p01.E2E_P01_DATAID_BOTH)
