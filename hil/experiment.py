@@ -70,6 +70,11 @@ class Limits:
     """No device heartbeat for this long -> safe stop (the device is gone)."""
     stuck_gauge_ms: Annotated[float, POSITIVE] = 50.0
     """A gauge unchanged this long (and >= 20 samples) while the others move -> sensor fault, safe stop."""
+    start_tolerance_m: Annotated[float, POSITIVE] = 0.001
+    """m: at the first enabled cycle the hand's measured ^C X along each position-controlled DOF must be
+    this close to the trajectory's start, else safe stop before the first torque (a device started
+    elsewhere would get the position servo's full torque towards the start; on the embedded rig fig7
+    started 2 mm off in C-Y overshoots 99 %, 3 mm off ends in a 106 N safe stop)."""
     plausibility_force_N: Annotated[float, POSITIVE] = 5.0
     """Calibrated planar force vs the wrist design's from the same counts: disagreeing by more than this
     plus half the larger -> sensor fault, safe stop (a calibration that cannot be right)."""

@@ -275,6 +275,8 @@ class ControlLoop:
         e2e_base = port.e2e_errors()
         self._encode_errors0 = getattr(port, "encode_errors", 0)
         enabled = False
+        start_checked = task is not None       # a task's strategy approaches from where the peg is
+        start_tol = lim.start_tolerance_m
         next_start = wall_start
         prev_start = wall_start
         k = 0
@@ -442,6 +444,9 @@ class ControlLoop:
                     ctl = self.controller = task.controller
             out = ctl.step(q, f_h, x_d, xd_d, f_d)
             x_c, f_c = out.x_C, out.f_C
+            if not start_checked and not reason:
+                start_checked = True
+                reason = _start_mismatch(x_d, x_c, sel, start_tol)
             if not reason:
                 if task is not None:
                     reason = task.check(q, out)
@@ -575,6 +580,20 @@ class ControlLoop:
                 self.recorder.log_event(self.stamp_ns(), level, "loop", msg)
             except Exception as exc:   # noqa: BLE001 - the event stays in the summary
                 self.events.append(f"the event could not be recorded: {type(exc).__name__}: {exc}")
+
+
+def _start_mismatch(x_d, x_c, selection, tolerance: float) -> str:
+    """The hand's measured ^C X against the trajectory's start along the position-controlled DOFs (S = 0):
+    the reason not to apply the first torque, or "" (a NaN position fails too)."""
+    for i, s in enumerate(selection):
+        if s:
+            continue
+        d = abs(x_d[i] - x_c[i])
+        if not d <= tolerance:
+            return (f"start pose: the hand is {d * 1e3:.1f} mm from the trajectory's start along C-{'XYZ'[i] if i < 3 else i}"
+                    f" (limits.start_tolerance_m = {tolerance:g} m): move it there, or start the trajectory "
+                    f"where it is")
+    return ""
 
 
 def _planar_terms(cal: "cal_mod.Calibration"):

@@ -161,6 +161,26 @@ def test_the_nodes_own_failure_zeroes_its_actuators_and_reports_an_internal_faul
     assert f["failures"] and "Traceback" in f["failures"][0] and "not finite" in f["failures"][0]
 
 
+@pytest.mark.parametrize("c_y, starts", [(0.305, False), (0.2, False), (0.3008, True)])
+def test_a_device_started_away_from_the_trajectory_gets_no_torque(c_y, starts, cal_file, node_spy, capsys):
+    """The hand 5 mm or 10 cm from the trajectory's start along the position-controlled C-Y (a device
+    started elsewhere): the position servo would drive it there at full torque (on the embedded rig
+    5 mm ends in a 100+ N safe stop); refused at the first enabled cycle, before any torque is sent.
+    0.8 mm (inside limits.start_tolerance_m) starts."""
+    rc = main(["run", "fig7", "--duration", "0.2", "--calibration", str(cal_file), "--no-record", "--json",
+               "--set", f"sim.start.c_y={c_y}"])
+    summary = json.loads(capsys.readouterr().out)
+    torque_sent = any(c[0] == 1 and (c[2], c[3]) != (0.0, 0.0) for c in node_spy["commands"])
+    if starts:
+        assert rc == 0 and summary["status"] == "completed" and torque_sent
+        return
+    assert rc == 3 and summary["status"].startswith("safe_stop: start pose: the hand is "), summary["status"]
+    assert "along C-Y (limits.start_tolerance_m = 0.001 m)" in summary["status"]
+    assert summary["cycles"] == 0 and not torque_sent
+    enable, _, tau1, tau2 = node_spy["commands"][-1]
+    assert (enable, tau1, tau2) == (0, 0.0, 0.0) and node_spy["nodes"][-1].tau == (0.0, 0.0)
+
+
 def test_a_plant_that_cannot_be_integrated_is_refused_at_load(capsys):
     # the issue's NaN plant: M3 = 1e-9 puts the hand's mode far beyond what 48 kHz integrates
     rc = main(["run", "fig7", "--set", "sim.plant.M3=1e-9", "--no-record", "--quiet"])

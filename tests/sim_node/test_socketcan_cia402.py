@@ -46,8 +46,9 @@ def test_cia402_host_and_simulated_drives_as_two_processes_on_vcan0(tmp_path):
     env = dict(os.environ, NUMBA_DISABLE_JIT="1", PYTHONUNBUFFERED="1")
     dump = open(tmp_path / "candump.log", "w")
     candump = subprocess.Popen(["candump", "-L", "vcan0"], stdout=dump, stderr=subprocess.DEVNULL)
+    # --config fig7: the drives start where fig7's trajectory does (a device elsewhere is refused at enable)
     sim = subprocess.Popen([sys.executable, "-m", "hybrid_hil.hil.cli", "sim", "--device", "cia402", "-i", "socketcan",
-                            "-c", "vcan0", "--clock", "lockstep", "--rate", "50"],
+                            "-c", "vcan0", "--clock", "lockstep", "--rate", "50", "--config", "fig7"],
                            stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=env)
     lines: "queue.Queue[str]" = queue.Queue()
     seen: list[str] = []
