@@ -570,8 +570,10 @@ def scenario_controller_silent(cycles: int = 100, poll_s: float = 0.0005, watchd
         for tick in range(cycles):
             t_next += 1e-3
             port.send_sync(tick)
+            # the silence starts with the last command; read before it is sent, because the node judges a
+            # command by its bus timestamp, taken during the send (after: a trip could look 0.1 ms early)
+            t_last = time.perf_counter()
             port.send_command(tick, 0.5, 4.0, True)
-            t_last = time.perf_counter()   # the silence starts when the last command has gone out
             while time.perf_counter() < t_next:
                 time.sleep(0.0002)
         healthy = node.state == DeviceState.ENABLED and node.tau == (0.5, 4.0) and node.commands_applied > 0

@@ -395,4 +395,9 @@ def test_controller_silent_node_watchdog_zeroes_torque():
 def test_controller_silent_node_watchdog_within_its_time():
     f = scenario_controller_silent().figures
     assert f["healthy_before"] and f["trip_ms"] is not None
-    assert f["trip_ms"] <= f["watchdog_ms"] + 2.5, f["trip_ms"]
+    # never early; late only by the OS's scheduling of two threads on a shared machine (stalls of 1-10 ms
+    # are normal here: 204.8 ms was seen in CI). That the node wakes on its deadline, not a 5 ms poll
+    # later, and that the torque acts until the deadline exactly, are checked on a fake clock:
+    # tests/sim_node/test_node.py::test_wall_node_waits_for_frames_no_longer_than_its_watchdog_deadline,
+    # ::test_wall_watchdog_trips_on_a_silent_controller_and_the_torque_stops_at_its_deadline
+    assert f["watchdog_ms"] <= f["trip_ms"] <= f["watchdog_ms"] + 15.0, f["trip_ms"]

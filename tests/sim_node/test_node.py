@@ -242,6 +242,34 @@ def test_wall_watchdog_trips_on_a_silent_controller_and_the_torque_stops_at_its_
     assert b.node.tau == (0.0, 0.0) and st.state == DeviceState.FAULT
 
 
+def test_wall_node_waits_for_frames_no_longer_than_its_watchdog_deadline(bench, monkeypatch):
+    """A silent controller trips the watchdog on its deadline, not a poll timeout later: service()
+    shortens its wait to the deadline (the wall-clock test in tests/hil/test_faults.py sees the same,
+    plus the OS's scheduling)."""
+    clock = FakeClock(1.0)
+    monkeypatch.setattr(time, "time", lambda: 1.7e9 + clock.t)
+    # (the heartbeat's own wake-ups far apart, so that only the watchdog shortens the wait)
+    sim = sim_with(node=NodeParams(clock="wall", watchdog_ms=30.0, status_period_ms=1000.0))
+    b = bench(sim, clock)
+    b.request(Request.ENABLE)
+    clock.t = 1.001
+    b.sync()
+    clock.t = 1.002
+    b.command((0.0, 10.0))                   # the last command: deadline 1.032
+    assert b.node.state == DeviceState.ENABLED
+    waits = []
+    poll = b.node.port.poll
+    monkeypatch.setattr(b.node.port, "poll", lambda timeout: waits.append(timeout) or poll(0.0))
+    clock.t = 1.020
+    b.node.service(0.005)                    # the deadline further than the poll timeout: the timeout
+    clock.t = 1.030
+    b.node.service(0.005)                    # 2 ms to the deadline: waits 2 ms, not 5
+    assert waits[0] == pytest.approx(0.005) and waits[1] == pytest.approx(0.002, abs=1e-6)   # (epoch floats: ~0.2 us)
+    clock.t = 1.0321                         # woken just past it: the watchdog trips on this call
+    b.node.service(0.005)
+    assert b.node.state == DeviceState.FAULT and b.node.fault == FaultCode.WATCHDOG
+
+
 def test_wall_watchdog_with_a_real_clock_and_a_node_thread(bench):
     sim = sim_with(node=NodeParams(clock="wall", watchdog_ms=150.0))
     b = bench(sim)
