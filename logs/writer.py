@@ -262,25 +262,8 @@ class McapFile:
                                                                     name, mt))
 
     def add_message(self, cid: int, seq: int, t: int, data: bytes, publish_time: int | None = None) -> None:
-        buf = self._buf
-        off = len(buf)
-        if off == 0:
-            self._c_start = self._c_end = t
-            self._c_opened = time.monotonic()
-        elif t < self._c_start:
-            self._c_start = t
-        elif t > self._c_end:
-            self._c_end = t
-        buf += _PACK_PREFIX(5, _FIXED + len(data), cid, seq, t, t if publish_time is None else publish_time)
-        buf += data
-        idx = self._idx.get(cid)
-        if idx is None:
-            self._idx[cid] = [t, off]
-        else:
-            idx.append(t)
-            idx.append(off)
-        if len(buf) >= self.chunk_size:
-            self.close_chunk()
+        self.add_record(cid, t, _PACK_PREFIX(5, _FIXED + len(data), cid, seq, t,
+                                             t if publish_time is None else publish_time) + data)
 
     def add_record(self, cid: int, t: int, rec: bytes) -> None:
         """One message record already packed (``fmt.message_record`` bytes, log time ``t``): the file is
