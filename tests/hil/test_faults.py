@@ -389,7 +389,8 @@ def test_controller_silent_node_watchdog_zeroes_torque():
     f = r.figures
     assert f["healthy_before"], f
     assert f["trip_ms"] is not None and f["fault"] == "WATCHDOG" and f["state"] == "FAULT"
-    assert f["watchdog_ms"] <= f["trip_ms"] <= 1000.0   # never early; the bound here is only "it does trip"
+    assert f["watchdog_ms"] <= f["trip_ms"] <= 1000.0   # never early (the silence timed from before the
+    # last send: the node judges it by its bus timestamp); the upper bound here is only "it does trip"
 
 
 def test_controller_silent_node_watchdog_within_its_time():

@@ -97,8 +97,10 @@ def in_netns(fn):
 def test_sigkill_hil_run_node_zeroes_torque(tmp_path):
     r = scenario_sigkill_with_node_process(tmp_path)
     assert r["tripped"] and r["fault"] == "WATCHDOG", r
-    # the node's own clock decides; the margin is for the observer's view of a loaded host
-    assert r["watchdog_ms"] <= r["detection_ms"] <= r["watchdog_ms"] + 60.0, r["detection_ms"]
+    # the node's own clock decides; the margins are for the observer's view (its arrival timestamps of the
+    # last command and of the fault: 199.91 ms was seen in CI); never early on the node's own clock is
+    # checked on a fake clock (tests/sim_node/test_node.py, "29 ms: not yet")
+    assert r["watchdog_ms"] - 5.0 <= r["detection_ms"] <= r["watchdog_ms"] + 60.0, r["detection_ms"]
     assert r["latched"]
     rep = r["log"]["report"]
     assert not rep.footer and not rep.corrupt_chunks, rep.text()
