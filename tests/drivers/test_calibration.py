@@ -296,19 +296,24 @@ def _bits(x) -> bytes:
     return np.asarray(x, dtype=np.float64).tobytes()
 
 
+def _drawn_calibration(m, b, fs, sid, stats, loads6) -> Calibration:
+    """A calibration (and its fit report) from hypothesis-drawn values: any matrix, any statistics."""
+    ae = AxisErrors(*(tuple(stats[6 * i:6 * i + 6]) for i in range(4)))
+    rep = FitReport(condition_number=stats[0], sensitivity_condition=stats[1], n_loads=13, n_samples=2,
+                    fit=ae, validation=None if stats[2] > 0 else ae, outliers=(1, 2),
+                    validation_outliers=(), gauge_rms_counts=tuple(stats[:8]),
+                    sample_std_counts=tuple(stats[8:16]), dead_gauges=(4,))
+    return Calibration(matrix=tuple(map(tuple, m)), bias=tuple(b), full_scale=tuple(fs), sensor_id=sid,
+                       date=DATE, report=rep, fit_loads=tuple(map(tuple, loads6)), validation_loads=())
+
+
 @settings(max_examples=60, deadline=None)
 @given(m=st.lists(st.lists(moderate, min_size=8, max_size=8), min_size=6, max_size=6),
        b=st.lists(moderate, min_size=8, max_size=8), fs=st.lists(positive, min_size=6, max_size=6),
        sid=st.text(min_size=1, max_size=20), stats=st.lists(finite, min_size=24, max_size=24),
        loads6=st.lists(st.lists(finite, min_size=6, max_size=6), max_size=4))
 def test_yaml_round_trip_is_bit_exact(tmp_path_factory, m, b, fs, sid, stats, loads6):
-    ae = AxisErrors(*(tuple(stats[6 * i:6 * i + 6]) for i in range(4)))
-    rep = FitReport(condition_number=stats[0], sensitivity_condition=stats[1], n_loads=13, n_samples=2,
-                    fit=ae, validation=None if stats[2] > 0 else ae, outliers=(1, 2),
-                    validation_outliers=(), gauge_rms_counts=tuple(stats[:8]),
-                    sample_std_counts=tuple(stats[8:16]), dead_gauges=(4,))
-    cal = Calibration(matrix=tuple(map(tuple, m)), bias=tuple(b), full_scale=tuple(fs), sensor_id=sid,
-                      date=DATE, report=rep, fit_loads=tuple(map(tuple, loads6)), validation_loads=())
+    cal = _drawn_calibration(m, b, fs, sid, stats, loads6)
     path = tmp_path_factory.mktemp("cal") / "calibration.yaml"
     save(cal, path)
     back = load(path, check=False)     # the file format, for any matrix; check_design is tested below
@@ -326,13 +331,7 @@ def test_yaml_round_trip_is_bit_exact(tmp_path_factory, m, b, fs, sid, stats, lo
        loads6=st.lists(st.lists(finite, min_size=6, max_size=6), max_size=4))
 def test_dumps_writes_what_the_pure_python_emitter_writes(m, b, fs, sid, stats, loads6):
     """dumps emits with libyaml (speed): the file is the one the pure-Python SafeDumper wrote before."""
-    ae = AxisErrors(*(tuple(stats[6 * i:6 * i + 6]) for i in range(4)))
-    rep = FitReport(condition_number=stats[0], sensitivity_condition=stats[1], n_loads=13, n_samples=2,
-                    fit=ae, validation=None if stats[2] > 0 else ae, outliers=(1, 2),
-                    validation_outliers=(), gauge_rms_counts=tuple(stats[:8]),
-                    sample_std_counts=tuple(stats[8:16]), dead_gauges=(4,))
-    cal = Calibration(matrix=tuple(map(tuple, m)), bias=tuple(b), full_scale=tuple(fs), sensor_id=sid,
-                      date=DATE, report=rep, fit_loads=tuple(map(tuple, loads6)), validation_loads=())
+    cal = _drawn_calibration(m, b, fs, sid, stats, loads6)
     python = _HEADER + yaml.safe_dump(to_dict(cal), sort_keys=False, default_flow_style=None, width=1000)
     assert dumps(cal) == python
 

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import errno
-import io
 import os
 
 import pytest
@@ -10,6 +9,7 @@ import pytest
 from hybrid_hil.drivers.config import ConfigError
 from hybrid_hil.hil.cli import main
 from hybrid_hil.hil.experiment import load_experiment
+from tests.logs.test_recording_safety import FullDisk   # a disk that fills during the session
 
 
 # ------------------------------------------------------------------- --set into a list (was: "not a mapping")
@@ -42,23 +42,6 @@ def test_study_scale_axis_reaches_a_list_entry(tmp_path):
 
 
 # ------------------------------------------- calibrate: a failed recording took the calibration with it
-class _FullDisk(io.RawIOBase):
-    """A file that takes ``room`` bytes, then says ENOSPC (a disk that fills during the session)."""
-
-    def __init__(self, room: int) -> None:
-        self.room = room
-        self.mode = "wb"
-
-    def writable(self) -> bool:
-        return True
-
-    def write(self, b) -> int:
-        if len(b) > self.room:
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-        self.room -= len(b)
-        return len(b)
-
-
 def test_calibrate_keeps_its_fit_when_the_recording_fails(tmp_path, monkeypatch, capsys):
     """`hil calibrate --sim --record FULL --out OK.yaml`: the fit is good and its file writable: it is written,
     the failed recording is said, and the exit is 4 (completed, recording incomplete; was exit 2, nothing written)."""
@@ -67,7 +50,7 @@ def test_calibrate_keeps_its_fit_when_the_recording_fails(tmp_path, monkeypatch,
 
     class FullRecorder(real):
         def __init__(self, path, *a, unique=False, **kw):
-            super().__init__(_FullDisk(4096), *a, **kw)
+            super().__init__(FullDisk(4096), *a, **kw)
 
     monkeypatch.setattr(recorder_mod, "Recorder", FullRecorder)
     out = tmp_path / "wrist.yaml"
